@@ -1,0 +1,1 @@
+//! Control-theory analysis (being written).

@@ -1,0 +1,23 @@
+//! # mpc-codegen
+//!
+//! The generator behind `mpc-gen`: it reads a linear MPC problem written in YAML,
+//! checks it against the theory, compiles it offline into one parametric QP and
+//! (in later stages) bakes that QP into dependency-free Rust and C controllers.
+//!
+//! Data flows one way:
+//!
+//! ```text
+//! spec (YAML) --spec--> Problem --qp--> ParametricQp --engine/emit--> controller
+//!                   \--analysis (DARE, PBH, ZOH, SSTO)--/
+//! ```
+//!
+//! * [`spec`] parses and validates the YAML, with key paths, lines and columns in
+//!   every error, and produces a [`problem::Problem`].
+//! * [`analysis`] holds the control theory: discretisation, rank and PBH tests,
+//!   the DARE and the gains, steady-state target optimisation.
+//! * [`trace`] is the closed-loop record that every engine produces.
+
+pub mod analysis;
+pub mod problem;
+pub mod spec;
+pub mod trace;

@@ -1,0 +1,224 @@
+//! The validated problem: what the front end hands to everything downstream.
+//!
+//! A [`Problem`] is the spec after parsing, shape checks, shorthand expansion,
+//! zero-order-hold discretisation and the theory checks of SPEC §1–2. Every matrix
+//! has the dimensions the spec promises, every number is finite (bounds may be
+//! infinite), and the model is discrete time. Nothing downstream re-validates.
+
+use nalgebra::{DMatrix, DVector};
+
+/// Scalar type of the generated controller.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Scalar {
+    /// 64-bit IEEE floats (`double`).
+    F64,
+    /// 32-bit IEEE floats (`float`).
+    F32,
+}
+
+/// Lower and upper bounds of one constraint group; entries may be `±inf`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Bounds {
+    /// Lower bounds (`-inf` where unbounded).
+    pub min: DVector<f64>,
+    /// Upper bounds (`+inf` where unbounded).
+    pub max: DVector<f64>,
+}
+
+impl Bounds {
+    /// True when every entry is infinite, so the group constrains nothing.
+    pub fn is_void(&self) -> bool {
+        self.min.iter().all(|v| v.is_infinite()) && self.max.iter().all(|v| v.is_infinite())
+    }
+}
+
+/// A polyhedron `{ v : P v <= q }`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Polyhedron {
+    /// Row normals, one row per half-space.
+    pub p: DMatrix<f64>,
+    /// Right-hand sides.
+    pub q: DVector<f64>,
+}
+
+/// The terminal constraint on `x_N`.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Terminal {
+    /// No terminal constraint.
+    None,
+    /// `x_N = xs_N`.
+    Equality,
+    /// `x_N - xs_N` in the maximal admissible invariant set of the LQR closed loop.
+    Invariant,
+    /// `P x_N <= q` on the absolute terminal state.
+    Polyhedron(Polyhedron),
+}
+
+/// Soft-constraint penalty weights; `None` means the group stays hard.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Soft {
+    /// Penalty weight of the state constraints (box and polyhedron).
+    pub x: Option<f64>,
+    /// Penalty weight of the output constraints.
+    pub y: Option<f64>,
+}
+
+/// All constraint groups of SPEC §1 `constraints`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Constraints {
+    /// Input bounds, at stages 0..N-1.
+    pub u: Option<Bounds>,
+    /// Input-move bounds `u(j) - u(j-1)`, at stages 0..N-1.
+    pub du: Option<Bounds>,
+    /// State box, at stages 1..N.
+    pub x: Option<Bounds>,
+    /// State polyhedron `P x <= q`, at stages 1..N.
+    pub x_poly: Option<Polyhedron>,
+    /// Output bounds on `C x + D u` at 1..N-1 and `C x_N` at N.
+    pub y: Option<Bounds>,
+    /// Terminal constraint.
+    pub terminal: Terminal,
+    /// Which groups are soft.
+    pub soft: Soft,
+}
+
+/// How the reference moves between two trajectory points.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Interpolate {
+    /// Hold each point until the next one starts.
+    Step,
+    /// Ramp linearly so that point i+1 is reached at its start step.
+    Linear,
+}
+
+/// The reference trajectory of SPEC §1 `trajectory`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trajectory {
+    /// Setpoints for y, each of length p.
+    pub points: Vec<DVector<f64>>,
+    /// Step at which each point starts: 0 first, strictly increasing.
+    pub starts: Vec<u64>,
+    /// Step or linear interpolation.
+    pub interpolate: Interpolate,
+    /// Whether the controller sees the reference over the whole horizon.
+    pub preview: bool,
+}
+
+impl Trajectory {
+    /// The reference r(k) of SPEC §2.
+    pub fn at(&self, k: u64) -> DVector<f64> {
+        // Index of the last point whose start is <= k (starts[0] == 0).
+        let i = self.starts.partition_point(|&s| s <= k).saturating_sub(1);
+        let last = self.points.len() - 1;
+        if i >= last {
+            return self.points[last].clone();
+        }
+        match self.interpolate {
+            Interpolate::Step => self.points[i].clone(),
+            Interpolate::Linear => {
+                let (s0, s1) = (self.starts[i] as f64, self.starts[i + 1] as f64);
+                let f = (k as f64 - s0) / (s1 - s0);
+                &self.points[i] + (&self.points[i + 1] - &self.points[i]) * f
+            }
+        }
+    }
+}
+
+/// The closed loop that `simulate` and `verify` run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Simulation {
+    /// Initial state.
+    pub x0: DVector<f64>,
+    /// u(-1).
+    pub u_prev: DVector<f64>,
+    /// Number of steps.
+    pub steps: usize,
+    /// Plant A (discrete time, discretised like the model when continuous).
+    pub plant_a: DMatrix<f64>,
+    /// Plant B (discrete time).
+    pub plant_b: DMatrix<f64>,
+}
+
+/// Code-generation options.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Codegen {
+    /// Scalar type of the emitted controller.
+    pub scalar: Scalar,
+    /// Cap on QP iterations per step.
+    pub max_iter: usize,
+}
+
+/// A validated, discrete-time MPC problem (SPEC §2).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Problem {
+    /// Controller name, `[a-z][a-z0-9_]{0,62}`, not a keyword.
+    pub name: String,
+    /// Sample time in seconds, when the spec gives one.
+    pub dt: Option<f64>,
+    /// Whether A, B were given in continuous time (and discretised here).
+    pub continuous: bool,
+    /// Discrete-time A (n × n).
+    pub a: DMatrix<f64>,
+    /// Discrete-time B (n × m).
+    pub b: DMatrix<f64>,
+    /// C (p × n).
+    pub c: DMatrix<f64>,
+    /// D (p × m).
+    pub d: DMatrix<f64>,
+    /// State weight Q (n × n), symmetric ≥ 0.
+    pub q: DMatrix<f64>,
+    /// Input weight R (m × m), symmetric > 0.
+    pub r: DMatrix<f64>,
+    /// Input-move weight S (m × m), symmetric ≥ 0.
+    pub s: DMatrix<f64>,
+    /// Terminal weight in use (the DARE solution when `P: dare`).
+    pub p: DMatrix<f64>,
+    /// True when `p` is the DARE solution, false when the spec gave it.
+    pub p_is_dare: bool,
+    /// Prediction horizon N ≥ 1.
+    pub horizon: usize,
+    /// Constraint groups.
+    pub constraints: Constraints,
+    /// Reference trajectory; `None` means r = 0.
+    pub trajectory: Option<Trajectory>,
+    /// The closed loop to simulate.
+    pub simulation: Simulation,
+    /// Code-generation options.
+    pub codegen: Codegen,
+}
+
+impl Problem {
+    /// Number of states n.
+    pub fn nx(&self) -> usize {
+        self.a.nrows()
+    }
+    /// Number of inputs m.
+    pub fn nu(&self) -> usize {
+        self.b.ncols()
+    }
+    /// Number of outputs p.
+    pub fn ny(&self) -> usize {
+        self.c.nrows()
+    }
+    /// Whether the controller uses the reference over the whole horizon.
+    pub fn preview(&self) -> bool {
+        self.trajectory.as_ref().is_none_or(|t| t.preview)
+    }
+    /// The reference r(k) (zeros without a trajectory).
+    pub fn reference_at(&self, k: u64) -> DVector<f64> {
+        match &self.trajectory {
+            Some(t) => t.at(k),
+            None => DVector::zeros(self.ny()),
+        }
+    }
+    /// The reference window r(k), ..., r(k+N), stacked (length p (N+1)).
+    pub fn reference_window(&self, k: u64) -> DVector<f64> {
+        let p = self.ny();
+        let mut w = DVector::zeros(p * (self.horizon + 1));
+        for j in 0..=self.horizon {
+            let r = self.reference_at(k.saturating_add(j as u64));
+            w.rows_mut(j * p, p).copy_from(&r);
+        }
+        w
+    }
+}

@@ -1,0 +1,1 @@
+//! Spec front end (being written).
