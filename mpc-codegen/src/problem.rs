@@ -175,6 +175,13 @@ pub struct Problem {
     pub p: DMatrix<f64>,
     /// True when `p` is the DARE solution, false when the spec gave it.
     pub p_is_dare: bool,
+    /// The LQR gain for (A, B, Q, R), u = K x (m × n), from the DARE solution
+    /// (also when the spec gives P explicitly). Mode 2 of the dual-mode scheme.
+    pub k_lqr: DMatrix<f64>,
+    /// Steady-state target map: `[xs; us] = ssto_map · r` ((n + m) × p), exact
+    /// where `[[I - A, -B], [C, D]]` is square and invertible, else the
+    /// minimum-norm least-squares (pseudo-inverse) solution of SPEC §2.
+    pub ssto_map: DMatrix<f64>,
     /// Prediction horizon N ≥ 1.
     pub horizon: usize,
     /// Constraint groups.
