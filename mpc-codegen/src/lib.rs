@@ -20,4 +20,5 @@
 pub mod analysis;
 pub mod problem;
 pub mod spec;
+pub mod report;
 pub mod trace;

@@ -1,0 +1,273 @@
+//! `mpc-gen check`: the readable report and the JSON object (SPEC §3).
+
+use nalgebra::{Complex, DMatrix, DVector};
+use serde_json::{Map, Value, json};
+use std::fmt::Write as _;
+
+use crate::problem::{Problem, Terminal};
+use crate::spec::Analysis;
+use crate::spec::validate::fmt_complex;
+
+fn jmat(m: &DMatrix<f64>) -> Value {
+    Value::Array(
+        (0..m.nrows())
+            .map(|i| Value::Array((0..m.ncols()).map(|j| jnum(m[(i, j)])).collect()))
+            .collect(),
+    )
+}
+
+fn jvec(v: &DVector<f64>) -> Value {
+    Value::Array(v.iter().map(|&x| jnum(x)).collect())
+}
+
+/// A number for JSON: non-finite values (which JSON cannot hold) become null.
+fn jnum(x: f64) -> Value {
+    serde_json::Number::from_f64(x).map_or(Value::Null, Value::Number)
+}
+
+fn jeig(e: &[Complex<f64>]) -> Value {
+    Value::Array(e.iter().map(|l| json!([jnum(l.re), jnum(l.im)])).collect())
+}
+
+/// The JSON object of `check --json`.
+pub fn json(problem: &Problem, an: &Analysis) -> Value {
+    let mut o = Map::new();
+    o.insert("name".into(), json!(problem.name));
+    o.insert("n".into(), json!(problem.nx()));
+    o.insert("m".into(), json!(problem.nu()));
+    o.insert("p".into(), json!(problem.ny()));
+    o.insert("N".into(), json!(problem.horizon));
+    o.insert("dt".into(), problem.dt.map_or(Value::Null, jnum));
+    o.insert("continuous".into(), json!(problem.continuous));
+    o.insert("controllable".into(), json!(an.controllability.rank == an.controllability.full));
+    o.insert("stabilizable".into(), json!(an.stabilizable.ok));
+    o.insert("observable".into(), json!(an.observability.rank == an.observability.full));
+    o.insert("detectable".into(), json!(an.detectable.ok));
+    o.insert("cost_detectable".into(), json!(an.cost_detectable.ok));
+    o.insert("controllability_rank".into(), json!(an.controllability.rank));
+    o.insert("observability_rank".into(), json!(an.observability.rank));
+    o.insert("A_d".into(), jmat(&problem.a));
+    o.insert("B_d".into(), jmat(&problem.b));
+    o.insert("P".into(), jmat(&problem.p));
+    o.insert("P_source".into(), json!(if problem.p_is_dare { "dare" } else { "spec" }));
+    o.insert("P_dare".into(), jmat(&an.p_dare));
+    o.insert("dare_residual".into(), jnum(an.dare_residual));
+    o.insert("dare_method".into(), json!(an.dare_method));
+    o.insert("K".into(), jmat(&problem.k_lqr));
+    o.insert("K_N".into(), jmat(&an.k_n));
+    o.insert("K_N_uprev".into(), jmat(&an.k_n_uprev));
+    o.insert("eig_A".into(), jeig(&an.eig_a));
+    o.insert("eig_closed_loop".into(), jeig(&an.eig_cl));
+    o.insert(
+        "ssto".into(),
+        json!({
+            "rows": an.ssto.rows,
+            "cols": an.ssto.cols,
+            "rank": an.ssto.rank,
+            "cond": jnum(an.ssto.cond),
+            "exact": an.ssto.exact,
+            "map": jmat(&an.ssto.map),
+        }),
+    );
+    o.insert(
+        "targets".into(),
+        Value::Array(
+            an.targets
+                .iter()
+                .map(|t| json!({"r": jvec(&t.r), "xs": jvec(&t.xs), "us": jvec(&t.us), "residual": jnum(t.residual)}))
+                .collect(),
+        ),
+    );
+    o.insert(
+        "warnings".into(),
+        Value::Array(an.warnings.iter().map(|w| json!(w.to_string())).collect()),
+    );
+    Value::Object(o)
+}
+
+fn yes(b: bool) -> &'static str {
+    if b { "yes" } else { "no" }
+}
+
+/// A number in a fixed-width column: plain decimals in a sane range, else exponent form.
+fn num(x: f64) -> String {
+    let a = x.abs();
+    if x == 0.0 {
+        "0".into()
+    } else if (1e-4..1e6).contains(&a) {
+        format!("{x:.6}")
+    } else {
+        format!("{x:.6e}")
+    }
+}
+
+fn write_matrix(out: &mut String, indent: &str, m: &DMatrix<f64>) {
+    let cells: Vec<Vec<String>> = (0..m.nrows())
+        .map(|i| (0..m.ncols()).map(|j| num(m[(i, j)])).collect())
+        .collect();
+    let width = cells.iter().flatten().map(|c| c.len()).max().unwrap_or(1);
+    for row in cells {
+        let line: Vec<String> = row.iter().map(|c| format!("{c:>width$}")).collect();
+        let _ = writeln!(out, "{indent}[ {} ]", line.join("  "));
+    }
+}
+
+fn vec_str(v: &DVector<f64>) -> String {
+    let parts: Vec<String> = v.iter().map(|&x| num(x)).collect();
+    format!("[{}]", parts.join(", "))
+}
+
+fn eig_str(e: &[Complex<f64>]) -> String {
+    let parts: Vec<String> = e
+        .iter()
+        .map(|l| format!("{} (|λ| {:.4})", fmt_complex(*l), l.norm()))
+        .collect();
+    parts.join(", ")
+}
+
+/// The readable report of `check`.
+pub fn text(problem: &Problem, an: &Analysis, source: &str) -> String {
+    let mut o = String::new();
+    let (n, m, p) = (problem.nx(), problem.nu(), problem.ny());
+    let _ = writeln!(o, "mpc-gen check: {} ({source})", problem.name);
+    let time = match problem.dt {
+        Some(dt) if problem.continuous => format!(", dt = {dt} s (continuous model, discretised by zero-order hold)"),
+        Some(dt) => format!(", dt = {dt} s"),
+        None => ", dt not given (time in steps)".into(),
+    };
+    let _ = writeln!(
+        o,
+        "\nmodel        n = {n} state(s), m = {m} input(s), p = {p} output(s), horizon N = {}{time}",
+        problem.horizon
+    );
+    let c = &problem.constraints;
+    let mut groups = Vec::new();
+    if c.u.as_ref().is_some_and(|b| !b.is_void()) {
+        groups.push("u");
+    }
+    if c.du.as_ref().is_some_and(|b| !b.is_void()) {
+        groups.push("du");
+    }
+    if c.x.as_ref().is_some_and(|b| !b.is_void()) {
+        groups.push("x box");
+    }
+    if c.x_poly.is_some() {
+        groups.push("x polyhedron");
+    }
+    if c.y.as_ref().is_some_and(|b| !b.is_void()) {
+        groups.push("y");
+    }
+    let terminal = match &c.terminal {
+        Terminal::None => "none".to_owned(),
+        Terminal::Equality => "equality (x_N = xs_N)".to_owned(),
+        Terminal::Invariant => "invariant (maximal admissible set of the LQR law)".to_owned(),
+        Terminal::Polyhedron(pl) => format!("polyhedron ({} rows)", pl.p.nrows()),
+    };
+    let mut soft = Vec::new();
+    if let Some(w) = c.soft.x {
+        soft.push(format!("x (weight {w})"));
+    }
+    if let Some(w) = c.soft.y {
+        soft.push(format!("y (weight {w})"));
+    }
+    let _ = writeln!(
+        o,
+        "constraints  {}; terminal: {terminal}{}",
+        if groups.is_empty() { "none".to_owned() } else { groups.join(", ") },
+        if soft.is_empty() { String::new() } else { format!("; soft: {}", soft.join(", ")) }
+    );
+    match &problem.trajectory {
+        Some(t) => {
+            let _ = writeln!(
+                o,
+                "trajectory   {} point(s), {:?} interpolation, preview {}",
+                t.points.len(),
+                t.interpolate,
+                if t.preview { "on" } else { "off" }
+            );
+        }
+        None => {
+            let _ = writeln!(o, "trajectory   none (regulation to r = 0)");
+        }
+    }
+    let _ = writeln!(o, "\nstructure (|λ| >= 1 counts as not stable)");
+    let _ = writeln!(
+        o,
+        "  controllable     {:3}  rank {} of {} (controllability matrix of (A, B))",
+        yes(an.controllability.rank == an.controllability.full),
+        an.controllability.rank,
+        an.controllability.full
+    );
+    let _ = writeln!(o, "  stabilisable     {:3}  PBH test of (A, B) on every mode with |λ| >= 1", yes(an.stabilizable.ok));
+    let _ = writeln!(
+        o,
+        "  observable       {:3}  rank {} of {} (observability matrix of (C, A))",
+        yes(an.observability.rank == an.observability.full),
+        an.observability.rank,
+        an.observability.full
+    );
+    let _ = writeln!(o, "  detectable       {:3}  PBH test of (C, A)", yes(an.detectable.ok));
+    let _ = writeln!(o, "  cost-detectable  {:3}  PBH test of (Q^1/2, A), which decides acceptance", yes(an.cost_detectable.ok));
+    let _ = writeln!(o, "\neigenvalues of A        {}", eig_str(&an.eig_a));
+    let _ = writeln!(o, "eigenvalues of A + B K  {}", eig_str(&an.eig_cl));
+    if problem.continuous {
+        let _ = writeln!(o, "\ndiscretised A (zero-order hold)");
+        write_matrix(&mut o, "  ", &problem.a);
+        let _ = writeln!(o, "discretised B");
+        write_matrix(&mut o, "  ", &problem.b);
+    }
+    let _ = writeln!(
+        o,
+        "\nP, terminal weight ({}; DARE residual {:.2e} relative, {})",
+        if problem.p_is_dare { "the DARE solution" } else { "given in the spec" },
+        an.dare_residual,
+        an.dare_method
+    );
+    write_matrix(&mut o, "  ", &problem.p);
+    let _ = writeln!(o, "K, LQR gain (u = K x)");
+    write_matrix(&mut o, "  ", &problem.k_lqr);
+    let _ = writeln!(o, "K_N, receding-horizon gain (u = K_N x for r = 0, constraints dropped)");
+    write_matrix(&mut o, "  ", &an.k_n);
+    if an.k_n_uprev.iter().any(|&v| v != 0.0) {
+        let _ = writeln!(o, "K_N_uprev, the u(k-1) part of that law (from the move weight S)");
+        write_matrix(&mut o, "  ", &an.k_n_uprev);
+    }
+    let s = &an.ssto;
+    let _ = writeln!(
+        o,
+        "\nsteady-state targets: T = [[I - A, -B], [C, D]] is {}×{}, rank {}, condition {}, {}",
+        s.rows,
+        s.cols,
+        s.rank,
+        if s.cond.is_finite() { format!("{:.4e}", s.cond) } else { "inf".into() },
+        if s.exact { "exact solve" } else { "least squares (pseudo-inverse)" }
+    );
+    let shown = an.targets.len().min(20);
+    for t in &an.targets[..shown] {
+        let _ = writeln!(
+            o,
+            "  r = {}  ->  xs = {}, us = {}{}",
+            vec_str(&t.r),
+            vec_str(&t.xs),
+            vec_str(&t.us),
+            if t.residual > crate::spec::validate::TARGET_RESIDUAL_RTOL {
+                format!("  (residual {:.2e}: offset)", t.residual)
+            } else {
+                String::new()
+            }
+        );
+    }
+    if an.targets.len() > shown {
+        let _ = writeln!(o, "  ... and {} more", an.targets.len() - shown);
+    }
+    if an.warnings.is_empty() {
+        let _ = writeln!(o, "\nwarnings: none");
+    } else {
+        let _ = writeln!(o, "\nwarnings:");
+        for w in &an.warnings {
+            let _ = writeln!(o, "  - {w}");
+        }
+    }
+    let _ = writeln!(o, "\nok: the spec can be compiled");
+    o
+}

@@ -1,0 +1,1066 @@
+//! The schema of SPEC §1: a located YAML tree → a shape-checked [`RawSpec`].
+//!
+//! This stage knows every key, every shorthand and every default. It checks that
+//! keys exist, that values have the right kind, that numbers are finite (bounds may
+//! be infinite), that dimensions agree and that bounds and trajectories are sane.
+//! It does not yet judge the control theory (definiteness, stabilisability): that
+//! is [`super::validate`], which reads the located paths recorded here.
+
+use nalgebra::{DMatrix, DVector};
+use std::collections::BTreeMap;
+
+use super::error::{Loc, SpecError, Warning};
+use super::yaml::{Node, Value};
+use crate::problem::{
+    Bounds, Codegen, Constraints, Interpolate, Polyhedron, Scalar, Soft, Terminal, Trajectory,
+};
+
+/// Most states n. Dense condensed matrices grow as (nN)²; beyond this a dense
+/// explicit controller is the wrong tool.
+pub const MAX_STATES: usize = 100;
+/// Most inputs m.
+pub const MAX_INPUTS: usize = 50;
+/// Most outputs p.
+pub const MAX_OUTPUTS: usize = 50;
+/// Longest horizon N.
+pub const MAX_HORIZON: usize = 1000;
+/// Most decision variables m·N of the condensed QP: H alone then holds 4·10⁶ entries.
+pub const MAX_QP_VARIABLES: usize = 2000;
+/// Most inequality rows of the condensed QP (estimated before building it).
+pub const MAX_QP_ROWS: usize = 40_000;
+/// Most trajectory points.
+pub const MAX_TRAJECTORY_POINTS: usize = 100_000;
+/// Most simulation steps (a million steps of a small controller run in seconds).
+pub const MAX_SIM_STEPS: usize = 1_000_000;
+/// Largest step index in `trajectory.times` and largest `hold` (keeps k·hold in range).
+pub const MAX_STEP_INDEX: u64 = 1 << 40;
+/// Most rows of a polyhedron given in the spec.
+pub const MAX_POLY_ROWS: usize = 10_000;
+/// Largest `codegen.max_iter`.
+pub const MAX_QP_ITER: u64 = 100_000;
+
+/// Keywords of C (C99/C11/C23) and Rust (2015–2024, reserved included), and names that
+/// would shadow crates or the C entry point; none may be a controller name.
+pub const RESERVED_NAMES: &[&str] = &[
+    // C
+    "auto", "break", "case", "char", "const", "continue", "default", "do", "double", "else",
+    "enum", "extern", "float", "for", "goto", "if", "inline", "int", "long", "register",
+    "restrict", "return", "short", "signed", "sizeof", "static", "struct", "switch", "typedef",
+    "union", "unsigned", "void", "volatile", "while", "alignas", "alignof", "bool", "constexpr",
+    "false", "nullptr", "static_assert", "thread_local", "true", "typeof", "typeof_unqual",
+    "asm", "fortran", "main", "errno", "assert", "offsetof", "null",
+    // Rust
+    "as", "async", "await", "crate", "dyn", "fn", "impl", "in", "let", "loop", "match", "mod",
+    "move", "mut", "pub", "ref", "self", "super", "trait", "type", "unsafe", "use", "where",
+    "abstract", "become", "box", "final", "macro", "override", "priv", "unsized", "virtual",
+    "yield", "try", "gen", "union", "std", "core", "alloc", "proc_macro", "test",
+];
+
+/// The spec after the schema stage: every key read, shorthands expanded, defaults
+/// applied, dimensions consistent; the model still as written (continuous or not).
+#[derive(Debug, Clone)]
+pub struct RawSpec {
+    /// Controller name.
+    pub name: String,
+    /// Sample time.
+    pub dt: Option<f64>,
+    /// A, B in continuous time.
+    pub continuous: bool,
+    /// A as written (n × n).
+    pub a: DMatrix<f64>,
+    /// B as written (n × m).
+    pub b: DMatrix<f64>,
+    /// C (p × n).
+    pub c: DMatrix<f64>,
+    /// D (p × m).
+    pub d: DMatrix<f64>,
+    /// Q (n × n).
+    pub q: DMatrix<f64>,
+    /// R (m × m).
+    pub r: DMatrix<f64>,
+    /// S (m × m), zero by default.
+    pub s: DMatrix<f64>,
+    /// Explicit terminal weight, `None` for `dare`.
+    pub p: Option<DMatrix<f64>>,
+    /// Horizon N.
+    pub horizon: usize,
+    /// Constraint groups.
+    pub constraints: Constraints,
+    /// Trajectory.
+    pub trajectory: Option<Trajectory>,
+    /// x0.
+    pub x0: DVector<f64>,
+    /// u(-1).
+    pub u_prev: DVector<f64>,
+    /// Simulation steps.
+    pub steps: usize,
+    /// Plant A as written (None: the model).
+    pub plant_a: Option<DMatrix<f64>>,
+    /// Plant B as written (None: the model).
+    pub plant_b: Option<DMatrix<f64>>,
+    /// Codegen options.
+    pub codegen: Codegen,
+    /// Where each key path was written, for later errors.
+    pub locs: BTreeMap<String, Loc>,
+    /// Warnings found while reading.
+    pub warnings: Vec<Warning>,
+}
+
+impl RawSpec {
+    /// The location recorded for a key path (or its nearest recorded parent).
+    pub fn loc(&self, path: &str) -> Option<Loc> {
+        let mut p = path;
+        loop {
+            if let Some(l) = self.locs.get(p) {
+                return Some(*l);
+            }
+            match p.rfind(['.', '[']) {
+                Some(i) => p = &p[..i],
+                None => return None,
+            }
+        }
+    }
+}
+
+const TOP_KEYS: &[&str] = &[
+    "version",
+    "name",
+    "dt",
+    "continuous",
+    "A",
+    "B",
+    "C",
+    "D",
+    "Q",
+    "R",
+    "S",
+    "P",
+    "N",
+    "constraints",
+    "trajectory",
+    "simulation",
+    "codegen",
+];
+
+/// Edit distance (Levenshtein) between two short strings.
+fn distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut prev: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut cur = vec![i + 1; b.len() + 1];
+        for (j, cb) in b.iter().enumerate() {
+            let cost = usize::from(ca != *cb);
+            cur[j + 1] = (prev[j] + cost).min(prev[j + 1] + 1).min(cur[j] + 1);
+        }
+        prev = cur;
+    }
+    prev[b.len()]
+}
+
+/// The allowed key closest to `key`, when it is a plausible typo.
+pub fn suggest<'a>(key: &str, allowed: &[&'a str]) -> Option<&'a str> {
+    let mut best: Option<(usize, &str)> = None;
+    for &k in allowed {
+        let d = if k.eq_ignore_ascii_case(key) {
+            0
+        } else {
+            distance(&key.to_lowercase(), &k.to_lowercase())
+        };
+        if best.is_none_or(|(bd, _)| d < bd) {
+            best = Some((d, k));
+        }
+    }
+    let limit = if key.chars().count() <= 3 { 1 } else { 2 };
+    best.filter(|&(d, _)| d <= limit).map(|(_, k)| k)
+}
+
+fn join(path: &str, key: &str) -> String {
+    if path.is_empty() {
+        key.to_owned()
+    } else {
+        format!("{path}.{key}")
+    }
+}
+
+fn index(path: &str, i: usize) -> String {
+    format!("{path}[{i}]")
+}
+
+/// Reading state: the recorded locations and warnings.
+struct Reader {
+    locs: BTreeMap<String, Loc>,
+    warnings: Vec<Warning>,
+}
+
+type R<T> = Result<T, SpecError>;
+
+fn err<T>(path: &str, node: &Node, msg: impl Into<String>, hint: impl Into<String>) -> R<T> {
+    Err(SpecError::new(path, node.loc, msg, hint))
+}
+
+impl Reader {
+    fn note(&mut self, path: &str, node: &Node) {
+        if let Some(l) = node.loc {
+            self.locs.entry(path.to_owned()).or_insert(l);
+        }
+    }
+
+    fn warn(&mut self, path: &str, loc: Option<Loc>, msg: impl Into<String>) {
+        self.warnings.push(Warning {
+            path: path.to_owned(),
+            loc,
+            message: msg.into(),
+        });
+    }
+
+    /// A mapping whose keys are all in `allowed`; returns the entries by key.
+    fn mapping<'n>(
+        &mut self,
+        node: &'n Node,
+        path: &str,
+        allowed: &[&str],
+    ) -> R<BTreeMap<String, &'n Node>> {
+        let Value::Map(entries) = &node.value else {
+            let what = if path.is_empty() {
+                "the spec"
+            } else {
+                path
+            };
+            return err(
+                path,
+                node,
+                format!("{what} must be a mapping of keys, but it is {}", node.kind()),
+                format!("write it as `key: value` lines; allowed keys: {}", allowed.join(", ")),
+            );
+        };
+        let mut out = BTreeMap::new();
+        for (k, v) in entries {
+            let Some(key) = k.as_str() else {
+                let shown = match &k.value {
+                    Value::Int(i) => i.to_string(),
+                    Value::Float(f) => f.to_string(),
+                    Value::Bool(b) => b.to_string(),
+                    _ => k.kind().to_owned(),
+                };
+                return err(
+                    &join(path, &shown),
+                    k,
+                    format!("`{shown}` is not a known key (keys are names)"),
+                    format!("allowed keys here: {}", allowed.join(", ")),
+                );
+            };
+            let kp = join(path, key);
+            if !allowed.contains(&key) {
+                let hint = match suggest(key, allowed) {
+                    Some(s) => format!("did you mean `{s}`? (allowed here: {})", allowed.join(", ")),
+                    None => format!("allowed keys here: {}", allowed.join(", ")),
+                };
+                return err(&kp, k, format!("unknown key `{key}`"), hint);
+            }
+            self.note(&kp, v);
+            out.insert(key.to_owned(), v);
+        }
+        Ok(out)
+    }
+
+    fn number(&mut self, node: &Node, path: &str, allow_inf: bool) -> R<f64> {
+        self.note(path, node);
+        let v = match &node.value {
+            Value::Int(i) => *i as f64,
+            Value::Float(f) => *f,
+            Value::Str(s) => {
+                let hint = if s.trim().parse::<f64>().is_ok() {
+                    "remove the quotes so YAML reads it as a number"
+                } else {
+                    "write a number such as 1.0, -2.5e-3 or 0"
+                };
+                return err(path, node, format!("expected a number, found the string {s:?}"), hint);
+            }
+            _ => {
+                return err(
+                    path,
+                    node,
+                    format!("expected a number, found {}", node.kind()),
+                    "write a number such as 1.0, -2.5e-3 or 0",
+                );
+            }
+        };
+        if v.is_nan() {
+            return err(path, node, "is NaN (not a number)", "write a finite number");
+        }
+        if v.is_infinite() && !allow_inf {
+            return err(
+                path,
+                node,
+                format!("is {v}, but only bounds (min, max, q) may be infinite"),
+                "write a finite number",
+            );
+        }
+        Ok(v)
+    }
+
+    fn integer(&mut self, node: &Node, path: &str, min: u64, max: u64) -> R<u64> {
+        self.note(path, node);
+        let v = match &node.value {
+            Value::Int(i) => *i,
+            Value::Float(f) if f.fract() == 0.0 && f.is_finite() && f.abs() < 1e30 => *f as i128,
+            _ => {
+                return err(
+                    path,
+                    node,
+                    format!("expected a whole number, found {}", describe(node)),
+                    format!("write an integer between {min} and {max}"),
+                );
+            }
+        };
+        if v < min as i128 || v > max as i128 {
+            return err(
+                path,
+                node,
+                format!("is {v}, outside the allowed range {min}..={max}"),
+                format!("write an integer between {min} and {max}"),
+            );
+        }
+        Ok(v as u64)
+    }
+
+    fn boolean(&mut self, node: &Node, path: &str) -> R<bool> {
+        self.note(path, node);
+        match node.value {
+            Value::Bool(b) => Ok(b),
+            _ => err(
+                path,
+                node,
+                format!("expected true or false, found {}", describe(node)),
+                "write true or false",
+            ),
+        }
+    }
+
+    fn list<'n>(&mut self, node: &'n Node, path: &str, what: &str) -> R<&'n [Node]> {
+        self.note(path, node);
+        match &node.value {
+            Value::Seq(items) => Ok(items),
+            _ => err(
+                path,
+                node,
+                format!("expected {what}, found {}", describe(node)),
+                format!("write {what} in brackets, e.g. [1.0, 2.0]"),
+            ),
+        }
+    }
+
+    /// A vector of `len` numbers; a bare number means that value in every entry.
+    fn vector(&mut self, node: &Node, path: &str, len: usize, allow_inf: bool) -> R<DVector<f64>> {
+        if node.as_f64().is_some() {
+            let v = self.number(node, path, allow_inf)?;
+            return Ok(DVector::from_element(len, v));
+        }
+        let items = self.list(node, path, &format!("a list of {len} numbers"))?;
+        if items.len() != len {
+            return err(
+                path,
+                node,
+                format!("has {} entries, expected {len}", items.len()),
+                format!("give exactly {len} numbers, one per entry"),
+            );
+        }
+        let mut v = DVector::zeros(len);
+        for (i, it) in items.iter().enumerate() {
+            v[i] = self.number(it, &index(path, i), allow_inf)?;
+        }
+        Ok(v)
+    }
+
+    /// A matrix of the given shape, as a list of rows, `{diag: [..]}` or a bare number c·I.
+    fn matrix(
+        &mut self,
+        node: &Node,
+        path: &str,
+        rows: usize,
+        cols: usize,
+        shape_why: &str,
+    ) -> R<DMatrix<f64>> {
+        self.note(path, node);
+        match &node.value {
+            Value::Int(_) | Value::Float(_) => {
+                let c = self.number(node, path, false)?;
+                if rows != cols {
+                    return err(
+                        path,
+                        node,
+                        format!(
+                            "a bare number means c·I, but {path} must be {rows}×{cols} ({shape_why})"
+                        ),
+                        "write the matrix as a list of rows, e.g. [[1.0, 0.0]]",
+                    );
+                }
+                Ok(DMatrix::identity(rows, cols) * c)
+            }
+            Value::Map(_) => {
+                let m = self.mapping(node, path, &["diag"])?;
+                let Some(d) = m.get("diag") else {
+                    return err(
+                        path,
+                        node,
+                        "a matrix given as a mapping needs the key `diag`",
+                        "write {diag: [..]}, a list of rows, or a bare number",
+                    );
+                };
+                if rows != cols {
+                    return err(
+                        path,
+                        node,
+                        format!("a diagonal matrix is square, but {path} must be {rows}×{cols} ({shape_why})"),
+                        "write the matrix as a list of rows",
+                    );
+                }
+                let dp = join(path, "diag");
+                let v = self.vector(d, &dp, rows, false)?;
+                Ok(DMatrix::from_diagonal(&v))
+            }
+            Value::Seq(items) => {
+                if items.len() != rows {
+                    return err(
+                        path,
+                        node,
+                        format!("has {} rows, but it must be {rows}×{cols} ({shape_why})", items.len()),
+                        format!("give {rows} rows of {cols} numbers each"),
+                    );
+                }
+                let mut m = DMatrix::zeros(rows, cols);
+                for (i, row) in items.iter().enumerate() {
+                    let rp = index(path, i);
+                    let Value::Seq(vals) = &row.value else {
+                        return err(
+                            &rp,
+                            row,
+                            format!("a matrix is a list of rows, but this row is {}", describe(row)),
+                            if cols == 1 {
+                                "write each row in brackets, e.g. [[0.0], [1.0]] for a column"
+                            } else {
+                                "write each row in brackets, e.g. [[1.0, 0.0], [0.0, 1.0]]"
+                            },
+                        );
+                    };
+                    if vals.len() != cols {
+                        return err(
+                            &rp,
+                            row,
+                            format!(
+                                "has {} entries, but {path} must be {rows}×{cols} ({shape_why})",
+                                vals.len()
+                            ),
+                            format!("give {cols} numbers in every row"),
+                        );
+                    }
+                    for (j, v) in vals.iter().enumerate() {
+                        m[(i, j)] = self.number(v, &index(&rp, j), false)?;
+                    }
+                }
+                Ok(m)
+            }
+            _ => err(
+                path,
+                node,
+                format!("expected a matrix, found {}", describe(node)),
+                "write a list of rows [[..], [..]], {diag: [..]} or a bare number (c·I)",
+            ),
+        }
+    }
+}
+
+fn describe(node: &Node) -> String {
+    match &node.value {
+        Value::Str(s) => format!("the string {s:?}"),
+        Value::Int(i) => format!("the number {i}"),
+        Value::Float(f) => format!("the number {f}"),
+        Value::Bool(b) => format!("`{b}`"),
+        _ => node.kind().to_owned(),
+    }
+}
+
+/// (rows, cols) of a matrix node when it says so itself (a list of rows or a diag).
+fn explicit_shape(node: Option<&&Node>) -> Option<(usize, usize)> {
+    let node = node?;
+    match &node.value {
+        Value::Seq(rows) if !rows.is_empty() => match &rows[0].value {
+            Value::Seq(first) => Some((rows.len(), first.len())),
+            _ => None,
+        },
+        Value::Map(entries) => entries.iter().find_map(|(k, v)| match (&k.value, &v.value) {
+            (Value::Str(s), Value::Seq(d)) if s == "diag" => Some((d.len(), d.len())),
+            _ => None,
+        }),
+        _ => None,
+    }
+}
+
+fn list_len(node: Option<&&Node>) -> Option<usize> {
+    match &(*node?).value {
+        Value::Seq(v) => Some(v.len()),
+        _ => None,
+    }
+}
+
+fn sub<'n>(node: Option<&&'n Node>, key: &str) -> Option<&'n Node> {
+    match &(*node?).value {
+        Value::Map(entries) => entries
+            .iter()
+            .find(|(k, _)| k.as_str() == Some(key))
+            .map(|(_, v)| v),
+        _ => None,
+    }
+}
+
+fn required<'n>(top: &BTreeMap<String, &'n Node>, key: &str, root: &Node, what: &str) -> R<&'n Node> {
+    top.get(key).copied().ok_or_else(|| {
+        SpecError::new(
+            key,
+            root.loc.map(|_| Loc { line: 1, column: 1 }),
+            format!("the required key `{key}` is missing"),
+            format!("add `{key}: ...` ({what})"),
+        )
+    })
+}
+
+/// Read a located YAML tree into a [`RawSpec`].
+pub fn read(root: &Node) -> R<RawSpec> {
+    if matches!(root.value, Value::Null) {
+        return Err(SpecError::new(
+            "",
+            None,
+            "the spec is empty",
+            "a spec needs at least name, A, B, C, Q, R and N (see the README)",
+        ));
+    }
+    let mut rd = Reader {
+        locs: BTreeMap::new(),
+        warnings: Vec::new(),
+    };
+    let top = rd.mapping(root, "", TOP_KEYS)?;
+
+    if let Some(v) = top.get("version") {
+        let ver = rd.integer(v, "version", 0, u64::MAX >> 1)?;
+        if ver != 1 {
+            return err("version", v, format!("version {ver} is not supported"), "write version: 1 (or leave it out)");
+        }
+    }
+
+    // name
+    let name_node = required(&top, "name", root, "the controller's name, e.g. name: speed_tracking")?;
+    let name = read_name(name_node)?;
+
+    // dimensions
+    let a_node = required(&top, "A", root, "the n×n state matrix")?;
+    let b_node = required(&top, "B", root, "the n×m input matrix")?;
+    let c_node = required(&top, "C", root, "the p×n output matrix")?;
+    let q_node = required(&top, "Q", root, "the n×n state weight")?;
+    let r_node = required(&top, "R", root, "the m×m input weight")?;
+    let n_node = required(&top, "N", root, "the prediction horizon, an integer >= 1")?;
+    let sim = top.get("simulation");
+    let cons = top.get("constraints");
+    let traj = top.get("trajectory");
+
+    let a_shape = explicit_shape(Some(&a_node));
+    let b_shape = explicit_shape(Some(&b_node));
+    let c_shape = explicit_shape(Some(&c_node));
+    let n = a_shape
+        .map(|s| s.0)
+        .or(b_shape.map(|s| s.0))
+        .or(c_shape.map(|s| s.1))
+        .or(explicit_shape(Some(&q_node)).map(|s| s.0))
+        .or(explicit_shape(top.get("P")).map(|s| s.0))
+        .or(list_len(sub(sim, "x0").as_ref()))
+        .ok_or_else(|| {
+            SpecError::new(
+                "A",
+                a_node.loc,
+                "cannot tell the number of states n from the spec",
+                "write A as a list of rows, e.g. A: [[1.0, 0.1], [0.0, 1.0]]",
+            )
+        })?;
+    let u_group = sub(cons, "u");
+    let m = b_shape
+        .map(|s| s.1)
+        .or(explicit_shape(top.get("D")).map(|s| s.1))
+        .or(explicit_shape(Some(&r_node)).map(|s| s.0))
+        .or(explicit_shape(top.get("S")).map(|s| s.0))
+        .or(list_len(u_group.and_then(|u| sub(Some(&u), "min")).as_ref()))
+        .or(list_len(u_group.and_then(|u| sub(Some(&u), "max")).as_ref()))
+        .or(list_len(sub(sim, "u_prev").as_ref()))
+        .unwrap_or(n);
+    let pts_first = sub(traj, "points").and_then(|p| match &p.value {
+        Value::Seq(v) => v.first().and_then(|f| match &f.value {
+            Value::Seq(x) => Some(x.len()),
+            Value::Int(_) | Value::Float(_) => Some(1),
+            _ => None,
+        }),
+        _ => None,
+    });
+    let p = c_shape
+        .map(|s| s.0)
+        .or(explicit_shape(top.get("D")).map(|s| s.0))
+        .or(pts_first)
+        .unwrap_or(n);
+
+    for (dim, max, what, key, node) in [
+        (n, MAX_STATES, "states n", "A", a_node),
+        (m, MAX_INPUTS, "inputs m", "B", b_node),
+        (p, MAX_OUTPUTS, "outputs p", "C", c_node),
+    ] {
+        if dim == 0 {
+            return err(key, node, format!("the number of {what} is 0"), format!("{key} needs at least one row and one column"));
+        }
+        if dim > max {
+            return err(
+                key,
+                node,
+                format!("{dim} {what} is more than the limit of {max}"),
+                format!("mpc-gen builds dense controllers for at most {max} {what}; reduce the model"),
+            );
+        }
+    }
+
+    let a = rd.matrix(a_node, "A", n, n, &format!("A is n×n and n = {n}"))?;
+    let b_why = format!("B is n×m: n = {n} rows, as A is {n}×{n}, and m = {m} columns");
+    let b = rd.matrix(b_node, "B", n, m, &b_why)?;
+    let c = rd.matrix(c_node, "C", p, n, &format!("C is p×n: p = {p} outputs and n = {n} columns, as A is {n}×{n}"))?;
+    let d = match top.get("D") {
+        Some(dn) => rd.matrix(dn, "D", p, m, &format!("D is p×m: p = {p} rows as C has, m = {m} columns as B has"))?,
+        None => DMatrix::zeros(p, m),
+    };
+    let q = rd.matrix(q_node, "Q", n, n, &format!("Q is n×n and A is {n}×{n}"))?;
+    let r = rd.matrix(r_node, "R", m, m, &format!("R is m×m and B has m = {m} columns"))?;
+    let s = match top.get("S") {
+        Some(sn) => rd.matrix(sn, "S", m, m, &format!("S is m×m and B has m = {m} columns"))?,
+        None => DMatrix::zeros(m, m),
+    };
+    let p_term = match top.get("P") {
+        None => None,
+        Some(pn) if pn.as_str() == Some("dare") => None,
+        Some(pn) if matches!(pn.value, Value::Str(_)) => {
+            return err(
+                "P",
+                pn,
+                format!("unknown terminal weight {}", describe(pn)),
+                "write P: dare (the Riccati solution) or an n×n matrix",
+            );
+        }
+        Some(pn) => Some(rd.matrix(pn, "P", n, n, &format!("P is n×n and A is {n}×{n}"))?),
+    };
+    let horizon = rd.integer(n_node, "N", 1, MAX_HORIZON as u64)? as usize;
+    if m * horizon > MAX_QP_VARIABLES {
+        return err(
+            "N",
+            n_node,
+            format!(
+                "the QP would have m·N = {m}·{horizon} = {} variables, more than the limit of {MAX_QP_VARIABLES}",
+                m * horizon
+            ),
+            "shorten the horizon N or reduce the inputs",
+        );
+    }
+
+    let continuous = match top.get("continuous") {
+        Some(v) => rd.boolean(v, "continuous")?,
+        None => false,
+    };
+    let dt = match top.get("dt") {
+        Some(v) => {
+            let dt = rd.number(v, "dt", false)?;
+            if dt <= 0.0 {
+                return err("dt", v, format!("dt is {dt}, but a sample time must be positive"), "write the sample time in seconds, e.g. dt: 0.1");
+            }
+            Some(dt)
+        }
+        None => None,
+    };
+    if continuous && dt.is_none() {
+        let node = top.get("continuous").copied().unwrap_or(root);
+        return err(
+            "dt",
+            node,
+            "continuous: true needs a sample time dt to discretise A and B",
+            "add dt: <seconds>, e.g. dt: 0.1",
+        );
+    }
+
+    let constraints = match cons {
+        Some(cn) => read_constraints(&mut rd, cn, n, m, p, horizon)?,
+        None => Constraints {
+            u: None,
+            du: None,
+            x: None,
+            x_poly: None,
+            y: None,
+            terminal: Terminal::None,
+            soft: Soft::default(),
+        },
+    };
+    let trajectory = match traj {
+        Some(tn) if !matches!(tn.value, Value::Null) => Some(read_trajectory(&mut rd, tn, p)?),
+        _ => None,
+    };
+
+    // simulation
+    let mut x0 = DVector::zeros(n);
+    let mut u_prev = DVector::zeros(m);
+    let mut steps = 100usize;
+    let mut plant_a = None;
+    let mut plant_b = None;
+    if let Some(sn) = sim {
+        let sm = rd.mapping(sn, "simulation", &["x0", "u_prev", "steps", "plant"])?;
+        if let Some(v) = sm.get("x0") {
+            x0 = rd.vector(v, "simulation.x0", n, false)?;
+        }
+        if let Some(v) = sm.get("u_prev") {
+            u_prev = rd.vector(v, "simulation.u_prev", m, false)?;
+        }
+        if let Some(v) = sm.get("steps") {
+            steps = rd.integer(v, "simulation.steps", 1, MAX_SIM_STEPS as u64)? as usize;
+        }
+        if let Some(pn) = sm.get("plant") {
+            let pm = rd.mapping(pn, "simulation.plant", &["A", "B"])?;
+            if let Some(v) = pm.get("A") {
+                plant_a = Some(rd.matrix(v, "simulation.plant.A", n, n, &format!("the plant's A is n×n like the model's, n = {n}"))?);
+            }
+            if let Some(v) = pm.get("B") {
+                plant_b = Some(rd.matrix(v, "simulation.plant.B", n, m, &format!("the plant's B is n×m like the model's, {n}×{m}"))?);
+            }
+        }
+    }
+
+    // codegen
+    let mut codegen = Codegen {
+        scalar: Scalar::F64,
+        max_iter: 100,
+    };
+    if let Some(cg) = top.get("codegen") {
+        let cm = rd.mapping(cg, "codegen", &["scalar", "max_iter"])?;
+        if let Some(v) = cm.get("scalar") {
+            rd.note("codegen.scalar", v);
+            codegen.scalar = match v.as_str() {
+                Some("f64") => Scalar::F64,
+                Some("f32") => Scalar::F32,
+                _ => {
+                    return err("codegen.scalar", v, format!("unknown scalar type {}", describe(v)), "write f64 or f32");
+                }
+            };
+        }
+        if let Some(v) = cm.get("max_iter") {
+            codegen.max_iter = rd.integer(v, "codegen.max_iter", 1, MAX_QP_ITER)? as usize;
+        }
+    }
+
+    Ok(RawSpec {
+        name,
+        dt,
+        continuous,
+        a,
+        b,
+        c,
+        d,
+        q,
+        r,
+        s,
+        p: p_term,
+        horizon,
+        constraints,
+        trajectory,
+        x0,
+        u_prev,
+        steps,
+        plant_a,
+        plant_b,
+        codegen,
+        locs: rd.locs,
+        warnings: rd.warnings,
+    })
+}
+
+fn read_name(node: &Node) -> R<String> {
+    let Some(name) = node.as_str() else {
+        return err("name", node, format!("the name must be a string, found {}", describe(node)), "write e.g. name: speed_tracking");
+    };
+    let ok_chars = name.len() <= 63
+        && name.starts_with(|c: char| c.is_ascii_lowercase())
+        && name
+            .chars()
+            .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_');
+    if !ok_chars {
+        let shown: String = name.chars().take(40).collect::<String>().escape_debug().to_string();
+        return err(
+            "name",
+            node,
+            format!("the name \"{shown}\" is not a valid identifier: it must match [a-z][a-z0-9_]{{0,62}}"),
+            "use lower-case letters, digits and underscores, starting with a letter, e.g. speed_tracking",
+        );
+    }
+    if RESERVED_NAMES.contains(&name) {
+        return err(
+            "name",
+            node,
+            format!("the name `{name}` is a reserved word of C or Rust and cannot name the controller"),
+            format!("pick another name, e.g. {name}_mpc"),
+        );
+    }
+    Ok(name.to_owned())
+}
+
+fn read_bounds(rd: &mut Reader, node: &Node, path: &str, len: usize, extra: &[&str]) -> R<(Option<Bounds>, BTreeMap<String, Node>)> {
+    let mut allowed = vec!["min", "max"];
+    allowed.extend_from_slice(extra);
+    let mp = rd.mapping(node, path, &allowed)?;
+    let rest: BTreeMap<String, Node> = mp
+        .iter()
+        .filter(|(k, _)| extra.contains(&k.as_str()))
+        .map(|(k, v)| (k.clone(), (*v).clone()))
+        .collect();
+    if !mp.contains_key("min") && !mp.contains_key("max") {
+        return Ok((None, rest));
+    }
+    let min = match mp.get("min") {
+        Some(v) => rd.vector(v, &join(path, "min"), len, true)?,
+        None => DVector::from_element(len, f64::NEG_INFINITY),
+    };
+    let max = match mp.get("max") {
+        Some(v) => rd.vector(v, &join(path, "max"), len, true)?,
+        None => DVector::from_element(len, f64::INFINITY),
+    };
+    for i in 0..len {
+        let (lo, hi) = (min[i], max[i]);
+        let mpath = index(&join(path, "min"), i);
+        let xpath = index(&join(path, "max"), i);
+        let loc_lo = rd.locs.get(&mpath).copied().or(node.loc);
+        let loc_hi = rd.locs.get(&xpath).copied().or(node.loc);
+        if lo == f64::INFINITY {
+            return Err(SpecError::new(mpath, loc_lo, "a lower bound of +inf can never be met", "write -.inf for no lower bound"));
+        }
+        if hi == f64::NEG_INFINITY {
+            return Err(SpecError::new(xpath, loc_hi, "an upper bound of -inf can never be met", "write .inf for no upper bound"));
+        }
+        if lo > hi {
+            return Err(SpecError::new(
+                xpath,
+                loc_hi,
+                format!("the upper bound {hi} is below the lower bound {lo} (min[{i}] = {lo})"),
+                "make min <= max for every entry (swap them if they are reversed)",
+            ));
+        }
+    }
+    Ok((Some(Bounds { min, max }), rest))
+}
+
+fn read_polyhedron(rd: &mut Reader, pn: Option<&Node>, qn: Option<&Node>, path: &str, parent: &Node, n: usize) -> R<Polyhedron> {
+    let (Some(pn), Some(qn)) = (pn, qn) else {
+        return err(path, parent, "a polyhedron needs both P and q (P v <= q)", format!("add P (rows of {n} numbers) and q (one bound per row)"));
+    };
+    let pp = join(path, "P");
+    let rows = match &pn.value {
+        Value::Seq(v) => v.len(),
+        _ => return err(&pp, pn, format!("expected a list of rows, found {}", describe(pn)), format!("write P as rows of {n} numbers, e.g. [[1.0, 0.0]]")),
+    };
+    if rows == 0 || rows > MAX_POLY_ROWS {
+        return err(&pp, pn, format!("has {rows} rows; a polyhedron needs 1 to {MAX_POLY_ROWS}"), "give at least one half-space row");
+    }
+    let p = rd.matrix(pn, &pp, rows, n, &format!("each row of P has one entry per state, n = {n}"))?;
+    let q = rd.vector(qn, &join(path, "q"), rows, true)?;
+    for i in 0..rows {
+        if q[i] == f64::NEG_INFINITY {
+            let qp = index(&join(path, "q"), i);
+            let loc = rd.locs.get(&qp).copied();
+            return Err(SpecError::new(qp, loc, "a bound of -inf can never be met", "write a finite bound, or .inf to drop the row"));
+        }
+    }
+    Ok(Polyhedron { p, q })
+}
+
+fn read_constraints(rd: &mut Reader, node: &Node, n: usize, m: usize, p: usize, horizon: usize) -> R<Constraints> {
+    let mut out = Constraints {
+        u: None,
+        du: None,
+        x: None,
+        x_poly: None,
+        y: None,
+        terminal: Terminal::None,
+        soft: Soft::default(),
+    };
+    if matches!(node.value, Value::Null) {
+        return Ok(out);
+    }
+    let cm = rd.mapping(node, "constraints", &["u", "du", "x", "y", "terminal", "soft"])?;
+    if let Some(v) = cm.get("u") {
+        out.u = read_bounds(rd, v, "constraints.u", m, &[])?.0;
+    }
+    if let Some(v) = cm.get("du") {
+        out.du = read_bounds(rd, v, "constraints.du", m, &[])?.0;
+        if let Some(du) = &out.du {
+            for i in 0..m {
+                if du.min[i] > 0.0 || du.max[i] < 0.0 {
+                    let path = format!("constraints.du.min[{i}]");
+                    let loc = rd.locs.get(&path).copied().or(v.loc);
+                    return Err(SpecError::new(
+                        path,
+                        loc,
+                        format!("the move bounds [{}, {}] exclude 0, so the input could never stay still", du.min[i], du.max[i]),
+                        "make du.min <= 0 <= du.max",
+                    ));
+                }
+            }
+        }
+    }
+    if let Some(v) = cm.get("x") {
+        let (b, rest) = read_bounds(rd, v, "constraints.x", n, &["P", "q"])?;
+        out.x = b;
+        if rest.contains_key("P") || rest.contains_key("q") {
+            out.x_poly = Some(read_polyhedron(rd, rest.get("P"), rest.get("q"), "constraints.x", v, n)?);
+        }
+    }
+    if let Some(v) = cm.get("y") {
+        out.y = read_bounds(rd, v, "constraints.y", p, &[])?.0;
+    }
+    if let Some(v) = cm.get("terminal") {
+        rd.note("constraints.terminal", v);
+        out.terminal = match &v.value {
+            Value::Str(s) if s == "none" => Terminal::None,
+            Value::Null => Terminal::None,
+            Value::Str(s) if s == "equality" => Terminal::Equality,
+            Value::Str(s) if s == "invariant" => Terminal::Invariant,
+            Value::Map(_) => {
+                let tm = rd.mapping(v, "constraints.terminal", &["P", "q"])?;
+                Terminal::Polyhedron(read_polyhedron(rd, tm.get("P").copied(), tm.get("q").copied(), "constraints.terminal", v, n)?)
+            }
+            _ => {
+                let hint = match v.as_str().and_then(|s| suggest(s, &["none", "equality", "invariant"])) {
+                    Some(s) => format!("did you mean `{s}`? write none, equality, invariant or {{P: [[..]], q: [..]}}"),
+                    None => "write none, equality, invariant or {P: [[..]], q: [..]}".to_owned(),
+                };
+                return err("constraints.terminal", v, format!("unknown terminal constraint {}", describe(v)), hint);
+            }
+        };
+    }
+    if let Some(v) = cm.get("soft") {
+        let sm = rd.mapping(v, "constraints.soft", &["x", "y"])?;
+        for (key, slot) in [("x", &mut out.soft.x), ("y", &mut out.soft.y)] {
+            if let Some(w) = sm.get(key) {
+                let path = format!("constraints.soft.{key}");
+                let weight = rd.number(w, &path, false)?;
+                if weight <= 0.0 {
+                    return err(&path, w, format!("the penalty weight is {weight}, but it must be positive"), "write a large positive weight, e.g. 1.0e4");
+                }
+                *slot = Some(weight);
+            }
+        }
+    }
+    if out.soft.x.is_some() && out.x.is_none() && out.x_poly.is_none() {
+        rd.warn("constraints.soft.x", rd.locs.get("constraints.soft.x").copied(), "softens the x constraints, but there are none");
+    }
+    if out.soft.y.is_some() && out.y.is_none() {
+        rd.warn("constraints.soft.y", rd.locs.get("constraints.soft.y").copied(), "softens the y constraints, but there are none");
+    }
+    // Estimated QP rows, before any are dropped: inputs, moves, states, outputs, terminal.
+    let poly_rows = out.x_poly.as_ref().map_or(0, |pl| pl.p.nrows());
+    let est = horizon * (2 * m + 2 * m + 2 * n + poly_rows + 2 * p) + 2 * n;
+    if est > MAX_QP_ROWS {
+        return err(
+            "constraints",
+            node,
+            format!("the QP would have about {est} constraint rows, more than the limit of {MAX_QP_ROWS}"),
+            "shorten the horizon N or drop constraint groups",
+        );
+    }
+    Ok(out)
+}
+
+fn read_trajectory(rd: &mut Reader, node: &Node, p: usize) -> R<Trajectory> {
+    let tm = rd.mapping(node, "trajectory", &["points", "hold", "times", "interpolate", "preview"])?;
+    let Some(pn) = tm.get("points") else {
+        return err("trajectory.points", node, "a trajectory needs `points`", format!("add points: [[..], ..], each a list of p = {p} setpoints"));
+    };
+    let items = rd.list(pn, "trajectory.points", "a list of setpoints")?;
+    if items.is_empty() {
+        return err("trajectory.points", pn, "the trajectory has no points", "give at least one setpoint, or remove trajectory for regulation to zero");
+    }
+    if items.len() > MAX_TRAJECTORY_POINTS {
+        return err("trajectory.points", pn, format!("{} points is more than the limit of {MAX_TRAJECTORY_POINTS}", items.len()), "use fewer points (linear interpolation between them)");
+    }
+    let mut points = Vec::with_capacity(items.len());
+    for (i, it) in items.iter().enumerate() {
+        let path = index("trajectory.points", i);
+        if p == 1 && it.as_f64().is_some() {
+            points.push(rd.vector(it, &path, 1, false)?);
+        } else if let Value::Seq(_) = it.value {
+            points.push(rd.vector(it, &path, p, false)?);
+        } else {
+            return err(&path, it, format!("a setpoint is a list of p = {p} numbers, found {}", describe(it)), format!("write e.g. [{}]", vec!["0.0"; p].join(", ")));
+        }
+    }
+    let starts: Vec<u64> = match (tm.get("hold"), tm.get("times")) {
+        (Some(h), Some(_)) => {
+            return err("trajectory.times", h, "give either hold or times, not both", "remove one of them");
+        }
+        (_, Some(tn)) => {
+            let titems = rd.list(tn, "trajectory.times", "a list of start steps")?;
+            if titems.len() != points.len() {
+                return err("trajectory.times", tn, format!("has {} entries but there are {} points", titems.len(), points.len()), "give one start step per point");
+            }
+            let mut out = Vec::with_capacity(titems.len());
+            for (i, t) in titems.iter().enumerate() {
+                let path = index("trajectory.times", i);
+                let v = rd.integer(t, &path, 0, MAX_STEP_INDEX)?;
+                if i == 0 && v != 0 {
+                    return err(&path, t, format!("the first point starts at step {v}, but it must start at 0"), "make times[0] = 0");
+                }
+                if let Some(&prev) = out.last() {
+                    if v <= prev {
+                        return err(&path, t, format!("step {v} does not come after the previous start {prev}"), "make times strictly increasing");
+                    }
+                }
+                out.push(v);
+            }
+            out
+        }
+        (h, None) => {
+            let hold = match h {
+                Some(h) => rd.integer(h, "trajectory.hold", 1, MAX_STEP_INDEX / MAX_TRAJECTORY_POINTS as u64)?,
+                None => 1,
+            };
+            (0..points.len() as u64).map(|i| i * hold).collect()
+        }
+    };
+    let interpolate = match tm.get("interpolate") {
+        None => Interpolate::Step,
+        Some(v) => {
+            rd.note("trajectory.interpolate", v);
+            match v.as_str() {
+                Some("step") => Interpolate::Step,
+                Some("linear") => Interpolate::Linear,
+                _ => return err("trajectory.interpolate", v, format!("unknown interpolation {}", describe(v)), "write step or linear"),
+            }
+        }
+    };
+    let preview = match tm.get("preview") {
+        Some(v) => rd.boolean(v, "trajectory.preview")?,
+        None => true,
+    };
+    Ok(Trajectory {
+        points,
+        starts,
+        interpolate,
+        preview,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn suggestions() {
+        assert_eq!(suggest("consraints", TOP_KEYS), Some("constraints"));
+        assert_eq!(suggest("trajectroy", TOP_KEYS), Some("trajectory"));
+        assert_eq!(suggest("q", TOP_KEYS), Some("Q"));
+        assert_eq!(suggest("banana", TOP_KEYS), None);
+    }
+}

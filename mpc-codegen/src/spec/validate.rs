@@ -1,0 +1,399 @@
+//! The theory checks of SPEC §1–2: a [`RawSpec`] → a [`Problem`] and its [`Analysis`].
+//!
+//! Rejected (with an error naming the key): Q, S or P not symmetric positive
+//! semidefinite, R not positive definite, (A, B) not stabilisable, (Q^{1/2}, A) not
+//! detectable, a Riccati equation that cannot be solved to its tolerance. Reported
+//! but accepted: controllability and observability ranks, detectability of (C, A),
+//! least-squares steady-state targets, an initial state outside its constraints, a
+//! setpoint whose target violates the input or state bounds.
+
+use nalgebra::{Complex, DMatrix, DVector};
+
+use super::error::{SpecError, Warning};
+use super::schema::RawSpec;
+use crate::analysis::{self, Definiteness, PbhReport, RankReport, Ssto};
+use crate::problem::{Problem, Simulation};
+
+/// Relative tolerance for "a target violates a bound": a target this close to the
+/// bound (relative to max(1, |bound|)) counts as inside, so that a setpoint exactly
+/// at a bound, computed with rounding, gives no warning.
+pub const TARGET_BOUND_RTOL: f64 = 1e-9;
+/// Relative residual above which a least-squares steady-state target does not
+/// reproduce its setpoint (‖T z − [0; r]‖ / max(1, ‖r‖)): the output would settle
+/// with an offset. 1e-9 sits well above the rounding of a pseudo-inverse of a
+/// well-conditioned T (≈ 1e-15) and well below any offset a user would notice.
+pub const TARGET_RESIDUAL_RTOL: f64 = 1e-9;
+
+/// The steady-state target of one trajectory point.
+#[derive(Debug, Clone)]
+pub struct Target {
+    /// The setpoint r.
+    pub r: DVector<f64>,
+    /// The target state xs.
+    pub xs: DVector<f64>,
+    /// The target input us.
+    pub us: DVector<f64>,
+    /// Relative residual ‖T [xs; us] − [0; r]‖ / max(1, ‖r‖): 0 when reachable exactly.
+    pub residual: f64,
+}
+
+/// What the theory says about a spec; what `mpc-gen check` reports.
+#[derive(Debug, Clone)]
+pub struct Analysis {
+    /// Rank of the controllability matrix of (A, B).
+    pub controllability: RankReport,
+    /// Rank of the observability matrix of (C, A).
+    pub observability: RankReport,
+    /// PBH test of (A, B) on the modes with |λ| ≥ 1.
+    pub stabilizable: PbhReport,
+    /// PBH test of (C, A).
+    pub detectable: PbhReport,
+    /// PBH test of (Q^{1/2}, A), the pair the rejection rule uses.
+    pub cost_detectable: PbhReport,
+    /// Eigenvalues of the discrete-time A.
+    pub eig_a: Vec<Complex<f64>>,
+    /// Eigenvalues of A + B K, the LQR closed loop.
+    pub eig_cl: Vec<Complex<f64>>,
+    /// The DARE solution for (A, B, Q, R).
+    pub p_dare: DMatrix<f64>,
+    /// Relative residual of the DARE solution.
+    pub dare_residual: f64,
+    /// The method that solved the DARE.
+    pub dare_method: &'static str,
+    /// Receding-horizon gain u_0 = K_N x + K_N_uprev u(-1), unconstrained, r = 0.
+    pub k_n: DMatrix<f64>,
+    /// The u(-1) part of the receding-horizon law (zero without S).
+    pub k_n_uprev: DMatrix<f64>,
+    /// The steady-state target map and its properties.
+    pub ssto: Ssto,
+    /// The target of each trajectory point (of r = 0 without a trajectory).
+    pub targets: Vec<Target>,
+    /// Warnings: legal but worth a look.
+    pub warnings: Vec<Warning>,
+}
+
+fn definiteness_error(raw: &RawSpec, key: &str, d: Definiteness, need: &str) -> Option<SpecError> {
+    match d {
+        Definiteness::Ok => None,
+        Definiteness::NotSymmetric { max_asym, i, j } => Some(SpecError::new(
+            key,
+            raw.loc(key),
+            format!(
+                "{key} is not symmetric: {key}[{i}][{j}] and {key}[{j}][{i}] differ by {max_asym:.3e}"
+            ),
+            format!("make {key} symmetric (copy the upper triangle into the lower one)"),
+        )),
+        Definiteness::Negative { min_eig } => Some(SpecError::new(
+            key,
+            raw.loc(key),
+            format!("{key} is not {need}: it has the eigenvalue {min_eig:.6e}"),
+            if need == "positive definite" {
+                format!("{key} must be symmetric positive definite: make every eigenvalue > 0 (e.g. a diagonal with positive entries)")
+            } else {
+                format!("{key} must be symmetric positive semidefinite: make every eigenvalue >= 0")
+            },
+        )),
+    }
+}
+
+fn fmt_modes(modes: &[Complex<f64>]) -> String {
+    let list: Vec<String> = modes.iter().map(|l| fmt_complex(*l)).collect();
+    list.join(", ")
+}
+
+/// A complex number for messages: `0.9`, `1.02 ± 0.3i`.
+pub fn fmt_complex(l: Complex<f64>) -> String {
+    if l.im.abs() <= 1e-12 * l.re.abs().max(1.0) {
+        format!("{:.6}", l.re)
+    } else {
+        format!("{:.6}{:+.6}i", l.re, l.im)
+    }
+}
+
+fn inside(v: f64, lo: f64, hi: f64) -> bool {
+    v >= lo - TARGET_BOUND_RTOL * lo.abs().max(1.0) && v <= hi + TARGET_BOUND_RTOL * hi.abs().max(1.0)
+}
+
+/// Run the theory checks and build the problem.
+pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
+    let (n, m, p) = (raw.a.nrows(), raw.b.ncols(), raw.c.nrows());
+    let mut warnings = std::mem::take(&mut raw.warnings);
+
+    // Discretise (zero-order hold) when the model is continuous.
+    let dt = raw.dt;
+    let (a, b) = match (raw.continuous, dt) {
+        (true, Some(dt)) => analysis::zoh(&raw.a, &raw.b, dt),
+        _ => (raw.a.clone(), raw.b.clone()),
+    };
+    if !a.iter().chain(b.iter()).all(|v| v.is_finite()) {
+        return Err(SpecError::new(
+            "A",
+            raw.loc("A"),
+            "the zero-order-hold discretisation of A and B overflows (exp(A dt) is not finite)",
+            "check the units of A and dt: the continuous-time model is far too fast for this sample time",
+        ));
+    }
+    let plant_a_c = raw.plant_a.clone().unwrap_or_else(|| raw.a.clone());
+    let plant_b_c = raw.plant_b.clone().unwrap_or_else(|| raw.b.clone());
+    let (plant_a, plant_b) = match (raw.continuous, dt) {
+        (true, Some(dt)) if raw.plant_a.is_some() || raw.plant_b.is_some() => {
+            analysis::zoh(&plant_a_c, &plant_b_c, dt)
+        }
+        _ if raw.plant_a.is_none() && raw.plant_b.is_none() => (a.clone(), b.clone()),
+        _ => (plant_a_c, plant_b_c),
+    };
+    if !plant_a.iter().chain(plant_b.iter()).all(|v| v.is_finite()) {
+        return Err(SpecError::new(
+            "simulation.plant",
+            raw.loc("simulation.plant"),
+            "the discretised plant is not finite",
+            "check the plant's A and B against dt",
+        ));
+    }
+
+    // Weights.
+    if let Some(e) = definiteness_error(&raw, "Q", analysis::check_psd(&raw.q), "positive semidefinite") {
+        return Err(e);
+    }
+    if let Some(e) = definiteness_error(&raw, "R", analysis::check_pd(&raw.r), "positive definite") {
+        return Err(e);
+    }
+    if let Some(e) = definiteness_error(&raw, "S", analysis::check_psd(&raw.s), "positive semidefinite") {
+        return Err(e);
+    }
+    if let Some(pm) = &raw.p {
+        if let Some(e) = definiteness_error(&raw, "P", analysis::check_psd(pm), "positive semidefinite") {
+            return Err(e);
+        }
+    }
+
+    // Structure.
+    let controllability = analysis::controllability(&a, &b);
+    let observability = analysis::observability(&raw.c, &a);
+    let stabilizable = analysis::stabilizable(&a, &b);
+    let detectable = analysis::detectable(&raw.c, &a);
+    let q_half = analysis::psd_sqrt(&raw.q);
+    let cost_detectable = analysis::detectable(&q_half, &a);
+    let disc = if raw.continuous {
+        " (of the zero-order-hold discretisation)"
+    } else {
+        ""
+    };
+    if !stabilizable.ok {
+        return Err(SpecError::new(
+            "B",
+            raw.loc("B"),
+            format!(
+                "(A, B){disc} is not stabilisable: the mode(s) λ = {} with |λ| >= 1 cannot be moved by the inputs",
+                fmt_modes(&stabilizable.failing)
+            ),
+            "add an input that acts on those modes (a column of B), or stabilise them in the model",
+        ));
+    }
+    if !cost_detectable.ok {
+        return Err(SpecError::new(
+            "Q",
+            raw.loc("Q"),
+            format!(
+                "(Q^1/2, A){disc} is not detectable: the mode(s) λ = {} with |λ| >= 1 are invisible to the cost, so the optimal control need not stabilise them",
+                fmt_modes(&cost_detectable.failing)
+            ),
+            "put weight in Q on the states of those modes (make Q larger where it is zero)",
+        ));
+    }
+    if !detectable.ok {
+        warnings.push(Warning {
+            path: "C".into(),
+            loc: raw.loc("C"),
+            message: format!(
+                "(C, A) is not detectable: the mode(s) λ = {} with |λ| >= 1 cannot be seen in y (the controller needs the full state)",
+                fmt_modes(&detectable.failing)
+            ),
+        });
+    }
+
+    // Riccati equation, gains.
+    let dare = analysis::dare(&a, &b, &raw.q, &raw.r).map_err(|e| {
+        SpecError::new(
+            "P",
+            raw.loc("P").or(raw.loc("Q")),
+            format!("the discrete algebraic Riccati equation for (A, B, Q, R){disc} could not be solved: {e}"),
+            "check the scaling of A, B, Q and R (entries spanning many orders of magnitude)",
+        )
+    })?;
+    let (p_term, p_is_dare) = match &raw.p {
+        Some(pm) => (pm.clone(), false),
+        None => (dare.p.clone(), true),
+    };
+    let k_lqr = dare.k.clone();
+    let (k_n, k_n_uprev) = analysis::horizon_gain(&a, &b, &raw.q, &raw.r, &raw.s, &p_term, raw.horizon);
+    let eig_a = analysis::eigenvalues(&a);
+    let eig_cl = analysis::eigenvalues(&(&a + &b * &k_lqr));
+
+    // Steady-state targets.
+    let ssto = analysis::ssto(&a, &b, &raw.c, &raw.d);
+    if !ssto.exact {
+        warnings.push(Warning {
+            path: "C".into(),
+            loc: raw.loc("C"),
+            message: format!(
+                "the steady-state target matrix [[I - A, -B], [C, D]] is {}×{} of rank {}: targets are minimum-norm least-squares solutions",
+                ssto.rows, ssto.cols, ssto.rank
+            ),
+        });
+    }
+    let mut tmat = DMatrix::zeros(n + p, n + m);
+    tmat.view_mut((0, 0), (n, n)).copy_from(&(DMatrix::identity(n, n) - &a));
+    tmat.view_mut((0, n), (n, m)).copy_from(&(-&b));
+    tmat.view_mut((n, 0), (p, n)).copy_from(&raw.c);
+    tmat.view_mut((n, n), (p, m)).copy_from(&raw.d);
+    let setpoints: Vec<DVector<f64>> = match &raw.trajectory {
+        Some(t) => t.points.clone(),
+        None => vec![DVector::zeros(p)],
+    };
+    let mut targets = Vec::with_capacity(setpoints.len().min(1000));
+    for (i, r) in setpoints.iter().enumerate() {
+        let z = &ssto.map * r;
+        let xs = z.rows(0, n).into_owned();
+        let us = z.rows(n, m).into_owned();
+        let mut rhs = DVector::zeros(n + p);
+        rhs.rows_mut(n, p).copy_from(r);
+        let residual = (&tmat * &z - rhs).norm() / r.norm().max(1.0);
+        let path = format!("trajectory.points[{i}]");
+        if raw.trajectory.is_some() && i < 1000 {
+            if residual > TARGET_RESIDUAL_RTOL {
+                warnings.push(Warning {
+                    path: path.clone(),
+                    loc: raw.loc(&path),
+                    message: format!(
+                        "this setpoint has no exact steady state (relative residual {residual:.2e}): y will settle with an offset"
+                    ),
+                });
+            }
+            if let Some(ub) = &raw.constraints.u {
+                for j in 0..m {
+                    if !inside(us[j], ub.min[j], ub.max[j]) {
+                        warnings.push(Warning {
+                            path: path.clone(),
+                            loc: raw.loc(&path),
+                            message: format!(
+                                "this setpoint cannot be held within the input bounds: its steady input u{j} = {:.6} is outside [{}, {}]",
+                                us[j], ub.min[j], ub.max[j]
+                            ),
+                        });
+                    }
+                }
+            }
+            if let Some(xb) = &raw.constraints.x {
+                for j in 0..n {
+                    if !inside(xs[j], xb.min[j], xb.max[j]) {
+                        warnings.push(Warning {
+                            path: path.clone(),
+                            loc: raw.loc(&path),
+                            message: format!(
+                                "this setpoint's steady state x{j} = {:.6} is outside the state bounds [{}, {}]",
+                                xs[j], xb.min[j], xb.max[j]
+                            ),
+                        });
+                    }
+                }
+            }
+        }
+        targets.push(Target { r: r.clone(), xs, us, residual });
+    }
+    if setpoints.len() > 1000 {
+        targets.truncate(1000);
+    }
+
+    // The initial state and input against their constraints.
+    let x0 = &raw.x0;
+    if let Some(xb) = &raw.constraints.x {
+        for j in 0..n {
+            if !inside(x0[j], xb.min[j], xb.max[j]) {
+                warnings.push(Warning {
+                    path: format!("simulation.x0[{j}]"),
+                    loc: raw.loc(&format!("simulation.x0[{j}]")),
+                    message: format!(
+                        "the initial state x{j} = {} violates its bounds [{}, {}] (the constraints apply from step 1 on)",
+                        x0[j], xb.min[j], xb.max[j]
+                    ),
+                });
+            }
+        }
+    }
+    if let Some(poly) = &raw.constraints.x_poly {
+        let v = &poly.p * x0;
+        for i in 0..v.len() {
+            if v[i] > poly.q[i] + TARGET_BOUND_RTOL * poly.q[i].abs().max(1.0) {
+                warnings.push(Warning {
+                    path: format!("constraints.x.P[{i}]"),
+                    loc: raw.loc(&format!("constraints.x.P[{i}]")),
+                    message: format!(
+                        "the initial state violates this row of the state polyhedron: {:.6} > {}",
+                        v[i], poly.q[i]
+                    ),
+                });
+            }
+        }
+    }
+    if let Some(ub) = &raw.constraints.u {
+        for j in 0..m {
+            if !inside(raw.u_prev[j], ub.min[j], ub.max[j]) {
+                warnings.push(Warning {
+                    path: format!("simulation.u_prev[{j}]"),
+                    loc: raw.loc(&format!("simulation.u_prev[{j}]")),
+                    message: format!(
+                        "u(-1) = {} is outside the input bounds [{}, {}]",
+                        raw.u_prev[j], ub.min[j], ub.max[j]
+                    ),
+                });
+            }
+        }
+    }
+
+    let problem = Problem {
+        name: raw.name.clone(),
+        dt,
+        continuous: raw.continuous,
+        a,
+        b,
+        c: raw.c.clone(),
+        d: raw.d.clone(),
+        q: raw.q.clone(),
+        r: raw.r.clone(),
+        s: raw.s.clone(),
+        p: p_term,
+        p_is_dare,
+        k_lqr,
+        ssto_map: ssto.map.clone(),
+        horizon: raw.horizon,
+        constraints: raw.constraints.clone(),
+        trajectory: raw.trajectory.clone(),
+        simulation: Simulation {
+            x0: raw.x0.clone(),
+            u_prev: raw.u_prev.clone(),
+            steps: raw.steps,
+            plant_a,
+            plant_b,
+        },
+        codegen: raw.codegen,
+    };
+    let analysis = Analysis {
+        controllability,
+        observability,
+        stabilizable,
+        detectable,
+        cost_detectable,
+        eig_a,
+        eig_cl,
+        p_dare: dare.p,
+        dare_residual: dare.residual,
+        dare_method: dare.method,
+        k_n,
+        k_n_uprev,
+        ssto,
+        targets,
+        warnings,
+    };
+    Ok((problem, analysis))
+}

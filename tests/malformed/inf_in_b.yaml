@@ -1,0 +1,9 @@
+name: corpus
+A: [[1.0, 0.1], [0.0, 1.0]]
+B: [[0.0], [.inf]]
+C: [[1.0, 0.0]]
+Q: {diag: [1.0, 1.0]}
+R: 1.0
+N: 10
+# expect: B[1][0]
+# expect: only bounds

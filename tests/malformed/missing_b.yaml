@@ -1,0 +1,7 @@
+name: corpus
+A: [[1.0, 0.1], [0.0, 1.0]]
+C: [[1.0, 0.0]]
+Q: {diag: [1.0, 1.0]}
+R: 1.0
+N: 10
+# expect: `B` is missing

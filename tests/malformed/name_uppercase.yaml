@@ -1,0 +1,9 @@
+name: Speed
+A: [[1.0, 0.1], [0.0, 1.0]]
+B: [[0.0], [0.1]]
+C: [[1.0, 0.0]]
+Q: {diag: [1.0, 1.0]}
+R: 1.0
+N: 10
+# expect: not a valid identifier
+# expect: [a-z][a-z0-9_]

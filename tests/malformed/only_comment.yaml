@@ -1,0 +1,3 @@
+# nothing here
+
+# expect: the spec is empty

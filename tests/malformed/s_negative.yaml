@@ -1,0 +1,10 @@
+name: corpus
+A: [[1.0, 0.1], [0.0, 1.0]]
+B: [[0.0], [0.1]]
+C: [[1.0, 0.0]]
+Q: {diag: [1.0, 1.0]}
+R: 1.0
+N: 10
+S: -1.0
+# expect: S (line 8
+# expect: not positive semidefinite

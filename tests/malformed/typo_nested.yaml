@@ -1,0 +1,11 @@
+name: corpus
+A: [[1.0, 0.1], [0.0, 1.0]]
+B: [[0.0], [0.1]]
+C: [[1.0, 0.0]]
+Q: {diag: [1.0, 1.0]}
+R: 1.0
+N: 10
+constraints:
+  u: {min: [-1.0], mx: [1.0]}
+# expect: constraints.u.mx
+# expect: did you mean `max`

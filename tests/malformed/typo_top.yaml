@@ -1,0 +1,12 @@
+name: corpus
+A: [[1.0, 0.1], [0.0, 1.0]]
+B: [[0.0], [0.1]]
+C: [[1.0, 0.0]]
+Q: {diag: [1.0, 1.0]}
+R: 1.0
+N: 10
+consraints:
+  u: {min: [-1.0], max: [1.0]}
+# expect: consraints (line 8
+# expect: unknown key
+# expect: did you mean `constraints`
