@@ -18,6 +18,7 @@
 //! * [`trace`] is the closed-loop record that every engine produces.
 
 pub mod analysis;
+pub mod plot;
 pub mod problem;
 pub mod spec;
 pub mod trace;
