@@ -20,6 +20,6 @@
 pub mod analysis;
 pub mod plot;
 pub mod problem;
-pub mod spec;
 pub mod report;
+pub mod spec;
 pub mod trace;

@@ -9,7 +9,12 @@ use mpc_codegen::spec;
 
 /// Compile a linear MPC problem written in YAML into a specialised controller.
 #[derive(Parser, Debug)]
-#[command(name = "mpc-gen", version, about, args_conflicts_with_subcommands = true)]
+#[command(
+    name = "mpc-gen",
+    version,
+    about,
+    args_conflicts_with_subcommands = true
+)]
 struct Cli {
     #[command(subcommand)]
     command: Option<Command>,
@@ -88,7 +93,9 @@ fn check(path: &std::path::Path, as_json: bool) -> ExitCode {
 
 fn generate(args: GenerateArgs) -> ExitCode {
     let Some(path) = args.spec else {
-        eprintln!("error: no spec given\n  usage: mpc-gen SPEC -o DIR [--lang rust,c] | mpc-gen check SPEC [--json]");
+        eprintln!(
+            "error: no spec given\n  usage: mpc-gen SPEC -o DIR [--lang rust,c] | mpc-gen check SPEC [--json]"
+        );
         return ExitCode::from(2);
     };
     for l in &args.lang {

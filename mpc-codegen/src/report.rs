@@ -39,17 +39,29 @@ pub fn json(problem: &Problem, an: &Analysis) -> Value {
     o.insert("N".into(), json!(problem.horizon));
     o.insert("dt".into(), problem.dt.map_or(Value::Null, jnum));
     o.insert("continuous".into(), json!(problem.continuous));
-    o.insert("controllable".into(), json!(an.controllability.rank == an.controllability.full));
+    o.insert(
+        "controllable".into(),
+        json!(an.controllability.rank == an.controllability.full),
+    );
     o.insert("stabilizable".into(), json!(an.stabilizable.ok));
-    o.insert("observable".into(), json!(an.observability.rank == an.observability.full));
+    o.insert(
+        "observable".into(),
+        json!(an.observability.rank == an.observability.full),
+    );
     o.insert("detectable".into(), json!(an.detectable.ok));
     o.insert("cost_detectable".into(), json!(an.cost_detectable.ok));
-    o.insert("controllability_rank".into(), json!(an.controllability.rank));
+    o.insert(
+        "controllability_rank".into(),
+        json!(an.controllability.rank),
+    );
     o.insert("observability_rank".into(), json!(an.observability.rank));
     o.insert("A_d".into(), jmat(&problem.a));
     o.insert("B_d".into(), jmat(&problem.b));
     o.insert("P".into(), jmat(&problem.p));
-    o.insert("P_source".into(), json!(if problem.p_is_dare { "dare" } else { "spec" }));
+    o.insert(
+        "P_source".into(),
+        json!(if problem.p_is_dare { "dare" } else { "spec" }),
+    );
     o.insert("P_dare".into(), jmat(&an.p_dare));
     o.insert("dare_residual".into(), jnum(an.dare_residual));
     o.insert("dare_method".into(), json!(an.dare_method));
@@ -131,7 +143,9 @@ pub fn text(problem: &Problem, an: &Analysis, source: &str) -> String {
     let (n, m, p) = (problem.nx(), problem.nu(), problem.ny());
     let _ = writeln!(o, "mpc-gen check: {} ({source})", problem.name);
     let time = match problem.dt {
-        Some(dt) if problem.continuous => format!(", dt = {dt} s (continuous model, discretised by zero-order hold)"),
+        Some(dt) if problem.continuous => {
+            format!(", dt = {dt} s (continuous model, discretised by zero-order hold)")
+        }
         Some(dt) => format!(", dt = {dt} s"),
         None => ", dt not given (time in steps)".into(),
     };
@@ -173,16 +187,28 @@ pub fn text(problem: &Problem, an: &Analysis, source: &str) -> String {
     let _ = writeln!(
         o,
         "constraints  {}; terminal: {terminal}{}",
-        if groups.is_empty() { "none".to_owned() } else { groups.join(", ") },
-        if soft.is_empty() { String::new() } else { format!("; soft: {}", soft.join(", ")) }
+        if groups.is_empty() {
+            "none".to_owned()
+        } else {
+            groups.join(", ")
+        },
+        if soft.is_empty() {
+            String::new()
+        } else {
+            format!("; soft: {}", soft.join(", "))
+        }
     );
     match &problem.trajectory {
         Some(t) => {
             let _ = writeln!(
                 o,
-                "trajectory   {} point(s), {:?} interpolation, preview {}",
+                "trajectory   {} point(s), {} interpolation, preview {}",
                 t.points.len(),
-                t.interpolate,
+                if t.interpolate == crate::problem::Interpolate::Linear {
+                    "linear"
+                } else {
+                    "step"
+                },
                 if t.preview { "on" } else { "off" }
             );
         }
@@ -198,7 +224,11 @@ pub fn text(problem: &Problem, an: &Analysis, source: &str) -> String {
         an.controllability.rank,
         an.controllability.full
     );
-    let _ = writeln!(o, "  stabilisable     {:3}  PBH test of (A, B) on every mode with |λ| >= 1", yes(an.stabilizable.ok));
+    let _ = writeln!(
+        o,
+        "  stabilisable     {:3}  PBH test of (A, B) on every mode with |λ| >= 1",
+        yes(an.stabilizable.ok)
+    );
     let _ = writeln!(
         o,
         "  observable       {:3}  rank {} of {} (observability matrix of (C, A))",
@@ -206,8 +236,16 @@ pub fn text(problem: &Problem, an: &Analysis, source: &str) -> String {
         an.observability.rank,
         an.observability.full
     );
-    let _ = writeln!(o, "  detectable       {:3}  PBH test of (C, A)", yes(an.detectable.ok));
-    let _ = writeln!(o, "  cost-detectable  {:3}  PBH test of (Q^1/2, A), which decides acceptance", yes(an.cost_detectable.ok));
+    let _ = writeln!(
+        o,
+        "  detectable       {:3}  PBH test of (C, A)",
+        yes(an.detectable.ok)
+    );
+    let _ = writeln!(
+        o,
+        "  cost-detectable  {:3}  PBH test of (Q^1/2, A), which decides acceptance",
+        yes(an.cost_detectable.ok)
+    );
     let _ = writeln!(o, "\neigenvalues of A        {}", eig_str(&an.eig_a));
     let _ = writeln!(o, "eigenvalues of A + B K  {}", eig_str(&an.eig_cl));
     if problem.continuous {
@@ -219,17 +257,27 @@ pub fn text(problem: &Problem, an: &Analysis, source: &str) -> String {
     let _ = writeln!(
         o,
         "\nP, terminal weight ({}; DARE residual {:.2e} relative, {})",
-        if problem.p_is_dare { "the DARE solution" } else { "given in the spec" },
+        if problem.p_is_dare {
+            "the DARE solution"
+        } else {
+            "given in the spec"
+        },
         an.dare_residual,
         an.dare_method
     );
     write_matrix(&mut o, "  ", &problem.p);
     let _ = writeln!(o, "K, LQR gain (u = K x)");
     write_matrix(&mut o, "  ", &problem.k_lqr);
-    let _ = writeln!(o, "K_N, receding-horizon gain (u = K_N x for r = 0, constraints dropped)");
+    let _ = writeln!(
+        o,
+        "K_N, receding-horizon gain (u = K_N x for r = 0, constraints dropped)"
+    );
     write_matrix(&mut o, "  ", &an.k_n);
     if an.k_n_uprev.iter().any(|&v| v != 0.0) {
-        let _ = writeln!(o, "K_N_uprev, the u(k-1) part of that law (from the move weight S)");
+        let _ = writeln!(
+            o,
+            "K_N_uprev, the u(k-1) part of that law (from the move weight S)"
+        );
         write_matrix(&mut o, "  ", &an.k_n_uprev);
     }
     let s = &an.ssto;
@@ -239,8 +287,16 @@ pub fn text(problem: &Problem, an: &Analysis, source: &str) -> String {
         s.rows,
         s.cols,
         s.rank,
-        if s.cond.is_finite() { format!("{:.4e}", s.cond) } else { "inf".into() },
-        if s.exact { "exact solve" } else { "least squares (pseudo-inverse)" }
+        if s.cond.is_finite() {
+            format!("{:.4e}", s.cond)
+        } else {
+            "inf".into()
+        },
+        if s.exact {
+            "exact solve"
+        } else {
+            "least squares (pseudo-inverse)"
+        }
     );
     let shown = an.targets.len().min(20);
     for t in &an.targets[..shown] {

@@ -24,7 +24,11 @@ fn corpus() -> Vec<(PathBuf, Vec<String>)> {
             .lines()
             .filter_map(|l| l.strip_prefix("# expect: ").map(str::to_owned))
             .collect();
-        assert!(!expects.is_empty(), "{} has no `# expect:` line", path.display());
+        assert!(
+            !expects.is_empty(),
+            "{} has no `# expect:` line",
+            path.display()
+        );
         out.push((path, expects));
     }
     out.sort();
@@ -43,7 +47,10 @@ fn library_rejects_every_malformed_spec_with_its_message() {
                 let msg = e.to_string();
                 for x in &expects {
                     if !msg.contains(x.as_str()) {
-                        failures.push(format!("{}: message lacks {x:?}:\n    {msg}", path.display()));
+                        failures.push(format!(
+                            "{}: message lacks {x:?}:\n    {msg}",
+                            path.display()
+                        ));
                     }
                 }
             }
@@ -62,10 +69,18 @@ fn cli_rejects_every_malformed_spec_and_writes_nothing() {
     let before = snapshot(&out);
     let mut failures = Vec::new();
     for (path, expects) in corpus() {
-        let check = Command::new(exe).arg("check").arg(&path).output().expect("runs");
+        let check = Command::new(exe)
+            .arg("check")
+            .arg(&path)
+            .output()
+            .expect("runs");
         let stderr = String::from_utf8_lossy(&check.stderr);
         if check.status.code() != Some(1) {
-            failures.push(format!("{}: check exit {:?}", path.display(), check.status.code()));
+            failures.push(format!(
+                "{}: check exit {:?}",
+                path.display(),
+                check.status.code()
+            ));
         }
         if stderr.contains("panicked") {
             failures.push(format!("{}: check panicked: {stderr}", path.display()));
@@ -75,16 +90,36 @@ fn cli_rejects_every_malformed_spec_and_writes_nothing() {
                 failures.push(format!("{}: stderr lacks {x:?}: {stderr}", path.display()));
             }
         }
-        let json = Command::new(exe).args(["check", "--json"]).arg(&path).output().expect("runs");
+        let json = Command::new(exe)
+            .args(["check", "--json"])
+            .arg(&path)
+            .output()
+            .expect("runs");
         if json.status.code() != Some(1) || !json.stdout.is_empty() {
-            failures.push(format!("{}: check --json must exit 1 and print no JSON", path.display()));
+            failures.push(format!(
+                "{}: check --json must exit 1 and print no JSON",
+                path.display()
+            ));
         }
-        let generate = Command::new(exe).arg(&path).arg("-o").arg(&out).output().expect("runs");
-        if generate.status.success() || String::from_utf8_lossy(&generate.stderr).contains("panicked") {
-            failures.push(format!("{}: generation did not fail cleanly", path.display()));
+        let generate = Command::new(exe)
+            .arg(&path)
+            .arg("-o")
+            .arg(&out)
+            .output()
+            .expect("runs");
+        if generate.status.success()
+            || String::from_utf8_lossy(&generate.stderr).contains("panicked")
+        {
+            failures.push(format!(
+                "{}: generation did not fail cleanly",
+                path.display()
+            ));
         }
         if snapshot(&out) != before {
-            failures.push(format!("{}: generation changed the output folder", path.display()));
+            failures.push(format!(
+                "{}: generation changed the output folder",
+                path.display()
+            ));
         }
     }
     let _ = std::fs::remove_dir_all(&tmp);

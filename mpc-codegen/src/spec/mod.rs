@@ -33,7 +33,12 @@ pub fn read_bytes(bytes: &[u8]) -> Result<schema::RawSpec, SpecError> {
         Err(e) => {
             let at = e.valid_up_to();
             let line = bytes[..at].iter().filter(|&&b| b == b'\n').count() as u64 + 1;
-            let col = bytes[..at].iter().rev().take_while(|&&b| b != b'\n').count() as u64 + 1;
+            let col = bytes[..at]
+                .iter()
+                .rev()
+                .take_while(|&&b| b != b'\n')
+                .count() as u64
+                + 1;
             return Err(SpecError::new(
                 "",
                 Some(Loc { line, column: col }),

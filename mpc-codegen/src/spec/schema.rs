@@ -43,17 +43,100 @@ pub const MAX_QP_ITER: u64 = 100_000;
 /// would shadow crates or the C entry point; none may be a controller name.
 pub const RESERVED_NAMES: &[&str] = &[
     // C
-    "auto", "break", "case", "char", "const", "continue", "default", "do", "double", "else",
-    "enum", "extern", "float", "for", "goto", "if", "inline", "int", "long", "register",
-    "restrict", "return", "short", "signed", "sizeof", "static", "struct", "switch", "typedef",
-    "union", "unsigned", "void", "volatile", "while", "alignas", "alignof", "bool", "constexpr",
-    "false", "nullptr", "static_assert", "thread_local", "true", "typeof", "typeof_unqual",
-    "asm", "fortran", "main", "errno", "assert", "offsetof", "null",
+    "auto",
+    "break",
+    "case",
+    "char",
+    "const",
+    "continue",
+    "default",
+    "do",
+    "double",
+    "else",
+    "enum",
+    "extern",
+    "float",
+    "for",
+    "goto",
+    "if",
+    "inline",
+    "int",
+    "long",
+    "register",
+    "restrict",
+    "return",
+    "short",
+    "signed",
+    "sizeof",
+    "static",
+    "struct",
+    "switch",
+    "typedef",
+    "union",
+    "unsigned",
+    "void",
+    "volatile",
+    "while",
+    "alignas",
+    "alignof",
+    "bool",
+    "constexpr",
+    "false",
+    "nullptr",
+    "static_assert",
+    "thread_local",
+    "true",
+    "typeof",
+    "typeof_unqual",
+    "asm",
+    "fortran",
+    "main",
+    "errno",
+    "assert",
+    "offsetof",
+    "null",
     // Rust
-    "as", "async", "await", "crate", "dyn", "fn", "impl", "in", "let", "loop", "match", "mod",
-    "move", "mut", "pub", "ref", "self", "super", "trait", "type", "unsafe", "use", "where",
-    "abstract", "become", "box", "final", "macro", "override", "priv", "unsized", "virtual",
-    "yield", "try", "gen", "union", "std", "core", "alloc", "proc_macro", "test",
+    "as",
+    "async",
+    "await",
+    "crate",
+    "dyn",
+    "fn",
+    "impl",
+    "in",
+    "let",
+    "loop",
+    "match",
+    "mod",
+    "move",
+    "mut",
+    "pub",
+    "ref",
+    "self",
+    "super",
+    "trait",
+    "type",
+    "unsafe",
+    "use",
+    "where",
+    "abstract",
+    "become",
+    "box",
+    "final",
+    "macro",
+    "override",
+    "priv",
+    "unsized",
+    "virtual",
+    "yield",
+    "try",
+    "gen",
+    "union",
+    "std",
+    "core",
+    "alloc",
+    "proc_macro",
+    "test",
 ];
 
 /// The spec after the schema stage: every key read, shorthands expanded, defaults
@@ -221,16 +304,18 @@ impl Reader {
         allowed: &[&str],
     ) -> R<BTreeMap<String, &'n Node>> {
         let Value::Map(entries) = &node.value else {
-            let what = if path.is_empty() {
-                "the spec"
-            } else {
-                path
-            };
+            let what = if path.is_empty() { "the spec" } else { path };
             return err(
                 path,
                 node,
-                format!("{what} must be a mapping of keys, but it is {}", node.kind()),
-                format!("write it as `key: value` lines; allowed keys: {}", allowed.join(", ")),
+                format!(
+                    "{what} must be a mapping of keys, but it is {}",
+                    node.kind()
+                ),
+                format!(
+                    "write it as `key: value` lines; allowed keys: {}",
+                    allowed.join(", ")
+                ),
             );
         };
         let mut out = BTreeMap::new();
@@ -252,7 +337,9 @@ impl Reader {
             let kp = join(path, key);
             if !allowed.contains(&key) {
                 let hint = match suggest(key, allowed) {
-                    Some(s) => format!("did you mean `{s}`? (allowed here: {})", allowed.join(", ")),
+                    Some(s) => {
+                        format!("did you mean `{s}`? (allowed here: {})", allowed.join(", "))
+                    }
                     None => format!("allowed keys here: {}", allowed.join(", ")),
                 };
                 return err(&kp, k, format!("unknown key `{key}`"), hint);
@@ -274,7 +361,12 @@ impl Reader {
                 } else {
                     "write a number such as 1.0, -2.5e-3 or 0"
                 };
-                return err(path, node, format!("expected a number, found the string {s:?}"), hint);
+                return err(
+                    path,
+                    node,
+                    format!("expected a number, found the string {s:?}"),
+                    hint,
+                );
             }
             _ => {
                 return err(
@@ -411,7 +503,9 @@ impl Reader {
                     return err(
                         path,
                         node,
-                        format!("a diagonal matrix is square, but {path} must be {rows}×{cols} ({shape_why})"),
+                        format!(
+                            "a diagonal matrix is square, but {path} must be {rows}×{cols} ({shape_why})"
+                        ),
                         "write the matrix as a list of rows",
                     );
                 }
@@ -424,7 +518,10 @@ impl Reader {
                     return err(
                         path,
                         node,
-                        format!("has {} rows, but it must be {rows}×{cols} ({shape_why})", items.len()),
+                        format!(
+                            "has {} rows, but it must be {rows}×{cols} ({shape_why})",
+                            items.len()
+                        ),
                         format!("give {rows} rows of {cols} numbers each"),
                     );
                 }
@@ -435,12 +532,11 @@ impl Reader {
                         return err(
                             &rp,
                             row,
-                            format!("a matrix is a list of rows, but this row is {}", describe(row)),
-                            if cols == 1 {
-                                "write each row in brackets, e.g. [[0.0], [1.0]] for a column"
-                            } else {
-                                "write each row in brackets, e.g. [[1.0, 0.0], [0.0, 1.0]]"
-                            },
+                            format!(
+                                "a matrix is a list of rows, but this row is {}",
+                                describe(row)
+                            ),
+                            "write each row in brackets: [[0.0], [1.0]] is a column, [[1.0, 0.0]] a row",
                         );
                     };
                     if vals.len() != cols {
@@ -460,6 +556,12 @@ impl Reader {
                 }
                 Ok(m)
             }
+            Value::Str(text) if text.trim().parse::<f64>().is_ok() => err(
+                path,
+                node,
+                format!("expected a matrix, found the string {text:?}"),
+                "remove the quotes so YAML reads a number (a bare number c means c·I)",
+            ),
             _ => err(
                 path,
                 node,
@@ -488,23 +590,25 @@ fn explicit_shape(node: Option<&&Node>) -> Option<(usize, usize)> {
             Value::Seq(first) => Some((rows.len(), first.len())),
             _ => None,
         },
-        Value::Map(entries) => entries.iter().find_map(|(k, v)| match (&k.value, &v.value) {
-            (Value::Str(s), Value::Seq(d)) if s == "diag" => Some((d.len(), d.len())),
-            _ => None,
-        }),
+        Value::Map(entries) => entries
+            .iter()
+            .find_map(|(k, v)| match (&k.value, &v.value) {
+                (Value::Str(s), Value::Seq(d)) if s == "diag" => Some((d.len(), d.len())),
+                _ => None,
+            }),
         _ => None,
     }
 }
 
 fn list_len(node: Option<&&Node>) -> Option<usize> {
-    match &(*node?).value {
+    match &node?.value {
         Value::Seq(v) => Some(v.len()),
         _ => None,
     }
 }
 
 fn sub<'n>(node: Option<&&'n Node>, key: &str) -> Option<&'n Node> {
-    match &(*node?).value {
+    match &node?.value {
         Value::Map(entries) => entries
             .iter()
             .find(|(k, _)| k.as_str() == Some(key))
@@ -513,7 +617,12 @@ fn sub<'n>(node: Option<&&'n Node>, key: &str) -> Option<&'n Node> {
     }
 }
 
-fn required<'n>(top: &BTreeMap<String, &'n Node>, key: &str, root: &Node, what: &str) -> R<&'n Node> {
+fn required<'n>(
+    top: &BTreeMap<String, &'n Node>,
+    key: &str,
+    root: &Node,
+    what: &str,
+) -> R<&'n Node> {
     top.get(key).copied().ok_or_else(|| {
         SpecError::new(
             key,
@@ -543,12 +652,22 @@ pub fn read(root: &Node) -> R<RawSpec> {
     if let Some(v) = top.get("version") {
         let ver = rd.integer(v, "version", 0, u64::MAX >> 1)?;
         if ver != 1 {
-            return err("version", v, format!("version {ver} is not supported"), "write version: 1 (or leave it out)");
+            return err(
+                "version",
+                v,
+                format!("version {ver} is not supported"),
+                "write version: 1 (or leave it out)",
+            );
         }
     }
 
     // name
-    let name_node = required(&top, "name", root, "the controller's name, e.g. name: speed_tracking")?;
+    let name_node = required(
+        &top,
+        "name",
+        root,
+        "the controller's name, e.g. name: speed_tracking",
+    )?;
     let name = read_name(name_node)?;
 
     // dimensions
@@ -586,8 +705,12 @@ pub fn read(root: &Node) -> R<RawSpec> {
         .or(explicit_shape(top.get("D")).map(|s| s.1))
         .or(explicit_shape(Some(&r_node)).map(|s| s.0))
         .or(explicit_shape(top.get("S")).map(|s| s.0))
-        .or(list_len(u_group.and_then(|u| sub(Some(&u), "min")).as_ref()))
-        .or(list_len(u_group.and_then(|u| sub(Some(&u), "max")).as_ref()))
+        .or(list_len(
+            u_group.and_then(|u| sub(Some(&u), "min")).as_ref(),
+        ))
+        .or(list_len(
+            u_group.and_then(|u| sub(Some(&u), "max")).as_ref(),
+        ))
         .or(list_len(sub(sim, "u_prev").as_ref()))
         .unwrap_or(n);
     let pts_first = sub(traj, "points").and_then(|p| match &p.value {
@@ -610,14 +733,21 @@ pub fn read(root: &Node) -> R<RawSpec> {
         (p, MAX_OUTPUTS, "outputs p", "C", c_node),
     ] {
         if dim == 0 {
-            return err(key, node, format!("the number of {what} is 0"), format!("{key} needs at least one row and one column"));
+            return err(
+                key,
+                node,
+                format!("the number of {what} is 0"),
+                format!("{key} needs at least one row and one column"),
+            );
         }
         if dim > max {
             return err(
                 key,
                 node,
                 format!("{dim} {what} is more than the limit of {max}"),
-                format!("mpc-gen builds dense controllers for at most {max} {what}; reduce the model"),
+                format!(
+                    "mpc-gen builds dense controllers for at most {max} {what}; reduce the model"
+                ),
             );
         }
     }
@@ -625,15 +755,39 @@ pub fn read(root: &Node) -> R<RawSpec> {
     let a = rd.matrix(a_node, "A", n, n, &format!("A is n×n and n = {n}"))?;
     let b_why = format!("B is n×m: n = {n} rows, as A is {n}×{n}, and m = {m} columns");
     let b = rd.matrix(b_node, "B", n, m, &b_why)?;
-    let c = rd.matrix(c_node, "C", p, n, &format!("C is p×n: p = {p} outputs and n = {n} columns, as A is {n}×{n}"))?;
+    let c = rd.matrix(
+        c_node,
+        "C",
+        p,
+        n,
+        &format!("C is p×n: p = {p} outputs and n = {n} columns, as A is {n}×{n}"),
+    )?;
     let d = match top.get("D") {
-        Some(dn) => rd.matrix(dn, "D", p, m, &format!("D is p×m: p = {p} rows as C has, m = {m} columns as B has"))?,
+        Some(dn) => rd.matrix(
+            dn,
+            "D",
+            p,
+            m,
+            &format!("D is p×m: p = {p} rows as C has, m = {m} columns as B has"),
+        )?,
         None => DMatrix::zeros(p, m),
     };
     let q = rd.matrix(q_node, "Q", n, n, &format!("Q is n×n and A is {n}×{n}"))?;
-    let r = rd.matrix(r_node, "R", m, m, &format!("R is m×m and B has m = {m} columns"))?;
+    let r = rd.matrix(
+        r_node,
+        "R",
+        m,
+        m,
+        &format!("R is m×m and B has m = {m} columns"),
+    )?;
     let s = match top.get("S") {
-        Some(sn) => rd.matrix(sn, "S", m, m, &format!("S is m×m and B has m = {m} columns"))?,
+        Some(sn) => rd.matrix(
+            sn,
+            "S",
+            m,
+            m,
+            &format!("S is m×m and B has m = {m} columns"),
+        )?,
         None => DMatrix::zeros(m, m),
     };
     let p_term = match top.get("P") {
@@ -670,7 +824,12 @@ pub fn read(root: &Node) -> R<RawSpec> {
         Some(v) => {
             let dt = rd.number(v, "dt", false)?;
             if dt <= 0.0 {
-                return err("dt", v, format!("dt is {dt}, but a sample time must be positive"), "write the sample time in seconds, e.g. dt: 0.1");
+                return err(
+                    "dt",
+                    v,
+                    format!("dt is {dt}, but a sample time must be positive"),
+                    "write the sample time in seconds, e.g. dt: 0.1",
+                );
             }
             Some(dt)
         }
@@ -723,10 +882,22 @@ pub fn read(root: &Node) -> R<RawSpec> {
         if let Some(pn) = sm.get("plant") {
             let pm = rd.mapping(pn, "simulation.plant", &["A", "B"])?;
             if let Some(v) = pm.get("A") {
-                plant_a = Some(rd.matrix(v, "simulation.plant.A", n, n, &format!("the plant's A is n×n like the model's, n = {n}"))?);
+                plant_a = Some(rd.matrix(
+                    v,
+                    "simulation.plant.A",
+                    n,
+                    n,
+                    &format!("the plant's A is n×n like the model's, n = {n}"),
+                )?);
             }
             if let Some(v) = pm.get("B") {
-                plant_b = Some(rd.matrix(v, "simulation.plant.B", n, m, &format!("the plant's B is n×m like the model's, {n}×{m}"))?);
+                plant_b = Some(rd.matrix(
+                    v,
+                    "simulation.plant.B",
+                    n,
+                    m,
+                    &format!("the plant's B is n×m like the model's, {n}×{m}"),
+                )?);
             }
         }
     }
@@ -744,7 +915,12 @@ pub fn read(root: &Node) -> R<RawSpec> {
                 Some("f64") => Scalar::F64,
                 Some("f32") => Scalar::F32,
                 _ => {
-                    return err("codegen.scalar", v, format!("unknown scalar type {}", describe(v)), "write f64 or f32");
+                    return err(
+                        "codegen.scalar",
+                        v,
+                        format!("unknown scalar type {}", describe(v)),
+                        "write f64 or f32",
+                    );
                 }
             };
         }
@@ -781,7 +957,12 @@ pub fn read(root: &Node) -> R<RawSpec> {
 
 fn read_name(node: &Node) -> R<String> {
     let Some(name) = node.as_str() else {
-        return err("name", node, format!("the name must be a string, found {}", describe(node)), "write e.g. name: speed_tracking");
+        return err(
+            "name",
+            node,
+            format!("the name must be a string, found {}", describe(node)),
+            "write e.g. name: speed_tracking",
+        );
     };
     let ok_chars = name.len() <= 63
         && name.starts_with(|c: char| c.is_ascii_lowercase())
@@ -789,11 +970,18 @@ fn read_name(node: &Node) -> R<String> {
             .chars()
             .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_');
     if !ok_chars {
-        let shown: String = name.chars().take(40).collect::<String>().escape_debug().to_string();
+        let shown: String = name
+            .chars()
+            .take(40)
+            .collect::<String>()
+            .escape_debug()
+            .to_string();
         return err(
             "name",
             node,
-            format!("the name \"{shown}\" is not a valid identifier: it must match [a-z][a-z0-9_]{{0,62}}"),
+            format!(
+                "the name \"{shown}\" is not a valid identifier: it must match [a-z][a-z0-9_]{{0,62}}"
+            ),
             "use lower-case letters, digits and underscores, starting with a letter, e.g. speed_tracking",
         );
     }
@@ -801,14 +989,22 @@ fn read_name(node: &Node) -> R<String> {
         return err(
             "name",
             node,
-            format!("the name `{name}` is a reserved word of C or Rust and cannot name the controller"),
+            format!(
+                "the name `{name}` is a reserved word of C or Rust and cannot name the controller"
+            ),
             format!("pick another name, e.g. {name}_mpc"),
         );
     }
     Ok(name.to_owned())
 }
 
-fn read_bounds(rd: &mut Reader, node: &Node, path: &str, len: usize, extra: &[&str]) -> R<(Option<Bounds>, BTreeMap<String, Node>)> {
+fn read_bounds(
+    rd: &mut Reader,
+    node: &Node,
+    path: &str,
+    len: usize,
+    extra: &[&str],
+) -> R<(Option<Bounds>, BTreeMap<String, Node>)> {
     let mut allowed = vec!["min", "max"];
     allowed.extend_from_slice(extra);
     let mp = rd.mapping(node, path, &allowed)?;
@@ -835,10 +1031,20 @@ fn read_bounds(rd: &mut Reader, node: &Node, path: &str, len: usize, extra: &[&s
         let loc_lo = rd.locs.get(&mpath).copied().or(node.loc);
         let loc_hi = rd.locs.get(&xpath).copied().or(node.loc);
         if lo == f64::INFINITY {
-            return Err(SpecError::new(mpath, loc_lo, "a lower bound of +inf can never be met", "write -.inf for no lower bound"));
+            return Err(SpecError::new(
+                mpath,
+                loc_lo,
+                "a lower bound of +inf can never be met",
+                "write -.inf for no lower bound",
+            ));
         }
         if hi == f64::NEG_INFINITY {
-            return Err(SpecError::new(xpath, loc_hi, "an upper bound of -inf can never be met", "write .inf for no upper bound"));
+            return Err(SpecError::new(
+                xpath,
+                loc_hi,
+                "an upper bound of -inf can never be met",
+                "write .inf for no upper bound",
+            ));
         }
         if lo > hi {
             return Err(SpecError::new(
@@ -852,31 +1058,73 @@ fn read_bounds(rd: &mut Reader, node: &Node, path: &str, len: usize, extra: &[&s
     Ok((Some(Bounds { min, max }), rest))
 }
 
-fn read_polyhedron(rd: &mut Reader, pn: Option<&Node>, qn: Option<&Node>, path: &str, parent: &Node, n: usize) -> R<Polyhedron> {
+fn read_polyhedron(
+    rd: &mut Reader,
+    pn: Option<&Node>,
+    qn: Option<&Node>,
+    path: &str,
+    parent: &Node,
+    n: usize,
+) -> R<Polyhedron> {
     let (Some(pn), Some(qn)) = (pn, qn) else {
-        return err(path, parent, "a polyhedron needs both P and q (P v <= q)", format!("add P (rows of {n} numbers) and q (one bound per row)"));
+        return err(
+            path,
+            parent,
+            "a polyhedron needs both P and q (P v <= q)",
+            format!("add P (rows of {n} numbers) and q (one bound per row)"),
+        );
     };
     let pp = join(path, "P");
     let rows = match &pn.value {
         Value::Seq(v) => v.len(),
-        _ => return err(&pp, pn, format!("expected a list of rows, found {}", describe(pn)), format!("write P as rows of {n} numbers, e.g. [[1.0, 0.0]]")),
+        _ => {
+            return err(
+                &pp,
+                pn,
+                format!("expected a list of rows, found {}", describe(pn)),
+                format!("write P as rows of {n} numbers, e.g. [[1.0, 0.0]]"),
+            );
+        }
     };
     if rows == 0 || rows > MAX_POLY_ROWS {
-        return err(&pp, pn, format!("has {rows} rows; a polyhedron needs 1 to {MAX_POLY_ROWS}"), "give at least one half-space row");
+        return err(
+            &pp,
+            pn,
+            format!("has {rows} rows; a polyhedron needs 1 to {MAX_POLY_ROWS}"),
+            "give at least one half-space row",
+        );
     }
-    let p = rd.matrix(pn, &pp, rows, n, &format!("each row of P has one entry per state, n = {n}"))?;
+    let p = rd.matrix(
+        pn,
+        &pp,
+        rows,
+        n,
+        &format!("each row of P has one entry per state, n = {n}"),
+    )?;
     let q = rd.vector(qn, &join(path, "q"), rows, true)?;
     for i in 0..rows {
         if q[i] == f64::NEG_INFINITY {
             let qp = index(&join(path, "q"), i);
             let loc = rd.locs.get(&qp).copied();
-            return Err(SpecError::new(qp, loc, "a bound of -inf can never be met", "write a finite bound, or .inf to drop the row"));
+            return Err(SpecError::new(
+                qp,
+                loc,
+                "a bound of -inf can never be met",
+                "write a finite bound, or .inf to drop the row",
+            ));
         }
     }
     Ok(Polyhedron { p, q })
 }
 
-fn read_constraints(rd: &mut Reader, node: &Node, n: usize, m: usize, p: usize, horizon: usize) -> R<Constraints> {
+fn read_constraints(
+    rd: &mut Reader,
+    node: &Node,
+    n: usize,
+    m: usize,
+    p: usize,
+    horizon: usize,
+) -> R<Constraints> {
     let mut out = Constraints {
         u: None,
         du: None,
@@ -889,7 +1137,11 @@ fn read_constraints(rd: &mut Reader, node: &Node, n: usize, m: usize, p: usize, 
     if matches!(node.value, Value::Null) {
         return Ok(out);
     }
-    let cm = rd.mapping(node, "constraints", &["u", "du", "x", "y", "terminal", "soft"])?;
+    let cm = rd.mapping(
+        node,
+        "constraints",
+        &["u", "du", "x", "y", "terminal", "soft"],
+    )?;
     if let Some(v) = cm.get("u") {
         out.u = read_bounds(rd, v, "constraints.u", m, &[])?.0;
     }
@@ -903,7 +1155,10 @@ fn read_constraints(rd: &mut Reader, node: &Node, n: usize, m: usize, p: usize, 
                     return Err(SpecError::new(
                         path,
                         loc,
-                        format!("the move bounds [{}, {}] exclude 0, so the input could never stay still", du.min[i], du.max[i]),
+                        format!(
+                            "the move bounds [{}, {}] exclude 0, so the input could never stay still",
+                            du.min[i], du.max[i]
+                        ),
                         "make du.min <= 0 <= du.max",
                     ));
                 }
@@ -914,7 +1169,14 @@ fn read_constraints(rd: &mut Reader, node: &Node, n: usize, m: usize, p: usize, 
         let (b, rest) = read_bounds(rd, v, "constraints.x", n, &["P", "q"])?;
         out.x = b;
         if rest.contains_key("P") || rest.contains_key("q") {
-            out.x_poly = Some(read_polyhedron(rd, rest.get("P"), rest.get("q"), "constraints.x", v, n)?);
+            out.x_poly = Some(read_polyhedron(
+                rd,
+                rest.get("P"),
+                rest.get("q"),
+                "constraints.x",
+                v,
+                n,
+            )?);
         }
     }
     if let Some(v) = cm.get("y") {
@@ -929,14 +1191,31 @@ fn read_constraints(rd: &mut Reader, node: &Node, n: usize, m: usize, p: usize, 
             Value::Str(s) if s == "invariant" => Terminal::Invariant,
             Value::Map(_) => {
                 let tm = rd.mapping(v, "constraints.terminal", &["P", "q"])?;
-                Terminal::Polyhedron(read_polyhedron(rd, tm.get("P").copied(), tm.get("q").copied(), "constraints.terminal", v, n)?)
+                Terminal::Polyhedron(read_polyhedron(
+                    rd,
+                    tm.get("P").copied(),
+                    tm.get("q").copied(),
+                    "constraints.terminal",
+                    v,
+                    n,
+                )?)
             }
             _ => {
-                let hint = match v.as_str().and_then(|s| suggest(s, &["none", "equality", "invariant"])) {
-                    Some(s) => format!("did you mean `{s}`? write none, equality, invariant or {{P: [[..]], q: [..]}}"),
+                let hint = match v
+                    .as_str()
+                    .and_then(|s| suggest(s, &["none", "equality", "invariant"]))
+                {
+                    Some(s) => format!(
+                        "did you mean `{s}`? write none, equality, invariant or {{P: [[..]], q: [..]}}"
+                    ),
                     None => "write none, equality, invariant or {P: [[..]], q: [..]}".to_owned(),
                 };
-                return err("constraints.terminal", v, format!("unknown terminal constraint {}", describe(v)), hint);
+                return err(
+                    "constraints.terminal",
+                    v,
+                    format!("unknown terminal constraint {}", describe(v)),
+                    hint,
+                );
             }
         };
     }
@@ -947,17 +1226,30 @@ fn read_constraints(rd: &mut Reader, node: &Node, n: usize, m: usize, p: usize, 
                 let path = format!("constraints.soft.{key}");
                 let weight = rd.number(w, &path, false)?;
                 if weight <= 0.0 {
-                    return err(&path, w, format!("the penalty weight is {weight}, but it must be positive"), "write a large positive weight, e.g. 1.0e4");
+                    return err(
+                        &path,
+                        w,
+                        format!("the penalty weight is {weight}, but it must be positive"),
+                        "write a large positive weight, e.g. 1.0e4",
+                    );
                 }
                 *slot = Some(weight);
             }
         }
     }
     if out.soft.x.is_some() && out.x.is_none() && out.x_poly.is_none() {
-        rd.warn("constraints.soft.x", rd.locs.get("constraints.soft.x").copied(), "softens the x constraints, but there are none");
+        rd.warn(
+            "constraints.soft.x",
+            rd.locs.get("constraints.soft.x").copied(),
+            "softens the x constraints, but there are none",
+        );
     }
     if out.soft.y.is_some() && out.y.is_none() {
-        rd.warn("constraints.soft.y", rd.locs.get("constraints.soft.y").copied(), "softens the y constraints, but there are none");
+        rd.warn(
+            "constraints.soft.y",
+            rd.locs.get("constraints.soft.y").copied(),
+            "softens the y constraints, but there are none",
+        );
     }
     // Estimated QP rows, before any are dropped: inputs, moves, states, outputs, terminal.
     let poly_rows = out.x_poly.as_ref().map_or(0, |pl| pl.p.nrows());
@@ -966,7 +1258,9 @@ fn read_constraints(rd: &mut Reader, node: &Node, n: usize, m: usize, p: usize, 
         return err(
             "constraints",
             node,
-            format!("the QP would have about {est} constraint rows, more than the limit of {MAX_QP_ROWS}"),
+            format!(
+                "the QP would have about {est} constraint rows, more than the limit of {MAX_QP_ROWS}"
+            ),
             "shorten the horizon N or drop constraint groups",
         );
     }
@@ -974,16 +1268,38 @@ fn read_constraints(rd: &mut Reader, node: &Node, n: usize, m: usize, p: usize, 
 }
 
 fn read_trajectory(rd: &mut Reader, node: &Node, p: usize) -> R<Trajectory> {
-    let tm = rd.mapping(node, "trajectory", &["points", "hold", "times", "interpolate", "preview"])?;
+    let tm = rd.mapping(
+        node,
+        "trajectory",
+        &["points", "hold", "times", "interpolate", "preview"],
+    )?;
     let Some(pn) = tm.get("points") else {
-        return err("trajectory.points", node, "a trajectory needs `points`", format!("add points: [[..], ..], each a list of p = {p} setpoints"));
+        return err(
+            "trajectory.points",
+            node,
+            "a trajectory needs `points`",
+            format!("add points: [[..], ..], each a list of p = {p} setpoints"),
+        );
     };
     let items = rd.list(pn, "trajectory.points", "a list of setpoints")?;
     if items.is_empty() {
-        return err("trajectory.points", pn, "the trajectory has no points", "give at least one setpoint, or remove trajectory for regulation to zero");
+        return err(
+            "trajectory.points",
+            pn,
+            "the trajectory has no points",
+            "give at least one setpoint, or remove trajectory for regulation to zero",
+        );
     }
     if items.len() > MAX_TRAJECTORY_POINTS {
-        return err("trajectory.points", pn, format!("{} points is more than the limit of {MAX_TRAJECTORY_POINTS}", items.len()), "use fewer points (linear interpolation between them)");
+        return err(
+            "trajectory.points",
+            pn,
+            format!(
+                "{} points is more than the limit of {MAX_TRAJECTORY_POINTS}",
+                items.len()
+            ),
+            "use fewer points (linear interpolation between them)",
+        );
     }
     let mut points = Vec::with_capacity(items.len());
     for (i, it) in items.iter().enumerate() {
@@ -993,37 +1309,73 @@ fn read_trajectory(rd: &mut Reader, node: &Node, p: usize) -> R<Trajectory> {
         } else if let Value::Seq(_) = it.value {
             points.push(rd.vector(it, &path, p, false)?);
         } else {
-            return err(&path, it, format!("a setpoint is a list of p = {p} numbers, found {}", describe(it)), format!("write e.g. [{}]", vec!["0.0"; p].join(", ")));
+            return err(
+                &path,
+                it,
+                format!(
+                    "a setpoint is a list of p = {p} numbers, found {}",
+                    describe(it)
+                ),
+                format!("write e.g. [{}]", vec!["0.0"; p].join(", ")),
+            );
         }
     }
     let starts: Vec<u64> = match (tm.get("hold"), tm.get("times")) {
         (Some(h), Some(_)) => {
-            return err("trajectory.times", h, "give either hold or times, not both", "remove one of them");
+            return err(
+                "trajectory.times",
+                h,
+                "give either hold or times, not both",
+                "remove one of them",
+            );
         }
         (_, Some(tn)) => {
             let titems = rd.list(tn, "trajectory.times", "a list of start steps")?;
             if titems.len() != points.len() {
-                return err("trajectory.times", tn, format!("has {} entries but there are {} points", titems.len(), points.len()), "give one start step per point");
+                return err(
+                    "trajectory.times",
+                    tn,
+                    format!(
+                        "has {} entries but there are {} points",
+                        titems.len(),
+                        points.len()
+                    ),
+                    "give one start step per point",
+                );
             }
             let mut out = Vec::with_capacity(titems.len());
             for (i, t) in titems.iter().enumerate() {
                 let path = index("trajectory.times", i);
                 let v = rd.integer(t, &path, 0, MAX_STEP_INDEX)?;
                 if i == 0 && v != 0 {
-                    return err(&path, t, format!("the first point starts at step {v}, but it must start at 0"), "make times[0] = 0");
+                    return err(
+                        &path,
+                        t,
+                        format!("the first point starts at step {v}, but it must start at 0"),
+                        "make times[0] = 0",
+                    );
                 }
-                if let Some(&prev) = out.last() {
-                    if v <= prev {
-                        return err(&path, t, format!("step {v} does not come after the previous start {prev}"), "make times strictly increasing");
+                if let Some(&prev) = out.last()
+                    && v <= prev {
+                        return err(
+                            &path,
+                            t,
+                            format!("step {v} does not come after the previous start {prev}"),
+                            "make times strictly increasing",
+                        );
                     }
-                }
                 out.push(v);
             }
             out
         }
         (h, None) => {
             let hold = match h {
-                Some(h) => rd.integer(h, "trajectory.hold", 1, MAX_STEP_INDEX / MAX_TRAJECTORY_POINTS as u64)?,
+                Some(h) => rd.integer(
+                    h,
+                    "trajectory.hold",
+                    1,
+                    MAX_STEP_INDEX / MAX_TRAJECTORY_POINTS as u64,
+                )?,
                 None => 1,
             };
             (0..points.len() as u64).map(|i| i * hold).collect()
@@ -1036,7 +1388,14 @@ fn read_trajectory(rd: &mut Reader, node: &Node, p: usize) -> R<Trajectory> {
             match v.as_str() {
                 Some("step") => Interpolate::Step,
                 Some("linear") => Interpolate::Linear,
-                _ => return err("trajectory.interpolate", v, format!("unknown interpolation {}", describe(v)), "write step or linear"),
+                _ => {
+                    return err(
+                        "trajectory.interpolate",
+                        v,
+                        format!("unknown interpolation {}", describe(v)),
+                        "write step or linear",
+                    );
+                }
             }
         }
     };

@@ -88,7 +88,9 @@ fn definiteness_error(raw: &RawSpec, key: &str, d: Definiteness, need: &str) -> 
             raw.loc(key),
             format!("{key} is not {need}: it has the eigenvalue {min_eig:.6e}"),
             if need == "positive definite" {
-                format!("{key} must be symmetric positive definite: make every eigenvalue > 0 (e.g. a diagonal with positive entries)")
+                format!(
+                    "{key} must be symmetric positive definite: make every eigenvalue > 0 (e.g. a diagonal with positive entries)"
+                )
             } else {
                 format!("{key} must be symmetric positive semidefinite: make every eigenvalue >= 0")
             },
@@ -111,7 +113,8 @@ pub fn fmt_complex(l: Complex<f64>) -> String {
 }
 
 fn inside(v: f64, lo: f64, hi: f64) -> bool {
-    v >= lo - TARGET_BOUND_RTOL * lo.abs().max(1.0) && v <= hi + TARGET_BOUND_RTOL * hi.abs().max(1.0)
+    v >= lo - TARGET_BOUND_RTOL * lo.abs().max(1.0)
+        && v <= hi + TARGET_BOUND_RTOL * hi.abs().max(1.0)
 }
 
 /// Run the theory checks and build the problem.
@@ -152,20 +155,32 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
     }
 
     // Weights.
-    if let Some(e) = definiteness_error(&raw, "Q", analysis::check_psd(&raw.q), "positive semidefinite") {
+    if let Some(e) = definiteness_error(
+        &raw,
+        "Q",
+        analysis::check_psd(&raw.q),
+        "positive semidefinite",
+    ) {
         return Err(e);
     }
-    if let Some(e) = definiteness_error(&raw, "R", analysis::check_pd(&raw.r), "positive definite") {
+    if let Some(e) = definiteness_error(&raw, "R", analysis::check_pd(&raw.r), "positive definite")
+    {
         return Err(e);
     }
-    if let Some(e) = definiteness_error(&raw, "S", analysis::check_psd(&raw.s), "positive semidefinite") {
+    if let Some(e) = definiteness_error(
+        &raw,
+        "S",
+        analysis::check_psd(&raw.s),
+        "positive semidefinite",
+    ) {
         return Err(e);
     }
-    if let Some(pm) = &raw.p {
-        if let Some(e) = definiteness_error(&raw, "P", analysis::check_psd(pm), "positive semidefinite") {
+    if let Some(pm) = &raw.p
+        && let Some(e) =
+            definiteness_error(&raw, "P", analysis::check_psd(pm), "positive semidefinite")
+        {
             return Err(e);
         }
-    }
 
     // Structure.
     let controllability = analysis::controllability(&a, &b);
@@ -226,7 +241,8 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
         None => (dare.p.clone(), true),
     };
     let k_lqr = dare.k.clone();
-    let (k_n, k_n_uprev) = analysis::horizon_gain(&a, &b, &raw.q, &raw.r, &raw.s, &p_term, raw.horizon);
+    let (k_n, k_n_uprev) =
+        analysis::horizon_gain(&a, &b, &raw.q, &raw.r, &raw.s, &p_term, raw.horizon);
     let eig_a = analysis::eigenvalues(&a);
     let eig_cl = analysis::eigenvalues(&(&a + &b * &k_lqr));
 
@@ -243,7 +259,8 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
         });
     }
     let mut tmat = DMatrix::zeros(n + p, n + m);
-    tmat.view_mut((0, 0), (n, n)).copy_from(&(DMatrix::identity(n, n) - &a));
+    tmat.view_mut((0, 0), (n, n))
+        .copy_from(&(DMatrix::identity(n, n) - &a));
     tmat.view_mut((0, n), (n, m)).copy_from(&(-&b));
     tmat.view_mut((n, 0), (p, n)).copy_from(&raw.c);
     tmat.view_mut((n, n), (p, m)).copy_from(&raw.d);
@@ -299,7 +316,12 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
                 }
             }
         }
-        targets.push(Target { r: r.clone(), xs, us, residual });
+        targets.push(Target {
+            r: r.clone(),
+            xs,
+            us,
+            residual,
+        });
     }
     if setpoints.len() > 1000 {
         targets.truncate(1000);

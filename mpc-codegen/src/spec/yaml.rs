@@ -171,6 +171,8 @@ pub fn parse(text: &str) -> Result<Node, SpecError> {
         },
         duplicate_keys: DuplicateKeyPolicy::Error,
         non_finite_float_policy: NonFiniteFloatPolicy::PassThrough,
+        // YAML 1.2 booleans only: `N` (the horizon) and `y` are keys, not `false`/`true`.
+        strict_booleans: true,
     };
     match serde_saphyr::from_str_with_options::<Spanned<Value>>(text, options) {
         Ok(v) => Ok(node(v)),
@@ -187,7 +189,7 @@ pub fn parse(text: &str) -> Result<Node, SpecError> {
                 raw.truncate(i);
             }
             let lower = raw.to_lowercase();
-            if let Some(rest) = lower.strip_prefix("duplicate mapping key: ") {
+            if let Some(rest) = raw.strip_prefix("duplicate mapping key: ") {
                 let key = rest.split(',').next().unwrap_or(rest).trim().to_owned();
                 return Err(SpecError::new(
                     key.clone(),
@@ -206,8 +208,12 @@ pub fn parse(text: &str) -> Result<Node, SpecError> {
             } else {
                 "fix the YAML syntax at that place (indentation, a missing ':' or bracket)".into()
             };
-            Err(SpecError::new("", loc, format!("the file is not valid YAML: {raw}"), hint))
+            Err(SpecError::new(
+                "",
+                loc,
+                format!("the file is not valid YAML: {raw}"),
+                hint,
+            ))
         }
     }
 }
-
