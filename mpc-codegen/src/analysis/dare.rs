@@ -14,10 +14,13 @@
 //! 4. verification: finite, residual ≤ [`DARE_ACCEPT_RTOL`], `ρ(A + BK) ≤ 1 -
 //!    CL_RADIUS_TOL`.
 
-use nalgebra::DMatrix;
+use nalgebra::{Complex, DMatrix};
 use thiserror::Error;
 
-use super::linalg::{all_finite, fro, solve_lu, solve_spd, spectral_radius, symmetrize};
+use super::linalg::{
+    all_finite, fro, psd_sqrt, solve_lu, solve_spd, spectral_radius, symmetrize,
+};
+use super::rank::{stabilizable, unobservable_on_unit_circle};
 use super::tol::{
     CL_RADIUS_TOL, DARE_ACCEPT_RTOL, DARE_TARGET_RTOL, NEWTON_MAX_ITER, QREG_RTOL, SDA_MAX_ITER,
     SDA_STEP_RTOL, STEIN_MAX_ITER, STEIN_RTOL,
@@ -212,6 +215,14 @@ fn newton(
     (best, steps)
 }
 
+/// `a+bi` list for error messages.
+fn fmt_eigs(z: &[Complex<f64>]) -> String {
+    z.iter()
+        .map(|z| format!("{:.6}{:+.6}i", z.re, z.im))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
 /// `ρ(A + BK)` for the gain of `p`.
 fn closed_loop_radius(
     a: &DMatrix<f64>,
@@ -227,7 +238,10 @@ fn closed_loop_radius(
 /// the algorithm. Q must be symmetric PSD and R symmetric PD (the caller checks);
 /// A may be singular, marginally stable or unstable.
 ///
-/// Errors: [`DareError::NoStabilizingSolution`] when no candidate makes
+/// Errors: [`DareError::NoStabilizingSolution`] when the PBH pre-checks fail
+/// ((A, B) not stabilisable, or a mode of (Q^{1/2}, A) with `|1 - |λ|| <=
+/// UNIT_CIRCLE_TOL` unobservable: then no stabilising solution exists) or no
+/// candidate makes
 /// `ρ(A + BK) ≤ 1 - CL_RADIUS_TOL` (e.g. (A, B) not stabilisable, or an
 /// unobservable mode of (Q^{1/2}, A) on the unit circle);
 /// [`DareError::Diverged`] when the best stabilising candidate has a residual
@@ -245,6 +259,25 @@ pub fn dare(
         }
     }
     let n = a.nrows();
+    // Existence (with R > 0): (A, B) stabilisable and no mode of (Q^{1/2}, A) on the
+    // unit circle unobservable. Checked up front for a clear message; the final
+    // verification below would reject these cases too, but an unobservable
+    // marginal mode makes Newton converge only linearly towards ρ = 1, so the
+    // closed-loop test alone would need a margin no tolerance can fix.
+    let stab = stabilizable(a, b);
+    if !stab.ok {
+        return Err(DareError::NoStabilizingSolution(format!(
+            "(A, B) is not stabilisable: uncontrollable eigenvalue(s) {}",
+            fmt_eigs(&stab.failing)
+        )));
+    }
+    let hidden = unobservable_on_unit_circle(&psd_sqrt(q), a);
+    if !hidden.is_empty() {
+        return Err(DareError::NoStabilizingSolution(format!(
+            "eigenvalue(s) {} of A on the unit circle are not seen by Q",
+            fmt_eigs(&hidden)
+        )));
+    }
     if n == 0 {
         return Ok(DareSolution {
             p: DMatrix::zeros(0, 0),
@@ -333,4 +366,259 @@ pub fn dare(
         iterations,
         method,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::analysis::detectable;
+    use proptest::prelude::*;
+
+    fn m(rows: usize, cols: usize, v: &[f64]) -> DMatrix<f64> {
+        DMatrix::from_row_slice(rows, cols, v)
+    }
+
+    fn s(v: f64) -> DMatrix<f64> {
+        DMatrix::from_element(1, 1, v)
+    }
+
+    /// Stabilising root of `b² p² - (a² r + q b² - r) p - q r = 0`, written to
+    /// avoid cancellation.
+    fn scalar_p(a: f64, b: f64, q: f64, r: f64) -> f64 {
+        if b == 0.0 {
+            return q / (1.0 - a * a);
+        }
+        let c1 = a * a * r + q * b * b - r;
+        let disc = (c1 * c1 + 4.0 * b * b * q * r).sqrt();
+        if c1 >= 0.0 {
+            (c1 + disc) / (2.0 * b * b)
+        } else {
+            2.0 * q * r / (disc - c1)
+        }
+    }
+
+    /// Plain Riccati difference iteration from P = Q (independent of the solver).
+    fn riccati_iteration(
+        a: &DMatrix<f64>,
+        b: &DMatrix<f64>,
+        q: &DMatrix<f64>,
+        r: &DMatrix<f64>,
+        steps: usize,
+    ) -> DMatrix<f64> {
+        let mut p = q.clone();
+        for _ in 0..steps {
+            let h = r + b.transpose() * &p * b;
+            let hi = h.try_inverse().unwrap();
+            let bpa = b.transpose() * &p * a;
+            p = q + a.transpose() * &p * a - bpa.transpose() * hi * &bpa;
+            p = (&p + p.transpose()) * 0.5;
+        }
+        p
+    }
+
+    fn assert_good(sol: &DareSolution, a: &DMatrix<f64>, b: &DMatrix<f64>) {
+        assert!(sol.residual < 1e-12, "residual {}", sol.residual);
+        assert!(spectral_radius(&(a + b * &sol.k)) < 1.0);
+        assert_eq!(sol.p, sol.p.transpose());
+    }
+
+    #[test]
+    fn scalar_closed_forms() {
+        let cases = [
+            (0.5, 1.0, 1.0, 1.0),  // stable
+            (0.9, 0.3, 2.0, 0.1),  // stable
+            (2.0, 1.0, 1.0, 1.0),  // unstable
+            (-3.0, 0.5, 0.1, 4.0), // unstable, negative
+            (1.0, 1.0, 1.0, 1.0),  // marginal
+            (0.7, 0.0, 1.0, 1.0),  // b = 0, |a| < 1: p = q / (1 - a²)
+            (0.3, 2.0, 0.0, 1.0),  // q = 0, stable: p = 0
+            (2.0, 1.0, 0.0, 1.0),  // q = 0, unstable: p = r (a² - 1) / b²
+        ];
+        for &(a, b, q, r) in &cases {
+            let sol = dare(&s(a), &s(b), &s(q), &s(r)).unwrap_or_else(|e| panic!("{a} {b}: {e}"));
+            let want = scalar_p(a, b, q, r);
+            assert!(
+                (sol.p[(0, 0)] - want).abs() <= 1e-12 * want.abs().max(1.0),
+                "a={a} b={b} q={q} r={r}: {} vs {want} ({})",
+                sol.p[(0, 0)],
+                sol.method
+            );
+            let k_want = -(b * want * a) / (r + b * b * want);
+            assert!((sol.k[(0, 0)] - k_want).abs() <= 1e-12 * k_want.abs().max(1.0));
+            assert_good(&sol, &s(a), &s(b));
+        }
+        // q = 0, a = 2 must come from the regularised path: SDA alone finds p = 0.
+        let sol = dare(&s(2.0), &s(1.0), &s(0.0), &s(1.0)).unwrap();
+        assert_eq!(sol.method, "regularised-sda+newton");
+        assert!((sol.p[(0, 0)] - 3.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn double_integrator_published_value() {
+        let a = m(2, 2, &[1.0, 1.0, 0.0, 1.0]);
+        let b = m(2, 1, &[0.0, 1.0]);
+        let q = DMatrix::identity(2, 2);
+        let r = s(1.0);
+        let sol = dare(&a, &b, &q, &r).unwrap();
+        assert_good(&sol, &a, &b);
+        // Independent check: the Riccati difference equation run to convergence.
+        let want = riccati_iteration(&a, &b, &q, &r, 5000);
+        assert!((&sol.p - &want).norm() < 1e-10 * want.norm(), "{}", sol.p);
+        // Regression of the 4-digit values (P ≈ [[2.9471, 2.3692], [2.3692, 4.6131]]).
+        assert!((sol.p[(0, 0)] - 2.9471).abs() < 1e-4);
+        assert!((sol.p[(0, 1)] - 2.3692).abs() < 1e-4);
+        assert!((sol.p[(1, 1)] - 4.6131).abs() < 1e-4);
+        // The scalar integrator a = b = q = r = 1 has the golden ratio as solution.
+        let sol = dare(&s(1.0), &s(1.0), &s(1.0), &s(1.0)).unwrap();
+        assert!((sol.p[(0, 0)] - (1.0 + 5f64.sqrt()) / 2.0).abs() < 1e-14);
+    }
+
+    #[test]
+    fn singular_a() {
+        // A = 0: P = Q, K = 0.
+        let q = m(2, 2, &[2.0, 0.5, 0.5, 1.0]);
+        let b = m(2, 1, &[1.0, 2.0]);
+        let sol = dare(&DMatrix::zeros(2, 2), &b, &q, &s(1.0)).unwrap();
+        assert!((&sol.p - &q).norm() < 1e-14);
+        assert!(sol.k.norm() < 1e-14);
+        // Nilpotent chain with an unstable, singular block.
+        let a = m(3, 3, &[0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.4]);
+        let b = m(3, 1, &[0.0, 1.0, 0.0]);
+        let q = DMatrix::identity(3, 3);
+        let r = s(0.5);
+        let sol = dare(&a, &b, &q, &r).unwrap();
+        assert_good(&sol, &a, &b);
+        let want = riccati_iteration(&a, &b, &q, &r, 3000);
+        assert!((&sol.p - want).norm() < 1e-9 * sol.p.norm());
+    }
+
+    #[test]
+    fn q_psd_rank_deficient_but_detectable() {
+        // Unstable mode 1.2 seen by Q, stable mode 0.5 unobservable.
+        let a = m(2, 2, &[1.2, 0.3, 0.0, 0.5]);
+        let b = m(2, 1, &[1.0, 1.0]);
+        let q = m(2, 2, &[1.0, 0.0, 0.0, 0.0]);
+        let r = s(1.0);
+        assert!(detectable(&psd_sqrt(&q), &a).ok);
+        let sol = dare(&a, &b, &q, &r).unwrap();
+        assert_good(&sol, &a, &b);
+        let want = riccati_iteration(&a, &b, &q, &r, 3000);
+        assert!((&sol.p - want).norm() < 1e-10 * sol.p.norm());
+        // Rank-one Q = c'c on a 3-state observable chain.
+        let a = m(3, 3, &[1.0, 1.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0]);
+        let b = m(3, 1, &[0.0, 0.0, 1.0]);
+        let c = m(1, 3, &[1.0, 0.0, 0.0]);
+        let q = c.transpose() * &c;
+        let sol = dare(&a, &b, &q, &s(0.1)).unwrap();
+        assert_good(&sol, &a, &b);
+    }
+
+    #[test]
+    fn unstabilisable_is_an_error() {
+        // Uncontrollable unstable mode seen by Q.
+        let a = m(2, 2, &[2.0, 0.0, 0.0, 0.5]);
+        let b = m(2, 1, &[0.0, 1.0]);
+        let e = dare(&a, &b, &DMatrix::identity(2, 2), &s(1.0)).unwrap_err();
+        assert!(matches!(e, DareError::NoStabilizingSolution(_)), "{e}");
+        // ... and not seen by Q: P finite but not stabilising.
+        let q = m(2, 2, &[0.0, 0.0, 0.0, 1.0]);
+        let e = dare(&a, &b, &q, &s(1.0)).unwrap_err();
+        assert!(matches!(e, DareError::NoStabilizingSolution(_)), "{e}");
+        // Uncontrollable mode on the unit circle.
+        let a = m(2, 2, &[1.0, 0.0, 0.0, 0.5]);
+        let e = dare(&a, &b, &DMatrix::identity(2, 2), &s(1.0)).unwrap_err();
+        assert!(matches!(e, DareError::NoStabilizingSolution(_)), "{e}");
+        // Controllable but unobservable mode on the unit circle: no stabilising
+        // solution exists either (the closed loop keeps λ = 1).
+        let b = m(2, 1, &[1.0, 1.0]);
+        let e = dare(&a, &b, &q, &s(1.0)).unwrap_err();
+        assert!(matches!(e, DareError::NoStabilizingSolution(_)), "{e}");
+        // Same with an oscillator on the unit circle hidden from Q.
+        let (c, sn) = (0.6_f64, 0.8_f64);
+        let a = m(3, 3, &[c, -sn, 0.0, sn, c, 0.0, 0.0, 0.0, 0.5]);
+        let b = m(3, 1, &[1.0, 0.0, 1.0]);
+        let q = m(3, 3, &[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]);
+        assert!(dare(&a, &b, &q, &s(1.0)).is_err());
+        // b = 0 with |a| > 1.
+        assert!(dare(&s(1.5), &s(0.0), &s(1.0), &s(1.0)).is_err());
+        // Non-finite input.
+        assert!(matches!(
+            dare(&s(f64::NAN), &s(1.0), &s(1.0), &s(1.0)),
+            Err(DareError::NonFinite(_))
+        ));
+    }
+
+    #[test]
+    fn larger_system_n30() {
+        // Deterministic pseudo-random 30-state system with a few unstable modes.
+        let n = 30;
+        let mut seed = 12345u64;
+        let mut rnd = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        };
+        let mut a = DMatrix::from_fn(n, n, |_, _| rnd());
+        let rho = spectral_radius(&a);
+        a *= 1.3 / rho;
+        let b = DMatrix::from_fn(n, 3, |_, _| rnd());
+        let q = DMatrix::identity(n, n);
+        let r = DMatrix::identity(3, 3);
+        let sol = dare(&a, &b, &q, &r).unwrap();
+        assert!(sol.residual < 1e-11, "{}", sol.residual);
+        assert!(spectral_radius(&(&a + &b * &sol.k)) < 1.0);
+    }
+
+    /// Random system with spectral radius `rho` built from the flat entries.
+    fn build(
+        n: usize,
+        m: usize,
+        p: usize,
+        rho: f64,
+        v: &[f64],
+    ) -> Option<(DMatrix<f64>, DMatrix<f64>, DMatrix<f64>, DMatrix<f64>)> {
+        let mut it = v.iter().copied();
+        let mut take = |r: usize, c: usize| DMatrix::from_fn(r, c, |_, _| it.next().unwrap_or(0.3));
+        let a0 = take(n, n);
+        let r0 = spectral_radius(&a0);
+        if !(r0 > 1e-3) {
+            return None;
+        }
+        let a = a0 * (rho / r0);
+        let b = take(n, m);
+        let c = take(p, n);
+        let l = take(m, m);
+        let r = &l * l.transpose() + DMatrix::identity(m, m) * 0.1;
+        Some((a, b, c, r))
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+        #[test]
+        fn prop_random_stabilisable_detectable(
+            n in 1usize..=12,
+            m in 1usize..=4,
+            p in 1usize..=12,
+            rho in 0.5f64..1.5,
+            small in prop_oneof![Just(0.0), Just(1e-6), Just(1e-2)],
+            v in proptest::collection::vec(-1.0f64..1.0, 12 * 12 + 12 * 4 + 12 * 12 + 16),
+        ) {
+            let p = p.min(n);
+            let built = build(n, m, p, rho, &v);
+            prop_assume!(built.is_some());
+            let (a, b, c, r) = built.unwrap();
+            let q = c.transpose() * &c + DMatrix::identity(n, n) * small;
+            prop_assume!(stabilizable(&a, &b).ok);
+            prop_assume!(detectable(&psd_sqrt(&q), &a).ok);
+            let sol = dare(&a, &b, &q, &r);
+            prop_assert!(sol.is_ok(), "{:?}", sol.err());
+            let sol = sol.unwrap();
+            prop_assert!(sol.residual < 1e-9, "residual {} ({})", sol.residual, sol.method);
+            // Independent recomputation of the residual and the closed loop.
+            let (_, rel) = residual(&a, &b, &q, &r, &sol.p).unwrap();
+            prop_assert!(rel < 1e-9);
+            prop_assert!(spectral_radius(&(&a + &b * &sol.k)) < 1.0);
+        }
+    }
 }

@@ -126,7 +126,7 @@ fn not_stable(z: &Complex<f64>) -> bool {
 /// the relative threshold then weighs both blocks alike). The matrix is rank
 /// deficient when `σ_min <= PBH_RTOL · σ_max` of the complex SVD. For a conjugate
 /// pair only the member with `im >= 0` is factored; its partner shares the verdict.
-fn pbh(a: &DMatrix<f64>, b: &DMatrix<f64>) -> PbhReport {
+fn pbh(a: &DMatrix<f64>, b: &DMatrix<f64>, tested: fn(&Complex<f64>) -> bool) -> PbhReport {
     let n = a.nrows();
     if !all_finite(a) || !all_finite(b) {
         return PbhReport {
@@ -149,7 +149,7 @@ fn pbh(a: &DMatrix<f64>, b: &DMatrix<f64>) -> PbhReport {
             failing.push(z);
             continue;
         }
-        if !not_stable(&z) {
+        if !tested(&z) {
             continue;
         }
         // Reuse the verdict of the conjugate partner (bit-exact from the Schur form).
@@ -191,14 +191,25 @@ fn pbh(a: &DMatrix<f64>, b: &DMatrix<f64>) -> PbhReport {
 /// Rank deficiency means `σ_min <= PBH_RTOL · σ_max` (complex SVD, B rescaled to
 /// the norm of A).
 pub fn stabilizable(a: &DMatrix<f64>, b: &DMatrix<f64>) -> PbhReport {
-    pbh(a, b)
+    pbh(a, b, not_stable)
 }
 
 /// Detectability of (C, A) by the PBH test: `rank [A - λI; C] = n` for every
 /// eigenvalue with `|λ| >= 1` (same tolerances as [`stabilizable`]; computed as
 /// the PBH test of the dual pair (A', C'), which has the same eigenvalues).
 pub fn detectable(c: &DMatrix<f64>, a: &DMatrix<f64>) -> PbhReport {
-    pbh(&a.transpose(), &c.transpose())
+    pbh(&a.transpose(), &c.transpose(), not_stable)
+}
+
+/// Eigenvalues with `|1 - |λ|| <= UNIT_CIRCLE_TOL` that fail the observability PBH
+/// test of (C, A) (same tolerances as [`detectable`]). With R > 0 the DARE has a
+/// stabilising solution iff (A, B) is stabilisable and this list is empty for
+/// C = Q^{1/2}.
+pub(crate) fn unobservable_on_unit_circle(c: &DMatrix<f64>, a: &DMatrix<f64>) -> Vec<Complex<f64>> {
+    fn on_circle(z: &Complex<f64>) -> bool {
+        !((1.0 - z.norm()).abs() > UNIT_CIRCLE_TOL)
+    }
+    pbh(&a.transpose(), &c.transpose(), on_circle).failing
 }
 
 #[cfg(test)]
