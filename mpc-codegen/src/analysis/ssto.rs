@@ -117,3 +117,87 @@ pub fn ssto(a: &DMatrix<f64>, b: &DMatrix<f64>, c: &DMatrix<f64>, d: &DMatrix<f6
         exact: false,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn m(rows: usize, cols: usize, v: &[f64]) -> DMatrix<f64> {
+        DMatrix::from_row_slice(rows, cols, v)
+    }
+
+    fn t_matrix(a: &DMatrix<f64>, b: &DMatrix<f64>, c: &DMatrix<f64>, d: &DMatrix<f64>) -> DMatrix<f64> {
+        let (n, nu, p) = (a.nrows(), b.ncols(), c.nrows());
+        let mut t = DMatrix::zeros(n + p, n + nu);
+        t.view_mut((0, 0), (n, n)).copy_from(&(DMatrix::identity(n, n) - a));
+        t.view_mut((0, n), (n, nu)).copy_from(&(-b));
+        t.view_mut((n, 0), (p, n)).copy_from(c);
+        t.view_mut((n, n), (p, nu)).copy_from(d);
+        t
+    }
+
+    #[test]
+    fn square_invertible_is_exact() {
+        let a = m(2, 2, &[0.9, 0.1, 0.0, 0.8]);
+        let b = m(2, 1, &[0.0, 1.0]);
+        let c = m(1, 2, &[1.0, 0.0]);
+        let d = m(1, 1, &[0.0]);
+        let st = ssto(&a, &b, &c, &d);
+        assert!(st.exact);
+        assert_eq!((st.rank, st.rows, st.cols), (3, 3, 3));
+        assert!(st.cond.is_finite() && st.cond >= 1.0);
+        let t = t_matrix(&a, &b, &c, &d);
+        let want = t.try_inverse().unwrap().columns(2, 1).into_owned();
+        assert!((&st.map - want).norm() < 1e-14);
+        // Steady state for r = 1: xs = (1, 1), us = 0.2.
+        assert!((st.map - m(3, 1, &[1.0, 1.0, 0.2])).norm() < 1e-14);
+    }
+
+    #[test]
+    fn fewer_outputs_than_inputs_is_minimum_norm() {
+        // n = 1, m = 2, p = 1: xs = r, us1 + us2 = 0.5 r, minimum norm splits evenly.
+        let a = m(1, 1, &[0.5]);
+        let b = m(1, 2, &[1.0, 1.0]);
+        let c = m(1, 1, &[1.0]);
+        let d = m(1, 2, &[0.0, 0.0]);
+        let st = ssto(&a, &b, &c, &d);
+        assert!(!st.exact);
+        assert_eq!((st.rank, st.rows, st.cols), (2, 2, 3));
+        assert!(st.cond.is_finite());
+        assert!((&st.map - m(3, 1, &[1.0, 0.25, 0.25])).norm() < 1e-14);
+        let t = t_matrix(&a, &b, &c, &d);
+        let pinv = t.clone().pseudo_inverse(1e-12).unwrap();
+        assert!((&st.map - pinv.columns(1, 1)).norm() < 1e-14);
+    }
+
+    #[test]
+    fn singular_t_uses_pseudo_inverse() {
+        // Integrator mode neither driven nor seen: T = [[0,0,0],[0,0.5,-1],[0,1,0]].
+        let a = m(2, 2, &[1.0, 0.0, 0.0, 0.5]);
+        let b = m(2, 1, &[0.0, 1.0]);
+        let c = m(1, 2, &[0.0, 1.0]);
+        let d = m(1, 1, &[0.0]);
+        let st = ssto(&a, &b, &c, &d);
+        assert!(!st.exact);
+        assert_eq!(st.rank, 2);
+        assert_eq!(st.cond, f64::INFINITY);
+        assert!((&st.map - m(3, 1, &[0.0, 1.0, 0.5])).norm() < 1e-14);
+        // Integrator with D = 0 and an input that cannot reach the output:
+        // T = [[0, -1], [0, 0]], inconsistent, least squares gives zero.
+        let st = ssto(&m(1, 1, &[1.0]), &m(1, 1, &[1.0]), &m(1, 1, &[0.0]), &m(1, 1, &[0.0]));
+        assert!(!st.exact);
+        assert_eq!(st.rank, 1);
+        assert!(st.map.norm() == 0.0);
+        // Zero T (A = I, B = 0, C = 0): rank 0, map 0, no panic.
+        let st = ssto(&m(1, 1, &[1.0]), &m(1, 1, &[0.0]), &m(1, 1, &[0.0]), &m(1, 1, &[0.0]));
+        assert_eq!(st.rank, 0);
+        assert_eq!(st.map, DMatrix::zeros(2, 1));
+    }
+
+    #[test]
+    fn non_finite_does_not_panic() {
+        let st = ssto(&m(1, 1, &[f64::NAN]), &m(1, 1, &[1.0]), &m(1, 1, &[1.0]), &m(1, 1, &[0.0]));
+        assert!(!st.exact);
+        assert!(st.map.iter().all(|v| v.is_nan()));
+    }
+}
