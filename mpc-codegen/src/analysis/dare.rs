@@ -17,9 +17,7 @@
 use nalgebra::{Complex, DMatrix};
 use thiserror::Error;
 
-use super::linalg::{
-    all_finite, fro, psd_sqrt, solve_lu, solve_spd, spectral_radius, symmetrize,
-};
+use super::linalg::{all_finite, fro, psd_sqrt, solve_lu, solve_spd, spectral_radius, symmetrize};
 use super::rank::{stabilizable, unobservable_on_unit_circle};
 use super::tol::{
     CL_RADIUS_TOL, DARE_ACCEPT_RTOL, DARE_TARGET_RTOL, NEWTON_MAX_ITER, QREG_RTOL, SDA_MAX_ITER,
@@ -76,7 +74,10 @@ pub fn lqr_gain(
     let g = &bp * a;
     match solve_spd(&h, &g) {
         Some(x) => -x,
-        None => match h.clone().try_svd(true, true, f64::EPSILON, 1000 * h.nrows().max(1)) {
+        None => match h
+            .clone()
+            .try_svd(true, true, f64::EPSILON, 1000 * h.nrows().max(1))
+        {
             Some(svd) if all_finite(&g) => match svd.solve(&g, f64::EPSILON) {
                 Ok(x) if all_finite(&x) => -x,
                 _ => DMatrix::from_element(b.ncols(), a.ncols(), f64::NAN),
@@ -109,11 +110,7 @@ fn residual(
 /// `G_{k+1} = G_k + A_k W^{-1} G_k A_k'`, `H_{k+1} = H_k + A_k' H_k W^{-1} A_k`
 /// with `W = I + G_k H_k`; `H_k → P`. Returns `(P, steps)` or `None` when it
 /// overflows or a solve fails.
-fn sda(
-    a: &DMatrix<f64>,
-    g: &DMatrix<f64>,
-    q: &DMatrix<f64>,
-) -> Option<(DMatrix<f64>, usize)> {
+fn sda(a: &DMatrix<f64>, g: &DMatrix<f64>, q: &DMatrix<f64>) -> Option<(DMatrix<f64>, usize)> {
     let n = a.nrows();
     let id = DMatrix::<f64>::identity(n, n);
     let (mut ak, mut gk, mut hk) = (a.clone(), symmetrize(g), symmetrize(q));
@@ -203,11 +200,7 @@ fn newton(
             break;
         };
         if rel < best.rel {
-            best = Candidate {
-                p: p_new,
-                res,
-                rel,
-            };
+            best = Candidate { p: p_new, res, rel };
         } else {
             break;
         }
@@ -255,7 +248,9 @@ pub fn dare(
 ) -> Result<DareSolution, DareError> {
     for (name, mat) in [("A", a), ("B", b), ("Q", q), ("R", r)] {
         if !all_finite(mat) {
-            return Err(DareError::NonFinite(format!("{name} has a non-finite entry")));
+            return Err(DareError::NonFinite(format!(
+                "{name} has a non-finite entry"
+            )));
         }
     }
     let n = a.nrows();
@@ -570,19 +565,16 @@ mod tests {
         assert!(spectral_radius(&(&a + &b * &sol.k)) < 1.0);
     }
 
+    /// (A, B, C, R) of a random test system.
+    type System = (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>, DMatrix<f64>);
+
     /// Random system with spectral radius `rho` built from the flat entries.
-    fn build(
-        n: usize,
-        m: usize,
-        p: usize,
-        rho: f64,
-        v: &[f64],
-    ) -> Option<(DMatrix<f64>, DMatrix<f64>, DMatrix<f64>, DMatrix<f64>)> {
+    fn build(n: usize, m: usize, p: usize, rho: f64, v: &[f64]) -> Option<System> {
         let mut it = v.iter().copied();
         let mut take = |r: usize, c: usize| DMatrix::from_fn(r, c, |_, _| it.next().unwrap_or(0.3));
         let a0 = take(n, n);
         let r0 = spectral_radius(&a0);
-        if !(r0 > 1e-3) {
+        if r0.is_nan() || r0 <= 1e-3 {
             return None;
         }
         let a = a0 * (rho / r0);

@@ -99,7 +99,8 @@ mod tests {
         let nw = nx + nu + n * nu;
         let sel_u = |j: usize| {
             let mut e = DMatrix::zeros(nu, nw);
-            e.view_mut((0, nx + nu + j * nu), (nu, nu)).fill_with_identity();
+            e.view_mut((0, nx + nu + j * nu), (nu, nu))
+                .fill_with_identity();
             e
         };
         let mut uprev = DMatrix::zeros(nu, nw);

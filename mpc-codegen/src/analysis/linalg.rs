@@ -346,7 +346,10 @@ mod tests {
     #[test]
     fn numerical_rank_basic() {
         assert_eq!(numerical_rank(&m(2, 2, &[1.0, 2.0, 2.0, 4.0])), 1);
-        assert_eq!(numerical_rank(&m(2, 3, &[1.0, 0.0, 0.0, 0.0, 1e-3, 0.0])), 2);
+        assert_eq!(
+            numerical_rank(&m(2, 3, &[1.0, 0.0, 0.0, 0.0, 1e-3, 0.0])),
+            2
+        );
         assert_eq!(numerical_rank(&DMatrix::zeros(3, 3)), 0);
         assert_eq!(numerical_rank(&DMatrix::zeros(0, 3)), 0);
         // Scale invariance of the relative threshold.

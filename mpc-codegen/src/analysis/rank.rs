@@ -117,7 +117,8 @@ pub fn observability(c: &DMatrix<f64>, a: &DMatrix<f64>) -> RankReport {
 
 /// True when λ counts as "not stable" for the PBH tests.
 fn not_stable(z: &Complex<f64>) -> bool {
-    !(z.norm() < 1.0 - UNIT_CIRCLE_TOL)
+    let r = z.norm();
+    r >= 1.0 - UNIT_CIRCLE_TOL || r.is_nan()
 }
 
 /// PBH test of `[A - λI, B]` (n × (n+m)) for every not-stable eigenvalue of A.
@@ -207,7 +208,8 @@ pub fn detectable(c: &DMatrix<f64>, a: &DMatrix<f64>) -> PbhReport {
 /// C = Q^{1/2}.
 pub(crate) fn unobservable_on_unit_circle(c: &DMatrix<f64>, a: &DMatrix<f64>) -> Vec<Complex<f64>> {
     fn on_circle(z: &Complex<f64>) -> bool {
-        !((1.0 - z.norm()).abs() > UNIT_CIRCLE_TOL)
+        let d = (1.0 - z.norm()).abs();
+        d <= UNIT_CIRCLE_TOL || d.is_nan()
     }
     pbh(&a.transpose(), &c.transpose(), on_circle).failing
 }

@@ -126,10 +126,16 @@ mod tests {
         DMatrix::from_row_slice(rows, cols, v)
     }
 
-    fn t_matrix(a: &DMatrix<f64>, b: &DMatrix<f64>, c: &DMatrix<f64>, d: &DMatrix<f64>) -> DMatrix<f64> {
+    fn t_matrix(
+        a: &DMatrix<f64>,
+        b: &DMatrix<f64>,
+        c: &DMatrix<f64>,
+        d: &DMatrix<f64>,
+    ) -> DMatrix<f64> {
         let (n, nu, p) = (a.nrows(), b.ncols(), c.nrows());
         let mut t = DMatrix::zeros(n + p, n + nu);
-        t.view_mut((0, 0), (n, n)).copy_from(&(DMatrix::identity(n, n) - a));
+        t.view_mut((0, 0), (n, n))
+            .copy_from(&(DMatrix::identity(n, n) - a));
         t.view_mut((0, n), (n, nu)).copy_from(&(-b));
         t.view_mut((n, 0), (p, n)).copy_from(c);
         t.view_mut((n, n), (p, nu)).copy_from(d);
@@ -184,19 +190,34 @@ mod tests {
         assert!((&st.map - m(3, 1, &[0.0, 1.0, 0.5])).norm() < 1e-14);
         // Integrator with D = 0 and an input that cannot reach the output:
         // T = [[0, -1], [0, 0]], inconsistent, least squares gives zero.
-        let st = ssto(&m(1, 1, &[1.0]), &m(1, 1, &[1.0]), &m(1, 1, &[0.0]), &m(1, 1, &[0.0]));
+        let st = ssto(
+            &m(1, 1, &[1.0]),
+            &m(1, 1, &[1.0]),
+            &m(1, 1, &[0.0]),
+            &m(1, 1, &[0.0]),
+        );
         assert!(!st.exact);
         assert_eq!(st.rank, 1);
         assert!(st.map.norm() == 0.0);
         // Zero T (A = I, B = 0, C = 0): rank 0, map 0, no panic.
-        let st = ssto(&m(1, 1, &[1.0]), &m(1, 1, &[0.0]), &m(1, 1, &[0.0]), &m(1, 1, &[0.0]));
+        let st = ssto(
+            &m(1, 1, &[1.0]),
+            &m(1, 1, &[0.0]),
+            &m(1, 1, &[0.0]),
+            &m(1, 1, &[0.0]),
+        );
         assert_eq!(st.rank, 0);
         assert_eq!(st.map, DMatrix::zeros(2, 1));
     }
 
     #[test]
     fn non_finite_does_not_panic() {
-        let st = ssto(&m(1, 1, &[f64::NAN]), &m(1, 1, &[1.0]), &m(1, 1, &[1.0]), &m(1, 1, &[0.0]));
+        let st = ssto(
+            &m(1, 1, &[f64::NAN]),
+            &m(1, 1, &[1.0]),
+            &m(1, 1, &[1.0]),
+            &m(1, 1, &[0.0]),
+        );
         assert!(!st.exact);
         assert!(st.map.iter().all(|v| v.is_nan()));
     }
