@@ -63,7 +63,15 @@ mod tests {
         assert!(!detectable(&inf.transpose(), &nan).ok);
         assert!(dare(&nan, &inf, &nan, &DMatrix::identity(1, 1)).is_err());
         let _ = lqr_gain(&nan, &inf, &DMatrix::identity(1, 1), &nan);
-        let _ = horizon_gain(&nan, &inf, &nan, &DMatrix::identity(1, 1), &z(1, 1), &nan, 2);
+        let _ = horizon_gain(
+            &nan,
+            &inf,
+            &nan,
+            &DMatrix::identity(1, 1),
+            &z(1, 1),
+            &nan,
+            2,
+        );
         let _ = ssto(&nan, &inf, &inf.transpose(), &z(1, 1));
         let _ = psd_sqrt(&nan);
         assert_eq!(numerical_rank(&nan), 0);
