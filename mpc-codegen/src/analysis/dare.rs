@@ -449,7 +449,7 @@ mod tests {
     }
 
     #[test]
-    fn double_integrator_published_value() {
+    fn double_integrator_vs_riccati_iteration() {
         let a = m(2, 2, &[1.0, 1.0, 0.0, 1.0]);
         let b = m(2, 1, &[0.0, 1.0]);
         let q = DMatrix::identity(2, 2);
