@@ -1356,14 +1356,15 @@ fn read_trajectory(rd: &mut Reader, node: &Node, p: usize) -> R<Trajectory> {
                     );
                 }
                 if let Some(&prev) = out.last()
-                    && v <= prev {
-                        return err(
-                            &path,
-                            t,
-                            format!("step {v} does not come after the previous start {prev}"),
-                            "make times strictly increasing",
-                        );
-                    }
+                    && v <= prev
+                {
+                    return err(
+                        &path,
+                        t,
+                        format!("step {v} does not come after the previous start {prev}"),
+                        "make times strictly increasing",
+                    );
+                }
                 out.push(v);
             }
             out

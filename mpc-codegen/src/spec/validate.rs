@@ -178,9 +178,9 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
     if let Some(pm) = &raw.p
         && let Some(e) =
             definiteness_error(&raw, "P", analysis::check_psd(pm), "positive semidefinite")
-        {
-            return Err(e);
-        }
+    {
+        return Err(e);
+    }
 
     // Structure.
     let controllability = analysis::controllability(&a, &b);
