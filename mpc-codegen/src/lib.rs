@@ -18,6 +18,9 @@
 //! * [`trace`] is the closed-loop record that every engine produces.
 
 pub mod analysis;
+pub mod engine;
 pub mod problem;
+pub mod qp;
+pub mod sim;
 pub mod spec;
 pub mod trace;

@@ -1,0 +1,347 @@
+//! The maximal admissible (positively invariant) set of the LQR closed loop
+//! (Gilbert & Tan 1991), in deviation coordinates `e = x - xs`.
+//!
+//! Beyond the horizon the input is `u = us + K e` and `e+ = (A + B K) e = A_K e`. Every
+//! constraint of the problem becomes a *base row* `m_i' e <= b_i - sx_i' xs - su_i' us`:
+//!
+//! * u bounds: `±K_i e <= ±bound ∓ us_i`;
+//! * du bounds on the LQR tail moves `u+ - u = K (A_K - I) e` (no shift);
+//! * x box `±e_i <= ±bound ∓ xs_i`, x polyhedron `P e <= q - P xs`;
+//! * y bounds on `(C + D K) e <= ±bound ∓ (C xs + D us)` and, when D ≠ 0, also on
+//!   `C e` (the terminal-stage output `C x_N`).
+//!
+//! The set is `{ e : m_i' A_K^t e <= b_i - shift_i  for all i and t >= 0 }`, finitely
+//! determined when A_K is stable and the rhs is strictly positive. The construction
+//! works on the *shape* `m_i' A_K^t` and decides redundancy (by LPs with Clarabel) for
+//! a finite list of **candidate targets**: r = 0 and every trajectory point, each kept
+//! only when its rhs is strictly positive (the target lies strictly inside all
+//! constraints). A row is kept when it is non-redundant for at least one candidate;
+//! the index t* is the first t for which every row of step t+1 is redundant for every
+//! candidate. The final rows keep their shift, so in the QP they move with the target
+//! `(xs_N, us_N)` of θ.
+//!
+//! **Limitation.** For a target that is not a candidate (e.g. an interpolated ramp
+//! value, or any θ-dependent target outside the trajectory points) redundancy and t*
+//! were decided for other right-hand sides: the set used is then the finite
+//! intersection `O_{t*}` for that target, which contains the true maximal admissible
+//! set but may not be exactly invariant for it.
+
+use nalgebra::{DMatrix, DVector};
+
+use super::QpError;
+use super::lp::lp_max;
+use crate::problem::Problem;
+
+/// Cap on the determination index t*; beyond it [`QpError::InvariantSetNotFinite`].
+pub const MAX_INVARIANT_INDEX: usize = 100;
+
+/// A row is redundant when its maximum over the other rows is at most
+/// `b_i + REDUNDANCY_TOL · (1 + |b_i|)`.
+pub const REDUNDANCY_TOL: f64 = 1e-9;
+
+/// A candidate target is admissible when every base rhs exceeds
+/// `ADMISSIBLE_MARGIN · (1 + |b_i|)`.
+pub const ADMISSIBLE_MARGIN: f64 = 1e-9;
+
+/// The invariant terminal set `{ e : rows e <= rhs - shift_x xs - shift_u us }`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InvariantSet {
+    /// Row normals on `e = x_N - xs_N` (nr × n).
+    pub rows: DMatrix<f64>,
+    /// Right-hand side for the zero target (nr).
+    pub rhs: DVector<f64>,
+    /// Target shift on xs (nr × n).
+    pub shift_x: DMatrix<f64>,
+    /// Target shift on us (nr × m).
+    pub shift_u: DMatrix<f64>,
+    /// Determination index t*: the set is the constraints on `A_K^t e`, t = 0..t*.
+    pub index: usize,
+    /// For each row, the base constraint it comes from and its power t.
+    pub origin: Vec<(usize, usize)>,
+    /// Number of base rows (constraints at t = 0, after de-duplication).
+    pub base_rows: usize,
+    /// Number of candidate targets redundancy was decided for.
+    pub candidates: usize,
+}
+
+impl InvariantSet {
+    /// Number of rows.
+    pub fn len(&self) -> usize {
+        self.rows.nrows()
+    }
+
+    /// True when the set is the whole space (no constraints).
+    pub fn is_empty(&self) -> bool {
+        self.rows.nrows() == 0
+    }
+
+    /// The right-hand side for the target (xs, us).
+    pub fn rhs_for(&self, xs: &DVector<f64>, us: &DVector<f64>) -> DVector<f64> {
+        &self.rhs - &self.shift_x * xs - &self.shift_u * us
+    }
+
+    /// True when `e` satisfies every row for the target (xs, us) up to `tol`.
+    pub fn contains(&self, e: &DVector<f64>, xs: &DVector<f64>, us: &DVector<f64>, tol: f64) -> bool {
+        let r = &self.rows * e - self.rhs_for(xs, us);
+        r.iter().all(|v| *v <= tol)
+    }
+}
+
+/// One constraint of the closed loop at t = 0.
+#[derive(Clone, PartialEq)]
+struct BaseRow {
+    normal: DVector<f64>,
+    sx: DVector<f64>,
+    su: DVector<f64>,
+    b: f64,
+}
+
+fn base_rows(problem: &Problem) -> Vec<BaseRow> {
+    let n = problem.nx();
+    let m = problem.nu();
+    let k = &problem.k_lqr;
+    let ak = &problem.a + &problem.b * k;
+    let cons = &problem.constraints;
+    let mut out: Vec<BaseRow> = Vec::new();
+    let zm = DVector::zeros(m);
+    let mut push = |normal: DVector<f64>, sx: DVector<f64>, su: DVector<f64>, b: f64| {
+        if !b.is_finite() {
+            return;
+        }
+        let row = BaseRow { normal, sx, su, b };
+        if !out.contains(&row) {
+            out.push(row);
+        }
+    };
+    // Upper and lower bound rows of `mat e` with shift (sxm xs + sum us).
+    let mut bounds_rows = |mat: &DMatrix<f64>,
+                           sxm: &DMatrix<f64>,
+                           sum: &DMatrix<f64>,
+                           min: &DVector<f64>,
+                           max: &DVector<f64>| {
+        for i in 0..mat.nrows().min(min.len()).min(max.len()) {
+            let nrm = mat.row(i).transpose();
+            let sx = sxm.row(i).transpose();
+            let su = sum.row(i).transpose();
+            push(nrm.clone(), sx.clone(), su.clone(), max[i]);
+            push(-nrm, -sx, -su, -min[i]);
+        }
+    };
+    let zero_nm = DMatrix::zeros(m, n);
+    let zero_mm = DMatrix::zeros(m, m);
+    if let Some(ub) = &cons.u {
+        bounds_rows(k, &zero_nm, &DMatrix::identity(m, m), &ub.min, &ub.max);
+    }
+    if let Some(db) = &cons.du {
+        let kd = k * (&ak - DMatrix::identity(n, n));
+        bounds_rows(&kd, &zero_nm, &zero_mm, &db.min, &db.max);
+    }
+    if let Some(xb) = &cons.x {
+        let id = DMatrix::identity(n, n);
+        bounds_rows(&id, &id, &DMatrix::zeros(n, m), &xb.min, &xb.max);
+    }
+    if let Some(yb) = &cons.y {
+        let ck = &problem.c + &problem.d * k;
+        bounds_rows(&ck, &problem.c, &problem.d, &yb.min, &yb.max);
+        let pdim = problem.ny();
+        bounds_rows(&problem.c, &problem.c, &DMatrix::zeros(pdim, m), &yb.min, &yb.max);
+    }
+    if let Some(poly) = &cons.x_poly {
+        for i in 0..poly.p.nrows().min(poly.q.len()) {
+            let nrm = poly.p.row(i).transpose();
+            push(nrm.clone(), nrm, zm.clone(), poly.q[i]);
+        }
+    }
+    out
+}
+
+/// Builds the invariant terminal set of the problem (see the module documentation).
+///
+/// Without any finite x, u, du, y constraint the set is the whole space (no rows,
+/// index 0). Errors: [`QpError::InvariantSetNoAdmissibleTarget`] when no candidate
+/// target is strictly admissible, [`QpError::InvariantSetNotFinite`] when the
+/// construction does not terminate within [`MAX_INVARIANT_INDEX`] steps.
+pub fn invariant_set(problem: &Problem) -> Result<InvariantSet, QpError> {
+    let n = problem.nx();
+    let m = problem.nu();
+    let base = base_rows(problem);
+    if base.is_empty() {
+        return Ok(InvariantSet {
+            rows: DMatrix::zeros(0, n),
+            rhs: DVector::zeros(0),
+            shift_x: DMatrix::zeros(0, n),
+            shift_u: DMatrix::zeros(0, m),
+            index: 0,
+            origin: Vec::new(),
+            base_rows: 0,
+            candidates: 0,
+        });
+    }
+
+    // Candidate targets: r = 0 and the trajectory points, strictly admissible only.
+    let mut refs = vec![DVector::zeros(problem.ny())];
+    if let Some(t) = &problem.trajectory {
+        refs.extend(t.points.iter().cloned());
+    }
+    let mut cand_rhs: Vec<DVector<f64>> = Vec::new();
+    for r in &refs {
+        let t = &problem.ssto_map * r;
+        let xs = t.rows(0, n).into_owned();
+        let us = t.rows(n, m).into_owned();
+        let rhs = DVector::from_iterator(
+            base.len(),
+            base.iter().map(|br| br.b - br.sx.dot(&xs) - br.su.dot(&us)),
+        );
+        let ok = rhs
+            .iter()
+            .zip(base.iter())
+            .all(|(v, br)| *v > ADMISSIBLE_MARGIN * (1.0 + br.b.abs()));
+        if ok && !cand_rhs.contains(&rhs) {
+            cand_rhs.push(rhs);
+        }
+    }
+    if cand_rhs.is_empty() {
+        return Err(QpError::InvariantSetNoAdmissibleTarget);
+    }
+
+    let ak = &problem.a + &problem.b * &problem.k_lqr;
+    // kept: (normal, base index, t)
+    let mut kept: Vec<(DVector<f64>, usize, usize)> = Vec::new();
+    let mut cur: Vec<DVector<f64>> = base.iter().map(|br| br.normal.clone()).collect();
+    let mut index = None;
+    for t in 0..=MAX_INVARIANT_INDEX + 1 {
+        let mut any_new = false;
+        for (i, row) in cur.iter().enumerate() {
+            let others: Vec<(&DVector<f64>, usize)> = kept.iter().map(|(r, b, _)| (r, *b)).collect();
+            if !redundant_for_all(row, i, &others, &cand_rhs) {
+                kept.push((row.clone(), i, t));
+                any_new = true;
+            }
+        }
+        if t > 0 && !any_new {
+            index = Some(t - 1);
+            break;
+        }
+        cur = cur.iter().map(|r| ak.tr_mul(r)).collect();
+    }
+    let Some(index) = index else {
+        return Err(QpError::InvariantSetNotFinite {
+            limit: MAX_INVARIANT_INDEX,
+        });
+    };
+
+    // Final pass: drop rows made redundant by later ones.
+    let mut i = 0;
+    while i < kept.len() {
+        let others: Vec<(&DVector<f64>, usize)> = kept
+            .iter()
+            .enumerate()
+            .filter(|(j, _)| *j != i)
+            .map(|(_, (r, b, _))| (r, *b))
+            .collect();
+        if redundant_for_all(&kept[i].0, kept[i].1, &others, &cand_rhs) {
+            kept.remove(i);
+        } else {
+            i += 1;
+        }
+    }
+
+    let nr = kept.len();
+    let mut rows = DMatrix::zeros(nr, n);
+    let mut rhs = DVector::zeros(nr);
+    let mut shift_x = DMatrix::zeros(nr, n);
+    let mut shift_u = DMatrix::zeros(nr, m);
+    let mut origin = Vec::with_capacity(nr);
+    for (r, (normal, bi, t)) in kept.iter().enumerate() {
+        rows.row_mut(r).copy_from(&normal.transpose());
+        rhs[r] = base[*bi].b;
+        shift_x.row_mut(r).copy_from(&base[*bi].sx.transpose());
+        shift_u.row_mut(r).copy_from(&base[*bi].su.transpose());
+        origin.push((*bi, *t));
+    }
+    Ok(InvariantSet {
+        rows,
+        rhs,
+        shift_x,
+        shift_u,
+        index,
+        origin,
+        base_rows: base.len(),
+        candidates: cand_rhs.len(),
+    })
+}
+
+/// True when `row' e <= rhs_c[base]` is implied by `others` for every candidate rhs.
+/// An LP failure counts as non-redundant (the row is kept: always safe).
+fn redundant_for_all(
+    row: &DVector<f64>,
+    base: usize,
+    others: &[(&DVector<f64>, usize)],
+    cand_rhs: &[DVector<f64>],
+) -> bool {
+    if row.iter().all(|v| *v == 0.0) {
+        // 0 <= rhs > 0 for every admissible candidate.
+        return true;
+    }
+    let n = row.len();
+    let nr = others.len() + 1;
+    let mut a = DMatrix::zeros(nr, n);
+    for (k, (r, _)) in others.iter().enumerate() {
+        a.row_mut(k).copy_from(&r.transpose());
+    }
+    a.row_mut(nr - 1).copy_from(&row.transpose());
+    cand_rhs.iter().all(|rc| {
+        let bi = rc[base];
+        let mut b = DVector::zeros(nr);
+        for (k, (_, ob)) in others.iter().enumerate() {
+            b[k] = rc[*ob];
+        }
+        b[nr - 1] = bi + 1.0;
+        match lp_max(row, &a, &b) {
+            Ok(v) => v <= bi + REDUNDANCY_TOL * (1.0 + bi.abs()),
+            Err(_) => false,
+        }
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::testutil::*;
+    use super::*;
+
+    #[test]
+    fn no_constraints_is_whole_space() {
+        let pb = double_integrator(5);
+        let set = invariant_set(&pb).expect("set");
+        assert!(set.is_empty());
+        assert_eq!(set.index, 0);
+    }
+
+    #[test]
+    fn invariant_set_is_invariant_and_admissible() {
+        let mut pb = double_integrator(5);
+        pb.constraints.u = Some(bounds(&[-1.0], &[1.0]));
+        pb.constraints.x = Some(bounds(&[-5.0, -2.0], &[5.0, 2.0]));
+        let set = invariant_set(&pb).expect("set");
+        assert!(!set.is_empty());
+        assert!(set.index >= 1, "index {}", set.index);
+        let ak = &pb.a + &pb.b * &pb.k_lqr;
+        let xs = DVector::zeros(2);
+        let us = DVector::zeros(1);
+        let mut rng = Rng::new(11);
+        let mut inside = 0;
+        for _ in 0..400 {
+            let e = rng.vector(2, 3.0);
+            if !set.contains(&e, &xs, &us, 0.0) {
+                continue;
+            }
+            inside += 1;
+            let u = &pb.k_lqr * &e;
+            assert!(u[0].abs() <= 1.0 + 1e-9);
+            assert!(e[0].abs() <= 5.0 + 1e-9 && e[1].abs() <= 2.0 + 1e-9);
+            let next = &ak * &e;
+            assert!(set.contains(&next, &xs, &us, 1e-8));
+        }
+        assert!(inside > 10, "only {inside} samples inside");
+    }
+}

@@ -1,0 +1,932 @@
+//! The offline compilation of a [`Problem`] into one parametric QP.
+//!
+//! At every step k the controller solves (SPEC §2)
+//!
+//! ```text
+//! min_z  ½ z'Hz + (f0 + F θ)'z
+//! s.t.   G z    <= w    + E θ        (inequality rows, tagged by RowKind)
+//!        G_eq z  = w_eq + E_eq θ     (equality rows: only the terminal equality)
+//! ```
+//!
+//! with the parameter `θ = (x(k) [n], u(k-1) [m], r(k), ..., r(k+N) [p (N+1)])`, always
+//! this layout (with `preview: false` the columns of r(k+1..k+N) are simply zero), and
+//! the decision `z = (u_0, ..., u_{N-1} [m N], s [nslack])`, `s` the slacks of the soft
+//! rows. The model is condensed: `x_j = A^j x(k) + Σ_{i<j} A^{j-1-i} B u_i`.
+//!
+//! **Objective scale.** `½ z'Hz + (f0 + Fθ)'z + θ' C_θ θ` equals the SPEC §2 cost
+//! *exactly* (not half of it) plus the slack penalty, so `H = 2 (Γ'Q̃Γ + R̃ + move terms)`.
+//! Multipliers of the rows are therefore multipliers for the SPEC cost.
+//!
+//! **Equality rows.** The terminal equality `x_N = xs_N` is a separate equality block
+//! (`g_eq`, `w_eq`, `e_eq`, `rows_eq`), never a pair of opposite inequalities. A dual
+//! active-set solver adds these rows first and never drops them. They are the only
+//! equality rows. If `(A, B)` cannot reach an arbitrary state in N steps, the block
+//! is rank deficient; it stays as written (the QP is infeasible for the θ it cannot
+//! satisfy).
+//!
+//! **Soft constraints (exact ℓ1 penalty).** Each row of a softened group (`XMin`,
+//! `XMax`, `XPoly` for `soft.x`; `YMin`, `YMax` for `soft.y`) gets its own slack
+//! `s_i >= 0`: `G_i z - s_i <= w_i + E_i θ`. The penalty added to the SPEC cost is
+//!
+//! ```text
+//! ρ Σ_i s_i  +  ½ ε_s Σ_i s_i²,    ε_s = SLACK_QUAD_REL · ρ,
+//! ```
+//!
+//! ρ the group's weight. The quadratic part keeps H positive definite; its gradient
+//! vanishes at s = 0, so it does not change exactness: with λ_i the multipliers of the
+//! hard problem (for the SPEC cost and the rows as written: `x_i <= max_i`,
+//! `-(x_i) <= -min_i`, `(P x)_i <= q_i`, `y_i <= max_i`, ...), the hard solution
+//! `(z*, s = 0)` satisfies the soft problem's KKT conditions iff `ρ >= λ_i` for every
+//! softened row i, and since the soft QP is strictly convex it is then *the* soft
+//! solution. So: **the soft problem has the hard problem's solution whenever the hard
+//! problem is feasible and ρ ≥ ‖λ_soft‖∞** (the largest hard multiplier on a softened
+//! row; with ρ > ‖λ_soft‖∞ the slacks are also strictly complementary). Slack
+//! non-negativity is a row `-s_i <= 0` tagged [`RowKind::SlackNonneg`]. The terminal
+//! rows (equality, polyhedron, invariant set) always stay hard.
+//!
+//! **Invariant terminal set.** See [`invariant_set`]. In the QP its rows read
+//! `H_O (x_N - xs_N) <= h_O - Sx xs_N - Su us_N`. When du bounds exist, the hand-over
+//! move `us_N + K (x_N - xs_N) - u_{N-1}` is also bounded by them (rows `TermDuMin`,
+//! `TermDuMax`) so that the shifted sequence with the LQR tail stays du-feasible.
+//!
+//! **Dropped rows.** Infinite bounds give no row; a row whose G and E rows are exactly
+//! zero and whose rhs is `>= 0` is dropped as well.
+
+use std::fmt;
+
+use nalgebra::{DMatrix, DVector};
+
+use crate::problem::{Bounds, Problem, Terminal};
+
+mod invariant;
+pub(crate) mod lp;
+#[cfg(test)]
+pub(crate) mod testutil;
+
+pub use invariant::{
+    ADMISSIBLE_MARGIN, InvariantSet, MAX_INVARIANT_INDEX, REDUNDANCY_TOL, invariant_set,
+};
+
+/// Quadratic slack weight relative to the linear one: `ε_s = SLACK_QUAD_REL · ρ`.
+///
+/// A violation of `s` units costs `ρ s (1 + SLACK_QUAD_REL s / 2)`, so the quadratic
+/// part only matters for violations of the order of `1 / SLACK_QUAD_REL` = 1000 units.
+pub const SLACK_QUAD_REL: f64 = 1e-3;
+
+/// The origin of one constraint row of the [`ParametricQp`].
+///
+/// `stage` is the prediction stage j, `i` the component (or the polyhedron / set row).
+/// `UMin`/`UMax` rows are exactly `∓ z_{stage·m + i} <= ∓ bound` with zero E row, and
+/// `SlackNonneg` rows are `-z_{m N + slack} <= 0`: back ends may treat both as simple
+/// bounds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum RowKind {
+    /// `u_j,i >= min_i`.
+    UMin {
+        /// Stage j (0..N-1).
+        stage: usize,
+        /// Input component.
+        i: usize,
+    },
+    /// `u_j,i <= max_i`.
+    UMax {
+        /// Stage j (0..N-1).
+        stage: usize,
+        /// Input component.
+        i: usize,
+    },
+    /// `u_j,i - u_{j-1},i >= min_i`.
+    DuMin {
+        /// Stage j (0..N-1); stage 0 uses u(k-1) from θ.
+        stage: usize,
+        /// Input component.
+        i: usize,
+    },
+    /// `u_j,i - u_{j-1},i <= max_i`.
+    DuMax {
+        /// Stage j (0..N-1); stage 0 uses u(k-1) from θ.
+        stage: usize,
+        /// Input component.
+        i: usize,
+    },
+    /// `x_j,i >= min_i`.
+    XMin {
+        /// Stage j (1..N).
+        stage: usize,
+        /// State component.
+        i: usize,
+    },
+    /// `x_j,i <= max_i`.
+    XMax {
+        /// Stage j (1..N).
+        stage: usize,
+        /// State component.
+        i: usize,
+    },
+    /// Row i of the state polyhedron `P x_j <= q`.
+    XPoly {
+        /// Stage j (1..N).
+        stage: usize,
+        /// Polyhedron row.
+        i: usize,
+    },
+    /// `y_j,i >= min_i` (`C x_j + D u_j`, and `C x_N` at j = N).
+    YMin {
+        /// Stage j (1..N).
+        stage: usize,
+        /// Output component.
+        i: usize,
+    },
+    /// `y_j,i <= max_i` (`C x_j + D u_j`, and `C x_N` at j = N).
+    YMax {
+        /// Stage j (1..N).
+        stage: usize,
+        /// Output component.
+        i: usize,
+    },
+    /// Terminal equality `x_N,i = xs_N,i` (only in the equality block).
+    TermEq {
+        /// State component.
+        i: usize,
+    },
+    /// Row i of the terminal polyhedron `P x_N <= q`.
+    TermPoly {
+        /// Polyhedron row.
+        i: usize,
+    },
+    /// Row i of the invariant terminal set (see [`InvariantSet`]).
+    TermInv {
+        /// Row of the set.
+        i: usize,
+    },
+    /// Hand-over move `us_N + K (x_N - xs_N) - u_{N-1} >= du_min` (invariant terminal).
+    TermDuMin {
+        /// Input component.
+        i: usize,
+    },
+    /// Hand-over move `us_N + K (x_N - xs_N) - u_{N-1} <= du_max` (invariant terminal).
+    TermDuMax {
+        /// Input component.
+        i: usize,
+    },
+    /// Slack non-negativity `s >= 0`.
+    SlackNonneg {
+        /// Slack index (0..nslack).
+        slack: usize,
+    },
+}
+
+impl RowKind {
+    /// True for the input-bound rows `UMin`/`UMax`, which are `∓ e_{stage·m+i}' z`.
+    pub fn is_input_bound(&self) -> bool {
+        matches!(self, RowKind::UMin { .. } | RowKind::UMax { .. })
+    }
+
+    /// True for rows that are a simple bound on one decision variable
+    /// (input bounds and slack non-negativity).
+    pub fn is_simple_bound(&self) -> bool {
+        self.is_input_bound() || matches!(self, RowKind::SlackNonneg { .. })
+    }
+
+    /// The prediction stage of the row, where it has one.
+    pub fn stage(&self) -> Option<usize> {
+        match *self {
+            RowKind::UMin { stage, .. }
+            | RowKind::UMax { stage, .. }
+            | RowKind::DuMin { stage, .. }
+            | RowKind::DuMax { stage, .. }
+            | RowKind::XMin { stage, .. }
+            | RowKind::XMax { stage, .. }
+            | RowKind::XPoly { stage, .. }
+            | RowKind::YMin { stage, .. }
+            | RowKind::YMax { stage, .. } => Some(stage),
+            _ => None,
+        }
+    }
+}
+
+impl fmt::Display for RowKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            RowKind::UMin { stage, i } => write!(f, "u{i} >= min at stage {stage}"),
+            RowKind::UMax { stage, i } => write!(f, "u{i} <= max at stage {stage}"),
+            RowKind::DuMin { stage, i } => write!(f, "du{i} >= min at stage {stage}"),
+            RowKind::DuMax { stage, i } => write!(f, "du{i} <= max at stage {stage}"),
+            RowKind::XMin { stage, i } => write!(f, "x{i} >= min at stage {stage}"),
+            RowKind::XMax { stage, i } => write!(f, "x{i} <= max at stage {stage}"),
+            RowKind::XPoly { stage, i } => write!(f, "x polyhedron row {i} at stage {stage}"),
+            RowKind::YMin { stage, i } => write!(f, "y{i} >= min at stage {stage}"),
+            RowKind::YMax { stage, i } => write!(f, "y{i} <= max at stage {stage}"),
+            RowKind::TermEq { i } => write!(f, "terminal equality x{i} = xs{i}"),
+            RowKind::TermPoly { i } => write!(f, "terminal polyhedron row {i}"),
+            RowKind::TermInv { i } => write!(f, "invariant terminal set row {i}"),
+            RowKind::TermDuMin { i } => write!(f, "terminal hand-over du{i} >= min"),
+            RowKind::TermDuMax { i } => write!(f, "terminal hand-over du{i} <= max"),
+            RowKind::SlackNonneg { slack } => write!(f, "slack {slack} >= 0"),
+        }
+    }
+}
+
+/// Errors of the QP compilation.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum QpError {
+    /// The maximal admissible set was not finitely determined within `limit` steps.
+    #[error(
+        "the invariant terminal set is not finitely determined within {limit} steps; \
+         use `terminal: equality` or a polyhedron instead"
+    )]
+    InvariantSetNotFinite {
+        /// The cap on the determination index ([`MAX_INVARIANT_INDEX`]).
+        limit: usize,
+    },
+    /// No candidate target (r = 0 or a trajectory point) lies strictly inside the
+    /// constraints, so the invariant set would be empty or degenerate.
+    #[error(
+        "no steady-state target (r = 0 or a trajectory point) lies strictly inside the \
+         constraints, so the invariant terminal set is empty; relax the constraints"
+    )]
+    InvariantSetNoAdmissibleTarget,
+    /// The QP Hessian is not positive definite (should not happen with R > 0).
+    #[error("the QP Hessian is not positive definite")]
+    HessianNotPositiveDefinite,
+    /// The equality rows are linearly dependent, so the requested map is not unique.
+    #[error("the terminal equality rows are linearly dependent (x_N cannot reach every target)")]
+    SingularEquality,
+    /// An auxiliary LP (redundancy removal) failed.
+    #[error("linear program failed: {0}")]
+    Lp(String),
+}
+
+/// The parametric QP of one MPC problem (see the module documentation).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParametricQp {
+    /// Number of states n.
+    pub n: usize,
+    /// Number of inputs m.
+    pub m: usize,
+    /// Number of outputs p.
+    pub p: usize,
+    /// Horizon N.
+    pub horizon: usize,
+    /// Number of decision variables `m N + nslack`.
+    pub nz: usize,
+    /// Number of input variables `m N` (the first entries of z).
+    pub nu_vars: usize,
+    /// Number of slack variables (the last entries of z).
+    pub nslack: usize,
+    /// Parameter length `n + m + p (N + 1)`.
+    pub ntheta: usize,
+    /// Hessian (nz × nz), symmetric positive definite.
+    pub h: DMatrix<f64>,
+    /// Constant linear term (nz): the slack penalties ρ, zero elsewhere.
+    pub f0: DVector<f64>,
+    /// Parametric linear term (nz × nθ).
+    pub f: DMatrix<f64>,
+    /// θ-only part of the cost: the SPEC cost is `½z'Hz + (f0+Fθ)'z + θ' cost_theta θ`
+    /// (minus the slack penalty). Symmetric, nθ × nθ.
+    pub cost_theta: DMatrix<f64>,
+    /// Inequality rows (nc × nz).
+    pub g: DMatrix<f64>,
+    /// Inequality constant rhs (nc).
+    pub w: DVector<f64>,
+    /// Inequality parametric rhs (nc × nθ).
+    pub e: DMatrix<f64>,
+    /// Origin of each inequality row.
+    pub rows: Vec<RowKind>,
+    /// For each inequality row, the slack that relaxes it (soft rows), if any.
+    pub row_slack: Vec<Option<usize>>,
+    /// Equality rows (neq × nz): the terminal equality, else empty.
+    pub g_eq: DMatrix<f64>,
+    /// Equality constant rhs (neq).
+    pub w_eq: DVector<f64>,
+    /// Equality parametric rhs (neq × nθ).
+    pub e_eq: DMatrix<f64>,
+    /// Origin of each equality row.
+    pub rows_eq: Vec<RowKind>,
+    /// Input lower bounds (m, `-inf` where none): for fallback inputs.
+    pub u_min: DVector<f64>,
+    /// Input upper bounds (m, `+inf` where none).
+    pub u_max: DVector<f64>,
+    /// Input-move lower bounds (m, `-inf` where none).
+    pub du_min: DVector<f64>,
+    /// Input-move upper bounds (m, `+inf` where none).
+    pub du_max: DVector<f64>,
+    /// The invariant terminal set, when `terminal: invariant`.
+    pub invariant: Option<InvariantSet>,
+}
+
+impl ParametricQp {
+    /// Number of inequality rows.
+    pub fn n_ineq(&self) -> usize {
+        self.g.nrows()
+    }
+
+    /// Number of equality rows.
+    pub fn n_eq(&self) -> usize {
+        self.g_eq.nrows()
+    }
+
+    /// True when the QP has no rows at all (solved by one linear solve).
+    pub fn is_unconstrained(&self) -> bool {
+        self.n_ineq() == 0 && self.n_eq() == 0
+    }
+
+    /// Stacks θ = (x, u_prev, window). Wrong lengths give a θ of the wrong length
+    /// (which the engines reject), never a panic.
+    pub fn theta(
+        &self,
+        x: &DVector<f64>,
+        u_prev: &DVector<f64>,
+        window: &DVector<f64>,
+    ) -> DVector<f64> {
+        DVector::from_iterator(
+            x.len() + u_prev.len() + window.len(),
+            x.iter().chain(u_prev.iter()).chain(window.iter()).copied(),
+        )
+    }
+
+    /// The linear term `f0 + F θ` (θ must have length nθ).
+    pub fn linear_term(&self, theta: &DVector<f64>) -> DVector<f64> {
+        &self.f0 + &self.f * theta
+    }
+
+    /// The inequality rhs `w + E θ`.
+    pub fn rhs(&self, theta: &DVector<f64>) -> DVector<f64> {
+        &self.w + &self.e * theta
+    }
+
+    /// The equality rhs `w_eq + E_eq θ`.
+    pub fn rhs_eq(&self, theta: &DVector<f64>) -> DVector<f64> {
+        &self.w_eq + &self.e_eq * theta
+    }
+
+    /// The full objective `½ z'Hz + (f0 + Fθ)'z + θ' cost_theta θ`: the SPEC cost of the
+    /// inputs in z plus the slack penalty.
+    pub fn objective(&self, z: &DVector<f64>, theta: &DVector<f64>) -> f64 {
+        0.5 * z.dot(&(&self.h * z)) + self.linear_term(theta).dot(z) + theta.dot(&(&self.cost_theta * theta))
+    }
+
+    /// The largest violation of any row at (z, θ): `max_i (G z - w - E θ)_i` over the
+    /// inequality rows and `|G_eq z - w_eq - E_eq θ|` over the equality rows, with the
+    /// offending row (`None` when there are no rows; the value is then `-inf`).
+    pub fn max_violation(&self, z: &DVector<f64>, theta: &DVector<f64>) -> (f64, Option<RowKind>) {
+        let mut worst = (f64::NEG_INFINITY, None);
+        let r = &self.g * z - self.rhs(theta);
+        for (i, v) in r.iter().enumerate() {
+            if *v > worst.0 {
+                worst = (*v, Some(self.rows[i]));
+            }
+        }
+        let r = &self.g_eq * z - self.rhs_eq(theta);
+        for (i, v) in r.iter().enumerate() {
+            if v.abs() > worst.0 {
+                worst = (v.abs(), Some(self.rows_eq[i]));
+            }
+        }
+        worst
+    }
+
+    /// The unconstrained first move: `u_0 = gain θ + offset`, i.e. the first m
+    /// entries of `-H^{-1} (f0 + F θ)` with every row (equalities included) dropped.
+    /// For r = 0 the gain's first n columns are K_N and the next m the u(k-1) gain.
+    pub fn unconstrained_gain(&self) -> Result<(DMatrix<f64>, DVector<f64>), QpError> {
+        self.first_move_map(false)
+    }
+
+    /// The first move as an affine map of θ when all inequality rows are dropped;
+    /// with `keep_equality` the terminal equality rows are kept.
+    pub fn first_move_map(
+        &self,
+        keep_equality: bool,
+    ) -> Result<(DMatrix<f64>, DVector<f64>), QpError> {
+        let chol = self
+            .h
+            .clone()
+            .cholesky()
+            .ok_or(QpError::HessianNotPositiveDefinite)?;
+        // z = Zθ θ + z0 with H z = -(f0 + Fθ) - G_eq' ν.
+        let mut z_theta = -chol.solve(&self.f);
+        let mut z0 = -chol.solve(&self.f0);
+        if keep_equality && self.n_eq() > 0 {
+            let hinv_at = chol.solve(&self.g_eq.transpose());
+            let s = &self.g_eq * &hinv_at;
+            let s_chol = s.cholesky().ok_or(QpError::SingularEquality)?;
+            // G_eq z = w_eq + E_eq θ  ⇒  S ν = G_eq z_free - rhs.
+            let nu_theta = s_chol.solve(&(&self.g_eq * &z_theta - &self.e_eq));
+            let nu0 = s_chol.solve(&(&self.g_eq * &z0 - &self.w_eq));
+            z_theta -= &hinv_at * nu_theta;
+            z0 -= &hinv_at * nu0;
+        }
+        let m = self.m.min(self.nz);
+        Ok((z_theta.rows(0, m).into_owned(), z0.rows(0, m).into_owned()))
+    }
+}
+
+/// One row under construction (in the input variables only).
+struct RowBuild {
+    kind: RowKind,
+    g: DVector<f64>,
+    e: DVector<f64>,
+    w: f64,
+    /// Penalty weight when the row is soft.
+    soft: Option<f64>,
+}
+
+/// Adds `expr_i = l_i z + m_i θ <= max_i` and `>= min_i` rows for finite bounds.
+fn push_bounds(
+    out: &mut Vec<RowBuild>,
+    l: &DMatrix<f64>,
+    m: &DMatrix<f64>,
+    b: &Bounds,
+    soft: Option<f64>,
+    kind_min: impl Fn(usize) -> RowKind,
+    kind_max: impl Fn(usize) -> RowKind,
+) {
+    for i in 0..l.nrows().min(b.min.len()).min(b.max.len()) {
+        let lo = b.min[i];
+        if lo.is_finite() {
+            push_row(
+                out,
+                kind_min(i),
+                -l.row(i).transpose(),
+                m.row(i).transpose(),
+                -lo,
+                soft,
+            );
+        }
+        let hi = b.max[i];
+        if hi.is_finite() {
+            push_row(
+                out,
+                kind_max(i),
+                l.row(i).transpose(),
+                -m.row(i).transpose(),
+                hi,
+                soft,
+            );
+        }
+    }
+}
+
+/// Adds `l_i z + m_i θ <= q_i` for every finite q_i.
+fn push_upper(
+    out: &mut Vec<RowBuild>,
+    l: &DMatrix<f64>,
+    m: &DMatrix<f64>,
+    q: &DVector<f64>,
+    soft: Option<f64>,
+    kind: impl Fn(usize) -> RowKind,
+) {
+    for i in 0..l.nrows().min(q.len()) {
+        if q[i].is_finite() {
+            push_row(
+                out,
+                kind(i),
+                l.row(i).transpose(),
+                -m.row(i).transpose(),
+                q[i],
+                soft,
+            );
+        }
+    }
+}
+
+/// Adds `g z <= w + e θ` unless it is structurally void (g = 0, e = 0, w >= 0).
+fn push_row(
+    out: &mut Vec<RowBuild>,
+    kind: RowKind,
+    g: DVector<f64>,
+    e: DVector<f64>,
+    w: f64,
+    soft: Option<f64>,
+) {
+    let void = g.iter().all(|v| *v == 0.0) && e.iter().all(|v| *v == 0.0) && w >= 0.0;
+    if !void {
+        out.push(RowBuild {
+            kind,
+            g,
+            e,
+            w,
+            soft,
+        });
+    }
+}
+
+/// `H += 2 L'WL`, `F += 2 L'W M`, `C += M'WM` for the cost term `(Lz + Mθ)' W (Lz + Mθ)`.
+fn add_quad(
+    h: &mut DMatrix<f64>,
+    f: &mut DMatrix<f64>,
+    c: &mut DMatrix<f64>,
+    l: &DMatrix<f64>,
+    m: &DMatrix<f64>,
+    w: &DMatrix<f64>,
+) {
+    if w.iter().all(|v| *v == 0.0) {
+        return;
+    }
+    let wl = w * l;
+    let wm = w * m;
+    *h += (l.transpose() * &wl) * 2.0;
+    *f += (l.transpose() * &wm) * 2.0;
+    *c += m.transpose() * &wm;
+}
+
+/// Compiles the problem into its parametric QP (see the module documentation).
+pub fn build(problem: &Problem) -> Result<ParametricQp, QpError> {
+    let n = problem.nx();
+    let m = problem.nu();
+    let p = problem.ny();
+    let big_n = problem.horizon;
+    let nu = m * big_n;
+    let ntheta = n + m + p * (big_n + 1);
+    let preview = problem.preview();
+
+    let a = &problem.a;
+    let b = &problem.b;
+    let mx = problem.ssto_map.rows(0, n).into_owned();
+    let mu = problem.ssto_map.rows(n, m).into_owned();
+
+    // Selection of r(k+j) (or r(k) without preview) from θ.
+    let rsel = |j: usize| {
+        let mut s = DMatrix::zeros(p, ntheta);
+        let blk = if preview { j } else { 0 };
+        for i in 0..p {
+            s[(i, n + m + p * blk + i)] = 1.0;
+        }
+        s
+    };
+    let xs_sel = |j: usize| &mx * rsel(j);
+    let us_sel = |j: usize| &mu * rsel(j);
+    // Selection of u_j from z (m × nu).
+    let su = |j: usize| {
+        let mut s = DMatrix::zeros(m, nu);
+        for i in 0..m {
+            s[(i, j * m + i)] = 1.0;
+        }
+        s
+    };
+    let mut uprev_sel = DMatrix::zeros(m, ntheta);
+    for i in 0..m {
+        uprev_sel[(i, n + i)] = 1.0;
+    }
+
+    // Condensed prediction x_j = px[j] θ + gx[j] z.
+    let mut px = Vec::with_capacity(big_n + 1);
+    let mut gx = Vec::with_capacity(big_n + 1);
+    let mut px0 = DMatrix::zeros(n, ntheta);
+    for i in 0..n {
+        px0[(i, i)] = 1.0;
+    }
+    px.push(px0);
+    gx.push(DMatrix::zeros(n, nu));
+    for j in 0..big_n {
+        let pn = a * &px[j];
+        let gn = a * &gx[j] + b * su(j);
+        px.push(pn);
+        gx.push(gn);
+    }
+
+    // ---- Cost ----
+    let mut h = DMatrix::zeros(nu, nu);
+    let mut f = DMatrix::zeros(nu, ntheta);
+    let mut cost_theta = DMatrix::zeros(ntheta, ntheta);
+    for j in 0..big_n {
+        let ex_m = &px[j] - xs_sel(j);
+        add_quad(&mut h, &mut f, &mut cost_theta, &gx[j], &ex_m, &problem.q);
+        let eu_m = -us_sel(j);
+        add_quad(&mut h, &mut f, &mut cost_theta, &su(j), &eu_m, &problem.r);
+        if j == 0 {
+            let du_m = -&uprev_sel;
+            add_quad(&mut h, &mut f, &mut cost_theta, &su(0), &du_m, &problem.s);
+        } else {
+            let du_l = su(j) - su(j - 1);
+            let du_m = DMatrix::zeros(m, ntheta);
+            add_quad(&mut h, &mut f, &mut cost_theta, &du_l, &du_m, &problem.s);
+        }
+    }
+    let en_m = &px[big_n] - xs_sel(big_n);
+    add_quad(&mut h, &mut f, &mut cost_theta, &gx[big_n], &en_m, &problem.p);
+
+    // ---- Constraints ----
+    let cons = &problem.constraints;
+    let soft_x = cons.soft.x;
+    let soft_y = cons.soft.y;
+    let mut rows: Vec<RowBuild> = Vec::new();
+    let zero_m = DMatrix::zeros(m, ntheta);
+    if let Some(ub) = &cons.u {
+        for j in 0..big_n {
+            push_bounds(
+                &mut rows,
+                &su(j),
+                &zero_m,
+                ub,
+                None,
+                |i| RowKind::UMin { stage: j, i },
+                |i| RowKind::UMax { stage: j, i },
+            );
+        }
+    }
+    if let Some(db) = &cons.du {
+        for j in 0..big_n {
+            let (l, mm) = if j == 0 {
+                (su(0), -&uprev_sel)
+            } else {
+                (su(j) - su(j - 1), zero_m.clone())
+            };
+            push_bounds(
+                &mut rows,
+                &l,
+                &mm,
+                db,
+                None,
+                |i| RowKind::DuMin { stage: j, i },
+                |i| RowKind::DuMax { stage: j, i },
+            );
+        }
+    }
+    if let Some(xb) = &cons.x {
+        for j in 1..=big_n {
+            push_bounds(
+                &mut rows,
+                &gx[j],
+                &px[j],
+                xb,
+                soft_x,
+                |i| RowKind::XMin { stage: j, i },
+                |i| RowKind::XMax { stage: j, i },
+            );
+        }
+    }
+    if let Some(poly) = &cons.x_poly {
+        for j in 1..=big_n {
+            push_upper(
+                &mut rows,
+                &(&poly.p * &gx[j]),
+                &(&poly.p * &px[j]),
+                &poly.q,
+                soft_x,
+                |i| RowKind::XPoly { stage: j, i },
+            );
+        }
+    }
+    if let Some(yb) = &cons.y {
+        for j in 1..=big_n {
+            let (l, mm) = if j < big_n {
+                (&problem.c * &gx[j] + &problem.d * su(j), &problem.c * &px[j])
+            } else {
+                (&problem.c * &gx[j], &problem.c * &px[j])
+            };
+            push_bounds(
+                &mut rows,
+                &l,
+                &mm,
+                yb,
+                soft_y,
+                |i| RowKind::YMin { stage: j, i },
+                |i| RowKind::YMax { stage: j, i },
+            );
+        }
+    }
+
+    let mut g_eq = DMatrix::zeros(0, nu);
+    let mut w_eq = DVector::zeros(0);
+    let mut e_eq = DMatrix::zeros(0, ntheta);
+    let mut rows_eq = Vec::new();
+    let mut inv_set = None;
+    match &cons.terminal {
+        Terminal::None => {}
+        Terminal::Equality => {
+            // x_N - xs_N = gx z + (px - xs_sel) θ = 0.
+            g_eq = gx[big_n].clone();
+            w_eq = DVector::zeros(n);
+            e_eq = -(&px[big_n] - xs_sel(big_n));
+            rows_eq = (0..n).map(|i| RowKind::TermEq { i }).collect();
+        }
+        Terminal::Polyhedron(poly) => {
+            push_upper(
+                &mut rows,
+                &(&poly.p * &gx[big_n]),
+                &(&poly.p * &px[big_n]),
+                &poly.q,
+                None,
+                |i| RowKind::TermPoly { i },
+            );
+        }
+        Terminal::Invariant => {
+            let set = invariant_set(problem)?;
+            let hm = &set.rows;
+            let l = hm * &gx[big_n];
+            let mm = hm * &en_m + &set.shift_x * xs_sel(big_n) + &set.shift_u * us_sel(big_n);
+            push_upper(&mut rows, &l, &mm, &set.rhs, None, |i| RowKind::TermInv { i });
+            if let Some(db) = &cons.du {
+                if big_n >= 1 {
+                    let k = &problem.k_lqr;
+                    let l = k * &gx[big_n] - su(big_n - 1);
+                    let mm = us_sel(big_n) + k * &en_m;
+                    push_bounds(
+                        &mut rows,
+                        &l,
+                        &mm,
+                        db,
+                        None,
+                        |i| RowKind::TermDuMin { i },
+                        |i| RowKind::TermDuMax { i },
+                    );
+                }
+            }
+            inv_set = Some(set);
+        }
+    }
+
+    // ---- Slacks and assembly ----
+    let soft_rows: Vec<usize> = rows
+        .iter()
+        .enumerate()
+        .filter(|(_, r)| r.soft.is_some())
+        .map(|(i, _)| i)
+        .collect();
+    let nslack = soft_rows.len();
+    let nz = nu + nslack;
+    let nc = rows.len() + nslack;
+    let mut g = DMatrix::zeros(nc, nz);
+    let mut w = DVector::zeros(nc);
+    let mut e = DMatrix::zeros(nc, ntheta);
+    let mut kinds = Vec::with_capacity(nc);
+    let mut row_slack = vec![None; nc];
+    let mut hz = DMatrix::zeros(nz, nz);
+    hz.view_mut((0, 0), (nu, nu)).copy_from(&h);
+    let mut f0 = DVector::zeros(nz);
+    let mut fz = DMatrix::zeros(nz, ntheta);
+    fz.view_mut((0, 0), (nu, ntheta)).copy_from(&f);
+    for (r, row) in rows.iter().enumerate() {
+        g.view_mut((r, 0), (1, nu)).copy_from(&row.g.transpose());
+        e.view_mut((r, 0), (1, ntheta)).copy_from(&row.e.transpose());
+        w[r] = row.w;
+        kinds.push(row.kind);
+    }
+    for (s, &r) in soft_rows.iter().enumerate() {
+        let rho = rows[r].soft.unwrap_or(0.0);
+        g[(r, nu + s)] = -1.0;
+        row_slack[r] = Some(s);
+        let rr = rows.len() + s;
+        g[(rr, nu + s)] = -1.0;
+        kinds.push(RowKind::SlackNonneg { slack: s });
+        hz[(nu + s, nu + s)] = SLACK_QUAD_REL * rho;
+        f0[nu + s] = rho;
+    }
+    // Exact symmetrisation.
+    let hz = (&hz + hz.transpose()) * 0.5;
+    let cost_theta = (&cost_theta + cost_theta.transpose()) * 0.5;
+    if hz.clone().cholesky().is_none() {
+        return Err(QpError::HessianNotPositiveDefinite);
+    }
+    let g_eq_z = {
+        let mut ge = DMatrix::zeros(g_eq.nrows(), nz);
+        ge.view_mut((0, 0), (g_eq.nrows(), nu)).copy_from(&g_eq);
+        ge
+    };
+
+    let inf_vec = |v: f64| DVector::from_element(m, v);
+    let (u_min, u_max) = match &cons.u {
+        Some(bd) => (bd.min.clone(), bd.max.clone()),
+        None => (inf_vec(f64::NEG_INFINITY), inf_vec(f64::INFINITY)),
+    };
+    let (du_min, du_max) = match &cons.du {
+        Some(bd) => (bd.min.clone(), bd.max.clone()),
+        None => (inf_vec(f64::NEG_INFINITY), inf_vec(f64::INFINITY)),
+    };
+
+    Ok(ParametricQp {
+        n,
+        m,
+        p,
+        horizon: big_n,
+        nz,
+        nu_vars: nu,
+        nslack,
+        ntheta,
+        h: hz,
+        f0,
+        f: fz,
+        cost_theta,
+        g,
+        w,
+        e,
+        rows: kinds,
+        row_slack,
+        g_eq: g_eq_z,
+        w_eq,
+        e_eq,
+        rows_eq,
+        u_min,
+        u_max,
+        du_min,
+        du_max,
+        invariant: inv_set,
+    })
+}
+
+/// The SPEC §2 cost of the input sequence `u_sequence = (u_0, ..., u_{N-1})` at θ,
+/// evaluated stage by stage by simulating the model (a reference for tests; slacks
+/// are not part of it). Returns NaN when a length does not fit.
+pub fn stage_cost_bruteforce(
+    problem: &Problem,
+    theta: &DVector<f64>,
+    u_sequence: &DVector<f64>,
+) -> f64 {
+    let n = problem.nx();
+    let m = problem.nu();
+    let p = problem.ny();
+    let big_n = problem.horizon;
+    if theta.len() != n + m + p * (big_n + 1) || u_sequence.len() < m * big_n {
+        return f64::NAN;
+    }
+    let target = |j: usize| {
+        let blk = if problem.preview() { j } else { 0 };
+        let r = theta.rows(n + m + p * blk, p).into_owned();
+        let t = &problem.ssto_map * r;
+        (t.rows(0, n).into_owned(), t.rows(n, m).into_owned())
+    };
+    let mut x = theta.rows(0, n).into_owned();
+    let mut u_last = theta.rows(n, m).into_owned();
+    let mut cost = 0.0;
+    for j in 0..big_n {
+        let (xs, us) = target(j);
+        let u = u_sequence.rows(j * m, m).into_owned();
+        let ex = &x - xs;
+        let eu = &u - us;
+        let du = &u - &u_last;
+        cost += ex.dot(&(&problem.q * &ex)) + eu.dot(&(&problem.r * &eu)) + du.dot(&(&problem.s * &du));
+        x = &problem.a * x + &problem.b * &u;
+        u_last = u;
+    }
+    let (xs, _) = target(big_n);
+    let ex = &x - xs;
+    cost + ex.dot(&(&problem.p * &ex))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::testutil::*;
+    use super::*;
+
+    #[test]
+    fn condensed_cost_matches_bruteforce() {
+        let mut rng = Rng::new(7);
+        for seed in 0..12 {
+            let n = 1 + seed % 3;
+            let m = 1 + (seed / 3) % 2;
+            let p = 1 + seed % 2;
+            let horizon = 1 + seed % 4;
+            let preview = seed % 2 == 0;
+            let pb = random_problem(&mut rng, n, m, p, horizon, true, true, preview);
+            let qp = build(&pb).expect("build");
+            assert_eq!(qp.ntheta, n + m + p * (horizon + 1));
+            let h_sym = (&qp.h - qp.h.transpose()).abs().max();
+            assert_eq!(h_sym, 0.0);
+            for _ in 0..5 {
+                let theta = rng.vector(qp.ntheta, 2.0);
+                let z = rng.vector(qp.nz, 2.0);
+                let brute = stage_cost_bruteforce(&pb, &theta, &z);
+                let cond = qp.objective(&z, &theta);
+                assert!(
+                    (brute - cond).abs() <= 1e-9 * (1.0 + brute.abs()),
+                    "seed {seed}: {brute} vs {cond}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn no_preview_ignores_future_references() {
+        let mut rng = Rng::new(3);
+        let pb = random_problem(&mut rng, 2, 1, 1, 4, true, true, false);
+        let qp = build(&pb).expect("build");
+        let later = qp.n + qp.m + qp.p;
+        assert!(qp.f.columns(later, qp.ntheta - later).iter().all(|v| *v == 0.0));
+    }
+
+    #[test]
+    fn row_layout_and_dropping() {
+        let mut pb = double_integrator(5);
+        pb.constraints.u = Some(bounds(&[-1.0], &[f64::INFINITY]));
+        pb.constraints.x = Some(bounds(&[f64::NEG_INFINITY, -2.0], &[f64::INFINITY, 2.0]));
+        pb.constraints.soft.x = Some(100.0);
+        let qp = build(&pb).expect("build");
+        // 5 u-min rows, 2 x rows per stage 1..5, one slack per soft row.
+        let nu_rows = qp.rows.iter().filter(|r| r.is_input_bound()).count();
+        assert_eq!(nu_rows, 5);
+        assert_eq!(qp.nslack, 10);
+        assert_eq!(qp.n_ineq(), 5 + 10 + 10);
+        for (r, kind) in qp.rows.iter().enumerate() {
+            if let RowKind::UMin { stage, i } = kind {
+                let col = stage * qp.m + i;
+                for c in 0..qp.nz {
+                    assert_eq!(qp.g[(r, c)], if c == col { -1.0 } else { 0.0 });
+                }
+                assert!(qp.e.row(r).iter().all(|v| *v == 0.0));
+            }
+        }
+        assert_eq!(qp.f0.rows(qp.nu_vars, qp.nslack).min(), 100.0);
+    }
+}
