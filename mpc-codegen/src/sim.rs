@@ -79,7 +79,13 @@ pub fn write_csv(problem: &Problem, trace: &Trace, w: &mut impl Write) -> std::i
         line.push_str(&row.k.to_string());
         line.push(',');
         line.push_str(&row.t.to_string());
-        for v in row.x.iter().chain(row.u.iter()).chain(row.y.iter()).chain(row.r.iter()) {
+        for v in row
+            .x
+            .iter()
+            .chain(row.u.iter())
+            .chain(row.y.iter())
+            .chain(row.r.iter())
+        {
             line.push(',');
             line.push_str(&v.to_string());
         }
@@ -90,4 +96,70 @@ pub fn write_csv(problem: &Problem, trace: &Trace, w: &mut impl Write) -> std::i
         writeln!(w, "{line}")?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::engine::ReferenceEngine;
+    use crate::qp::testutil::*;
+    use nalgebra::DMatrix;
+
+    /// A fixed linear law, to test the loop itself.
+    struct Gain(f64);
+    impl StepEngine for Gain {
+        fn step(
+            &mut self,
+            x: &DVector<f64>,
+            _u_prev: &DVector<f64>,
+            _window: &DVector<f64>,
+        ) -> (DVector<f64>, i32, u32) {
+            (DVector::from_element(1, self.0 * x[0]), 0, 3)
+        }
+    }
+
+    #[test]
+    fn loop_semantics() {
+        let mut pb = double_integrator(3);
+        pb.simulation.x0 = DVector::from_column_slice(&[1.0, 0.0]);
+        pb.d = DMatrix::from_element(1, 1, 2.0);
+        set_trajectory(&mut pb, &[&[0.0], &[1.0]], 2, true);
+        let tr = simulate(&pb, 4, &mut Gain(-0.5));
+        assert_eq!(tr.rows.len(), 4);
+        let r0 = &tr.rows[0];
+        assert_eq!(
+            (r0.k, r0.t, r0.u[0], r0.y[0], r0.iterations),
+            (0, 0.0, -0.5, 0.0, 3)
+        );
+        // x(1) = A x0 + B u0 = (1 - 0.25, -0.5).
+        assert_eq!(tr.rows[1].x.as_slice(), &[0.75, -0.5]);
+        assert_eq!(tr.rows[1].t, 0.1);
+        assert_eq!(tr.rows[2].r[0], 1.0);
+        assert_eq!(tr.rows[1].r[0], 0.0);
+    }
+
+    #[test]
+    fn csv_header_and_round_trip() {
+        let mut pb = double_integrator(4);
+        pb.simulation.x0 = DVector::from_column_slice(&[0.1, -1e-7]);
+        let mut eng = ReferenceEngine::from_problem(&pb).expect("engine");
+        let tr = simulate(&pb, 5, &mut eng);
+        let mut buf = Vec::new();
+        write_csv(&pb, &tr, &mut buf).expect("write");
+        let text = String::from_utf8(buf).expect("utf8");
+        let mut lines = text.lines();
+        assert_eq!(lines.next(), Some("k,t,x0,x1,u0,y0,r0,status,iterations"));
+        let first: Vec<&str> = lines.next().expect("row").split(',').collect();
+        assert_eq!(&first[..4], &["0", "0", "0.1", "-0.0000001"]);
+        for (line, row) in text.lines().skip(1).zip(tr.rows.iter()) {
+            let f: Vec<&str> = line.split(',').collect();
+            assert_eq!(f.len(), 9);
+            let vals: Vec<f64> = f[1..7].iter().map(|s| s.parse().expect("float")).collect();
+            let want = [row.t, row.x[0], row.x[1], row.u[0], row.y[0], row.r[0]];
+            for (a, b) in vals.iter().zip(want.iter()) {
+                assert_eq!(a.to_bits(), b.to_bits());
+            }
+            assert_eq!(f[7], row.status.to_string());
+        }
+    }
 }

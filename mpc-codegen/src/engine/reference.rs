@@ -87,25 +87,27 @@ pub struct ReferenceEngine {
 
 impl std::fmt::Debug for ReferenceEngine {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("ReferenceEngine").field("qp", &self.qp).finish_non_exhaustive()
+        f.debug_struct("ReferenceEngine")
+            .field("qp", &self.qp)
+            .finish_non_exhaustive()
     }
 }
 
 impl ReferenceEngine {
     /// An engine for the given QP (fails only if H is not positive definite).
     pub fn new(qp: ParametricQp) -> Result<Self, QpError> {
-        let chol = qp
-            .h
-            .clone()
-            .cholesky()
-            .ok_or(QpError::HessianNotPositiveDefinite)?;
+        let chol =
+            qp.h.clone()
+                .cholesky()
+                .ok_or(QpError::HessianNotPositiveDefinite)?;
         let p_csc = dense_to_csc(&qp.h, true);
         let mut a = DMatrix::zeros(qp.n_eq() + qp.n_ineq(), qp.nz);
         if qp.n_eq() > 0 {
             a.view_mut((0, 0), (qp.n_eq(), qp.nz)).copy_from(&qp.g_eq);
         }
         if qp.n_ineq() > 0 {
-            a.view_mut((qp.n_eq(), 0), (qp.n_ineq(), qp.nz)).copy_from(&qp.g);
+            a.view_mut((qp.n_eq(), 0), (qp.n_ineq(), qp.nz))
+                .copy_from(&qp.g);
         }
         let a_csc = dense_to_csc(&a, false);
         let mut cones = Vec::new();
@@ -203,7 +205,12 @@ impl ReferenceEngine {
             }
             _ => (status::SOLVER_ERROR, false),
         };
-        let finite = sol.x.iter().chain(sol.z.iter()).chain(sol.s.iter()).all(|v| v.is_finite());
+        let finite = sol
+            .x
+            .iter()
+            .chain(sol.z.iter())
+            .chain(sol.s.iter())
+            .all(|v| v.is_finite());
         if !finite || sol.x.len() != qp.nz || sol.z.len() != neq + nc || sol.s.len() != neq + nc {
             let mut f = self.failure(theta, status::SOLVER_ERROR, &format!("{cl_status:?}"));
             f.iterations = iterations;
@@ -326,7 +333,11 @@ impl ReferenceEngine {
     fn u_prev_of(&self, theta: &DVector<f64>) -> DVector<f64> {
         let (n, m) = (self.qp.n, self.qp.m);
         DVector::from_fn(m, |i, _| {
-            let v = if theta.len() >= n + m { theta[n + i] } else { 0.0 };
+            let v = if theta.len() >= n + m {
+                theta[n + i]
+            } else {
+                0.0
+            };
             if v.is_finite() { v } else { 0.0 }
         })
     }
@@ -409,5 +420,339 @@ impl StepEngine for ReferenceEngine {
         let theta = self.qp.theta(x, u_prev, window);
         let s = self.solve(&theta);
         (s.u, s.status, s.iterations)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::problem::{Polyhedron, Terminal};
+    use crate::qp::testutil::*;
+    use crate::sim::simulate;
+
+    /// Independent backward Riccati recursion: the first-stage gain K_0 (u = K_0 x).
+    fn finite_horizon_gain(pb: &Problem) -> DMatrix<f64> {
+        let mut p = pb.p.clone();
+        let mut k = DMatrix::zeros(pb.nu(), pb.nx());
+        for _ in 0..pb.horizon {
+            k = lqr_gain(&pb.a, &pb.b, &pb.r, &p);
+            let next = &pb.q + pb.a.transpose() * &p * (&pb.a + &pb.b * &k);
+            p = (&next + next.transpose()) * 0.5;
+        }
+        k
+    }
+
+    fn theta_for(pb: &Problem, x: &DVector<f64>, u_prev: &DVector<f64>, k: u64) -> DVector<f64> {
+        let qp = qp::build(pb).expect("build");
+        qp.theta(x, u_prev, &pb.reference_window(k))
+    }
+
+    #[test]
+    fn unconstrained_matches_riccati_gain() {
+        let mut rng = Rng::new(5);
+        let mut cases = vec![double_integrator(8)];
+        for i in 0..4 {
+            cases.push(random_problem(
+                &mut rng,
+                1 + i % 3,
+                1 + i % 2,
+                1,
+                2 + i,
+                false,
+                false,
+                true,
+            ));
+        }
+        for mut pb in cases {
+            // An explicit terminal weight makes the recursion non-stationary.
+            pb.p = DMatrix::identity(pb.nx(), pb.nx()) * 3.0;
+            pb.p_is_dare = false;
+            let kn = finite_horizon_gain(&pb);
+            let mut eng = ReferenceEngine::from_problem(&pb).expect("engine");
+            let (gain, offset) = eng.qp().unconstrained_gain().expect("gain");
+            let n = pb.nx();
+            assert!((gain.columns(0, n) - &kn).abs().max() <= 1e-9);
+            assert!(offset.abs().max() == 0.0);
+            for _ in 0..5 {
+                let x = rng.vector(n, 3.0);
+                let theta = eng
+                    .qp()
+                    .theta(&x, &DVector::zeros(pb.nu()), &pb.reference_window(0));
+                let sol = eng.solve(&theta);
+                assert_eq!(sol.status, 0);
+                assert_eq!(sol.iterations, 0);
+                let expect = &kn * &x;
+                assert!(
+                    (&sol.u - expect).abs().max() <= 1e-9,
+                    "{} vs {}",
+                    sol.u,
+                    &kn * &x
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn unconstrained_gain_matches_engine_with_s_and_reference() {
+        let mut rng = Rng::new(9);
+        for i in 0..4 {
+            let pb = random_problem(&mut rng, 2, 1 + i % 2, 1 + i % 2, 3, true, true, i % 2 == 0);
+            let mut eng = ReferenceEngine::from_problem(&pb).expect("engine");
+            let (gain, offset) = eng.qp().unconstrained_gain().expect("gain");
+            let theta = rng.vector(eng.qp().ntheta, 2.0);
+            let sol = eng.solve(&theta);
+            let expect = &gain * &theta + offset;
+            assert!((&sol.u - expect).abs().max() <= 1e-9);
+        }
+    }
+
+    fn constrained_di(horizon: usize) -> Problem {
+        let mut pb = double_integrator(horizon);
+        pb.constraints.u = Some(bounds(&[-1.0], &[1.0]));
+        pb.constraints.du = Some(bounds(&[-0.6], &[0.6]));
+        pb.constraints.x = Some(bounds(&[-8.0, -2.0], &[8.0, 2.0]));
+        pb.constraints.y = Some(bounds(&[-7.5], &[7.5]));
+        pb
+    }
+
+    #[test]
+    fn closed_loop_respects_hard_constraints() {
+        let mut pb = constrained_di(10);
+        pb.constraints.x_poly = Some(Polyhedron {
+            p: DMatrix::from_row_slice(1, 2, &[1.0, 1.0]),
+            q: DVector::from_element(1, 7.0),
+        });
+        pb.simulation.x0 = DVector::from_column_slice(&[-7.0, 1.5]);
+        let qp = qp::build(&pb).expect("build");
+        let mut eng = ReferenceEngine::new(qp.clone()).expect("engine");
+        // Step by step: every predicted plan satisfies every row.
+        let mut x = pb.simulation.x0.clone();
+        let mut u_prev = pb.simulation.u_prev.clone();
+        let mut polished = 0;
+        for k in 0..40u64 {
+            let theta = qp.theta(&x, &u_prev, &pb.reference_window(k));
+            let sol = eng.solve(&theta);
+            assert_eq!(sol.status, 0, "step {k}: {}", sol.solver_status);
+            let (viol, row) = qp.max_violation(&sol.z, &theta);
+            assert!(viol <= 1e-9, "step {k}: {viol} at {row:?}");
+            assert!(sol.lambda.iter().all(|l| *l >= 0.0));
+            polished += usize::from(sol.polished);
+            x = &pb.a * &x + &pb.b * &sol.u;
+            u_prev = sol.u;
+        }
+        assert!(polished >= 35, "only {polished} polished");
+        // The same loop through `simulate`: the realised trajectory is admissible.
+        let trace = simulate(&pb, 40, &mut eng);
+        let mut last_u = 0.0;
+        for row in &trace.rows {
+            let (x0, x1, u, y) = (row.x[0], row.x[1], row.u[0], row.y[0]);
+            let tol = 1e-9;
+            assert!(u.abs() <= 1.0 + tol && (u - last_u).abs() <= 0.6 + tol);
+            assert!(x0.abs() <= 8.0 + tol && x1.abs() <= 2.0 + tol && x0 + x1 <= 7.0 + tol);
+            assert!(y.abs() <= 7.5 + tol);
+            assert_eq!(row.status, 0);
+            last_u = u;
+        }
+        assert!(trace.rows[39].x.abs().max() < 1e-3);
+    }
+
+    #[test]
+    fn polish_agrees_with_clarabel() {
+        let pb = constrained_di(8);
+        let qp = qp::build(&pb).expect("build");
+        let mut eng = ReferenceEngine::new(qp.clone()).expect("engine");
+        let mut rng = Rng::new(21);
+        let mut checked = 0;
+        for _ in 0..30 {
+            let x = DVector::from_column_slice(&[rng.uniform(7.0), rng.uniform(1.8)]);
+            let theta = qp.theta(
+                &x,
+                &DVector::from_element(1, rng.uniform(1.0)),
+                &pb.reference_window(0),
+            );
+            let sol = eng.solve(&theta);
+            if sol.status != 0 || !sol.polished {
+                continue;
+            }
+            // KKT: H z + q + G'λ + G_eq'ν = 0, λ >= 0, complementarity.
+            let grad = &qp.h * &sol.z + qp.linear_term(&theta) + qp.g.transpose() * &sol.lambda;
+            assert!(
+                grad.abs().max() <= 1e-9,
+                "stationarity {}",
+                grad.abs().max()
+            );
+            let slack = qp.rhs(&theta) - &qp.g * &sol.z;
+            for i in 0..qp.n_ineq() {
+                assert!(slack[i] >= -1e-9);
+                assert!((sol.lambda[i] * slack[i]).abs() <= 1e-9);
+            }
+            checked += 1;
+        }
+        assert!(checked >= 20, "only {checked} polished solves");
+    }
+
+    #[test]
+    fn invariant_terminal_recursive_feasibility() {
+        let mut pb = constrained_di(5);
+        pb.constraints.terminal = Terminal::Invariant;
+        let qp = qp::build(&pb).expect("build");
+        assert!(qp.invariant.as_ref().is_some_and(|s| !s.is_empty()));
+        let mut eng = ReferenceEngine::new(qp.clone()).expect("engine");
+        let mut rng = Rng::new(1234);
+        let mut starts = 0;
+        let mut tries = 0;
+        while starts < 20 && tries < 2000 {
+            tries += 1;
+            let x0 = DVector::from_column_slice(&[rng.uniform(8.0), rng.uniform(2.0)]);
+            let u0 = DVector::from_element(1, rng.uniform(1.0));
+            let theta = qp.theta(&x0, &u0, &pb.reference_window(0));
+            if eng.solve(&theta).status != 0 {
+                continue;
+            }
+            starts += 1;
+            let (mut x, mut u_prev) = (x0, u0);
+            for k in 0..30 {
+                let theta = qp.theta(&x, &u_prev, &pb.reference_window(k));
+                let sol = eng.solve(&theta);
+                assert_eq!(
+                    sol.status, 0,
+                    "start {starts} step {k}: {}",
+                    sol.solver_status
+                );
+                let (viol, row) = qp.max_violation(&sol.z, &theta);
+                assert!(viol <= 1e-9, "{viol} at {row:?}");
+                x = &pb.a * &x + &pb.b * &sol.u;
+                u_prev = sol.u;
+            }
+        }
+        assert_eq!(starts, 20);
+    }
+
+    #[test]
+    fn soft_solves_what_hard_cannot() {
+        let mut pb = double_integrator(6);
+        pb.constraints.u = Some(bounds(&[-1.0], &[1.0]));
+        pb.constraints.x = Some(bounds(&[f64::NEG_INFINITY, -1.0], &[f64::INFINITY, 1.0]));
+        let x0 = DVector::from_column_slice(&[0.0, 3.0]);
+        let u0 = DVector::zeros(1);
+        let theta = theta_for(&pb, &x0, &u0, 0);
+        let mut hard = ReferenceEngine::from_problem(&pb).expect("hard");
+        let sh = hard.solve(&theta);
+        assert_eq!(sh.status, status::INFEASIBLE, "{}", sh.solver_status);
+        assert!(sh.u[0].abs() <= 1.0);
+        pb.constraints.soft.x = Some(1e3);
+        let mut soft = ReferenceEngine::from_problem(&pb).expect("soft");
+        let ss = soft.solve(&theta);
+        assert_eq!(ss.status, 0, "{}", ss.solver_status);
+        // Full braking, and the first-stage velocity violation is as small as possible.
+        assert!((ss.u[0] + 1.0).abs() <= 1e-9);
+    }
+
+    #[test]
+    fn soft_equals_hard_when_feasible() {
+        let mut pb = double_integrator(8);
+        pb.constraints.u = Some(bounds(&[-1.0], &[1.0]));
+        pb.constraints.x = Some(bounds(&[f64::NEG_INFINITY, -1.0], &[f64::INFINITY, 1.0]));
+        pb.constraints.y = Some(bounds(&[-6.0], &[6.0]));
+        pb.simulation.x0 = DVector::from_column_slice(&[5.5, 0.0]);
+        let mut hard = ReferenceEngine::from_problem(&pb).expect("hard");
+        let th = simulate(&pb, 30, &mut hard);
+        // The exactness condition: ρ above every hard multiplier of the softened rows.
+        let qp = hard.qp().clone();
+        let mut lam_max: f64 = 0.0;
+        for row in &th.rows {
+            let theta = qp.theta(&row.x, &DVector::zeros(1), &pb.reference_window(row.k));
+            let s = hard.solve(&theta);
+            lam_max = lam_max.max(s.lambda.max());
+        }
+        assert!(lam_max > 0.0);
+        pb.constraints.soft.x = Some(10.0 * lam_max + 1.0);
+        pb.constraints.soft.y = Some(10.0 * lam_max + 1.0);
+        let mut soft = ReferenceEngine::from_problem(&pb).expect("soft");
+        assert!(soft.qp().nslack > 0);
+        let ts = simulate(&pb, 30, &mut soft);
+        for (a, b) in th.rows.iter().zip(ts.rows.iter()) {
+            assert_eq!(b.status, 0);
+            assert!(
+                (&a.u - &b.u).abs().max() <= 1e-8,
+                "k {}: {} vs {}",
+                a.k,
+                a.u,
+                b.u
+            );
+        }
+        assert!(
+            th.rows.iter().any(|r| (r.x[1].abs() - 1.0).abs() < 1e-6),
+            "x1 bound never active"
+        );
+    }
+
+    #[test]
+    fn tracking_constant_setpoint_without_offset() {
+        let mut pb = constrained_di(10);
+        set_trajectory(&mut pb, &[&[3.0]], 1, true);
+        let mut eng = ReferenceEngine::from_problem(&pb).expect("engine");
+        let trace = simulate(&pb, 80, &mut eng);
+        let last = &trace.rows[79];
+        assert!((last.y[0] - 3.0).abs() <= 1e-7, "y = {}", last.y[0]);
+        assert!(last.u[0].abs() <= 1e-7);
+        assert!(trace.rows.iter().all(|r| r.status == 0));
+        // Without preview too.
+        set_trajectory(&mut pb, &[&[0.0], &[-2.0]], 10, false);
+        let mut eng = ReferenceEngine::from_problem(&pb).expect("engine");
+        let trace = simulate(&pb, 80, &mut eng);
+        assert!((trace.rows[79].y[0] + 2.0).abs() <= 1e-7);
+    }
+
+    #[test]
+    fn terminal_equality_reaches_target() {
+        let mut pb = constrained_di(6);
+        pb.constraints.terminal = Terminal::Equality;
+        set_trajectory(&mut pb, &[&[2.0]], 1, true);
+        let qp = qp::build(&pb).expect("build");
+        assert_eq!(qp.n_eq(), 2);
+        let mut eng = ReferenceEngine::new(qp.clone()).expect("engine");
+        let x0 = DVector::from_column_slice(&[0.5, 0.0]);
+        let theta = qp.theta(&x0, &DVector::zeros(1), &pb.reference_window(0));
+        let sol = eng.solve(&theta);
+        assert_eq!(sol.status, 0, "{}", sol.solver_status);
+        let mut x = x0;
+        for j in 0..pb.horizon {
+            x = &pb.a * &x + &pb.b * sol.z.rows(j, 1);
+        }
+        let xs = pb.ssto_map.rows(0, 2) * DVector::from_element(1, 2.0);
+        assert!((&x - &xs).abs().max() <= 1e-9, "x_N = {x}, xs = {xs}");
+        // The K_N map with the equality kept agrees with the solver where nothing else binds.
+        let (gain, off) = qp.first_move_map(true).expect("map");
+        let x0 = DVector::from_column_slice(&[1.9, 0.0]);
+        let theta = qp.theta(&x0, &DVector::zeros(1), &pb.reference_window(0));
+        let sol = eng.solve(&theta);
+        assert_eq!(sol.status, 0);
+        if sol.lambda.max() == 0.0 {
+            assert!((&sol.u - (&gain * &theta + off)).abs().max() <= 1e-9);
+        }
+    }
+
+    #[test]
+    fn errors_return_bounded_inputs() {
+        let pb = constrained_di(5);
+        let mut eng = ReferenceEngine::from_problem(&pb).expect("engine");
+        let nt = eng.qp().ntheta;
+        let mut theta = DVector::zeros(nt);
+        theta[0] = f64::NAN;
+        theta[2] = 3.0; // u(k-1) outside the u bounds
+        let s = eng.solve(&theta);
+        assert_eq!(s.status, status::NON_FINITE);
+        assert_eq!(s.u[0], 1.0);
+        let s = eng.solve(&DVector::zeros(nt + 1));
+        assert_eq!(s.status, status::BAD_DIMENSION);
+        assert_eq!(s.u[0], 0.0);
+        // Infeasible: far outside the x box.
+        let mut theta = DVector::zeros(nt);
+        theta[1] = 50.0;
+        theta[2] = 0.4;
+        let s = eng.solve(&theta);
+        assert_eq!(s.status, status::INFEASIBLE);
+        assert_eq!(s.u[0], 0.4);
     }
 }

@@ -81,7 +81,13 @@ impl InvariantSet {
     }
 
     /// True when `e` satisfies every row for the target (xs, us) up to `tol`.
-    pub fn contains(&self, e: &DVector<f64>, xs: &DVector<f64>, us: &DVector<f64>, tol: f64) -> bool {
+    pub fn contains(
+        &self,
+        e: &DVector<f64>,
+        xs: &DVector<f64>,
+        us: &DVector<f64>,
+        tol: f64,
+    ) -> bool {
         let r = &self.rows * e - self.rhs_for(xs, us);
         r.iter().all(|v| *v <= tol)
     }
@@ -144,7 +150,13 @@ fn base_rows(problem: &Problem) -> Vec<BaseRow> {
         let ck = &problem.c + &problem.d * k;
         bounds_rows(&ck, &problem.c, &problem.d, &yb.min, &yb.max);
         let pdim = problem.ny();
-        bounds_rows(&problem.c, &problem.c, &DMatrix::zeros(pdim, m), &yb.min, &yb.max);
+        bounds_rows(
+            &problem.c,
+            &problem.c,
+            &DMatrix::zeros(pdim, m),
+            &yb.min,
+            &yb.max,
+        );
     }
     if let Some(poly) = &cons.x_poly {
         for i in 0..poly.p.nrows().min(poly.q.len()) {
@@ -212,7 +224,8 @@ pub fn invariant_set(problem: &Problem) -> Result<InvariantSet, QpError> {
     for t in 0..=MAX_INVARIANT_INDEX + 1 {
         let mut any_new = false;
         for (i, row) in cur.iter().enumerate() {
-            let others: Vec<(&DVector<f64>, usize)> = kept.iter().map(|(r, b, _)| (r, *b)).collect();
+            let others: Vec<(&DVector<f64>, usize)> =
+                kept.iter().map(|(r, b, _)| (r, *b)).collect();
             if !redundant_for_all(row, i, &others, &cand_rhs) {
                 kept.push((row.clone(), i, t));
                 any_new = true;
@@ -343,5 +356,44 @@ mod tests {
             assert!(set.contains(&next, &xs, &us, 1e-8));
         }
         assert!(inside > 10, "only {inside} samples inside");
+    }
+
+    #[test]
+    fn shifts_with_the_target_and_checks_candidates() {
+        let mut pb = double_integrator(5);
+        pb.constraints.u = Some(bounds(&[-1.0], &[1.0]));
+        pb.constraints.y = Some(bounds(&[-3.0], &[3.0]));
+        // Target y = 2.5 is admissible, y = 4 is not (it is no candidate).
+        set_trajectory(&mut pb, &[&[2.5], &[4.0]], 5, true);
+        let set = invariant_set(&pb).expect("set");
+        assert_eq!(set.candidates, 2);
+        let t = &pb.ssto_map * DVector::from_element(1, 2.5);
+        let (xs, us) = (t.rows(0, 2).into_owned(), t.rows(2, 1).into_owned());
+        // e = 0 is inside for the target; the y rows tighten on the side of the bound.
+        assert!(set.contains(&DVector::zeros(2), &xs, &us, 0.0));
+        assert!(!set.contains(&DVector::from_column_slice(&[0.6, 0.0]), &xs, &us, 0.0));
+        // Every target outside the constraints: no admissible candidate.
+        pb.constraints.y = Some(bounds(&[1.0], &[3.0]));
+        set_trajectory(&mut pb, &[&[4.0]], 1, true);
+        assert_eq!(
+            invariant_set(&pb),
+            Err(QpError::InvariantSetNoAdmissibleTarget)
+        );
+    }
+
+    #[test]
+    fn not_finitely_determined_is_an_error() {
+        // A rotation closed loop (not stable): every rotated row cuts the set.
+        let mut pb = double_integrator(3);
+        let (c, s) = (1.0f64.cos(), 1.0f64.sin());
+        pb.a = DMatrix::from_row_slice(2, 2, &[c, -s, s, c]);
+        pb.k_lqr = DMatrix::zeros(1, 2);
+        pb.constraints.x = Some(bounds(&[-1.0, -1.0], &[1.0, 1.0]));
+        assert_eq!(
+            invariant_set(&pb),
+            Err(QpError::InvariantSetNotFinite {
+                limit: MAX_INVARIANT_INDEX
+            })
+        );
     }
 }

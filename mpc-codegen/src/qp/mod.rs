@@ -363,7 +363,9 @@ impl ParametricQp {
     /// The full objective `½ z'Hz + (f0 + Fθ)'z + θ' cost_theta θ`: the SPEC cost of the
     /// inputs in z plus the slack penalty.
     pub fn objective(&self, z: &DVector<f64>, theta: &DVector<f64>) -> f64 {
-        0.5 * z.dot(&(&self.h * z)) + self.linear_term(theta).dot(z) + theta.dot(&(&self.cost_theta * theta))
+        0.5 * z.dot(&(&self.h * z))
+            + self.linear_term(theta).dot(z)
+            + theta.dot(&(&self.cost_theta * theta))
     }
 
     /// The largest violation of any row at (z, θ): `max_i (G z - w - E θ)_i` over the
@@ -605,7 +607,14 @@ pub fn build(problem: &Problem) -> Result<ParametricQp, QpError> {
         }
     }
     let en_m = &px[big_n] - xs_sel(big_n);
-    add_quad(&mut h, &mut f, &mut cost_theta, &gx[big_n], &en_m, &problem.p);
+    add_quad(
+        &mut h,
+        &mut f,
+        &mut cost_theta,
+        &gx[big_n],
+        &en_m,
+        &problem.p,
+    );
 
     // ---- Constraints ----
     let cons = &problem.constraints;
@@ -672,7 +681,10 @@ pub fn build(problem: &Problem) -> Result<ParametricQp, QpError> {
     if let Some(yb) = &cons.y {
         for j in 1..=big_n {
             let (l, mm) = if j < big_n {
-                (&problem.c * &gx[j] + &problem.d * su(j), &problem.c * &px[j])
+                (
+                    &problem.c * &gx[j] + &problem.d * su(j),
+                    &problem.c * &px[j],
+                )
             } else {
                 (&problem.c * &gx[j], &problem.c * &px[j])
             };
@@ -717,22 +729,22 @@ pub fn build(problem: &Problem) -> Result<ParametricQp, QpError> {
             let hm = &set.rows;
             let l = hm * &gx[big_n];
             let mm = hm * &en_m + &set.shift_x * xs_sel(big_n) + &set.shift_u * us_sel(big_n);
-            push_upper(&mut rows, &l, &mm, &set.rhs, None, |i| RowKind::TermInv { i });
-            if let Some(db) = &cons.du {
-                if big_n >= 1 {
-                    let k = &problem.k_lqr;
-                    let l = k * &gx[big_n] - su(big_n - 1);
-                    let mm = us_sel(big_n) + k * &en_m;
-                    push_bounds(
-                        &mut rows,
-                        &l,
-                        &mm,
-                        db,
-                        None,
-                        |i| RowKind::TermDuMin { i },
-                        |i| RowKind::TermDuMax { i },
-                    );
-                }
+            push_upper(&mut rows, &l, &mm, &set.rhs, None, |i| RowKind::TermInv {
+                i,
+            });
+            if let (Some(db), true) = (&cons.du, big_n >= 1) {
+                let k = &problem.k_lqr;
+                let l = k * &gx[big_n] - su(big_n - 1);
+                let mm = us_sel(big_n) + k * &en_m;
+                push_bounds(
+                    &mut rows,
+                    &l,
+                    &mm,
+                    db,
+                    None,
+                    |i| RowKind::TermDuMin { i },
+                    |i| RowKind::TermDuMax { i },
+                );
             }
             inv_set = Some(set);
         }
@@ -760,7 +772,8 @@ pub fn build(problem: &Problem) -> Result<ParametricQp, QpError> {
     fz.view_mut((0, 0), (nu, ntheta)).copy_from(&f);
     for (r, row) in rows.iter().enumerate() {
         g.view_mut((r, 0), (1, nu)).copy_from(&row.g.transpose());
-        e.view_mut((r, 0), (1, ntheta)).copy_from(&row.e.transpose());
+        e.view_mut((r, 0), (1, ntheta))
+            .copy_from(&row.e.transpose());
         w[r] = row.w;
         kinds.push(row.kind);
     }
@@ -856,7 +869,8 @@ pub fn stage_cost_bruteforce(
         let ex = &x - xs;
         let eu = &u - us;
         let du = &u - &u_last;
-        cost += ex.dot(&(&problem.q * &ex)) + eu.dot(&(&problem.r * &eu)) + du.dot(&(&problem.s * &du));
+        cost +=
+            ex.dot(&(&problem.q * &ex)) + eu.dot(&(&problem.r * &eu)) + du.dot(&(&problem.s * &du));
         x = &problem.a * x + &problem.b * &u;
         u_last = u;
     }
@@ -903,7 +917,11 @@ mod tests {
         let pb = random_problem(&mut rng, 2, 1, 1, 4, true, true, false);
         let qp = build(&pb).expect("build");
         let later = qp.n + qp.m + qp.p;
-        assert!(qp.f.columns(later, qp.ntheta - later).iter().all(|v| *v == 0.0));
+        assert!(
+            qp.f.columns(later, qp.ntheta - later)
+                .iter()
+                .all(|v| *v == 0.0)
+        );
     }
 
     #[test]

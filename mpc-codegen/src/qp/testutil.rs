@@ -36,7 +36,12 @@ impl Rng {
 }
 
 /// DARE solution by fixed-point iteration of the Riccati map.
-pub(crate) fn dare(a: &DMatrix<f64>, b: &DMatrix<f64>, q: &DMatrix<f64>, r: &DMatrix<f64>) -> DMatrix<f64> {
+pub(crate) fn dare(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+) -> DMatrix<f64> {
     let mut p = q.clone();
     for _ in 0..200_000 {
         let k = lqr_gain(a, b, r, &p);
@@ -52,22 +57,34 @@ pub(crate) fn dare(a: &DMatrix<f64>, b: &DMatrix<f64>, q: &DMatrix<f64>, r: &DMa
 }
 
 /// `K = -(R + B'PB)^{-1} B'PA`, so u = K x.
-pub(crate) fn lqr_gain(a: &DMatrix<f64>, b: &DMatrix<f64>, r: &DMatrix<f64>, p: &DMatrix<f64>) -> DMatrix<f64> {
+pub(crate) fn lqr_gain(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+    p: &DMatrix<f64>,
+) -> DMatrix<f64> {
     let s = r + b.transpose() * p * b;
     let rhs = b.transpose() * p * a;
     -s.lu().solve(&rhs).expect("R + B'PB invertible")
 }
 
 /// `[xs; us] = map r` from `[[I - A, -B], [C, D]]`, inverse or pseudo-inverse.
-pub(crate) fn ssto(a: &DMatrix<f64>, b: &DMatrix<f64>, c: &DMatrix<f64>, d: &DMatrix<f64>) -> DMatrix<f64> {
+pub(crate) fn ssto(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    c: &DMatrix<f64>,
+    d: &DMatrix<f64>,
+) -> DMatrix<f64> {
     let (n, m, p) = (a.nrows(), b.ncols(), c.nrows());
     let mut t = DMatrix::zeros(n + p, n + m);
-    t.view_mut((0, 0), (n, n)).copy_from(&(DMatrix::identity(n, n) - a));
+    t.view_mut((0, 0), (n, n))
+        .copy_from(&(DMatrix::identity(n, n) - a));
     t.view_mut((0, n), (n, m)).copy_from(&(-b));
     t.view_mut((n, 0), (p, n)).copy_from(c);
     t.view_mut((n, n), (p, m)).copy_from(d);
     let mut rhs = DMatrix::zeros(n + p, p);
-    rhs.view_mut((n, 0), (p, p)).copy_from(&DMatrix::identity(p, p));
+    rhs.view_mut((n, 0), (p, p))
+        .copy_from(&DMatrix::identity(p, p));
     let pinv = t.pseudo_inverse(1e-12).expect("pinv");
     pinv * rhs
 }
@@ -152,7 +169,10 @@ pub(crate) fn double_integrator(horizon: usize) -> Problem {
 
 pub(crate) fn set_trajectory(pb: &mut Problem, points: &[&[f64]], hold: u64, preview: bool) {
     pb.trajectory = Some(Trajectory {
-        points: points.iter().map(|p| DVector::from_column_slice(p)).collect(),
+        points: points
+            .iter()
+            .map(|p| DVector::from_column_slice(p))
+            .collect(),
         starts: (0..points.len() as u64).map(|i| i * hold).collect(),
         interpolate: Interpolate::Step,
         preview,
@@ -187,7 +207,9 @@ pub(crate) fn random_problem(
     };
     let mut pb = make_problem(a, b, c, d, q, r, s, horizon);
     if with_traj {
-        let pts: Vec<Vec<f64>> = (0..3).map(|_| rng.vector(p, 2.0).iter().copied().collect()).collect();
+        let pts: Vec<Vec<f64>> = (0..3)
+            .map(|_| rng.vector(p, 2.0).iter().copied().collect())
+            .collect();
         let refs: Vec<&[f64]> = pts.iter().map(|v| v.as_slice()).collect();
         set_trajectory(&mut pb, &refs, 2, preview);
         if let Some(t) = pb.trajectory.as_mut() {
