@@ -702,6 +702,13 @@ mod tests {
         let mut eng = ReferenceEngine::from_problem(&pb).expect("engine");
         let trace = simulate(&pb, 80, &mut eng);
         assert!((trace.rows[79].y[0] + 2.0).abs() <= 1e-7);
+        // With the invariant terminal set, which moves with the target.
+        pb.constraints.terminal = Terminal::Invariant;
+        set_trajectory(&mut pb, &[&[0.0], &[3.0]], 10, true);
+        let mut eng = ReferenceEngine::from_problem(&pb).expect("engine");
+        let trace = simulate(&pb, 80, &mut eng);
+        assert!(trace.rows.iter().all(|r| r.status == 0));
+        assert!((trace.rows[79].y[0] - 3.0).abs() <= 1e-7);
     }
 
     #[test]

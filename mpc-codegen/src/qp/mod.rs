@@ -345,24 +345,37 @@ impl ParametricQp {
         )
     }
 
-    /// The linear term `f0 + F θ` (θ must have length nθ).
+    /// The linear term `f0 + F θ` (all NaN when θ does not have length nθ).
     pub fn linear_term(&self, theta: &DVector<f64>) -> DVector<f64> {
+        if theta.len() != self.ntheta {
+            return DVector::from_element(self.nz, f64::NAN);
+        }
         &self.f0 + &self.f * theta
     }
 
-    /// The inequality rhs `w + E θ`.
+    /// The inequality rhs `w + E θ` (all NaN when θ does not have length nθ).
     pub fn rhs(&self, theta: &DVector<f64>) -> DVector<f64> {
+        if theta.len() != self.ntheta {
+            return DVector::from_element(self.n_ineq(), f64::NAN);
+        }
         &self.w + &self.e * theta
     }
 
-    /// The equality rhs `w_eq + E_eq θ`.
+    /// The equality rhs `w_eq + E_eq θ` (all NaN when θ does not have length nθ).
     pub fn rhs_eq(&self, theta: &DVector<f64>) -> DVector<f64> {
+        if theta.len() != self.ntheta {
+            return DVector::from_element(self.n_eq(), f64::NAN);
+        }
         &self.w_eq + &self.e_eq * theta
     }
 
     /// The full objective `½ z'Hz + (f0 + Fθ)'z + θ' cost_theta θ`: the SPEC cost of the
     /// inputs in z plus the slack penalty.
+    /// NaN when a length does not fit.
     pub fn objective(&self, z: &DVector<f64>, theta: &DVector<f64>) -> f64 {
+        if z.len() != self.nz || theta.len() != self.ntheta {
+            return f64::NAN;
+        }
         0.5 * z.dot(&(&self.h * z))
             + self.linear_term(theta).dot(z)
             + theta.dot(&(&self.cost_theta * theta))
@@ -371,7 +384,11 @@ impl ParametricQp {
     /// The largest violation of any row at (z, θ): `max_i (G z - w - E θ)_i` over the
     /// inequality rows and `|G_eq z - w_eq - E_eq θ|` over the equality rows, with the
     /// offending row (`None` when there are no rows; the value is then `-inf`).
+    /// A length that does not fit gives `(+inf, None)`.
     pub fn max_violation(&self, z: &DVector<f64>, theta: &DVector<f64>) -> (f64, Option<RowKind>) {
+        if z.len() != self.nz || theta.len() != self.ntheta {
+            return (f64::INFINITY, None);
+        }
         let mut worst = (f64::NEG_INFINITY, None);
         let r = &self.g * z - self.rhs(theta);
         for (i, v) in r.iter().enumerate() {
