@@ -15,11 +15,20 @@
 //!   every error, and produces a [`problem::Problem`].
 //! * [`analysis`] holds the control theory: discretisation, rank and PBH tests,
 //!   the DARE and the gains, steady-state target optimisation.
+//! * [`qp`] compiles a problem into the one [`qp::ParametricQp`] every back end reads,
+//!   including the invariant terminal set of the LQR law.
+//! * [`engine`] solves that QP per step: the Clarabel reference engine.
+//! * [`sim`] runs closed loops and writes the CSV of SPEC §3; [`plot`] draws them.
+//! * [`report`] formats `mpc-gen check`.
 //! * [`trace`] is the closed-loop record that every engine produces.
 
 pub mod analysis;
+pub mod engine;
+pub mod pipeline;
 pub mod plot;
 pub mod problem;
+pub mod qp;
 pub mod report;
+pub mod sim;
 pub mod spec;
 pub mod trace;

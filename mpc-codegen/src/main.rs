@@ -1,10 +1,12 @@
 //! `mpc-gen`: the command line of SPEC §3.
 
 use clap::{Args, Parser, Subcommand};
-use std::io::Write;
+use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use mpc_codegen::engine::reference::ReferenceEngine;
+use mpc_codegen::sim::{self, StepEngine};
 use mpc_codegen::spec;
 
 /// Compile a linear MPC problem written in YAML into a specialised controller.
@@ -44,12 +46,46 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Run the closed loop of the spec's `simulation` and write the CSV of SPEC §3.
+    Simulate {
+        /// The spec file (YAML).
+        spec: PathBuf,
+        /// Number of steps (overrides simulation.steps).
+        #[arg(long)]
+        steps: Option<usize>,
+        /// The engine that computes the inputs.
+        #[arg(long, value_enum, default_value = "reference")]
+        engine: Engine,
+        /// Write the CSV here (default: standard output).
+        #[arg(short = 'o', long = "out")]
+        out: Option<PathBuf>,
+        /// Also draw the closed loop (FILE.svg or FILE.png).
+        #[arg(long)]
+        plot: Option<PathBuf>,
+    },
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum Engine {
+    /// Clarabel on the parametric QP, in-process.
+    Reference,
+    /// The emitted Rust, compiled with the system's rustc.
+    Rust,
+    /// The emitted C, compiled with the system's C compiler.
+    C,
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Some(Command::Check { spec, json }) => check(&spec, json),
+        Some(Command::Simulate {
+            spec,
+            steps,
+            engine,
+            out,
+            plot,
+        }) => simulate(&spec, steps, engine, out.as_deref(), plot.as_deref()),
         None => generate(cli.generate),
     }
 }
@@ -60,17 +96,18 @@ fn fail(e: &spec::SpecError, path: &std::path::Path) -> ExitCode {
 }
 
 fn check(path: &std::path::Path, as_json: bool) -> ExitCode {
-    match spec::load(path) {
-        Ok((problem, analysis)) => {
+    match mpc_codegen::pipeline::compile_file(path) {
+        Ok(c) => {
+            let (problem, analysis, qp) = (&c.problem, &c.analysis, &c.qp);
             let mut stdout = std::io::stdout().lock();
             let written = if as_json {
-                let v = mpc_codegen::report::json(&problem, &analysis);
+                let v = mpc_codegen::report::json(problem, analysis, qp);
                 writeln!(stdout, "{v}")
             } else {
                 write!(
                     stdout,
                     "{}",
-                    mpc_codegen::report::text(&problem, &analysis, &path.display().to_string())
+                    mpc_codegen::report::text(problem, analysis, qp, &path.display().to_string())
                 )
             };
             if as_json {
@@ -104,7 +141,7 @@ fn generate(args: GenerateArgs) -> ExitCode {
             return ExitCode::from(2);
         }
     }
-    if let Err(e) = spec::load(&path) {
+    if let Err(e) = mpc_codegen::pipeline::compile_file(&path) {
         return fail(&e, &path);
     }
     let Some(_out) = args.out else {
@@ -117,4 +154,140 @@ fn generate(args: GenerateArgs) -> ExitCode {
         path.display()
     );
     ExitCode::from(2)
+}
+
+/// Counts steps and draws a progress line on stderr when it is a terminal.
+struct Progress<'a> {
+    inner: &'a mut dyn StepEngine,
+    done: usize,
+    total: usize,
+    show: bool,
+}
+
+impl StepEngine for Progress<'_> {
+    fn step(
+        &mut self,
+        x: &nalgebra::DVector<f64>,
+        u_prev: &nalgebra::DVector<f64>,
+        window: &nalgebra::DVector<f64>,
+    ) -> (nalgebra::DVector<f64>, i32, u32) {
+        let out = self.inner.step(x, u_prev, window);
+        self.done += 1;
+        if self.show && (self.done % 50 == 0 || self.done == self.total) {
+            let width = 40;
+            let filled = width * self.done / self.total.max(1);
+            eprint!(
+                "\r[{}{}] {}/{} steps",
+                "#".repeat(filled),
+                "-".repeat(width - filled),
+                self.done,
+                self.total
+            );
+            if self.done == self.total {
+                eprintln!();
+            }
+        }
+        out
+    }
+}
+
+/// Write `bytes` to `path` through a temporary file in the same folder, renamed into
+/// place only once everything is written: a failed run leaves `path` as it was.
+fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> std::io::Result<()> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.mpc-gen-{}.tmp", std::process::id()));
+    let result = std::fs::write(&tmp, bytes).and_then(|_| std::fs::rename(&tmp, path));
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
+fn simulate(
+    path: &std::path::Path,
+    steps: Option<usize>,
+    engine: Engine,
+    out: Option<&std::path::Path>,
+    plot: Option<&std::path::Path>,
+) -> ExitCode {
+    let compiled = match mpc_codegen::pipeline::compile_file(path) {
+        Ok(c) => c,
+        Err(e) => return fail(&e, path),
+    };
+    if let Some(p) = plot {
+        let ext = p
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase);
+        if !matches!(ext.as_deref(), Some("svg") | Some("png")) {
+            eprintln!(
+                "error: --plot {}: the plot must be a .svg or .png file",
+                p.display()
+            );
+            return ExitCode::from(2);
+        }
+    }
+    if engine != Engine::Reference {
+        eprintln!(
+            "error: --engine {}: this build has only the reference engine (the emitters are not part of it yet)",
+            if engine == Engine::Rust { "rust" } else { "c" }
+        );
+        return ExitCode::from(2);
+    }
+    let problem = &compiled.problem;
+    let steps = steps.unwrap_or(problem.simulation.steps);
+    let mut reference = match ReferenceEngine::new(compiled.qp.clone()) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("error: {}: {e}", path.display());
+            return ExitCode::from(1);
+        }
+    };
+    let mut progress = Progress {
+        inner: &mut reference,
+        done: 0,
+        total: steps,
+        show: steps >= 200 && std::io::stderr().is_terminal(),
+    };
+    let trace = sim::simulate(problem, steps, &mut progress);
+    let mut csv = Vec::new();
+    if let Err(e) = sim::write_csv(problem, &trace, &mut csv) {
+        eprintln!("error: cannot format the CSV: {e}");
+        return ExitCode::from(2);
+    }
+    if let Some(p) = plot {
+        if let Err(e) = mpc_codegen::plot::plot(problem, &trace, p) {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    }
+    match out {
+        Some(o) => {
+            if let Err(e) = write_atomic(o, &csv) {
+                eprintln!("error: cannot write {}: {e}", o.display());
+                return ExitCode::from(2);
+            }
+        }
+        None => {
+            let mut stdout = std::io::stdout().lock();
+            if let Err(e) = stdout.write_all(&csv).and_then(|_| stdout.flush()) {
+                if e.kind() != std::io::ErrorKind::BrokenPipe {
+                    eprintln!("error: cannot write the CSV: {e}");
+                    return ExitCode::from(2);
+                }
+            }
+        }
+    }
+    let bad = trace.rows.iter().filter(|r| r.status != 0).count();
+    if bad > 0 {
+        eprintln!("note: {bad} of {steps} steps did not solve to optimality (status != 0)");
+    }
+    ExitCode::SUCCESS
 }

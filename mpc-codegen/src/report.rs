@@ -5,6 +5,7 @@ use serde_json::{Map, Value, json};
 use std::fmt::Write as _;
 
 use crate::problem::{Problem, Terminal};
+use crate::qp::ParametricQp;
 use crate::spec::Analysis;
 use crate::spec::validate::fmt_complex;
 
@@ -29,9 +30,37 @@ fn jeig(e: &[Complex<f64>]) -> Value {
     Value::Array(e.iter().map(|l| json!([jnum(l.re), jnum(l.im)])).collect())
 }
 
+fn qp_cond(qp: &ParametricQp) -> f64 {
+    let ev = qp.h.clone().symmetric_eigen().eigenvalues;
+    let (lo, hi) = ev.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &v| {
+        (lo.min(v), hi.max(v))
+    });
+    if lo > 0.0 { hi / lo } else { f64::INFINITY }
+}
+
+fn qp_json(qp: &ParametricQp) -> Value {
+    let input_bounds = qp.rows.iter().filter(|r| r.is_input_bound()).count();
+    json!({
+        "variables": qp.nz,
+        "input_variables": qp.nu_vars,
+        "slack_variables": qp.nslack,
+        "parameters": qp.ntheta,
+        "inequality_rows": qp.n_ineq(),
+        "input_bound_rows": input_bounds,
+        "equality_rows": qp.n_eq(),
+        "hessian_condition": jnum(qp_cond(qp)),
+        "invariant_set": qp.invariant.as_ref().map(|s| json!({
+            "determination_index": s.index,
+            "rows": s.len(),
+            "base_rows": s.base_rows,
+        })),
+    })
+}
+
 /// The JSON object of `check --json`.
-pub fn json(problem: &Problem, an: &Analysis) -> Value {
+pub fn json(problem: &Problem, an: &Analysis, qp: &ParametricQp) -> Value {
     let mut o = Map::new();
+    o.insert("qp".into(), qp_json(qp));
     o.insert("name".into(), json!(problem.name));
     o.insert("n".into(), json!(problem.nx()));
     o.insert("m".into(), json!(problem.nu()));
@@ -138,7 +167,7 @@ fn eig_str(e: &[Complex<f64>]) -> String {
 }
 
 /// The readable report of `check`.
-pub fn text(problem: &Problem, an: &Analysis, source: &str) -> String {
+pub fn text(problem: &Problem, an: &Analysis, qp: &ParametricQp, source: &str) -> String {
     let mut o = String::new();
     let (n, m, p) = (problem.nx(), problem.nu(), problem.ny());
     let _ = writeln!(o, "mpc-gen check: {} ({source})", problem.name);
@@ -315,6 +344,45 @@ pub fn text(problem: &Problem, an: &Analysis, source: &str) -> String {
     }
     if an.targets.len() > shown {
         let _ = writeln!(o, "  ... and {} more", an.targets.len() - shown);
+    }
+    let input_bounds = qp.rows.iter().filter(|r| r.is_input_bound()).count();
+    let _ = writeln!(
+        o,
+        "\nparametric QP  min ½ z'Hz + (f0 + F θ)'z  s.t.  G z <= w + E θ{}",
+        if qp.n_eq() > 0 {
+            ",  G_eq z = w_eq + E_eq θ"
+        } else {
+            ""
+        }
+    );
+    let _ = writeln!(
+        o,
+        "  z: {} variables ({} inputs{}), θ: {} parameters (x, u(k-1), r(k..k+N))",
+        qp.nz,
+        qp.nu_vars,
+        if qp.nslack > 0 {
+            format!(", {} slacks", qp.nslack)
+        } else {
+            String::new()
+        },
+        qp.ntheta
+    );
+    let _ = writeln!(
+        o,
+        "  {} inequality rows ({} of them simple input bounds), {} equality rows; cond(H) = {:.3e}",
+        qp.n_ineq(),
+        input_bounds,
+        qp.n_eq(),
+        qp_cond(qp)
+    );
+    if let Some(set) = &qp.invariant {
+        let _ = writeln!(
+            o,
+            "  invariant terminal set: determination index t* = {}, {} rows (from {} base rows)",
+            set.index,
+            set.len(),
+            set.base_rows
+        );
     }
     if an.warnings.is_empty() {
         let _ = writeln!(o, "\nwarnings: none");
