@@ -173,7 +173,7 @@ impl StepEngine for Progress<'_> {
     ) -> (nalgebra::DVector<f64>, i32, u32) {
         let out = self.inner.step(x, u_prev, window);
         self.done += 1;
-        if self.show && (self.done % 50 == 0 || self.done == self.total) {
+        if self.show && (self.done.is_multiple_of(50) || self.done == self.total) {
             let width = 40;
             let filled = width * self.done / self.total.max(1);
             eprint!(
@@ -262,11 +262,11 @@ fn simulate(
         eprintln!("error: cannot format the CSV: {e}");
         return ExitCode::from(2);
     }
-    if let Some(p) = plot {
-        if let Err(e) = mpc_codegen::plot::plot(problem, &trace, p) {
-            eprintln!("error: {e}");
-            return ExitCode::from(2);
-        }
+    if let Some(p) = plot
+        && let Err(e) = mpc_codegen::plot::plot(problem, &trace, p)
+    {
+        eprintln!("error: {e}");
+        return ExitCode::from(2);
     }
     match out {
         Some(o) => {
@@ -277,11 +277,11 @@ fn simulate(
         }
         None => {
             let mut stdout = std::io::stdout().lock();
-            if let Err(e) = stdout.write_all(&csv).and_then(|_| stdout.flush()) {
-                if e.kind() != std::io::ErrorKind::BrokenPipe {
-                    eprintln!("error: cannot write the CSV: {e}");
-                    return ExitCode::from(2);
-                }
+            if let Err(e) = stdout.write_all(&csv).and_then(|_| stdout.flush())
+                && e.kind() != std::io::ErrorKind::BrokenPipe
+            {
+                eprintln!("error: cannot write the CSV: {e}");
+                return ExitCode::from(2);
             }
         }
     }
