@@ -23,6 +23,7 @@
 //! * [`trace`] is the closed-loop record that every engine produces.
 
 pub mod analysis;
+pub mod emit;
 pub mod engine;
 pub mod pipeline;
 pub mod plot;

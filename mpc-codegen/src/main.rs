@@ -202,6 +202,7 @@ fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> std::io::Result<()> {
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
+    std::fs::create_dir_all(&dir)?;
     let tmp = dir.join(format!(".{name}.mpc-gen-{}.tmp", std::process::id()));
     let result = std::fs::write(&tmp, bytes).and_then(|_| std::fs::rename(&tmp, path));
     if result.is_err() {
@@ -263,7 +264,12 @@ fn simulate(
         return ExitCode::from(2);
     }
     if let Some(p) = plot
-        && let Err(e) = mpc_codegen::plot::plot(problem, &trace, p)
+        && let Err(e) = p
+            .parent()
+            .filter(|d| !d.as_os_str().is_empty())
+            .map_or(Ok(()), std::fs::create_dir_all)
+            .map_err(|e| e.to_string())
+            .and_then(|()| mpc_codegen::plot::plot(problem, &trace, p).map_err(|e| e.to_string()))
     {
         eprintln!("error: {e}");
         return ExitCode::from(2);
