@@ -1,1 +1,377 @@
-//! Rust emitter (being written).
+//! The Rust emitter: a baked controller → one `no_std`, allocation-free, safe Rust
+//! module (`<name>.rs`), also what `mpc!` expands to.
+//!
+//! The module holds the baked data as `static` arrays, a `Controller` type whose
+//! fields are the whole workspace, the reference-window helper for the spec's
+//! trajectory, and the QP kernel (`crate::kernel`'s source, verbatim) in a submodule.
+//! The items are built with `quote` and laid out by `prettyplease`; the kernel is
+//! appended as text so that its comments (the algorithm's description) survive.
+
+use proc_macro2::{Literal, TokenStream};
+use quote::{format_ident, quote};
+
+use crate::bake::Baked;
+use crate::emit::{MARKER, float_text, float_text_f32};
+use crate::kernel;
+use crate::problem::{Interpolate, Problem, Scalar};
+
+/// Why a controller could not be emitted.
+#[derive(Debug, thiserror::Error)]
+pub enum EmitError {
+    /// A baked value that must be finite is not.
+    #[error("the baked array `{0}` holds a non-finite value; the problem is too badly scaled to bake")]
+    NonFinite(String),
+    /// The generated tokens did not form a Rust file (a bug of the emitter).
+    #[error("internal error: the emitted Rust does not parse: {0}")]
+    Parse(String),
+}
+
+/// A float literal of the controller's scalar type (infinite bounds as the type's
+/// `INFINITY`).
+fn real_lit(x: f64, scalar: Scalar) -> TokenStream {
+    if x.is_infinite() {
+        return if x > 0.0 {
+            quote!(Real::INFINITY)
+        } else {
+            quote!(Real::NEG_INFINITY)
+        };
+    }
+    let text = match scalar {
+        Scalar::F64 => float_text(x),
+        Scalar::F32 => float_text_f32(x),
+    };
+    let neg = text.starts_with('-');
+    let body = text.trim_start_matches('-');
+    // The text is the shortest round-trip form, always with a '.' or an exponent.
+    let lit: TokenStream = body.parse().unwrap_or_else(|_| Literal::f64_unsuffixed(0.0).into());
+    if neg { quote!(-#lit) } else { lit }
+}
+
+fn real_array(name: &str, values: &[f64], scalar: Scalar, allow_inf: bool) -> Result<TokenStream, EmitError> {
+    if !allow_inf && values.iter().any(|v| !v.is_finite()) {
+        return Err(EmitError::NonFinite(name.to_owned()));
+    }
+    if values.iter().any(|v| v.is_nan()) {
+        return Err(EmitError::NonFinite(name.to_owned()));
+    }
+    let items: Vec<TokenStream> = values.iter().map(|&v| real_lit(v, scalar)).collect();
+    Ok(quote!([#(#items),*]))
+}
+
+fn usize_lit(v: usize) -> Literal {
+    Literal::usize_unsuffixed(v)
+}
+
+/// Emit the controller module of `problem` as Rust source text.
+pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
+    let scalar = problem.codegen.scalar;
+    let d = &baked.dims;
+    let (nx, nu, ny, horizon, window) = (d.nx, d.nu, d.ny, d.horizon, d.window);
+    let real_ty = match scalar {
+        Scalar::F64 => quote!(f64),
+        Scalar::F32 => quote!(f32),
+    };
+    let (eps_zero, eps_feas) = match scalar {
+        Scalar::F64 => (kernel::f64k::EPS_ZERO as f64, kernel::f64k::EPS_FEAS as f64),
+        Scalar::F32 => (kernel::f32k::EPS_ZERO as f64, kernel::f32k::EPS_FEAS as f64),
+    };
+
+    // Baked data as statics.
+    let mut statics = Vec::new();
+    let mut data_fields = Vec::new();
+    for a in &baked.indices {
+        let id = format_ident!("{}", a.name.to_uppercase());
+        let field = format_ident!("{}", a.name);
+        let len = usize_lit(a.values.len());
+        let vals = a.values.iter().map(|&v| usize_lit(v));
+        let doc = a.doc;
+        statics.push(quote! {
+            #[doc = #doc]
+            static #id: [usize; #len] = [#(#vals),*];
+        });
+        data_fields.push(quote!(#field: &#id));
+    }
+    for a in &baked.reals {
+        let id = format_ident!("{}", a.name.to_uppercase());
+        let field = format_ident!("{}", a.name);
+        let len = usize_lit(a.values.len());
+        let bound = matches!(a.name, "u_min" | "u_max" | "du_min" | "du_max");
+        let vals = real_array(a.name, &a.values, scalar, bound)?;
+        let doc = a.doc;
+        statics.push(quote! {
+            #[doc = #doc]
+            static #id: [Real; #len] = #vals;
+        });
+        data_fields.push(quote!(#field: &#id));
+    }
+
+    // The workspace: one array per Work field.
+    let mut ws_decl = Vec::new();
+    let mut ws_init = Vec::new();
+    let mut work_fields = Vec::new();
+    for (w, is_index) in baked
+        .work_indices
+        .iter()
+        .map(|w| (w, true))
+        .chain(baked.work_reals.iter().map(|w| (w, false)))
+    {
+        let field = format_ident!("{}", w.name);
+        let len = usize_lit(w.len);
+        let doc = w.doc;
+        if is_index {
+            ws_decl.push(quote!(#[doc = #doc] #field: [usize; #len]));
+            ws_init.push(quote!(#field: [0; #len]));
+        } else {
+            ws_decl.push(quote!(#[doc = #doc] #field: [Real; #len]));
+            ws_init.push(quote!(#field: [0.0; #len]));
+        }
+        work_fields.push(quote!(#field: &mut self.#field));
+    }
+    let u_prev0 = real_array("u_prev0", &baked.u_prev0, scalar, false)?;
+
+    // The reference window.
+    let reference = match &problem.trajectory {
+        None => quote! {
+            /// Fills `r` with the reference window r(k), ..., r(k+N): the spec has no
+            /// trajectory, so the reference is zero.
+            pub fn reference(k: u64, r: &mut [Real; WINDOW]) {
+                let _ = k;
+                for v in r.iter_mut() {
+                    *v = 0.0;
+                }
+            }
+        },
+        Some(t) => {
+            let npts = usize_lit(t.points.len());
+            let flat: Vec<f64> = t.points.iter().flat_map(|p| p.iter().copied()).collect();
+            let pts_len = usize_lit(flat.len());
+            let pts = real_array("trajectory points", &flat, scalar, false)?;
+            let starts = t.starts.iter().map(|&s| Literal::u64_unsuffixed(s));
+            let linear = t.interpolate == Interpolate::Linear;
+            let blend = if linear {
+                quote! {
+                    let (Some(s0), Some(s1)) = (TRAJ_STARTS.get(i), TRAJ_STARTS.get(i + 1)) else {
+                        return;
+                    };
+                    let f = (k as Real - *s0 as Real) / (*s1 as Real - *s0 as Real);
+                    let next = TRAJ_POINTS.chunks_exact(NY).nth(i + 1);
+                    if let (Some(p0), Some(p1)) = (here, next) {
+                        for ((o, a), b) in out.iter_mut().zip(p0).zip(p1) {
+                            *o = *a + (*b - *a) * f;
+                        }
+                    }
+                }
+            } else {
+                quote! {
+                    if let Some(p0) = here {
+                        out.copy_from_slice(p0);
+                    }
+                }
+            };
+            quote! {
+                /// The trajectory's setpoints, one row of NY values per point.
+                static TRAJ_POINTS: [Real; #pts_len] = #pts;
+                /// The step at which each point starts.
+                static TRAJ_STARTS: [u64; #npts] = [#(#starts),*];
+
+                /// r(k) of the spec's trajectory into `out` (NY values).
+                fn reference_at(k: u64, out: &mut [Real]) {
+                    let count = TRAJ_STARTS.partition_point(|&s| s <= k);
+                    let i = count.saturating_sub(1);
+                    let here = TRAJ_POINTS.chunks_exact(NY).nth(i);
+                    if i + 1 >= TRAJ_STARTS.len() {
+                        if let Some(p) = here {
+                            out.copy_from_slice(p);
+                        }
+                        return;
+                    }
+                    #blend
+                }
+
+                /// Fills `r` with the reference window r(k), ..., r(k+N) of the spec's
+                /// trajectory (the last point holds after its start).
+                pub fn reference(k: u64, r: &mut [Real; WINDOW]) {
+                    for (j, rj) in r.chunks_exact_mut(NY).enumerate() {
+                        reference_at(k.saturating_add(j as u64), rj);
+                    }
+                }
+            }
+        }
+    };
+
+    let name = &problem.name;
+    let nx_l = usize_lit(nx);
+    let nu_l = usize_lit(nu);
+    let ny_l = usize_lit(ny);
+    let n_l = usize_lit(horizon);
+    let win_l = usize_lit(window);
+    let nz_l = usize_lit(d.nz);
+    let nc_l = usize_lit(d.nc);
+    let neq_l = usize_lit(d.neq);
+    let max_iter_l = usize_lit(baked.max_iter);
+    let eps_zero_l = real_lit(eps_zero, scalar);
+    let eps_feas_l = real_lit(eps_feas, scalar);
+    let scalar_name = match scalar {
+        Scalar::F64 => "f64",
+        Scalar::F32 => "f32",
+    };
+    let doc_top = format!(
+        " Model predictive controller `{name}`, generated by mpc-gen {} from its spec.\n\n \
+         {nx} states, {nu} inputs, {ny} outputs, horizon N = {horizon}, scalar {scalar_name}; \
+         the QP has {} variables, {} inequality rows and {} equality rows.\n\n \
+         Use: `let mut c = Controller::new(); reference(k, &mut r); let (u, status) = c.step(&x, &r);`.\n \
+         `step` solves the MPC problem for the state x(k) and the reference window \
+         r(k), ..., r(k+N) (`WINDOW` = NY·(N+1) values, r(k+j) at `r[j*NY..]`) and \
+         returns the input u(k), which becomes u(k-1) of the next step.\n\n \
+         Statuses: 0 solved; 2 the iteration cap `MAX_ITER` was reached (u is the first \
+         move of the current candidate, clipped to the input and move bounds); -1 the \
+         QP is infeasible, -2 x, r or u(k-1) is not finite, -3 a numerical breakdown \
+         (u is then u(k-1), non-finite entries set to 0, clipped to the input bounds). \
+         u is always finite and inside the input bounds.\n\n \
+         The module is `no_std`, allocates nothing, has no `unsafe` and cannot panic.",
+        env!("CARGO_PKG_VERSION"),
+        d.nz,
+        d.nc,
+        d.neq,
+    );
+
+    let items = quote! {
+        #![doc = #doc_top]
+        #![forbid(unsafe_code)]
+        #![allow(clippy::approx_constant, clippy::excessive_precision, clippy::unreadable_literal)]
+
+        /// The scalar type of this controller.
+        pub type Real = #real_ty;
+        /// Number of states.
+        pub const NX: usize = #nx_l;
+        /// Number of inputs.
+        pub const NU: usize = #nu_l;
+        /// Number of outputs.
+        pub const NY: usize = #ny_l;
+        /// Prediction horizon.
+        pub const N: usize = #n_l;
+        /// Length of the reference window r(k), ..., r(k+N).
+        pub const WINDOW: usize = #win_l;
+        /// QP decision variables.
+        pub const NZ: usize = #nz_l;
+        /// QP inequality rows.
+        pub const NC: usize = #nc_l;
+        /// QP equality rows.
+        pub const NEQ: usize = #neq_l;
+        /// Iteration cap of the QP routine (`codegen.max_iter`).
+        pub const MAX_ITER: usize = #max_iter_l;
+        /// Status: solved.
+        pub const STATUS_SOLVED: i32 = 0;
+        /// Status: the iteration cap was reached; the input is usable, not optimal.
+        pub const STATUS_MAX_ITERATIONS: i32 = 2;
+        /// Status: the QP is infeasible.
+        pub const STATUS_INFEASIBLE: i32 = -1;
+        /// Status: x, r or u(k-1) is not finite.
+        pub const STATUS_NON_FINITE: i32 = -2;
+        /// Status: numerical breakdown of the QP routine.
+        pub const STATUS_SOLVER_ERROR: i32 = -3;
+
+        #(#statics)*
+
+        /// u(-1) at start-up (`simulation.u_prev`).
+        const U_PREV0: [Real; #nu_l] = #u_prev0;
+
+        /// The controller: its fields are the whole workspace (no allocation, no global
+        /// state), so several controllers can run side by side.
+        #[derive(Clone)]
+        pub struct Controller {
+            #(#ws_decl,)*
+            /// u(k-1), the input applied at the previous step.
+            u_prev: [Real; #nu_l],
+            /// QP iterations of the last step.
+            iterations: u32,
+        }
+
+        impl Default for Controller {
+            fn default() -> Self {
+                Self::new()
+            }
+        }
+
+        impl Controller {
+            /// A controller with u(-1) = `simulation.u_prev` and a cold QP start.
+            pub const fn new() -> Self {
+                Controller {
+                    #(#ws_init,)*
+                    u_prev: U_PREV0,
+                    iterations: 0,
+                }
+            }
+
+            /// Overrides u(k-1), the input the next step's move constraints and move
+            /// weight refer to.
+            pub fn set_u_prev(&mut self, u: &[Real; NU]) {
+                self.u_prev = *u;
+            }
+
+            /// u(k-1): the input applied at the previous step.
+            pub fn u_prev(&self) -> [Real; NU] {
+                self.u_prev
+            }
+
+            /// QP iterations spent on the last step.
+            pub fn last_iterations(&self) -> u32 {
+                self.iterations
+            }
+
+            /// One MPC step: the input u(k) for the state `x` and the reference window
+            /// `r`, and the status (see the module documentation).
+            pub fn step(&mut self, x: &[Real; NX], r: &[Real; WINDOW]) -> ([Real; NU], i32) {
+                let data = kernel::Data { #(#data_fields,)* };
+                let u_prev = self.u_prev;
+                let mut work = kernel::Work { #(#work_fields,)* };
+                let mut u = [0.0; NU];
+                let (status, iterations) = kernel::step(&data, &mut work, x, &u_prev, r, &mut u, false);
+                self.iterations = iterations;
+                self.u_prev = u;
+                (u, status)
+            }
+        }
+
+        #reference
+    };
+    let file: syn::File = syn::parse2(items).map_err(|e| EmitError::Parse(e.to_string()))?;
+    let body = prettyplease::unparse(&file);
+
+    let mut out = String::new();
+    out.push_str(&format!(
+        "// {MARKER} {} from the spec `{name}`. Do not edit: change the spec and regenerate.\n",
+        env!("CARGO_PKG_VERSION")
+    ));
+    out.push_str(&body);
+    out.push_str(
+        "\n/// The QP routine: a dual active-set method on the least-distance form of the\n\
+         /// parametric QP (see the comment at its top). Identical in every controller.\n\
+         #[allow(dead_code)]\n\
+         pub mod kernel {\n",
+    );
+    out.push_str(&format!(
+        "    /// The scalar type.\n    pub type Real = super::Real;\n    \
+         /// Pivot threshold for a linearly dependent working-set row.\n    \
+         pub const EPS_ZERO: Real = {};\n    \
+         /// Primal feasibility tolerance (relative).\n    \
+         pub const EPS_FEAS: Real = {};\n\n",
+        tokens_text(&eps_zero_l),
+        tokens_text(&eps_feas_l)
+    ));
+    for line in kernel::KERNEL_SOURCE.lines() {
+        if line.is_empty() {
+            out.push('\n');
+        } else {
+            out.push_str("    ");
+            out.push_str(line);
+            out.push('\n');
+        }
+    }
+    out.push_str("}\n");
+    Ok(out)
+}
+
+fn tokens_text(t: &TokenStream) -> String {
+    t.to_string().replace(' ', "")
+}

@@ -1,0 +1,96 @@
+//! `simulate --engine rust|c`: the emitted code plus a small driver, compiled with
+//! the system's compiler, run as an [`ExternalEngine`].
+//!
+//! The drivers only translate the line protocol of [`super::external`] into calls of
+//! the generated API (`Controller::set_u_prev` + `step` in Rust; the workspace's
+//! u(k-1) + `<name>_step` in C). The closed loop stays in [`crate::sim`].
+
+use std::process::Command;
+
+use super::external::{BuildDir, ExternalEngine, ExternalError, run_build};
+use crate::problem::{Problem, Scalar};
+
+/// A compiled engine and the folder that holds its build (removed on drop).
+pub struct CompiledEngine {
+    /// The running driver.
+    pub engine: ExternalEngine,
+    _dir: BuildDir,
+}
+
+fn rust_driver(problem: &Problem) -> String {
+    let name = &problem.name;
+    let real = match problem.codegen.scalar {
+        Scalar::F64 => "f64",
+        Scalar::F32 => "f32",
+    };
+    format!(
+        r#"// Closed-loop driver of mpc-gen's rust engine: reads requests, answers steps.
+#[path = "{name}.rs"]
+mod {name};
+use std::io::{{BufRead, Write}};
+
+fn bits(s: &str) -> f64 {{
+    f64::from_bits(u64::from_str_radix(s, 16).unwrap_or(0x7ff8_0000_0000_0000))
+}}
+
+fn main() {{
+    use {name}::{{NX, NU, WINDOW}};
+    let stdin = std::io::stdin();
+    let mut out = std::io::BufWriter::new(std::io::stdout().lock());
+    let mut c = {name}::Controller::new();
+    for line in stdin.lock().lines() {{
+        let Ok(line) = line else {{ break }};
+        let v: Vec<f64> = line.split_whitespace().map(bits).collect();
+        if v.len() != NX + NU + WINDOW {{
+            break;
+        }}
+        let mut x = [0.0 as {real}; NX];
+        let mut up = [0.0 as {real}; NU];
+        let mut r = [0.0 as {real}; WINDOW];
+        for (d, s) in x.iter_mut().zip(&v[..NX]) {{ *d = *s as {real}; }}
+        for (d, s) in up.iter_mut().zip(&v[NX..NX + NU]) {{ *d = *s as {real}; }}
+        for (d, s) in r.iter_mut().zip(&v[NX + NU..]) {{ *d = *s as {real}; }}
+        c.set_u_prev(&up);
+        let (u, status) = c.step(&x, &r);
+        let _ = write!(out, "{{}} {{}}", status, c.last_iterations());
+        for ui in u {{
+            let _ = write!(out, " {{:016x}}", (ui as f64).to_bits());
+        }}
+        let _ = writeln!(out);
+        let _ = out.flush();
+    }}
+}}
+"#
+    )
+}
+
+/// Build the emitted Rust `source` of `problem` with `rustc -O` and start it.
+pub fn start_rust(problem: &Problem, source: &str) -> Result<CompiledEngine, ExternalError> {
+    let dir = BuildDir::new("rust")?;
+    std::fs::write(dir.path.join(format!("{}.rs", problem.name)), source)?;
+    let main = dir.path.join("driver.rs");
+    std::fs::write(&main, rust_driver(problem))?;
+    let exe = dir.path.join("driver");
+    let rustc = std::env::var("RUSTC").unwrap_or_else(|_| "rustc".into());
+    let mut cmd = Command::new(&rustc);
+    cmd.arg("--edition=2021")
+        .arg("-O")
+        .arg("--crate-name")
+        .arg("mpc_gen_driver")
+        .arg("-o")
+        .arg(&exe)
+        .arg(&main)
+        .current_dir(&dir.path);
+    run_build(cmd, &rustc)?;
+    let engine = ExternalEngine::start(&exe, problem.nu())?;
+    Ok(CompiledEngine { engine, _dir: dir })
+}
+
+/// Whether a program can be started (for tests that need a tool the machine may lack).
+pub fn have_tool(tool: &str) -> bool {
+    Command::new(tool)
+        .arg("--version")
+        .output()
+        .is_ok_and(|o| o.status.success())
+}
+
