@@ -23,7 +23,9 @@
 //! * [`trace`] is the closed-loop record that every engine produces.
 
 pub mod analysis;
+pub mod bake;
 pub mod engine;
+pub mod kernel;
 pub mod pipeline;
 pub mod plot;
 pub mod problem;

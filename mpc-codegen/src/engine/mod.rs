@@ -6,6 +6,7 @@
 //! Status convention (SPEC §4): 0 solved, > 0 usable but not optimal, < 0 error; see
 //! [`status`].
 
+pub mod baked;
 pub mod reference;
 
 pub use reference::{ReferenceEngine, Solution};

@@ -1,0 +1,453 @@
+//! Baking: everything the QP kernel reads that does not depend on θ, computed offline
+//! in f64.
+//!
+//! From the [`ParametricQp`] `min ½z'Hz + (f0 + Fθ)'z, G z <= w + Eθ, G_eq z = w_eq +
+//! E_eq θ`:
+//!
+//! * `H = L Lᵀ` (Cholesky) and `L⁻ᵀ` (`lt_inv`);
+//! * the unconstrained minimiser `z0(θ) = -H⁻¹(f0 + Fθ) = z0_c + z0_m θ`;
+//! * the least-distance rows `D = [G_eq; G] L⁻ᵀ` and rhs
+//!   `d(θ) = [w_eq; w] + [E_eq; E] θ - [G_eq; G] z0(θ) = d_c + d_m θ`, each row (of D, d_c
+//!   and d_m together) divided by the Euclidean norm of the D row (rows whose D row is
+//!   exactly zero are left as they are);
+//! * the fallback bounds `u_min`, `u_max`, `du_min`, `du_max` (possibly infinite);
+//! * the dimensions and the iteration cap (`codegen.max_iter`).
+//!
+//! [`Baked`] lists the arrays by the exact field names of [`kernel::f64k::Data`] and
+//! [`kernel::f64k::Work`], in declaration order (index fields first, then real
+//! fields), so an emitter writes one `static NAME: [Real; LEN]` per array and the
+//! struct literals without knowing the algorithm.
+
+use nalgebra::{DMatrix, DVector};
+
+use crate::kernel::f64k;
+use crate::problem::Problem;
+use crate::qp::ParametricQp;
+
+/// Status codes of the kernel (the same values as [`crate::engine::status`]).
+pub mod status {
+    use crate::kernel::f64k;
+    /// Solved.
+    pub const SOLVED: i32 = f64k::STATUS_SOLVED;
+    /// Iteration cap reached; the input is usable but not optimal.
+    pub const MAX_ITERATIONS: i32 = f64k::STATUS_MAX_ITERATIONS;
+    /// The QP is infeasible.
+    pub const INFEASIBLE: i32 = f64k::STATUS_INFEASIBLE;
+    /// x, u(k-1) or the reference window is not finite.
+    pub const NON_FINITE: i32 = f64k::STATUS_NON_FINITE;
+    /// Numerical failure.
+    pub const SOLVER_ERROR: i32 = f64k::STATUS_SOLVER_ERROR;
+    /// A slice has the wrong length.
+    pub const BAD_DIMENSION: i32 = f64k::STATUS_BAD_DIMENSION;
+}
+
+/// Errors of the baking step.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BakeError {
+    /// H is not positive definite.
+    #[error("the QP Hessian is not positive definite")]
+    HessianNotPositiveDefinite,
+    /// A baked number came out non-finite (badly scaled problem).
+    #[error("baked array `{0}` is not finite; check the scaling of the model and weights")]
+    NonFinite(&'static str),
+    /// The QP's matrices do not have consistent dimensions.
+    #[error("inconsistent QP dimensions: {0}")]
+    Dimension(String),
+}
+
+/// The dimensions of a baked controller.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Dims {
+    /// Number of states n.
+    pub nx: usize,
+    /// Number of inputs m.
+    pub nu: usize,
+    /// Number of outputs p.
+    pub ny: usize,
+    /// Horizon N.
+    pub horizon: usize,
+    /// Number of decision variables (m N + slacks).
+    pub nz: usize,
+    /// Number of inequality rows.
+    pub nc: usize,
+    /// Number of equality rows.
+    pub neq: usize,
+    /// neq + nc: the rows of D.
+    pub nrow: usize,
+    /// Parameter length n + m + p (N + 1).
+    pub ntheta: usize,
+    /// Reference window length p (N + 1).
+    pub window: usize,
+}
+
+/// One real array of [`kernel::f64k::Data`](f64k::Data).
+#[derive(Debug, Clone, PartialEq)]
+pub struct BakedArray {
+    /// The field name in `Data`.
+    pub name: &'static str,
+    /// What it holds.
+    pub doc: &'static str,
+    /// The values (row-major for matrices). Only `u_min`, `u_max`, `du_min`, `du_max`
+    /// may hold `±inf` (no bound); every other value is finite.
+    pub values: Vec<f64>,
+}
+
+/// One index array of [`kernel::f64k::Data`](f64k::Data).
+#[derive(Debug, Clone, PartialEq)]
+pub struct BakedIndexArray {
+    /// The field name in `Data`.
+    pub name: &'static str,
+    /// What it holds.
+    pub doc: &'static str,
+    /// The values.
+    pub values: Vec<usize>,
+}
+
+/// One array of [`kernel::f64k::Work`](f64k::Work): its name, length and meaning.
+/// The initial contents are zeros (a cold start).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct WorkArray {
+    /// The field name in `Work`.
+    pub name: &'static str,
+    /// Its length.
+    pub len: usize,
+    /// What it holds.
+    pub doc: &'static str,
+}
+
+/// Everything a controller needs besides the kernel source.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Baked {
+    /// The dimensions.
+    pub dims: Dims,
+    /// Index fields of `Data`, in declaration order.
+    pub indices: Vec<BakedIndexArray>,
+    /// Real fields of `Data`, in declaration order.
+    pub reals: Vec<BakedArray>,
+    /// Index fields of `Work`, in declaration order.
+    pub work_indices: Vec<WorkArray>,
+    /// Real fields of `Work`, in declaration order.
+    pub work_reals: Vec<WorkArray>,
+    /// The iteration cap (`codegen.max_iter`), also in `dims` of `Data`.
+    pub max_iter: usize,
+    /// u(-1) of the simulation (`simulation.u_prev`), for the controller's init.
+    pub u_prev0: Vec<f64>,
+}
+
+impl Baked {
+    /// True when the QP has no inequality and no equality row: the controller is then
+    /// the affine law [`Baked::gain`].
+    pub fn unconstrained(&self) -> bool {
+        self.dims.nrow == 0
+    }
+
+    /// The real array of `Data` with this name.
+    pub fn real(&self, name: &str) -> Option<&[f64]> {
+        self.reals
+            .iter()
+            .find(|a| a.name == name)
+            .map(|a| a.values.as_slice())
+    }
+
+    /// The first move of the unconstrained minimiser as an affine law `u = K θ + k`:
+    /// `(K` row-major m × nθ`, k)`. It is the controller's law (before clipping to the
+    /// u bounds, which an unconstrained QP does not have) when [`Baked::unconstrained`].
+    pub fn gain(&self) -> (Vec<f64>, Vec<f64>) {
+        let (m, nt) = (self.dims.nu, self.dims.ntheta);
+        let zm = self.real("z0_m").unwrap_or(&[]);
+        let zc = self.real("z0_c").unwrap_or(&[]);
+        (
+            zm.iter().take(m * nt).copied().collect(),
+            zc.iter().take(m).copied().collect(),
+        )
+    }
+}
+
+fn row_major(m: &DMatrix<f64>) -> Vec<f64> {
+    let mut v = Vec::with_capacity(m.nrows() * m.ncols());
+    for i in 0..m.nrows() {
+        v.extend(m.row(i).iter().copied());
+    }
+    v
+}
+
+/// Bakes the QP of `problem` (see the module documentation).
+pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
+    let nz = qp.nz;
+    let nt = qp.ntheta;
+    let (neq, nc) = (qp.n_eq(), qp.n_ineq());
+    let nrow = neq + nc;
+    let shapes_ok = qp.h.shape() == (nz, nz)
+        && qp.f0.len() == nz
+        && qp.f.shape() == (nz, nt)
+        && qp.g.ncols() == nz
+        && qp.w.len() == nc
+        && qp.e.shape() == (nc, nt)
+        && qp.g_eq.ncols() == nz
+        && qp.w_eq.len() == neq
+        && qp.e_eq.shape() == (neq, nt)
+        && qp.m <= nz
+        && qp.n + qp.m <= nt
+        && [&qp.u_min, &qp.u_max, &qp.du_min, &qp.du_max]
+            .iter()
+            .all(|b| b.len() == qp.m);
+    if !shapes_ok {
+        return Err(BakeError::Dimension(format!(
+            "nz {nz}, nθ {nt}, H {:?}, F {:?}, G {:?}, E {:?}, G_eq {:?}",
+            qp.h.shape(),
+            qp.f.shape(),
+            qp.g.shape(),
+            qp.e.shape(),
+            qp.g_eq.shape()
+        )));
+    }
+    let chol = qp
+        .h
+        .clone()
+        .cholesky()
+        .ok_or(BakeError::HessianNotPositiveDefinite)?;
+    let l = chol.l();
+    let linv = l
+        .solve_lower_triangular(&DMatrix::identity(nz, nz))
+        .ok_or(BakeError::HessianNotPositiveDefinite)?;
+    let lt_inv = linv.transpose();
+    let z0_c: DVector<f64> = -chol.solve(&qp.f0);
+    let z0_m: DMatrix<f64> = -chol.solve(&qp.f);
+
+    let mut g_all = DMatrix::zeros(nrow, nz);
+    let mut w_all = DVector::zeros(nrow);
+    let mut e_all = DMatrix::zeros(nrow, nt);
+    for i in 0..neq {
+        g_all.row_mut(i).copy_from(&qp.g_eq.row(i));
+        w_all[i] = qp.w_eq[i];
+        e_all.row_mut(i).copy_from(&qp.e_eq.row(i));
+    }
+    for i in 0..nc {
+        g_all.row_mut(neq + i).copy_from(&qp.g.row(i));
+        w_all[neq + i] = qp.w[i];
+        e_all.row_mut(neq + i).copy_from(&qp.e.row(i));
+    }
+    let mut d_rows = &g_all * &lt_inv;
+    let mut d_c = &w_all - &g_all * &z0_c;
+    let mut d_m = &e_all - &g_all * &z0_m;
+    for i in 0..nrow {
+        let nrm = d_rows.row(i).norm();
+        if nrm > 0.0 {
+            d_rows.row_mut(i).scale_mut(1.0 / nrm);
+            d_c[i] /= nrm;
+            d_m.row_mut(i).scale_mut(1.0 / nrm);
+        }
+    }
+
+    let max_iter = problem.codegen.max_iter;
+    let dims = Dims {
+        nx: qp.n,
+        nu: qp.m,
+        ny: qp.p,
+        horizon: qp.horizon,
+        nz,
+        nc,
+        neq,
+        nrow,
+        ntheta: nt,
+        window: nt - qp.n - qp.m,
+    };
+    let mut kdims = vec![0usize; f64k::DIMS_LEN];
+    kdims[f64k::DIM_N] = qp.n;
+    kdims[f64k::DIM_M] = qp.m;
+    kdims[f64k::DIM_NZ] = nz;
+    kdims[f64k::DIM_NEQ] = neq;
+    kdims[f64k::DIM_NC] = nc;
+    kdims[f64k::DIM_NTHETA] = nt;
+    kdims[f64k::DIM_MAX_ITER] = max_iter;
+
+    let arr = |name, doc, values: Vec<f64>| BakedArray { name, doc, values };
+    let reals = vec![
+        arr(
+            "z0_c",
+            "constant part of the unconstrained minimiser z0 = -H^-1 (f0 + F theta) (nz)",
+            z0_c.iter().copied().collect(),
+        ),
+        arr(
+            "z0_m",
+            "parametric part of z0 (nz x ntheta, row-major)",
+            row_major(&z0_m),
+        ),
+        arr(
+            "d_c",
+            "constant part of the least-distance rhs d (neq + nc), unit-row scaled",
+            d_c.iter().copied().collect(),
+        ),
+        arr(
+            "d_m",
+            "parametric part of d ((neq + nc) x ntheta, row-major)",
+            row_major(&d_m),
+        ),
+        arr(
+            "d_rows",
+            "least-distance rows D = [G_eq; G] L^-T, unit length ((neq + nc) x nz, row-major)",
+            row_major(&d_rows),
+        ),
+        arr(
+            "lt_inv",
+            "L^-T with H = L L^T (nz x nz, row-major, upper triangular)",
+            row_major(&lt_inv),
+        ),
+        arr(
+            "u_min",
+            "input lower bounds (m), -inf where none",
+            qp.u_min.iter().copied().collect(),
+        ),
+        arr(
+            "u_max",
+            "input upper bounds (m), +inf where none",
+            qp.u_max.iter().copied().collect(),
+        ),
+        arr(
+            "du_min",
+            "input-move lower bounds (m), -inf where none",
+            qp.du_min.iter().copied().collect(),
+        ),
+        arr(
+            "du_max",
+            "input-move upper bounds (m), +inf where none",
+            qp.du_max.iter().copied().collect(),
+        ),
+    ];
+    for a in &reals {
+        let bound = matches!(a.name, "u_min" | "u_max" | "du_min" | "du_max");
+        let bad = if bound {
+            a.values.iter().any(|v| v.is_nan())
+        } else {
+            a.values.iter().any(|v| !v.is_finite())
+        };
+        if bad {
+            return Err(BakeError::NonFinite(a.name));
+        }
+    }
+    let indices = vec![BakedIndexArray {
+        name: "dims",
+        doc: "[n, m, nz, neq, nc, ntheta, max_iter]",
+        values: kdims,
+    }];
+    let wa = |name, len, doc| WorkArray { name, len, doc };
+    let work_indices = vec![
+        wa("active", nz, "working-set rows by position"),
+        wa("flags", nrow, "per row: nonzero when in the working set (warm start)"),
+    ];
+    let work_reals = vec![
+        wa("z", nz, "solution of the last solve"),
+        wa("z0", nz, "unconstrained minimiser z0(theta)"),
+        wa("d", nrow, "least-distance rhs d(theta)"),
+        wa("v", nz, "least-distance primal v"),
+        wa("lam", nz, "working-set multipliers"),
+        wa("lam_star", nz, "dual minimiser on the working set"),
+        wa("dir", nz, "scratch direction"),
+        wa("l", (nz + 1) * nz, "unit lower LDL^T factor, one spare row"),
+        wa("dl", nz, "LDL^T diagonal"),
+    ];
+    Ok(Baked {
+        dims,
+        indices,
+        reals,
+        work_indices,
+        work_reals,
+        max_iter,
+        u_prev0: problem.simulation.u_prev.iter().copied().collect(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::engine;
+    use crate::kernel::{f32k, f64k};
+    use crate::qp;
+    use crate::qp::testutil::*;
+
+    #[test]
+    fn names_follow_the_kernel_declarations() {
+        let mut pb = double_integrator(4);
+        pb.constraints.u = Some(bounds(&[-1.0], &[1.0]));
+        let b = bake(&qp::build(&pb).expect("qp"), &pb).expect("bake");
+        let names = |v: Vec<&'static str>| v;
+        assert_eq!(
+            names(b.indices.iter().map(|a| a.name).collect()),
+            f64k::DATA_INDEX_FIELDS.to_vec()
+        );
+        assert_eq!(
+            names(b.reals.iter().map(|a| a.name).collect()),
+            f64k::DATA_REAL_FIELDS.to_vec()
+        );
+        assert_eq!(
+            names(b.work_indices.iter().map(|a| a.name).collect()),
+            f64k::WORK_INDEX_FIELDS.to_vec()
+        );
+        assert_eq!(
+            names(b.work_reals.iter().map(|a| a.name).collect()),
+            f64k::WORK_REAL_FIELDS.to_vec()
+        );
+        assert_eq!(f32k::DATA_REAL_FIELDS, f64k::DATA_REAL_FIELDS);
+        assert!(!b.unconstrained());
+        assert_eq!(b.max_iter, 100);
+    }
+
+    #[test]
+    fn status_values_match_the_engines() {
+        assert_eq!(status::SOLVED, engine::status::SOLVED);
+        assert_eq!(status::MAX_ITERATIONS, engine::status::MAX_ITERATIONS);
+        assert_eq!(status::INFEASIBLE, engine::status::INFEASIBLE);
+        assert_eq!(status::NON_FINITE, engine::status::NON_FINITE);
+        assert_eq!(status::SOLVER_ERROR, engine::status::SOLVER_ERROR);
+        assert_eq!(status::BAD_DIMENSION, engine::status::BAD_DIMENSION);
+    }
+
+    #[test]
+    fn unconstrained_gain_is_the_qp_gain() {
+        let mut rng = Rng::new(3);
+        let pb = random_problem(&mut rng, 3, 2, 1, 5, true, true, true);
+        let q = qp::build(&pb).expect("qp");
+        let b = bake(&q, &pb).expect("bake");
+        assert!(b.unconstrained());
+        let (k, k0) = b.gain();
+        let (gain, off) = q.unconstrained_gain().expect("gain");
+        let kk = DMatrix::from_row_slice(b.dims.nu, b.dims.ntheta, &k);
+        assert!((kk - gain).abs().max() <= 1e-10);
+        assert!((DVector::from_column_slice(&k0) - off).abs().max() <= 1e-12);
+    }
+
+    #[test]
+    fn least_distance_form_is_exact() {
+        // D v <= d with v = L'(z - z0) is the same set as G z <= w + E theta.
+        let mut pb = double_integrator(5);
+        pb.constraints.u = Some(bounds(&[-1.0], &[1.0]));
+        pb.constraints.x = Some(bounds(&[-3.0, -1.0], &[3.0, 1.0]));
+        let q = qp::build(&pb).expect("qp");
+        let b = bake(&q, &pb).expect("bake");
+        let (nz, nt, nrow) = (b.dims.nz, b.dims.ntheta, b.dims.nrow);
+        assert_eq!(b.real("d_rows").map_or(0, |v| v.len()), nrow * nz);
+        let d_rows = DMatrix::from_row_slice(nrow, nz, b.real("d_rows").expect("d"));
+        let d_c = DVector::from_column_slice(b.real("d_c").expect("d_c"));
+        let d_m = DMatrix::from_row_slice(nrow, nt, b.real("d_m").expect("d_m"));
+        let lt_inv = DMatrix::from_row_slice(nz, nz, b.real("lt_inv").expect("lt"));
+        let z0_c = DVector::from_column_slice(b.real("z0_c").expect("z0c"));
+        let z0_m = DMatrix::from_row_slice(nz, nt, b.real("z0_m").expect("z0m"));
+        let mut rng = Rng::new(8);
+        for _ in 0..10 {
+            let theta = rng.vector(nt, 2.0);
+            let v = rng.vector(nz, 2.0);
+            let z = &z0_c + &z0_m * &theta + &lt_inv * &v;
+            let slack_qp = q.rhs(&theta) - &q.g * &z;
+            let slack_ld = &d_c + &d_m * &theta - &d_rows * &v;
+            for i in 0..nrow {
+                let nrm = (q.g.row(i) * &lt_inv).norm();
+                assert!((slack_qp[i] - nrm * slack_ld[i]).abs() <= 1e-9 * (1.0 + slack_qp[i].abs()));
+            }
+            // And the objective differs from ½‖v‖² by a θ-only constant: gradient check.
+            let grad = &q.h * &z + q.linear_term(&theta);
+            let lt = lt_inv.clone().try_inverse().expect("inv");
+            let expect = lt.transpose() * &v; // L v
+            assert!((grad - expect).abs().max() <= 1e-8);
+        }
+    }
+}

@@ -1,0 +1,559 @@
+//! The in-process engines on the baked kernel: [`BakedEngine`] (f64) and
+//! [`BakedEngineF32`] (f32, converting at the boundary).
+//!
+//! They own `Vec` storage for the kernel's `Data` and `Work`, built from a
+//! [`Baked`], and call the kernel's `step` — by construction what the emitted Rust
+//! controller computes. The warm start carries over from step to step (unless
+//! [`BakedEngine::set_cold`]).
+
+use nalgebra::DVector;
+
+use crate::bake::{Baked, BakeError, bake};
+use crate::kernel::{f32k, f64k};
+use crate::problem::Problem;
+use crate::qp::ParametricQp;
+use crate::sim::StepEngine;
+
+/// The outcome of one [`BakedEngine::solve`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct BakedSolution {
+    /// The kernel's z (zeros after an error).
+    pub z: DVector<f64>,
+    /// Kernel status (see [`crate::bake::status`]).
+    pub status: i32,
+    /// Dual active-set iterations.
+    pub iterations: u32,
+}
+
+macro_rules! baked_engine {
+    ($(#[$doc:meta])* $name:ident, $real:ty, $k:ident) => {
+        $(#[$doc])*
+        #[derive(Debug, Clone)]
+        pub struct $name {
+            dims: Vec<usize>,
+            reals: [Vec<$real>; 10],
+            w_idx: [Vec<usize>; 2],
+            w_reals: [Vec<$real>; 9],
+            cold: bool,
+            nu: usize,
+        }
+
+        impl $name {
+            /// An engine on the baked arrays (zeroed work: the first step is cold).
+            pub fn new(baked: &Baked) -> Self {
+                let find = |name: &str| -> Vec<$real> {
+                    baked
+                        .reals
+                        .iter()
+                        .find(|a| a.name == name)
+                        .map(|a| a.values.iter().map(|v| *v as $real).collect())
+                        .unwrap_or_default()
+                };
+                let work = |list: &[crate::bake::WorkArray], name: &str| -> usize {
+                    list.iter().find(|a| a.name == name).map_or(0, |a| a.len)
+                };
+                let dims = baked
+                    .indices
+                    .iter()
+                    .find(|a| a.name == "dims")
+                    .map(|a| a.values.clone())
+                    .unwrap_or_default();
+                let reals = $k::DATA_REAL_FIELDS.map(find);
+                let w_idx = $k::WORK_INDEX_FIELDS.map(|n| vec![0usize; work(&baked.work_indices, n)]);
+                let w_reals =
+                    $k::WORK_REAL_FIELDS.map(|n| vec![0.0 as $real; work(&baked.work_reals, n)]);
+                $name {
+                    dims,
+                    reals,
+                    w_idx,
+                    w_reals,
+                    cold: false,
+                    nu: baked.dims.nu,
+                }
+            }
+
+            /// Bakes the QP and builds the engine.
+            pub fn from_qp(qp: &ParametricQp, problem: &Problem) -> Result<Self, BakeError> {
+                Ok(Self::new(&bake(qp, problem)?))
+            }
+
+            /// Cold start every solve (`true`) or warm start from the last working set.
+            pub fn set_cold(&mut self, cold: bool) {
+                self.cold = cold;
+            }
+
+            /// Overrides the baked iteration cap used by `step`.
+            pub fn set_max_iter(&mut self, max_iter: usize) {
+                if let Some(v) = self.dims.get_mut(f64k::DIM_MAX_ITER) {
+                    *v = max_iter;
+                }
+            }
+
+            /// Forgets the warm start.
+            pub fn reset(&mut self) {
+                for a in self.w_idx.iter_mut() {
+                    a.iter_mut().for_each(|v| *v = 0);
+                }
+            }
+
+            /// The number of rows in the current working set.
+            pub fn active_rows(&self) -> usize {
+                self.w_idx[1].iter().filter(|v| **v != 0).count()
+            }
+
+            fn run<T>(&mut self, f: impl FnOnce(&$k::Data, &mut $k::Work) -> T) -> T {
+                let [z0_c, z0_m, d_c, d_m, d_rows, lt_inv, u_min, u_max, du_min, du_max] =
+                    &self.reals;
+                let data = $k::Data {
+                    dims: &self.dims,
+                    z0_c,
+                    z0_m,
+                    d_c,
+                    d_m,
+                    d_rows,
+                    lt_inv,
+                    u_min,
+                    u_max,
+                    du_min,
+                    du_max,
+                };
+                let [active, flags] = &mut self.w_idx;
+                let [z, z0, d, v, lam, lam_star, dir, l, dl] = &mut self.w_reals;
+                let mut work = $k::Work {
+                    active,
+                    flags,
+                    z,
+                    z0,
+                    d,
+                    v,
+                    lam,
+                    lam_star,
+                    dir,
+                    l,
+                    dl,
+                };
+                f(&data, &mut work)
+            }
+
+            /// Solves the QP at θ with the given cap (warm or cold as set).
+            pub fn solve_capped(&mut self, theta: &DVector<f64>, max_iter: usize) -> BakedSolution {
+                let th: Vec<$real> = theta.iter().map(|v| *v as $real).collect();
+                let cold = self.cold;
+                let (status, iterations, z) = self.run(|data, work| {
+                    let (s, i) = $k::solve(data, work, &th, max_iter, cold);
+                    (s, i, work.z.iter().map(|v| *v as f64).collect::<Vec<f64>>())
+                });
+                BakedSolution {
+                    z: DVector::from_vec(z),
+                    status,
+                    iterations,
+                }
+            }
+
+            /// Solves the QP at θ with the baked cap.
+            pub fn solve(&mut self, theta: &DVector<f64>) -> BakedSolution {
+                let cap = self.dims.get(f64k::DIM_MAX_ITER).copied().unwrap_or(0);
+                self.solve_capped(theta, cap)
+            }
+        }
+
+        impl StepEngine for $name {
+            fn step(
+                &mut self,
+                x: &DVector<f64>,
+                u_prev: &DVector<f64>,
+                window: &DVector<f64>,
+            ) -> (DVector<f64>, i32, u32) {
+                let conv = |v: &DVector<f64>| -> Vec<$real> { v.iter().map(|a| *a as $real).collect() };
+                let (x, up, r) = (conv(x), conv(u_prev), conv(window));
+                let mut u = vec![0.0 as $real; self.nu];
+                let cold = self.cold;
+                let (s, i) = self.run(|data, work| $k::step(data, work, &x, &up, &r, &mut u, cold));
+                (DVector::from_iterator(u.len(), u.iter().map(|v| *v as f64)), s, i)
+            }
+        }
+    };
+}
+
+baked_engine!(
+    /// The baked kernel in f64: what the emitted `scalar: f64` controller computes.
+    BakedEngine,
+    f64,
+    f64k
+);
+baked_engine!(
+    /// The baked kernel in f32 (inputs rounded to f32, outputs widened): what the
+    /// emitted `scalar: f32` controller computes.
+    BakedEngineF32,
+    f32,
+    f32k
+);
+
+#[cfg(test)]
+mod tests {
+    use std::path::PathBuf;
+
+    use nalgebra::DVector;
+
+    use super::*;
+    use crate::bake::status;
+    use crate::engine::ReferenceEngine;
+    use crate::pipeline;
+    use crate::problem::{Polyhedron, Soft, Terminal};
+    use crate::qp::{self, testutil::*};
+    use crate::sim::simulate;
+
+    const TOL: f64 = 1e-8;
+
+    fn examples() -> Vec<(String, pipeline::Compiled)> {
+        let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../examples");
+        let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+            .expect("examples")
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "yaml"))
+            .collect();
+        files.sort();
+        files
+            .into_iter()
+            .map(|p| {
+                let c = pipeline::compile_file(&p).expect("compile");
+                (p.file_name().unwrap().to_string_lossy().into_owned(), c)
+            })
+            .collect()
+    }
+
+    /// Agreement statistics of the baked engine against the reference.
+    #[derive(Debug, Default)]
+    struct Stats {
+        states: usize,
+        solved: usize,
+        errors_both: usize,
+        max_du: f64,
+        max_dz: f64,
+        max_active: usize,
+        unpolished: usize,
+        error_kind_differs: usize,
+        loop_du: f64,
+        mismatches: Vec<String>,
+    }
+
+    impl Stats {
+        fn add(&mut self, o: &Stats) {
+            self.states += o.states;
+            self.solved += o.solved;
+            self.errors_both += o.errors_both;
+            self.max_du = self.max_du.max(o.max_du);
+            self.max_dz = self.max_dz.max(o.max_dz);
+            self.max_active = self.max_active.max(o.max_active);
+            self.unpolished += o.unpolished;
+            self.error_kind_differs += o.error_kind_differs;
+            self.loop_du = self.loop_du.max(o.loop_du);
+            self.mismatches.extend(o.mismatches.iter().cloned());
+        }
+    }
+
+    fn rel(a: &DVector<f64>, b: &DVector<f64>) -> f64 {
+        a.iter()
+            .zip(b.iter())
+            .map(|(x, y)| (x - y).abs() / 1f64.max(y.abs()))
+            .fold(0.0, f64::max)
+    }
+
+    /// One state: the baked engine's step and solve against the reference.
+    fn compare_at(
+        qp: &ParametricQp,
+        reference: &mut ReferenceEngine,
+        baked: &mut BakedEngine,
+        x: &DVector<f64>,
+        u_prev: &DVector<f64>,
+        window: &DVector<f64>,
+        st: &mut Stats,
+        what: &str,
+    ) {
+        let theta = qp.theta(x, u_prev, window);
+        let rs = reference.solve(&theta);
+        let (u, s, _) = baked.step(x, u_prev, window);
+        let bs = baked.solve(&theta);
+        st.states += 1;
+        if s != bs.status && std::env::var("KDBG").is_ok() {
+            let mut b2 = baked.clone();
+            let mut b3 = baked.clone();
+            let _ = b3.step(x, u_prev, window);
+            crate::kernel::f64k::DBG.store(true, std::sync::atomic::Ordering::Relaxed);
+            eprintln!("=== {what}: replay step (from pre-step state? no: post-solve state)");
+            let _ = b2.solve_capped(&theta, 40);
+            crate::kernel::f64k::DBG.store(false, std::sync::atomic::Ordering::Relaxed);
+        }
+        if (s < 0) != (bs.status < 0) {
+            st.mismatches.push(format!("{what}: step {s} but solve {} ({} it)", bs.status, bs.iterations));
+        }
+        let ok_r = rs.status >= 0;
+        let ok_b = s >= 0;
+        if !ok_r && !ok_b && rs.status != s {
+            st.error_kind_differs += 1;
+        }
+        if ok_r != ok_b || (ok_r && (rs.status == 0) != (s == 0)) {
+            st.mismatches
+                .push(format!("{what}: reference {} ({}), baked {s}", rs.status, rs.solver_status));
+            return;
+        }
+        let du = rel(&u, &rs.u);
+        if ok_r && !rs.polished {
+            // Clarabel's own point (no exact polish): the baked z must be at least as
+            // good, feasible and no worse in the objective.
+            st.unpolished += 1;
+            let (viol, _) = qp.max_violation(&bs.z, &theta);
+            let (ob, or) = (qp.objective(&bs.z, &theta), qp.objective(&rs.z, &theta));
+            let scale = 1.0 + qp.rhs(&theta).abs().max() + (&qp.g * &bs.z).abs().max();
+            if viol > 1e-9 * scale || ob > or + 1e-9 * (1.0 + or.abs()) {
+                st.mismatches
+                    .push(format!("{what}: unpolished reference better: viol {viol:e}, obj {ob} vs {or}"));
+            }
+            return;
+        }
+        if ok_r {
+            st.solved += 1;
+            st.max_dz = st.max_dz.max(rel(&bs.z, &rs.z));
+            st.max_active = st.max_active.max(rs.lambda.iter().filter(|l| **l > 0.0).count());
+        } else {
+            st.errors_both += 1;
+        }
+        st.max_du = st.max_du.max(du);
+        if du > TOL {
+            let (vb, _) = qp.max_violation(&bs.z, &theta);
+            let (vr, _) = qp.max_violation(&rs.z, &theta);
+            st.mismatches.push(format!(
+                "{what}: du {du:e}: baked viol {vb:e} obj {:.17e}, reference viol {vr:e} obj {:.17e}",
+                qp.objective(&bs.z, &theta),
+                qp.objective(&rs.z, &theta)
+            ));
+        }
+    }
+
+    /// The reference closed loop, the baked engine at every state of it, then random
+    /// states (about the constraint boxes) and random u(k-1), windows.
+    fn compare_problem(
+        qp: &ParametricQp,
+        pb: &Problem,
+        steps: usize,
+        random: usize,
+        seed: u64,
+    ) -> Stats {
+        let mut reference = ReferenceEngine::new(qp.clone()).expect("reference");
+        let mut baked = BakedEngine::from_qp(qp, pb).expect("bake");
+        let trace = simulate(pb, steps, &mut reference);
+        let mut st = Stats::default();
+        let mut u_prev = pb.simulation.u_prev.clone();
+        for row in &trace.rows {
+            let w = pb.reference_window(row.k);
+            compare_at(qp, &mut reference, &mut baked, &row.x, &u_prev, &w, &mut st, &format!("loop k {}", row.k));
+            u_prev = row.u.clone();
+        }
+        // The baked closed loop itself agrees with the reference one.
+        let mut baked_loop = BakedEngine::from_qp(qp, pb).expect("bake");
+        let tb = simulate(pb, steps, &mut baked_loop);
+        for (a, b) in trace.rows.iter().zip(tb.rows.iter()) {
+            if (a.status < 0) != (b.status < 0) {
+                st.mismatches
+                    .push(format!("baked loop k {}: status {} vs {}", a.k, b.status, a.status));
+            } else {
+                // Not held to TOL: the reference is not exact where it is unpolished.
+                st.loop_du = st.loop_du.max(rel(&b.u, &a.u));
+            }
+        }
+        let mut rng = Rng::new(seed);
+        let n = pb.nx();
+        let xscale: Vec<f64> = (0..n)
+            .map(|i| {
+                pb.constraints
+                    .x
+                    .as_ref()
+                    .map(|b| b.max[i].abs().min(b.min[i].abs()))
+                    .filter(|v| v.is_finite())
+                    .unwrap_or(2.0)
+            })
+            .collect();
+        let steps_total = pb.simulation.steps.max(1) as u64;
+        for t in 0..random {
+            let x = DVector::from_fn(n, |i, _| 1.1 * rng.uniform(xscale[i]));
+            let u_prev = DVector::from_fn(pb.nu(), |i, _| {
+                let lo = qp.u_min[i].max(-3.0);
+                let hi = qp.u_max[i].min(3.0);
+                lo + (hi - lo) * 0.5 * (1.0 + rng.uniform(1.0))
+            });
+            let k = rng.next_u64() % steps_total;
+            let w = pb.reference_window(k);
+            compare_at(qp, &mut reference, &mut baked, &x, &u_prev, &w, &mut st, &format!("random {t}"));
+        }
+        st
+    }
+
+    #[test]
+    fn examples_agree_with_reference() {
+        let mut total = Stats::default();
+        for (name, c) in examples() {
+            let steps = c.problem.simulation.steps;
+            let st = compare_problem(&c.qp, &c.problem, steps, 200, 17);
+            eprintln!(
+                "{name}: {} states, {} solved ({} unpolished reference), {} errors in both ({} of another kind), max rel du {:e}, max rel dz {:e}, max active rows {}, closed loops max rel du {:e}, mismatches {}",
+                st.states, st.solved, st.unpolished, st.errors_both, st.error_kind_differs, st.max_du, st.max_dz, st.max_active, st.loop_du, st.mismatches.len()
+            );
+            for m in st.mismatches.iter().take(5) {
+                eprintln!("  {m}");
+            }
+            total.add(&st);
+        }
+        assert!(total.mismatches.is_empty(), "{:?}", total.mismatches);
+        assert!(total.max_du <= TOL && total.max_dz <= 1e-7);
+        assert!(total.loop_du <= 1e-6);
+    }
+
+    pub(super) fn random_constrained(rng: &mut Rng, case: u64) -> Problem {
+        let n = 1 + (rng.next_u64() % 6) as usize;
+        let m = 1 + (rng.next_u64() % 3) as usize;
+        let p = 1 + (rng.next_u64() % 2) as usize;
+        let horizon = match case % 4 {
+            0 => 1 + (rng.next_u64() % 4) as usize,
+            1 | 2 => 5 + (rng.next_u64() % 10) as usize,
+            _ => 15 + (rng.next_u64() % 16) as usize,
+        };
+        let with_s = rng.next_u64() % 2 == 0;
+        let with_traj = rng.next_u64() % 2 == 0;
+        let mut pb = random_problem(rng, n, m, p, horizon, with_s, with_traj, case % 3 != 0);
+        let flags = rng.next_u64();
+        let wide = |rng: &mut Rng, k: usize, lo: f64, span: f64| -> Vec<f64> {
+            (0..k).map(|_| lo + span * 0.5 * (1.0 + rng.uniform(1.0))).collect()
+        };
+        if flags & 1 != 0 {
+            let b = wide(rng, m, 0.5, 1.5);
+            let nb: Vec<f64> = b.iter().map(|v| -v).collect();
+            pb.constraints.u = Some(bounds(&nb, &b));
+        }
+        if flags & 2 != 0 {
+            let b = wide(rng, m, 0.2, 0.8);
+            let nb: Vec<f64> = b.iter().map(|v| -v).collect();
+            pb.constraints.du = Some(bounds(&nb, &b));
+        }
+        if flags & 4 != 0 {
+            let b = wide(rng, n, 1.0, 3.0);
+            let nb: Vec<f64> = b.iter().map(|v| -v).collect();
+            pb.constraints.x = Some(bounds(&nb, &b));
+        }
+        if flags & 8 != 0 {
+            let b = wide(rng, p, 1.0, 3.0);
+            let nb: Vec<f64> = b.iter().map(|v| -v).collect();
+            pb.constraints.y = Some(bounds(&nb, &b));
+        }
+        if flags & 16 != 0 {
+            pb.constraints.x_poly = Some(Polyhedron {
+                p: rng.matrix(2, n, 1.0),
+                q: DVector::from_element(2, 3.0),
+            });
+        }
+        pb.constraints.terminal = match (flags >> 5) % 5 {
+            0 => Terminal::Equality,
+            1 => Terminal::Invariant,
+            _ => Terminal::None,
+        };
+        if flags & 256 != 0 {
+            pb.constraints.soft = Soft {
+                x: Some(50.0),
+                y: Some(50.0),
+            };
+        }
+        pb.simulation.x0 = rng.vector(n, 1.5);
+        // Cold starts with hundreds of active rows need more than the default 100.
+        pb.codegen.max_iter = 2000;
+        pb
+    }
+
+    #[test]
+    fn random_problems_agree_with_reference() {
+        let mut rng = Rng::new(2024);
+        let mut total = Stats::default();
+        let (mut problems, mut skipped) = (0, 0);
+        for case in 0..60u64 {
+            let pb = random_constrained(&mut rng, case);
+            let Ok(qp) = qp::build(&pb) else {
+                skipped += 1;
+                continue;
+            };
+            problems += 1;
+            let st = compare_problem(&qp, &pb, 25, 25, case);
+            if !st.mismatches.is_empty() {
+                eprintln!(
+                    "case {case}: n {} m {} N {} nc {} neq {}: {:?}",
+                    pb.nx(),
+                    pb.nu(),
+                    pb.horizon,
+                    qp.n_ineq(),
+                    qp.n_eq(),
+                    &st.mismatches[..st.mismatches.len().min(4)]
+                );
+            }
+            total.add(&st);
+        }
+        eprintln!(
+            "random: {problems} problems ({skipped} skipped), {} states, {} solved ({} unpolished reference), {} errors in both ({} of another kind), max rel du {:e}, max rel dz {:e}, max active {}, closed loops max rel du {:e}, mismatches {}",
+            total.states, total.solved, total.unpolished, total.errors_both, total.error_kind_differs, total.max_du, total.max_dz, total.max_active, total.loop_du, total.mismatches.len()
+        );
+        assert!(total.mismatches.is_empty());
+        assert!(problems >= 40);
+    }
+}
+#[cfg(test)]
+mod debug_tests {
+    #[test]
+    fn debug_case() {
+        let case_no: u64 = std::env::var("CASE").unwrap().parse().unwrap();
+        let mut rng = Rng::new(2024);
+        let mut pb = None;
+        for case in 0..=case_no {
+            pb = Some(super::tests::random_constrained(&mut rng, case));
+        }
+        let pb = pb.unwrap();
+        let qp = qp::build(&pb).unwrap();
+        let mut baked = BakedEngine::from_qp(&qp, &pb).unwrap();
+        let theta = qp.theta(&pb.simulation.x0, &pb.simulation.u_prev, &pb.reference_window(0));
+        crate::kernel::f64k::DBG.store(true, std::sync::atomic::Ordering::Relaxed);
+        let s1 = baked.solve_capped(&theta, 2000);
+        crate::kernel::f64k::DBG.store(false, std::sync::atomic::Ordering::Relaxed);
+        eprintln!("first: {} {}", s1.status, s1.iterations);
+        let mut reference = crate::engine::ReferenceEngine::new(qp.clone()).unwrap();
+        let rs = reference.solve(&theta);
+        eprintln!("ref {} {} obj {:e} viol {:?}; baked obj {:e} viol {:?}", rs.status, rs.solver_status, qp.objective(&rs.z, &theta), qp.max_violation(&rs.z, &theta), qp.objective(&s1.z, &theta), qp.max_violation(&s1.z, &theta));
+        eprintln!("H diag {:?}", qp.h.diagonal().iter().take(5).collect::<Vec<_>>());
+        eprintln!("A {}", pb.a);
+        let s2 = baked.solve_capped(&theta, 60);
+        eprintln!("second: {} {}", s2.status, s2.iterations);
+    }
+    use crate::qp::{self, testutil::*};
+    use super::*;
+    use crate::engine::ReferenceEngine;
+    use crate::pipeline;
+    use crate::sim::simulate;
+    use std::path::PathBuf;
+
+    #[test]
+    fn debug_speed() {
+        let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../examples/speed_tracking.yaml");
+        let c = pipeline::compile_file(&p).unwrap();
+        let (qp, pb) = (&c.qp, &c.problem);
+        let mut reference = ReferenceEngine::new(qp.clone()).unwrap();
+        let mut baked = BakedEngine::from_qp(qp, pb).unwrap();
+        let trace = simulate(pb, 600, &mut reference);
+        for k in [540usize, 550, 560, 580] {
+            let row = &trace.rows[k];
+            let theta = qp.theta(&row.x, &trace.rows[k - 1].u, &pb.reference_window(k as u64));
+            let rs = reference.solve(&theta);
+            baked.set_cold(true);
+            let bs = baked.solve(&theta);
+            let (vr, _) = qp.max_violation(&rs.z, &theta);
+            let (vb, _) = qp.max_violation(&bs.z, &theta);
+            eprintln!("k {k}: ref {} {} it {} viol {vr:e} obj {:.15e} | baked {} it {} viol {vb:e} obj {:.15e}", rs.status, rs.solver_status, rs.iterations, qp.objective(&rs.z, &theta), bs.status, bs.iterations, qp.objective(&bs.z, &theta));
+            let grad = &qp.h * &bs.z + qp.linear_term(&theta);
+            eprintln!("  nc {} x {}", qp.n_ineq(), row.x.transpose());
+            let _ = grad;
+        }
+    }
+}

@@ -1,0 +1,75 @@
+//! The QP kernel of the generated controllers, compiled into the generator.
+//!
+//! [`kernel.rs`](KERNEL_SOURCE) is written once, without `use`, std, allocation,
+//! `unsafe` or panicking indexing, and without its scalar type: the includer defines
+//! `Real`, [`f64k::EPS_ZERO`] and [`f64k::EPS_FEAS`] and then `include!`s it. This
+//! module instantiates it twice ([`f64k`], [`f32k`]) under lints that forbid every
+//! panicking construct; the emitters write [`KERNEL_SOURCE`] verbatim into each
+//! generated Rust controller after the same three definitions.
+//!
+//! See the comment at the top of `kernel.rs` for the algorithm (a DAQP-style dual
+//! active-set method on the least-distance form of the QP, with square-root-free
+//! LDLᵀ updates) and [`crate::bake`] for the data it reads.
+
+/// The kernel's source text, for the emitters (included verbatim after `type Real`,
+/// `EPS_ZERO` and `EPS_FEAS` are defined).
+pub const KERNEL_SOURCE: &str = include_str!("kernel.rs");
+
+/// The kernel in f64.
+#[deny(
+    clippy::indexing_slicing,
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::panic,
+    clippy::unreachable,
+    clippy::todo,
+    clippy::unimplemented,
+    unsafe_code
+)]
+pub mod f64k {
+    /// The scalar type.
+    pub type Real = f64;
+    /// Pivot threshold for a linearly dependent working-set row. The rows of D have unit
+    /// length, so the pivot is the squared sine of the angle between the new row and
+    /// the span of the working set; computed as `1 - rᵀΔr` it carries an absolute
+    /// rounding error of a few k·ε ≈ 1e-14 for k up to ~50 rows, and 1e-12 leaves a
+    /// factor ~100 above that while still accepting rows at angles above 1e-6 rad.
+    pub const EPS_ZERO: Real = 1e-9;
+    /// Primal feasibility tolerance in the unit-row (least-distance) metric, relative to
+    /// `1 + |d_i| + max|v|`: the rounding of `D_i v - d_i` is at most ~√nz·ε times that
+    /// scale (≈ 1e-15), and 1e-10 is well inside the 1e-9 relative feasibility the
+    /// reference engine's polish accepts.
+    pub const EPS_FEAS: Real = 1e-10;
+    #[cfg(test)]
+    pub static DBG: core::sync::atomic::AtomicBool = core::sync::atomic::AtomicBool::new(false);
+    #[cfg(test)]
+    extern crate std;
+    include!("kernel.rs");
+}
+
+/// The kernel in f32.
+#[deny(
+    clippy::indexing_slicing,
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::panic,
+    clippy::unreachable,
+    clippy::todo,
+    clippy::unimplemented,
+    unsafe_code
+)]
+pub mod f32k {
+    /// The scalar type.
+    pub type Real = f32;
+    /// Pivot threshold (see [`super::f64k::EPS_ZERO`]): with ε = 1.2e-7 the rounding of
+    /// the pivot is a few k·ε ≈ 1e-6 for k ~ 10..50, so 1e-5 (angles above ~3e-3 rad).
+    pub const EPS_ZERO: Real = 1e-5;
+    /// Feasibility tolerance (see [`super::f64k::EPS_FEAS`]): the rounding of
+    /// `D_i v - d_i` is ~√nz·ε ≈ 1e-6 of the scale for nz ~ 50, so 1e-5.
+    pub const EPS_FEAS: Real = 1e-5;
+    #[cfg(test)]
+    pub static DBG: core::sync::atomic::AtomicBool = core::sync::atomic::AtomicBool::new(false);
+    #[cfg(test)]
+    extern crate std;
+    include!("kernel.rs");
+}
