@@ -132,6 +132,10 @@ pub struct Baked {
     pub max_iter: usize,
     /// u(-1) of the simulation (`simulation.u_prev`), for the controller's init.
     pub u_prev0: Vec<f64>,
+    /// The spectral condition number of H. The kernel works on `L⁻ᵀ`-transformed
+    /// data, so its accuracy degrades like ε·cond(H): above ~1e10 (f64) or ~1e4 (f32)
+    /// expect visibly inexact inputs; callers may warn.
+    pub h_condition: f64,
 }
 
 impl Baked {
@@ -206,6 +210,8 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
         .clone()
         .cholesky()
         .ok_or(BakeError::HessianNotPositiveDefinite)?;
+    let eig = qp.h.clone().symmetric_eigenvalues();
+    let h_condition = eig.max() / eig.min();
     let l = chol.l();
     let linv = l
         .solve_lower_triangular(&DMatrix::identity(nz, nz))
@@ -354,6 +360,7 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
         work_reals,
         max_iter,
         u_prev0: problem.simulation.u_prev.iter().copied().collect(),
+        h_condition,
     })
 }
 

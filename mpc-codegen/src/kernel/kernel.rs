@@ -506,7 +506,6 @@ fn solve_parts(
     }
     fill(work.lam, 0.0);
 
-    #[cfg(test)] { if DBG.load(core::sync::atomic::Ordering::Relaxed) { std::eprintln!("start k {k}"); } }
     let mut iter = 0usize;
     while iter < max_iter {
         iter += 1;
@@ -534,7 +533,6 @@ fn solve_parts(
                 put(work.lam, p, lp + alpha * (at(work.lam_star, p) - lp));
             }
             clip_lam(work, neq, k);
-            #[cfg(test)] { if DBG.load(core::sync::atomic::Ordering::Relaxed) { std::eprintln!("it {iter}: drop pos {block} row {} alpha {alpha:e} k {k}", ati(work.active, block)); } }
             remove(work, dm, k, block);
             k -= 1;
             continue;
@@ -575,7 +573,6 @@ fn solve_parts(
         let mut added = false;
         for _attempt in 0..=nz {
             let delta = new_row(data, work, dm, k, add);
-            #[cfg(test)] { if DBG.load(core::sync::atomic::Ordering::Relaxed) { std::eprintln!("it {iter}: add row {add} viol {worst:e} delta {delta:e} k {k} lam_j {lam_j:e}"); } }
             if k < nz && delta > EPS_ZERO {
                 append(work, k, add, delta, lam_j);
                 k += 1;
@@ -622,7 +619,6 @@ fn solve_parts(
             for p in 0..k {
                 put(work.lam, p, at(work.lam, p) + t * at(work.dir, p));
             }
-            #[cfg(test)] { if DBG.load(core::sync::atomic::Ordering::Relaxed) { std::eprintln!("   singular: block pos {blk} row {} t {t:e}", ati(work.active, blk)); } }
             put(work.lam, blk, 0.0);
             clip_lam(work, neq, k);
             lam_j += t;

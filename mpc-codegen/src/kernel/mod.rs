@@ -40,10 +40,6 @@ pub mod f64k {
     /// scale (≈ 1e-15), and 1e-10 is well inside the 1e-9 relative feasibility the
     /// reference engine's polish accepts.
     pub const EPS_FEAS: Real = 1e-10;
-    #[cfg(test)]
-    pub static DBG: core::sync::atomic::AtomicBool = core::sync::atomic::AtomicBool::new(false);
-    #[cfg(test)]
-    extern crate std;
     include!("kernel.rs");
 }
 
@@ -67,9 +63,5 @@ pub mod f32k {
     /// Feasibility tolerance (see [`super::f64k::EPS_FEAS`]): the rounding of
     /// `D_i v - d_i` is ~√nz·ε ≈ 1e-6 of the scale for nz ~ 50, so 1e-5.
     pub const EPS_FEAS: Real = 1e-5;
-    #[cfg(test)]
-    pub static DBG: core::sync::atomic::AtomicBool = core::sync::atomic::AtomicBool::new(false);
-    #[cfg(test)]
-    extern crate std;
     include!("kernel.rs");
 }
