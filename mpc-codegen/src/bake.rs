@@ -205,11 +205,10 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
             qp.g_eq.shape()
         )));
     }
-    let chol = qp
-        .h
-        .clone()
-        .cholesky()
-        .ok_or(BakeError::HessianNotPositiveDefinite)?;
+    let chol =
+        qp.h.clone()
+            .cholesky()
+            .ok_or(BakeError::HessianNotPositiveDefinite)?;
     let eig = qp.h.clone().symmetric_eigenvalues();
     let h_condition = eig.max() / eig.min();
     let l = chol.l();
@@ -339,7 +338,11 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
     let wa = |name, len, doc| WorkArray { name, len, doc };
     let work_indices = vec![
         wa("active", nz, "working-set rows by position"),
-        wa("flags", nrow, "per row: nonzero when in the working set (warm start)"),
+        wa(
+            "flags",
+            nrow,
+            "per row: nonzero when in the working set (warm start)",
+        ),
     ];
     let work_reals = vec![
         wa("z", nz, "solution of the last solve"),
@@ -448,7 +451,9 @@ mod tests {
             let slack_ld = &d_c + &d_m * &theta - &d_rows * &v;
             for i in 0..nrow {
                 let nrm = (q.g.row(i) * &lt_inv).norm();
-                assert!((slack_qp[i] - nrm * slack_ld[i]).abs() <= 1e-9 * (1.0 + slack_qp[i].abs()));
+                assert!(
+                    (slack_qp[i] - nrm * slack_ld[i]).abs() <= 1e-9 * (1.0 + slack_qp[i].abs())
+                );
             }
             // And the objective differs from ½‖v‖² by a θ-only constant: gradient check.
             let grad = &q.h * &z + q.linear_term(&theta);

@@ -8,7 +8,7 @@
 
 use nalgebra::DVector;
 
-use crate::bake::{Baked, BakeError, bake};
+use crate::bake::{BakeError, Baked, bake};
 use crate::kernel::{f32k, f64k};
 use crate::problem::Problem;
 use crate::qp::ParametricQp;
@@ -278,7 +278,10 @@ mod tests {
         let bs = baked.solve(&theta);
         st.states += 1;
         if (s < 0) != (bs.status < 0) {
-            st.mismatches.push(format!("{what}: step {s} but solve {} ({} it)", bs.status, bs.iterations));
+            st.mismatches.push(format!(
+                "{what}: step {s} but solve {} ({} it)",
+                bs.status, bs.iterations
+            ));
         }
         let ok_r = rs.status >= 0;
         let ok_b = s >= 0;
@@ -286,8 +289,10 @@ mod tests {
             st.error_kind_differs += 1;
         }
         if ok_r != ok_b || (ok_r && (rs.status == 0) != (s == 0)) {
-            st.mismatches
-                .push(format!("{what}: reference {} ({}), baked {s}", rs.status, rs.solver_status));
+            st.mismatches.push(format!(
+                "{what}: reference {} ({}), baked {s}",
+                rs.status, rs.solver_status
+            ));
             return;
         }
         let du = rel(&u, &rs.u);
@@ -299,15 +304,18 @@ mod tests {
             let (ob, or) = (qp.objective(&bs.z, &theta), qp.objective(&rs.z, &theta));
             let scale = 1.0 + qp.rhs(&theta).abs().max() + (&qp.g * &bs.z).abs().max();
             if viol > 1e-9 * scale || ob > or + 1e-9 * (1.0 + or.abs()) {
-                st.mismatches
-                    .push(format!("{what}: unpolished reference better: viol {viol:e}, obj {ob} vs {or}"));
+                st.mismatches.push(format!(
+                    "{what}: unpolished reference better: viol {viol:e}, obj {ob} vs {or}"
+                ));
             }
             return;
         }
         if ok_r {
             st.solved += 1;
             st.max_dz = st.max_dz.max(rel(&bs.z, &rs.z));
-            st.max_active = st.max_active.max(rs.lambda.iter().filter(|l| **l > 0.0).count());
+            st.max_active = st
+                .max_active
+                .max(rs.lambda.iter().filter(|l| **l > 0.0).count());
         } else {
             st.errors_both += 1;
         }
@@ -347,7 +355,16 @@ mod tests {
         let mut u_prev = pb.simulation.u_prev.clone();
         for row in &trace.rows {
             let w = pb.reference_window(row.k);
-            compare_at(qp, &mut reference, &mut baked, &row.x, &u_prev, &w, &mut st, &format!("loop k {}", row.k));
+            compare_at(
+                qp,
+                &mut reference,
+                &mut baked,
+                &row.x,
+                &u_prev,
+                &w,
+                &mut st,
+                &format!("loop k {}", row.k),
+            );
             u_prev = row.u.clone();
         }
         // The baked closed loop itself agrees with the reference one.
@@ -355,8 +372,10 @@ mod tests {
         let tb = simulate(pb, steps, &mut baked_loop);
         for (a, b) in trace.rows.iter().zip(tb.rows.iter()) {
             if (a.status < 0) != (b.status < 0) {
-                st.mismatches
-                    .push(format!("baked loop k {}: status {} vs {}", a.k, b.status, a.status));
+                st.mismatches.push(format!(
+                    "baked loop k {}: status {} vs {}",
+                    a.k, b.status, a.status
+                ));
             } else {
                 // Not held to TOL: the reference is not exact where it is unpolished.
                 st.loop_du = st.loop_du.max(rel(&b.u, &a.u));
@@ -384,7 +403,16 @@ mod tests {
             });
             let k = rng.next_u64() % steps_total;
             let w = pb.reference_window(k);
-            compare_at(qp, &mut reference, &mut baked, &x, &u_prev, &w, &mut st, &format!("random {t}"));
+            compare_at(
+                qp,
+                &mut reference,
+                &mut baked,
+                &x,
+                &u_prev,
+                &w,
+                &mut st,
+                &format!("random {t}"),
+            );
         }
         st
     }
@@ -397,7 +425,17 @@ mod tests {
             let st = compare_problem(&c.qp, &c.problem, steps, 200, 17);
             eprintln!(
                 "{name}: {} states, {} solved ({} unpolished reference), {} errors in both ({} of another kind), {} where the reference is feasible but worse, max rel du {:e}, max rel dz {:e}, max active rows {}, closed loops max rel du {:e}, mismatches {}",
-                st.states, st.solved, st.unpolished, st.errors_both, st.error_kind_differs, st.reference_worse, st.max_du, st.max_dz, st.max_active, st.loop_du, st.mismatches.len()
+                st.states,
+                st.solved,
+                st.unpolished,
+                st.errors_both,
+                st.error_kind_differs,
+                st.reference_worse,
+                st.max_du,
+                st.max_dz,
+                st.max_active,
+                st.loop_du,
+                st.mismatches.len()
             );
             for m in st.mismatches.iter().take(5) {
                 eprintln!("  {m}");
@@ -423,7 +461,9 @@ mod tests {
         let mut pb = random_problem(rng, n, m, p, horizon, with_s, with_traj, case % 3 != 0);
         let flags = rng.next_u64();
         let wide = |rng: &mut Rng, k: usize, lo: f64, span: f64| -> Vec<f64> {
-            (0..k).map(|_| lo + span * 0.5 * (1.0 + rng.uniform(1.0))).collect()
+            (0..k)
+                .map(|_| lo + span * 0.5 * (1.0 + rng.uniform(1.0)))
+                .collect()
         };
         if flags & 1 != 0 {
             let b = wide(rng, m, 0.5, 1.5);
@@ -503,9 +543,180 @@ mod tests {
         }
         eprintln!(
             "random: {problems} problems ({skipped} not buildable, {ill} with cond(H) > 1e10 skipped), {} states, {} solved ({} unpolished reference), {} errors in both ({} of another kind), {} where the reference is feasible but worse, max rel du {:e}, max rel dz {:e}, max active {}, closed loops max rel du {:e}, mismatches {}",
-            total.states, total.solved, total.unpolished, total.errors_both, total.error_kind_differs, total.reference_worse, total.max_du, total.max_dz, total.max_active, total.loop_du, total.mismatches.len()
+            total.states,
+            total.solved,
+            total.unpolished,
+            total.errors_both,
+            total.error_kind_differs,
+            total.reference_worse,
+            total.max_du,
+            total.max_dz,
+            total.max_active,
+            total.loop_du,
+            total.mismatches.len()
         );
         assert!(total.mismatches.is_empty());
         assert!(problems >= 40);
+    }
+
+    fn within(u: &DVector<f64>, qp: &ParametricQp) -> bool {
+        u.iter()
+            .enumerate()
+            .all(|(i, v)| v.is_finite() && *v >= qp.u_min[i] && *v <= qp.u_max[i])
+    }
+
+    fn hard_di() -> Problem {
+        let mut pb = double_integrator(10);
+        pb.constraints.u = Some(bounds(&[-1.0], &[1.0]));
+        pb.constraints.du = Some(bounds(&[-0.6], &[0.6]));
+        pb.constraints.x = Some(bounds(&[-8.0, -2.0], &[8.0, 2.0]));
+        pb
+    }
+
+    #[test]
+    fn faults_return_bounded_inputs_and_recover() {
+        let pb = hard_di();
+        let qp = qp::build(&pb).expect("qp");
+        for f32_engine in [false, true] {
+            let mut e64 = BakedEngine::from_qp(&qp, &pb).expect("bake");
+            let mut e32 = BakedEngineF32::from_qp(&qp, &pb).expect("bake");
+            let mut step = |x: &[f64], up: &[f64], w: &DVector<f64>| {
+                let (x, up) = (
+                    DVector::from_column_slice(x),
+                    DVector::from_column_slice(up),
+                );
+                if f32_engine {
+                    e32.step(&x, &up, w)
+                } else {
+                    e64.step(&x, &up, w)
+                }
+            };
+            let w = pb.reference_window(0);
+            let rnd = |v: f64| if f32_engine { v as f32 as f64 } else { v };
+            let clean = |step: &mut dyn FnMut(
+                &[f64],
+                &[f64],
+                &DVector<f64>,
+            ) -> (DVector<f64>, i32, u32)| {
+                let (u, s, _) = step(&[1.0, 0.0], &[0.0], &w);
+                assert_eq!(s, status::SOLVED);
+                assert!(within(&u, &qp));
+            };
+            // NaN in x: u(k-1) clipped to the u bounds.
+            let (u, s, _) = step(&[f64::NAN, 0.0], &[3.0], &w);
+            assert_eq!((s, u[0]), (status::NON_FINITE, 1.0));
+            clean(&mut step);
+            // NaN in the reference window.
+            let mut wn = w.clone();
+            wn[3] = f64::NAN;
+            let (u, s, _) = step(&[1.0, 0.0], &[0.25], &wn);
+            assert_eq!((s, u[0]), (status::NON_FINITE, rnd(0.25)));
+            clean(&mut step);
+            // Infinite u(k-1): replaced by 0.
+            let (u, s, _) = step(&[1.0, 0.0], &[f64::INFINITY], &w);
+            assert_eq!((s, u[0]), (status::NON_FINITE, 0.0));
+            clean(&mut step);
+            // Infeasible: far outside the x box with hard constraints.
+            let (u, s, _) = step(&[50.0, 1.9], &[0.4], &w);
+            assert_eq!((s, u[0]), (status::INFEASIBLE, rnd(0.4)));
+            clean(&mut step);
+        }
+        // The iteration cap: a state that needs many active rows, cap 1.
+        let mut e = BakedEngine::from_qp(&qp, &pb).expect("bake");
+        let (x, up) = (
+            DVector::from_column_slice(&[4.0, 1.9]),
+            DVector::from_element(1, 0.0),
+        );
+        let full = e.solve(&qp.theta(&x, &up, &pb.reference_window(0)));
+        assert_eq!(full.status, status::SOLVED);
+        assert!(full.iterations > 1, "{}", full.iterations);
+        let mut e = BakedEngine::from_qp(&qp, &pb).expect("bake");
+        e.set_max_iter(1);
+        let (u, s, it) = e.step(&x, &up, &pb.reference_window(0));
+        assert_eq!((s, it), (status::MAX_ITERATIONS, 1));
+        assert!(within(&u, &qp) && (u[0] - up[0]).abs() <= 0.6 + 1e-15);
+        e.set_max_iter(100);
+        let (u2, s, _) = e.step(&x, &up, &pb.reference_window(0));
+        assert_eq!(s, status::SOLVED);
+        assert!((u2[0] - full.z[0]).abs() <= 1e-12);
+    }
+
+    #[test]
+    fn warm_start_matches_cold_start_with_fewer_iterations() {
+        let mut report = String::new();
+        for (name, c) in examples() {
+            let (qp, pb) = (&c.qp, &c.problem);
+            let mut warm = BakedEngine::from_qp(qp, pb).expect("bake");
+            let mut cold = BakedEngine::from_qp(qp, pb).expect("bake");
+            cold.set_cold(true);
+            let trace = simulate(pb, pb.simulation.steps, &mut warm.clone());
+            let (mut iw, mut ic, mut maxdz) = (0u64, 0u64, 0.0f64);
+            let mut u_prev = pb.simulation.u_prev.clone();
+            for row in &trace.rows {
+                let th = qp.theta(&row.x, &u_prev, &pb.reference_window(row.k));
+                let a = warm.solve(&th);
+                let b = cold.solve(&th);
+                assert_eq!(a.status, b.status, "{name} k {}", row.k);
+                maxdz = maxdz.max((&a.z - &b.z).abs().max());
+                iw += u64::from(a.iterations);
+                ic += u64::from(b.iterations);
+                u_prev = row.u.clone();
+            }
+            report.push_str(&format!(
+                "{name}: warm {iw} vs cold {ic} iterations, max |dz| {maxdz:e}\n"
+            ));
+            assert!(maxdz <= 1e-10, "{name}: {maxdz:e}");
+            assert!(iw <= ic, "{name}: warm {iw} > cold {ic}");
+        }
+        eprint!("{report}");
+    }
+
+    #[test]
+    fn deterministic_bits() {
+        for (_, c) in examples() {
+            let run = || {
+                let mut e = BakedEngine::from_qp(&c.qp, &c.problem).expect("bake");
+                let t = simulate(&c.problem, 150, &mut e);
+                t.rows
+                    .iter()
+                    .flat_map(|r| {
+                        r.u.iter()
+                            .map(|v| v.to_bits())
+                            .chain([r.status as u64, r.iterations as u64])
+                    })
+                    .collect::<Vec<u64>>()
+            };
+            assert_eq!(run(), run());
+        }
+    }
+
+    #[test]
+    fn f32_engine_agrees_with_f64() {
+        const TOL32: f64 = 2e-3;
+        for (name, c) in examples() {
+            let (qp, pb) = (&c.qp, &c.problem);
+            let mut e64 = BakedEngine::from_qp(qp, pb).expect("bake");
+            let mut e32 = BakedEngineF32::from_qp(qp, pb).expect("bake");
+            let trace = simulate(pb, pb.simulation.steps, &mut e64.clone());
+            let (mut maxd, mut n, mut scale) = (0.0f64, 0, 0.0f64);
+            let mut u_prev = pb.simulation.u_prev.clone();
+            for row in &trace.rows {
+                let w = pb.reference_window(row.k);
+                let (a, sa, _) = e64.step(&row.x, &u_prev, &w);
+                let (b, sb, _) = e32.step(&row.x, &u_prev, &w);
+                assert_eq!(sa < 0, sb < 0, "{name} k {}", row.k);
+                let umax = qp.u_max.iter().chain(qp.u_min.iter()).fold(1.0f64, |m, v| {
+                    if v.is_finite() { m.max(v.abs()) } else { m }
+                });
+                scale = umax;
+                maxd = maxd.max((&a - &b).abs().max() / umax);
+                n += 1;
+                u_prev = row.u.clone();
+            }
+            eprintln!(
+                "{name}: f32 vs f64 over {n} states: max |du| / max(1, |u bounds|) = {maxd:e} (scale {scale})"
+            );
+            assert!(maxd <= TOL32, "{name}: {maxd:e}");
+        }
     }
 }

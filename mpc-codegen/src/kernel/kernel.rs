@@ -86,9 +86,7 @@ pub const DATA_REAL_FIELDS: [&str; 10] = [
 /// Names of the index fields of [`Work`], in declaration order (they come first).
 pub const WORK_INDEX_FIELDS: [&str; 2] = ["active", "flags"];
 /// Names of the real fields of [`Work`], in declaration order (after the index fields).
-pub const WORK_REAL_FIELDS: [&str; 9] = [
-    "z", "z0", "d", "v", "lam", "lam_star", "dir", "l", "dl",
-];
+pub const WORK_REAL_FIELDS: [&str; 9] = ["z", "z0", "d", "v", "lam", "lam_star", "dir", "l", "dl"];
 
 /// The offline (baked) data of one controller. Matrices are row-major. With
 /// `nrow = neq + nc`, rows `0..neq` are the equality rows and `neq..nrow` the
@@ -288,7 +286,13 @@ fn validate(data: &Data, work: &Work) -> Option<Dm> {
 }
 
 /// `out = c + M θ` with θ = (x, u_prev, r), M row-major with nθ columns.
-fn affine(c: &[Real], mat: &[Real], ntheta: usize, th: (&[Real], &[Real], &[Real]), out: &mut [Real]) {
+fn affine(
+    c: &[Real],
+    mat: &[Real],
+    ntheta: usize,
+    th: (&[Real], &[Real], &[Real]),
+    out: &mut [Real],
+) {
     for (i, o) in out.iter_mut().enumerate() {
         let mr = row(mat, i, ntheta);
         let mut s = at(c, i);
@@ -737,7 +741,10 @@ pub fn step(
             return (STATUS_BAD_DIMENSION, 0);
         }
     };
-    if x.len() != dm.n || u_prev.len() != dm.m || u.len() != dm.m || r.len() + dm.n + dm.m != dm.ntheta
+    if x.len() != dm.n
+        || u_prev.len() != dm.m
+        || u.len() != dm.m
+        || r.len() + dm.n + dm.m != dm.ntheta
     {
         fallback(data, u_prev, u);
         return (STATUS_BAD_DIMENSION, 0);
