@@ -262,6 +262,7 @@ mod tests {
     }
 
     /// One state: the baked engine's step and solve against the reference.
+    #[allow(clippy::too_many_arguments)]
     fn compare_at(
         qp: &ParametricQp,
         reference: &mut ReferenceEngine,
@@ -456,9 +457,18 @@ mod tests {
             1 | 2 => 5 + (rng.next_u64() % 10) as usize,
             _ => 15 + (rng.next_u64() % 16) as usize,
         };
-        let with_s = rng.next_u64() % 2 == 0;
-        let with_traj = rng.next_u64() % 2 == 0;
-        let mut pb = random_problem(rng, n, m, p, horizon, with_s, with_traj, case % 3 != 0);
+        let with_s = rng.next_u64().is_multiple_of(2);
+        let with_traj = rng.next_u64().is_multiple_of(2);
+        let mut pb = random_problem(
+            rng,
+            n,
+            m,
+            p,
+            horizon,
+            with_s,
+            with_traj,
+            !case.is_multiple_of(3),
+        );
         let flags = rng.next_u64();
         let wide = |rng: &mut Rng, k: usize, lo: f64, span: f64| -> Vec<f64> {
             (0..k)
@@ -593,6 +603,7 @@ mod tests {
             };
             let w = pb.reference_window(0);
             let rnd = |v: f64| if f32_engine { v as f32 as f64 } else { v };
+            #[allow(clippy::type_complexity)]
             let clean = |step: &mut dyn FnMut(
                 &[f64],
                 &[f64],

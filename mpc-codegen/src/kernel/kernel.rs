@@ -41,6 +41,13 @@
 //      dual is unbounded: the QP is infeasible.
 // Equality rows are added first; one that depends on the earlier ones is consistent
 // (then redundant, left out) or makes the QP infeasible.
+// Numerical breakdown (only seen on (near-)infeasible, badly conditioned problems, where
+// the multipliers grow without bound): a dependent add whose null-space direction is not
+// a descent direction of the dual, or a full working set (k = nz) whose pivot claims
+// independence, stops with STATUS_SOLVER_ERROR instead of cycling to the cap.
+// Iteration cap: STATUS_MAX_ITERATIONS with z = z0 + L⁻ᵀ v, v = -D_Aᵀλ of the current
+// dual iterate (it satisfies the working-set rows but not necessarily the others); the
+// step clips its first move to the input and move bounds.
 //
 // Warm start: `Work::flags` keeps the final working set of the previous solve. Unless
 // `cold`, a solve starts from those inequality rows (added in index order, a row that
@@ -597,7 +604,8 @@ fn solve_parts(
             for p in 0..k {
                 rate += at(work.dir, p) * at(work.d, ati(work.active, p));
             }
-            if !(rate < 0.0) {
+            let descent = rate < 0.0;
+            if !descent {
                 fill(work.z, 0.0);
                 return (STATUS_SOLVER_ERROR, iter_u32(iter));
             }
@@ -653,10 +661,7 @@ fn clip_lam(work: &mut Work, neq: usize, k: usize) {
 }
 
 fn iter_u32(i: usize) -> u32 {
-    match u32::try_from(i) {
-        Ok(v) => v,
-        Err(_) => u32::MAX,
-    }
+    u32::try_from(i).unwrap_or(u32::MAX)
 }
 
 /// Solves the QP at `theta` (length nθ) with at most `max_iter` iterations; the solution
@@ -700,15 +705,15 @@ fn sane(u_prev: &[Real], i: usize) -> Real {
 fn fallback(data: &Data, u_prev: &[Real], u: &mut [Real]) {
     for (i, ui) in u.iter_mut().enumerate() {
         let mut v = sane(u_prev, i);
-        if let Some(hi) = data.u_max.get(i) {
-            if v > *hi {
-                v = *hi;
-            }
+        if let Some(hi) = data.u_max.get(i)
+            && v > *hi
+        {
+            v = *hi;
         }
-        if let Some(lo) = data.u_min.get(i) {
-            if v < *lo {
-                v = *lo;
-            }
+        if let Some(lo) = data.u_min.get(i)
+            && v < *lo
+        {
+            v = *lo;
         }
         *ui = v;
     }
