@@ -23,8 +23,10 @@
 //! * [`trace`] is the closed-loop record that every engine produces.
 
 pub mod analysis;
+pub mod bake;
 pub mod emit;
 pub mod engine;
+pub mod kernel;
 pub mod pipeline;
 pub mod plot;
 pub mod problem;

@@ -19,7 +19,9 @@ use crate::problem::{Interpolate, Problem, Scalar};
 #[derive(Debug, thiserror::Error)]
 pub enum EmitError {
     /// A baked value that must be finite is not.
-    #[error("the baked array `{0}` holds a non-finite value; the problem is too badly scaled to bake")]
+    #[error(
+        "the baked array `{0}` holds a non-finite value; the problem is too badly scaled to bake"
+    )]
     NonFinite(String),
     /// The generated tokens did not form a Rust file (a bug of the emitter).
     #[error("internal error: the emitted Rust does not parse: {0}")]
@@ -43,11 +45,16 @@ fn real_lit(x: f64, scalar: Scalar) -> TokenStream {
     let neg = text.starts_with('-');
     let body = text.trim_start_matches('-');
     // The text is the shortest round-trip form, always with a '.' or an exponent.
-    let lit: TokenStream = body.parse().unwrap_or_else(|_| Literal::f64_unsuffixed(0.0).into());
+    let lit: TokenStream = body.parse().unwrap_or_else(|_| quote!(0.0));
     if neg { quote!(-#lit) } else { lit }
 }
 
-fn real_array(name: &str, values: &[f64], scalar: Scalar, allow_inf: bool) -> Result<TokenStream, EmitError> {
+fn real_array(
+    name: &str,
+    values: &[f64],
+    scalar: Scalar,
+    allow_inf: bool,
+) -> Result<TokenStream, EmitError> {
     if !allow_inf && values.iter().any(|v| !v.is_finite()) {
         return Err(EmitError::NonFinite(name.to_owned()));
     }

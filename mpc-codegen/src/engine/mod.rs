@@ -6,6 +6,8 @@
 //! Status convention (SPEC §4): 0 solved, > 0 usable but not optimal, < 0 error; see
 //! [`status`].
 
+pub mod baked;
+pub mod compiled;
 pub mod external;
 pub mod reference;
 

@@ -1,0 +1,733 @@
+//! The in-process engines on the baked kernel: [`BakedEngine`] (f64) and
+//! [`BakedEngineF32`] (f32, converting at the boundary).
+//!
+//! They own `Vec` storage for the kernel's `Data` and `Work`, built from a
+//! [`Baked`], and call the kernel's `step` — by construction what the emitted Rust
+//! controller computes. The warm start carries over from step to step (unless
+//! [`BakedEngine::set_cold`]).
+
+use nalgebra::DVector;
+
+use crate::bake::{BakeError, Baked, bake};
+use crate::kernel::{f32k, f64k};
+use crate::problem::Problem;
+use crate::qp::ParametricQp;
+use crate::sim::StepEngine;
+
+/// The outcome of one [`BakedEngine::solve`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct BakedSolution {
+    /// The kernel's z (zeros after an error).
+    pub z: DVector<f64>,
+    /// Kernel status (see [`crate::bake::status`]).
+    pub status: i32,
+    /// Dual active-set iterations.
+    pub iterations: u32,
+}
+
+macro_rules! baked_engine {
+    ($(#[$doc:meta])* $name:ident, $real:ty, $k:ident) => {
+        $(#[$doc])*
+        #[derive(Debug, Clone)]
+        pub struct $name {
+            dims: Vec<usize>,
+            reals: [Vec<$real>; 10],
+            w_idx: [Vec<usize>; 2],
+            w_reals: [Vec<$real>; 9],
+            cold: bool,
+            nu: usize,
+        }
+
+        impl $name {
+            /// An engine on the baked arrays (zeroed work: the first step is cold).
+            pub fn new(baked: &Baked) -> Self {
+                let find = |name: &str| -> Vec<$real> {
+                    baked
+                        .reals
+                        .iter()
+                        .find(|a| a.name == name)
+                        .map(|a| a.values.iter().map(|v| *v as $real).collect())
+                        .unwrap_or_default()
+                };
+                let work = |list: &[crate::bake::WorkArray], name: &str| -> usize {
+                    list.iter().find(|a| a.name == name).map_or(0, |a| a.len)
+                };
+                let dims = baked
+                    .indices
+                    .iter()
+                    .find(|a| a.name == "dims")
+                    .map(|a| a.values.clone())
+                    .unwrap_or_default();
+                let reals = $k::DATA_REAL_FIELDS.map(find);
+                let w_idx = $k::WORK_INDEX_FIELDS.map(|n| vec![0usize; work(&baked.work_indices, n)]);
+                let w_reals =
+                    $k::WORK_REAL_FIELDS.map(|n| vec![0.0 as $real; work(&baked.work_reals, n)]);
+                $name {
+                    dims,
+                    reals,
+                    w_idx,
+                    w_reals,
+                    cold: false,
+                    nu: baked.dims.nu,
+                }
+            }
+
+            /// Bakes the QP and builds the engine.
+            pub fn from_qp(qp: &ParametricQp, problem: &Problem) -> Result<Self, BakeError> {
+                Ok(Self::new(&bake(qp, problem)?))
+            }
+
+            /// Cold start every solve (`true`) or warm start from the last working set.
+            pub fn set_cold(&mut self, cold: bool) {
+                self.cold = cold;
+            }
+
+            /// Overrides the baked iteration cap used by `step`.
+            pub fn set_max_iter(&mut self, max_iter: usize) {
+                if let Some(v) = self.dims.get_mut(f64k::DIM_MAX_ITER) {
+                    *v = max_iter;
+                }
+            }
+
+            /// Forgets the warm start.
+            pub fn reset(&mut self) {
+                for a in self.w_idx.iter_mut() {
+                    a.iter_mut().for_each(|v| *v = 0);
+                }
+            }
+
+            /// The number of rows in the current working set.
+            pub fn active_rows(&self) -> usize {
+                self.w_idx[1].iter().filter(|v| **v != 0).count()
+            }
+
+            fn run<T>(&mut self, f: impl FnOnce(&$k::Data, &mut $k::Work) -> T) -> T {
+                let [z0_c, z0_m, d_c, d_m, d_rows, lt_inv, u_min, u_max, du_min, du_max] =
+                    &self.reals;
+                let data = $k::Data {
+                    dims: &self.dims,
+                    z0_c,
+                    z0_m,
+                    d_c,
+                    d_m,
+                    d_rows,
+                    lt_inv,
+                    u_min,
+                    u_max,
+                    du_min,
+                    du_max,
+                };
+                let [active, flags] = &mut self.w_idx;
+                let [z, z0, d, v, lam, lam_star, dir, l, dl] = &mut self.w_reals;
+                let mut work = $k::Work {
+                    active,
+                    flags,
+                    z,
+                    z0,
+                    d,
+                    v,
+                    lam,
+                    lam_star,
+                    dir,
+                    l,
+                    dl,
+                };
+                f(&data, &mut work)
+            }
+
+            /// Solves the QP at θ with the given cap (warm or cold as set).
+            pub fn solve_capped(&mut self, theta: &DVector<f64>, max_iter: usize) -> BakedSolution {
+                let th: Vec<$real> = theta.iter().map(|v| *v as $real).collect();
+                let cold = self.cold;
+                let (status, iterations, z) = self.run(|data, work| {
+                    let (s, i) = $k::solve(data, work, &th, max_iter, cold);
+                    (s, i, work.z.iter().map(|v| *v as f64).collect::<Vec<f64>>())
+                });
+                BakedSolution {
+                    z: DVector::from_vec(z),
+                    status,
+                    iterations,
+                }
+            }
+
+            /// Solves the QP at θ with the baked cap.
+            pub fn solve(&mut self, theta: &DVector<f64>) -> BakedSolution {
+                let cap = self.dims.get(f64k::DIM_MAX_ITER).copied().unwrap_or(0);
+                self.solve_capped(theta, cap)
+            }
+        }
+
+        impl StepEngine for $name {
+            fn step(
+                &mut self,
+                x: &DVector<f64>,
+                u_prev: &DVector<f64>,
+                window: &DVector<f64>,
+            ) -> (DVector<f64>, i32, u32) {
+                let conv = |v: &DVector<f64>| -> Vec<$real> { v.iter().map(|a| *a as $real).collect() };
+                let (x, up, r) = (conv(x), conv(u_prev), conv(window));
+                let mut u = vec![0.0 as $real; self.nu];
+                let cold = self.cold;
+                let (s, i) = self.run(|data, work| $k::step(data, work, &x, &up, &r, &mut u, cold));
+                (DVector::from_iterator(u.len(), u.iter().map(|v| *v as f64)), s, i)
+            }
+        }
+    };
+}
+
+baked_engine!(
+    /// The baked kernel in f64: what the emitted `scalar: f64` controller computes.
+    BakedEngine,
+    f64,
+    f64k
+);
+baked_engine!(
+    /// The baked kernel in f32 (inputs rounded to f32, outputs widened): what the
+    /// emitted `scalar: f32` controller computes.
+    BakedEngineF32,
+    f32,
+    f32k
+);
+
+#[cfg(test)]
+mod tests {
+    use std::path::PathBuf;
+
+    use nalgebra::DVector;
+
+    use super::*;
+    use crate::bake::status;
+    use crate::engine::ReferenceEngine;
+    use crate::pipeline;
+    use crate::problem::{Polyhedron, Soft, Terminal};
+    use crate::qp::{self, testutil::*};
+    use crate::sim::simulate;
+
+    const TOL: f64 = 1e-8;
+
+    fn examples() -> Vec<(String, pipeline::Compiled)> {
+        let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../examples");
+        let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+            .expect("examples")
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "yaml"))
+            .collect();
+        files.sort();
+        files
+            .into_iter()
+            .map(|p| {
+                let c = pipeline::compile_file(&p).expect("compile");
+                (p.file_name().unwrap().to_string_lossy().into_owned(), c)
+            })
+            .collect()
+    }
+
+    /// Agreement statistics of the baked engine against the reference.
+    #[derive(Debug, Default)]
+    struct Stats {
+        states: usize,
+        solved: usize,
+        errors_both: usize,
+        max_du: f64,
+        max_dz: f64,
+        max_active: usize,
+        unpolished: usize,
+        error_kind_differs: usize,
+        reference_worse: usize,
+        loop_du: f64,
+        mismatches: Vec<String>,
+    }
+
+    impl Stats {
+        fn add(&mut self, o: &Stats) {
+            self.states += o.states;
+            self.solved += o.solved;
+            self.errors_both += o.errors_both;
+            self.max_du = self.max_du.max(o.max_du);
+            self.max_dz = self.max_dz.max(o.max_dz);
+            self.max_active = self.max_active.max(o.max_active);
+            self.unpolished += o.unpolished;
+            self.error_kind_differs += o.error_kind_differs;
+            self.reference_worse += o.reference_worse;
+            self.loop_du = self.loop_du.max(o.loop_du);
+            self.mismatches.extend(o.mismatches.iter().cloned());
+        }
+    }
+
+    fn rel(a: &DVector<f64>, b: &DVector<f64>) -> f64 {
+        a.iter()
+            .zip(b.iter())
+            .map(|(x, y)| (x - y).abs() / 1f64.max(y.abs()))
+            .fold(0.0, f64::max)
+    }
+
+    /// One state: the baked engine's step and solve against the reference.
+    #[allow(clippy::too_many_arguments)]
+    fn compare_at(
+        qp: &ParametricQp,
+        reference: &mut ReferenceEngine,
+        baked: &mut BakedEngine,
+        x: &DVector<f64>,
+        u_prev: &DVector<f64>,
+        window: &DVector<f64>,
+        st: &mut Stats,
+        what: &str,
+    ) {
+        let theta = qp.theta(x, u_prev, window);
+        let rs = reference.solve(&theta);
+        let (u, s, _) = baked.step(x, u_prev, window);
+        let bs = baked.solve(&theta);
+        st.states += 1;
+        if (s < 0) != (bs.status < 0) {
+            st.mismatches.push(format!(
+                "{what}: step {s} but solve {} ({} it)",
+                bs.status, bs.iterations
+            ));
+        }
+        let ok_r = rs.status >= 0;
+        let ok_b = s >= 0;
+        if !ok_r && !ok_b && rs.status != s {
+            st.error_kind_differs += 1;
+        }
+        if ok_r != ok_b || (ok_r && (rs.status == 0) != (s == 0)) {
+            st.mismatches.push(format!(
+                "{what}: reference {} ({}), baked {s}",
+                rs.status, rs.solver_status
+            ));
+            return;
+        }
+        let du = rel(&u, &rs.u);
+        if ok_r && !rs.polished {
+            // Clarabel's own point (no exact polish): the baked z must be at least as
+            // good, feasible and no worse in the objective.
+            st.unpolished += 1;
+            let (viol, _) = qp.max_violation(&bs.z, &theta);
+            let (ob, or) = (qp.objective(&bs.z, &theta), qp.objective(&rs.z, &theta));
+            let scale = 1.0 + qp.rhs(&theta).abs().max() + (&qp.g * &bs.z).abs().max();
+            if viol > 1e-9 * scale || ob > or + 1e-9 * (1.0 + or.abs()) {
+                st.mismatches.push(format!(
+                    "{what}: unpolished reference better: viol {viol:e}, obj {ob} vs {or}"
+                ));
+            }
+            return;
+        }
+        if ok_r {
+            st.solved += 1;
+            st.max_dz = st.max_dz.max(rel(&bs.z, &rs.z));
+            st.max_active = st
+                .max_active
+                .max(rs.lambda.iter().filter(|l| **l > 0.0).count());
+        } else {
+            st.errors_both += 1;
+        }
+        st.max_du = st.max_du.max(du);
+        if du > TOL {
+            // The polish accepts multipliers down to -1e-9 (1 + max|λ|), so it can be
+            // slightly suboptimal: the baked point wins when it is feasible and lower.
+            let (vb, _) = qp.max_violation(&bs.z, &theta);
+            let (ob, or) = (qp.objective(&bs.z, &theta), qp.objective(&rs.z, &theta));
+            if vb <= 1e-9 && ob <= or {
+                st.reference_worse += 1;
+                return;
+            }
+            let (vb, _) = qp.max_violation(&bs.z, &theta);
+            let (vr, _) = qp.max_violation(&rs.z, &theta);
+            st.mismatches.push(format!(
+                "{what}: du {du:e}: baked viol {vb:e} obj {:.17e}, reference viol {vr:e} obj {:.17e}",
+                qp.objective(&bs.z, &theta),
+                qp.objective(&rs.z, &theta)
+            ));
+        }
+    }
+
+    /// The reference closed loop, the baked engine at every state of it, then random
+    /// states (about the constraint boxes) and random u(k-1), windows.
+    fn compare_problem(
+        qp: &ParametricQp,
+        pb: &Problem,
+        steps: usize,
+        random: usize,
+        seed: u64,
+    ) -> Stats {
+        let mut reference = ReferenceEngine::new(qp.clone()).expect("reference");
+        let mut baked = BakedEngine::from_qp(qp, pb).expect("bake");
+        let trace = simulate(pb, steps, &mut reference);
+        let mut st = Stats::default();
+        let mut u_prev = pb.simulation.u_prev.clone();
+        for row in &trace.rows {
+            let w = pb.reference_window(row.k);
+            compare_at(
+                qp,
+                &mut reference,
+                &mut baked,
+                &row.x,
+                &u_prev,
+                &w,
+                &mut st,
+                &format!("loop k {}", row.k),
+            );
+            u_prev = row.u.clone();
+        }
+        // The baked closed loop itself agrees with the reference one.
+        let mut baked_loop = BakedEngine::from_qp(qp, pb).expect("bake");
+        let tb = simulate(pb, steps, &mut baked_loop);
+        for (a, b) in trace.rows.iter().zip(tb.rows.iter()) {
+            if (a.status < 0) != (b.status < 0) {
+                st.mismatches.push(format!(
+                    "baked loop k {}: status {} vs {}",
+                    a.k, b.status, a.status
+                ));
+            } else {
+                // Not held to TOL: the reference is not exact where it is unpolished.
+                st.loop_du = st.loop_du.max(rel(&b.u, &a.u));
+            }
+        }
+        let mut rng = Rng::new(seed);
+        let n = pb.nx();
+        let xscale: Vec<f64> = (0..n)
+            .map(|i| {
+                pb.constraints
+                    .x
+                    .as_ref()
+                    .map(|b| b.max[i].abs().min(b.min[i].abs()))
+                    .filter(|v| v.is_finite())
+                    .unwrap_or(2.0)
+            })
+            .collect();
+        let steps_total = pb.simulation.steps.max(1) as u64;
+        for t in 0..random {
+            let x = DVector::from_fn(n, |i, _| 1.1 * rng.uniform(xscale[i]));
+            let u_prev = DVector::from_fn(pb.nu(), |i, _| {
+                let lo = qp.u_min[i].max(-3.0);
+                let hi = qp.u_max[i].min(3.0);
+                lo + (hi - lo) * 0.5 * (1.0 + rng.uniform(1.0))
+            });
+            let k = rng.next_u64() % steps_total;
+            let w = pb.reference_window(k);
+            compare_at(
+                qp,
+                &mut reference,
+                &mut baked,
+                &x,
+                &u_prev,
+                &w,
+                &mut st,
+                &format!("random {t}"),
+            );
+        }
+        st
+    }
+
+    #[test]
+    fn examples_agree_with_reference() {
+        let mut total = Stats::default();
+        for (name, c) in examples() {
+            let steps = c.problem.simulation.steps;
+            let st = compare_problem(&c.qp, &c.problem, steps, 200, 17);
+            eprintln!(
+                "{name}: {} states, {} solved ({} unpolished reference), {} errors in both ({} of another kind), {} where the reference is feasible but worse, max rel du {:e}, max rel dz {:e}, max active rows {}, closed loops max rel du {:e}, mismatches {}",
+                st.states,
+                st.solved,
+                st.unpolished,
+                st.errors_both,
+                st.error_kind_differs,
+                st.reference_worse,
+                st.max_du,
+                st.max_dz,
+                st.max_active,
+                st.loop_du,
+                st.mismatches.len()
+            );
+            for m in st.mismatches.iter().take(5) {
+                eprintln!("  {m}");
+            }
+            total.add(&st);
+        }
+        assert!(total.mismatches.is_empty(), "{:?}", total.mismatches);
+        assert!(total.max_du <= TOL && total.max_dz <= 1e-7);
+        assert!(total.loop_du <= 1e-6);
+    }
+
+    pub(super) fn random_constrained(rng: &mut Rng, case: u64) -> Problem {
+        let n = 1 + (rng.next_u64() % 6) as usize;
+        let m = 1 + (rng.next_u64() % 3) as usize;
+        let p = 1 + (rng.next_u64() % 2) as usize;
+        let horizon = match case % 4 {
+            0 => 1 + (rng.next_u64() % 4) as usize,
+            1 | 2 => 5 + (rng.next_u64() % 10) as usize,
+            _ => 15 + (rng.next_u64() % 16) as usize,
+        };
+        let with_s = rng.next_u64().is_multiple_of(2);
+        let with_traj = rng.next_u64().is_multiple_of(2);
+        let mut pb = random_problem(
+            rng,
+            n,
+            m,
+            p,
+            horizon,
+            with_s,
+            with_traj,
+            !case.is_multiple_of(3),
+        );
+        let flags = rng.next_u64();
+        let wide = |rng: &mut Rng, k: usize, lo: f64, span: f64| -> Vec<f64> {
+            (0..k)
+                .map(|_| lo + span * 0.5 * (1.0 + rng.uniform(1.0)))
+                .collect()
+        };
+        if flags & 1 != 0 {
+            let b = wide(rng, m, 0.5, 1.5);
+            let nb: Vec<f64> = b.iter().map(|v| -v).collect();
+            pb.constraints.u = Some(bounds(&nb, &b));
+        }
+        if flags & 2 != 0 {
+            let b = wide(rng, m, 0.2, 0.8);
+            let nb: Vec<f64> = b.iter().map(|v| -v).collect();
+            pb.constraints.du = Some(bounds(&nb, &b));
+        }
+        if flags & 4 != 0 {
+            let b = wide(rng, n, 1.0, 3.0);
+            let nb: Vec<f64> = b.iter().map(|v| -v).collect();
+            pb.constraints.x = Some(bounds(&nb, &b));
+        }
+        if flags & 8 != 0 {
+            let b = wide(rng, p, 1.0, 3.0);
+            let nb: Vec<f64> = b.iter().map(|v| -v).collect();
+            pb.constraints.y = Some(bounds(&nb, &b));
+        }
+        if flags & 16 != 0 {
+            pb.constraints.x_poly = Some(Polyhedron {
+                p: rng.matrix(2, n, 1.0),
+                q: DVector::from_element(2, 3.0),
+            });
+        }
+        pb.constraints.terminal = match (flags >> 5) % 5 {
+            0 => Terminal::Equality,
+            1 => Terminal::Invariant,
+            _ => Terminal::None,
+        };
+        if flags & 256 != 0 {
+            pb.constraints.soft = Soft {
+                x: Some(50.0),
+                y: Some(50.0),
+            };
+        }
+        pb.simulation.x0 = rng.vector(n, 1.5);
+        // Cold starts with hundreds of active rows need more than the default 100.
+        pb.codegen.max_iter = 2000;
+        pb
+    }
+
+    #[test]
+    fn random_problems_agree_with_reference() {
+        let mut rng = Rng::new(2024);
+        let mut total = Stats::default();
+        let (mut problems, mut skipped, mut ill) = (0, 0, 0);
+        for case in 0..60u64 {
+            let pb = random_constrained(&mut rng, case);
+            let Ok(qp) = qp::build(&pb) else {
+                skipped += 1;
+                continue;
+            };
+            // The condensed least-distance form needs a reasonably conditioned H.
+            let cond = crate::bake::bake(&qp, &pb).expect("bake").h_condition;
+            if cond > 1e10 {
+                eprintln!("case {case}: cond(H) {cond:e}, skipped");
+                ill += 1;
+                continue;
+            }
+            problems += 1;
+            let st = compare_problem(&qp, &pb, 25, 25, case);
+            if !st.mismatches.is_empty() {
+                eprintln!(
+                    "case {case}: n {} m {} N {} nc {} neq {}: {:?}",
+                    pb.nx(),
+                    pb.nu(),
+                    pb.horizon,
+                    qp.n_ineq(),
+                    qp.n_eq(),
+                    &st.mismatches[..st.mismatches.len().min(4)]
+                );
+            }
+            total.add(&st);
+        }
+        eprintln!(
+            "random: {problems} problems ({skipped} not buildable, {ill} with cond(H) > 1e10 skipped), {} states, {} solved ({} unpolished reference), {} errors in both ({} of another kind), {} where the reference is feasible but worse, max rel du {:e}, max rel dz {:e}, max active {}, closed loops max rel du {:e}, mismatches {}",
+            total.states,
+            total.solved,
+            total.unpolished,
+            total.errors_both,
+            total.error_kind_differs,
+            total.reference_worse,
+            total.max_du,
+            total.max_dz,
+            total.max_active,
+            total.loop_du,
+            total.mismatches.len()
+        );
+        assert!(total.mismatches.is_empty());
+        assert!(problems >= 40);
+    }
+
+    fn within(u: &DVector<f64>, qp: &ParametricQp) -> bool {
+        u.iter()
+            .enumerate()
+            .all(|(i, v)| v.is_finite() && *v >= qp.u_min[i] && *v <= qp.u_max[i])
+    }
+
+    fn hard_di() -> Problem {
+        let mut pb = double_integrator(10);
+        pb.constraints.u = Some(bounds(&[-1.0], &[1.0]));
+        pb.constraints.du = Some(bounds(&[-0.6], &[0.6]));
+        pb.constraints.x = Some(bounds(&[-8.0, -2.0], &[8.0, 2.0]));
+        pb
+    }
+
+    #[test]
+    fn faults_return_bounded_inputs_and_recover() {
+        let pb = hard_di();
+        let qp = qp::build(&pb).expect("qp");
+        for f32_engine in [false, true] {
+            let mut e64 = BakedEngine::from_qp(&qp, &pb).expect("bake");
+            let mut e32 = BakedEngineF32::from_qp(&qp, &pb).expect("bake");
+            let mut step = |x: &[f64], up: &[f64], w: &DVector<f64>| {
+                let (x, up) = (
+                    DVector::from_column_slice(x),
+                    DVector::from_column_slice(up),
+                );
+                if f32_engine {
+                    e32.step(&x, &up, w)
+                } else {
+                    e64.step(&x, &up, w)
+                }
+            };
+            let w = pb.reference_window(0);
+            let rnd = |v: f64| if f32_engine { v as f32 as f64 } else { v };
+            #[allow(clippy::type_complexity)]
+            let clean = |step: &mut dyn FnMut(
+                &[f64],
+                &[f64],
+                &DVector<f64>,
+            ) -> (DVector<f64>, i32, u32)| {
+                let (u, s, _) = step(&[1.0, 0.0], &[0.0], &w);
+                assert_eq!(s, status::SOLVED);
+                assert!(within(&u, &qp));
+            };
+            // NaN in x: u(k-1) clipped to the u bounds.
+            let (u, s, _) = step(&[f64::NAN, 0.0], &[3.0], &w);
+            assert_eq!((s, u[0]), (status::NON_FINITE, 1.0));
+            clean(&mut step);
+            // NaN in the reference window.
+            let mut wn = w.clone();
+            wn[3] = f64::NAN;
+            let (u, s, _) = step(&[1.0, 0.0], &[0.25], &wn);
+            assert_eq!((s, u[0]), (status::NON_FINITE, rnd(0.25)));
+            clean(&mut step);
+            // Infinite u(k-1): replaced by 0.
+            let (u, s, _) = step(&[1.0, 0.0], &[f64::INFINITY], &w);
+            assert_eq!((s, u[0]), (status::NON_FINITE, 0.0));
+            clean(&mut step);
+            // Infeasible: far outside the x box with hard constraints.
+            let (u, s, _) = step(&[50.0, 1.9], &[0.4], &w);
+            assert_eq!((s, u[0]), (status::INFEASIBLE, rnd(0.4)));
+            clean(&mut step);
+        }
+        // The iteration cap: a state that needs many active rows, cap 1.
+        let mut e = BakedEngine::from_qp(&qp, &pb).expect("bake");
+        let (x, up) = (
+            DVector::from_column_slice(&[4.0, 1.9]),
+            DVector::from_element(1, 0.0),
+        );
+        let full = e.solve(&qp.theta(&x, &up, &pb.reference_window(0)));
+        assert_eq!(full.status, status::SOLVED);
+        assert!(full.iterations > 1, "{}", full.iterations);
+        let mut e = BakedEngine::from_qp(&qp, &pb).expect("bake");
+        e.set_max_iter(1);
+        let (u, s, it) = e.step(&x, &up, &pb.reference_window(0));
+        assert_eq!((s, it), (status::MAX_ITERATIONS, 1));
+        assert!(within(&u, &qp) && (u[0] - up[0]).abs() <= 0.6 + 1e-15);
+        e.set_max_iter(100);
+        let (u2, s, _) = e.step(&x, &up, &pb.reference_window(0));
+        assert_eq!(s, status::SOLVED);
+        assert!((u2[0] - full.z[0]).abs() <= 1e-12);
+    }
+
+    #[test]
+    fn warm_start_matches_cold_start_with_fewer_iterations() {
+        let mut report = String::new();
+        for (name, c) in examples() {
+            let (qp, pb) = (&c.qp, &c.problem);
+            let mut warm = BakedEngine::from_qp(qp, pb).expect("bake");
+            let mut cold = BakedEngine::from_qp(qp, pb).expect("bake");
+            cold.set_cold(true);
+            let trace = simulate(pb, pb.simulation.steps, &mut warm.clone());
+            let (mut iw, mut ic, mut maxdz) = (0u64, 0u64, 0.0f64);
+            let mut u_prev = pb.simulation.u_prev.clone();
+            for row in &trace.rows {
+                let th = qp.theta(&row.x, &u_prev, &pb.reference_window(row.k));
+                let a = warm.solve(&th);
+                let b = cold.solve(&th);
+                assert_eq!(a.status, b.status, "{name} k {}", row.k);
+                maxdz = maxdz.max((&a.z - &b.z).abs().max());
+                iw += u64::from(a.iterations);
+                ic += u64::from(b.iterations);
+                u_prev = row.u.clone();
+            }
+            report.push_str(&format!(
+                "{name}: warm {iw} vs cold {ic} iterations, max |dz| {maxdz:e}\n"
+            ));
+            assert!(maxdz <= 1e-10, "{name}: {maxdz:e}");
+            assert!(iw <= ic, "{name}: warm {iw} > cold {ic}");
+        }
+        eprint!("{report}");
+    }
+
+    #[test]
+    fn deterministic_bits() {
+        for (_, c) in examples() {
+            let run = || {
+                let mut e = BakedEngine::from_qp(&c.qp, &c.problem).expect("bake");
+                let t = simulate(&c.problem, 150, &mut e);
+                t.rows
+                    .iter()
+                    .flat_map(|r| {
+                        r.u.iter()
+                            .map(|v| v.to_bits())
+                            .chain([r.status as u64, r.iterations as u64])
+                    })
+                    .collect::<Vec<u64>>()
+            };
+            assert_eq!(run(), run());
+        }
+    }
+
+    #[test]
+    fn f32_engine_agrees_with_f64() {
+        const TOL32: f64 = 2e-3;
+        for (name, c) in examples() {
+            let (qp, pb) = (&c.qp, &c.problem);
+            let mut e64 = BakedEngine::from_qp(qp, pb).expect("bake");
+            let mut e32 = BakedEngineF32::from_qp(qp, pb).expect("bake");
+            let trace = simulate(pb, pb.simulation.steps, &mut e64.clone());
+            let (mut maxd, mut n, mut scale) = (0.0f64, 0, 0.0f64);
+            let mut u_prev = pb.simulation.u_prev.clone();
+            for row in &trace.rows {
+                let w = pb.reference_window(row.k);
+                let (a, sa, _) = e64.step(&row.x, &u_prev, &w);
+                let (b, sb, _) = e32.step(&row.x, &u_prev, &w);
+                assert_eq!(sa < 0, sb < 0, "{name} k {}", row.k);
+                let umax = qp.u_max.iter().chain(qp.u_min.iter()).fold(1.0f64, |m, v| {
+                    if v.is_finite() { m.max(v.abs()) } else { m }
+                });
+                scale = umax;
+                maxd = maxd.max((&a - &b).abs().max() / umax);
+                n += 1;
+                u_prev = row.u.clone();
+            }
+            eprintln!(
+                "{name}: f32 vs f64 over {n} states: max |du| / max(1, |u bounds|) = {maxd:e} (scale {scale})"
+            );
+            assert!(maxd <= TOL32, "{name}: {maxd:e}");
+        }
+    }
+}
