@@ -5,6 +5,7 @@ use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use mpc_codegen::emit::{self, Langs};
 use mpc_codegen::engine::reference::ReferenceEngine;
 use mpc_codegen::sim::{self, StepEngine};
 use mpc_codegen::spec;
@@ -34,6 +35,9 @@ struct GenerateArgs {
     /// Languages to emit, comma-separated: rust, c.
     #[arg(long, value_delimiter = ',', default_value = "rust,c")]
     lang: Vec<String>,
+    /// Overwrite files in DIR that were not written by mpc-gen.
+    #[arg(long)]
+    force: bool,
 }
 
 #[derive(Subcommand, Debug)]
@@ -131,29 +135,51 @@ fn check(path: &std::path::Path, as_json: bool) -> ExitCode {
 fn generate(args: GenerateArgs) -> ExitCode {
     let Some(path) = args.spec else {
         eprintln!(
-            "error: no spec given\n  usage: mpc-gen SPEC -o DIR [--lang rust,c] | mpc-gen check SPEC [--json]"
+            "error: no spec given\n  usage: mpc-gen SPEC -o DIR [--lang rust,c] | mpc-gen check SPEC [--json] | mpc-gen simulate SPEC"
         );
         return ExitCode::from(2);
     };
+    let mut langs = Langs {
+        rust: false,
+        c: false,
+    };
     for l in &args.lang {
-        if l != "rust" && l != "c" {
-            eprintln!("error: --lang {l}: unknown language; write rust, c or rust,c");
-            return ExitCode::from(2);
+        match l.trim() {
+            "rust" | "rs" => langs.rust = true,
+            "c" => langs.c = true,
+            other => {
+                eprintln!("error: --lang {other}: unknown language; write rust, c or rust,c");
+                return ExitCode::from(2);
+            }
         }
     }
-    if let Err(e) = mpc_codegen::pipeline::compile_file(&path) {
-        return fail(&e, &path);
-    }
-    let Some(_out) = args.out else {
+    let compiled = match mpc_codegen::pipeline::compile_file(&path) {
+        Ok(c) => c,
+        Err(e) => return fail(&e, &path),
+    };
+    let Some(out) = args.out else {
         eprintln!("error: no output folder given: add -o DIR");
         return ExitCode::from(2);
     };
-    eprintln!(
-        "error: {}: the spec is valid, but code generation is not part of this build yet \
-         (see the README's status section)",
-        path.display()
-    );
-    ExitCode::from(2)
+    let files = match emit::generate(&compiled, langs) {
+        Ok(f) => f,
+        Err(e) => {
+            eprintln!("error: {}: {e}", path.display());
+            return ExitCode::from(1);
+        }
+    };
+    match emit::write_outputs(&out, &files, args.force) {
+        Ok(()) => {
+            for f in &files {
+                eprintln!("wrote {}", out.join(&f.name).display());
+            }
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(1)
+        }
+    }
 }
 
 /// Counts steps and draws a progress line on stderr when it is a terminal.
@@ -235,29 +261,68 @@ fn simulate(
             return ExitCode::from(2);
         }
     }
-    if engine != Engine::Reference {
-        eprintln!(
-            "error: --engine {}: this build has only the reference engine (the emitters are not part of it yet)",
-            if engine == Engine::Rust { "rust" } else { "c" }
-        );
-        return ExitCode::from(2);
-    }
     let problem = &compiled.problem;
     let steps = steps.unwrap_or(problem.simulation.steps);
-    let mut reference = match ReferenceEngine::new(compiled.qp.clone()) {
-        Ok(r) => r,
-        Err(e) => {
-            eprintln!("error: {}: {e}", path.display());
-            return ExitCode::from(1);
+    let mut reference;
+    let mut compiled_engine;
+    let inner: &mut dyn StepEngine = match engine {
+        Engine::Reference => {
+            reference = match ReferenceEngine::new(compiled.qp.clone()) {
+                Ok(r) => r,
+                Err(e) => {
+                    eprintln!("error: {}: {e}", path.display());
+                    return ExitCode::from(1);
+                }
+            };
+            &mut reference
+        }
+        Engine::Rust | Engine::C => {
+            let langs = Langs {
+                rust: engine == Engine::Rust,
+                c: engine == Engine::C,
+            };
+            let files = match emit::generate(&compiled, langs) {
+                Ok(f) => f,
+                Err(e) => {
+                    eprintln!("error: {}: {e}", path.display());
+                    return ExitCode::from(1);
+                }
+            };
+            let started = match engine {
+                Engine::Rust => {
+                    mpc_codegen::engine::compiled::start_rust(problem, &files[0].contents)
+                }
+                _ => mpc_codegen::engine::compiled::start_c(
+                    problem,
+                    &files[0].contents,
+                    &files[1].contents,
+                ),
+            };
+            compiled_engine = match started {
+                Ok(e) => e,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            &mut compiled_engine.engine
         }
     };
     let mut progress = Progress {
-        inner: &mut reference,
+        inner,
         done: 0,
         total: steps,
         show: steps >= 200 && std::io::stderr().is_terminal(),
     };
     let trace = sim::simulate(problem, steps, &mut progress);
+    if trace
+        .rows
+        .iter()
+        .any(|r| r.status == mpc_codegen::engine::external::STATUS_DRIVER_FAILED)
+    {
+        eprintln!("error: the compiled controller stopped answering");
+        return ExitCode::from(2);
+    }
     let mut csv = Vec::new();
     if let Err(e) = sim::write_csv(problem, &trace, &mut csv) {
         eprintln!("error: cannot format the CSV: {e}");

@@ -205,3 +205,63 @@ mod tests {
         let _ = std::fs::remove_dir_all(&base);
     }
 }
+
+/// Which languages to emit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Langs {
+    /// `<name>.rs`.
+    pub rust: bool,
+    /// `<name>.h` and `<name>.c`.
+    pub c: bool,
+}
+
+/// Why generation failed.
+#[derive(Debug, thiserror::Error)]
+pub enum GenerateError {
+    /// Baking the QP failed.
+    #[error("cannot bake the QP: {0}")]
+    Bake(#[from] crate::bake::BakeError),
+    /// The Rust emitter failed.
+    #[error(transparent)]
+    Rust(#[from] rust::EmitError),
+    /// The C emitter failed.
+    #[error("{0}")]
+    C(String),
+}
+
+/// Bake the compiled problem and emit the requested files (in a fixed order).
+pub fn generate(
+    compiled: &crate::pipeline::Compiled,
+    langs: Langs,
+) -> Result<Vec<OutputFile>, GenerateError> {
+    let baked = crate::bake::bake(&compiled.qp, &compiled.problem)?;
+    let name = &compiled.problem.name;
+    let mut files = Vec::new();
+    if langs.rust {
+        files.push(OutputFile {
+            name: format!("{name}.rs"),
+            contents: rust::emit(&compiled.problem, &baked)?,
+        });
+    }
+    if langs.c {
+        let (h, c) = emit_c(compiled, &baked)?;
+        files.push(OutputFile {
+            name: format!("{name}.h"),
+            contents: h,
+        });
+        files.push(OutputFile {
+            name: format!("{name}.c"),
+            contents: c,
+        });
+    }
+    Ok(files)
+}
+
+fn emit_c(
+    _compiled: &crate::pipeline::Compiled,
+    _baked: &crate::bake::Baked,
+) -> Result<(String, String), GenerateError> {
+    Err(GenerateError::C(
+        "the C emitter is not part of this build yet; use --lang rust".into(),
+    ))
+}

@@ -93,3 +93,17 @@ pub fn have_tool(tool: &str) -> bool {
         .output()
         .is_ok_and(|o| o.status.success())
 }
+
+/// Build the emitted C (`header`, `source`) of `problem` and start it (the C back end
+/// provides the driver; until it is part of the build this reports so).
+pub fn start_c(
+    problem: &Problem,
+    header: &str,
+    source: &str,
+) -> Result<CompiledEngine, ExternalError> {
+    let _ = (problem, header, source);
+    Err(ExternalError::Tool {
+        tool: "cc".into(),
+        cause: "the C engine is not part of this build yet".into(),
+    })
+}

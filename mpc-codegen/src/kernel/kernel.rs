@@ -705,15 +705,14 @@ fn sane(u_prev: &[Real], i: usize) -> Real {
 fn fallback(data: &Data, u_prev: &[Real], u: &mut [Real]) {
     for (i, ui) in u.iter_mut().enumerate() {
         let mut v = sane(u_prev, i);
-        if let Some(hi) = data.u_max.get(i)
-            && v > *hi
-        {
-            v = *hi;
+        // (No let chains: the emitted kernel must build under edition 2021 too.)
+        let hi = data.u_max.get(i).copied().unwrap_or(Real::INFINITY);
+        let lo = data.u_min.get(i).copied().unwrap_or(Real::NEG_INFINITY);
+        if v > hi {
+            v = hi;
         }
-        if let Some(lo) = data.u_min.get(i)
-            && v < *lo
-        {
-            v = *lo;
+        if v < lo {
+            v = lo;
         }
         *ui = v;
     }
