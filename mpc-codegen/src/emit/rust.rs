@@ -79,7 +79,7 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
         Scalar::F32 => quote!(f32),
     };
     let (eps_zero, eps_feas) = match scalar {
-        Scalar::F64 => (kernel::f64k::EPS_ZERO as f64, kernel::f64k::EPS_FEAS as f64),
+        Scalar::F64 => (kernel::f64k::EPS_ZERO, kernel::f64k::EPS_FEAS),
         Scalar::F32 => (kernel::f32k::EPS_ZERO as f64, kernel::f32k::EPS_FEAS as f64),
     };
 
