@@ -24,6 +24,7 @@
 
 pub mod analysis;
 pub mod bake;
+pub mod build;
 pub mod emit;
 pub mod engine;
 pub mod kernel;

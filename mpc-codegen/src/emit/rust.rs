@@ -91,7 +91,7 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
         let field = format_ident!("{}", a.name);
         let len = usize_lit(a.values.len());
         let vals = a.values.iter().map(|&v| usize_lit(v));
-        let doc = a.doc;
+        let doc = format!(" {}", a.doc);
         statics.push(quote! {
             #[doc = #doc]
             static #id: [usize; #len] = [#(#vals),*];
@@ -104,7 +104,7 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
         let len = usize_lit(a.values.len());
         let bound = matches!(a.name, "u_min" | "u_max" | "du_min" | "du_max");
         let vals = real_array(a.name, &a.values, scalar, bound)?;
-        let doc = a.doc;
+        let doc = format!(" {}", a.doc);
         statics.push(quote! {
             #[doc = #doc]
             static #id: [Real; #len] = #vals;
@@ -124,7 +124,7 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
     {
         let field = format_ident!("{}", w.name);
         let len = usize_lit(w.len);
-        let doc = w.doc;
+        let doc = format!(" {}", w.doc);
         if is_index {
             ws_decl.push(quote!(#[doc = #doc] #field: [usize; #len]));
             ws_init.push(quote!(#field: [0; #len]));
@@ -135,6 +135,21 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
         work_fields.push(quote!(#field: &mut self.#field));
     }
     let u_prev0 = real_array("u_prev0", &baked.u_prev0, scalar, false)?;
+    let row_major = |m: &nalgebra::DMatrix<f64>| -> Vec<f64> {
+        (0..m.nrows())
+            .flat_map(|i| (0..m.ncols()).map(move |j| m[(i, j)]))
+            .collect()
+    };
+    let model_a = real_array("A", &row_major(&problem.a), scalar, false)?;
+    let model_b = real_array("B", &row_major(&problem.b), scalar, false)?;
+    let model_c = real_array("C", &row_major(&problem.c), scalar, false)?;
+    let model_d = real_array("D", &row_major(&problem.d), scalar, false)?;
+    let (la, lb, lc, ld) = (
+        usize_lit(nx * nx),
+        usize_lit(nx * nu),
+        usize_lit(ny * nx),
+        usize_lit(ny * nu),
+    );
 
     // The reference window.
     let reference = match &problem.trajectory {
@@ -171,7 +186,9 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
             } else {
                 quote! {
                     if let Some(p0) = here {
-                        out.copy_from_slice(p0);
+                        for (o, v) in out.iter_mut().zip(p0) {
+                            *o = *v;
+                        }
                     }
                 }
             };
@@ -188,7 +205,9 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
                     let here = TRAJ_POINTS.chunks_exact(NY).nth(i);
                     if i + 1 >= TRAJ_STARTS.len() {
                         if let Some(p) = here {
-                            out.copy_from_slice(p);
+                            for (o, v) in out.iter_mut().zip(p) {
+                                *o = *v;
+                            }
                         }
                         return;
                     }
@@ -228,7 +247,7 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
          the QP has {} variables, {} inequality rows and {} equality rows.\n\n \
          Use: `let mut c = Controller::new(); reference(k, &mut r); let (u, status) = c.step(&x, &r);`.\n \
          `step` solves the MPC problem for the state x(k) and the reference window \
-         r(k), ..., r(k+N) (`WINDOW` = NY·(N+1) values, r(k+j) at `r[j*NY..]`) and \
+         r(k), ..., r(k+N) (`WINDOW` = NY·(N+1) values, r(k+j) starting at index j·NY) and \
          returns the input u(k), which becomes u(k-1) of the next step.\n\n \
          Statuses: 0 solved; 2 the iteration cap `MAX_ITER` was reached (u is the first \
          move of the current candidate, clipped to the input and move bounds); -1 the \
@@ -277,6 +296,16 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
         pub const STATUS_NON_FINITE: i32 = -2;
         /// Status: numerical breakdown of the QP routine.
         pub const STATUS_SOLVER_ERROR: i32 = -3;
+
+        /// The controller's discrete-time model x(k+1) = A x(k) + B u(k) (after the
+        /// zero-order hold of a continuous spec): A, row-major NX × NX.
+        pub static MODEL_A: [Real; #la] = #model_a;
+        /// B of the model, row-major NX × NU.
+        pub static MODEL_B: [Real; #lb] = #model_b;
+        /// C of y = C x + D u, row-major NY × NX.
+        pub static MODEL_C: [Real; #lc] = #model_c;
+        /// D of y = C x + D u, row-major NY × NU.
+        pub static MODEL_D: [Real; #ld] = #model_d;
 
         #(#statics)*
 

@@ -1,0 +1,52 @@
+//! Golden snapshots of the emitted code (insta) for every example, and determinism:
+//! the same spec gives byte-identical text on every run. Snapshots are produced by
+//! the emitter and reviewed; update them with `INSTA_UPDATE=always cargo test` after
+//! a reviewed change.
+
+use mpc_codegen::emit::{self, Langs};
+use std::path::{Path, PathBuf};
+
+fn examples() -> Vec<PathBuf> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .expect("examples/")
+        .map(|e| e.expect("entry").path())
+        .filter(|p| p.extension().and_then(|e| e.to_str()) == Some("yaml"))
+        .collect();
+    v.sort();
+    v
+}
+
+fn emit_rust(spec: &Path) -> (String, String) {
+    let compiled = mpc_codegen::pipeline::compile_file(spec).expect("example compiles");
+    let files = emit::generate(&compiled, Langs { rust: true, c: false }).expect("emits");
+    (compiled.problem.name.clone(), files[0].contents.clone())
+}
+
+#[test]
+fn emitted_rust_matches_the_reviewed_snapshots() {
+    for spec in examples() {
+        let (name, text) = emit_rust(&spec);
+        insta::assert_snapshot!(format!("{name}.rs"), text);
+    }
+}
+
+#[test]
+fn emitting_twice_gives_identical_bytes() {
+    for spec in examples() {
+        let (_, a) = emit_rust(&spec);
+        let (_, b) = emit_rust(&spec);
+        assert_eq!(a, b, "{}", spec.display());
+    }
+}
+
+#[test]
+fn emitted_rust_is_panic_free_and_safe_by_construction() {
+    for spec in examples() {
+        let (_, text) = emit_rust(&spec);
+        for banned in ["unsafe ", "unwrap()", "expect(", "panic!", "unreachable!", "todo!", "Vec<", "Box<", "alloc::", "std::", "copy_from_slice", "split_at(", "[..", "..]"] {
+            assert!(!text.contains(banned), "{}: emitted code contains {banned:?}", spec.display());
+        }
+        assert!(text.contains("#![forbid(unsafe_code)]"));
+    }
+}
