@@ -36,3 +36,4 @@ pub mod report;
 pub mod sim;
 pub mod spec;
 pub mod trace;
+pub mod verify;

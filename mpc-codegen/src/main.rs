@@ -67,6 +67,21 @@ enum Command {
         #[arg(long)]
         plot: Option<PathBuf>,
     },
+    /// Run every engine (reference, rust, c) on the closed loop and on random states
+    /// and compare them; exit 0 only when they agree.
+    Verify {
+        /// The spec file (YAML).
+        spec: PathBuf,
+        /// Number of random states.
+        #[arg(long, default_value_t = mpc_codegen::verify::RANDOM_STATES)]
+        samples: usize,
+        /// Seed of the random states.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Engines to compare with the reference (default: rust,c).
+        #[arg(long, value_delimiter = ',', default_value = "rust,c")]
+        engines: Vec<String>,
+    },
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -90,6 +105,12 @@ fn main() -> ExitCode {
             out,
             plot,
         }) => simulate(&spec, steps, engine, out.as_deref(), plot.as_deref()),
+        Some(Command::Verify {
+            spec,
+            samples,
+            seed,
+            engines,
+        }) => verify(&spec, samples, seed, &engines),
         None => generate(cli.generate),
     }
 }
@@ -361,4 +382,111 @@ fn simulate(
         eprintln!("note: {bad} of {steps} steps did not solve to optimality (status != 0)");
     }
     ExitCode::SUCCESS
+}
+
+fn verify(path: &std::path::Path, samples: usize, seed: u64, engines: &[String]) -> ExitCode {
+    use mpc_codegen::verify as v;
+    let compiled = match mpc_codegen::pipeline::compile_file(path) {
+        Ok(c) => c,
+        Err(e) => return fail(&e, path),
+    };
+    let problem = &compiled.problem;
+    let steps = problem.simulation.steps;
+    let tol = v::tolerance(&compiled);
+    let new_reference = || ReferenceEngine::new(compiled.qp.clone());
+    let mut reference = match new_reference() {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("error: {}: {e}", path.display());
+            return ExitCode::from(1);
+        }
+    };
+    let ref_trace = sim::simulate(problem, steps, &mut reference);
+    let points = v::random_samples(&compiled, samples, seed);
+    let mut ok = true;
+    println!(
+        "verify {}: closed loop of {steps} steps and {} random states (seed {seed}); tolerance {tol:e} relative",
+        problem.name,
+        points.len()
+    );
+    let violations = v::check_constraints(&compiled, &ref_trace, v::CONSTRAINT_TOL);
+    println!(
+        "  reference  constraint violations along the loop: {}",
+        violations.len()
+    );
+    ok &= violations.is_empty();
+    for name in engines {
+        let name = name.trim();
+        let langs = Langs {
+            rust: name == "rust",
+            c: name == "c",
+        };
+        if !langs.rust && !langs.c {
+            eprintln!("error: --engines {name}: unknown engine; write rust, c or rust,c");
+            return ExitCode::from(2);
+        }
+        let files = match emit::generate(&compiled, langs) {
+            Ok(f) => f,
+            Err(e) => {
+                println!("  {name:9}  FAILED: cannot emit: {e}");
+                ok = false;
+                continue;
+            }
+        };
+        let start = |files: &[emit::OutputFile]| {
+            if langs.rust {
+                mpc_codegen::engine::compiled::start_rust(problem, &files[0].contents)
+            } else {
+                mpc_codegen::engine::compiled::start_c(
+                    problem,
+                    &files[0].contents,
+                    &files[1].contents,
+                )
+            }
+        };
+        let mut loop_engine = match start(&files) {
+            Ok(e) => e,
+            Err(e) => {
+                println!("  {name:9}  FAILED: {e}");
+                ok = false;
+                continue;
+            }
+        };
+        let trace = sim::simulate(problem, steps, &mut loop_engine.engine);
+        let (d_loop, at, mism_loop) = v::compare_traces(&trace, &ref_trace);
+        let viol = v::check_constraints(&compiled, &trace, v::CONSTRAINT_TOL);
+        let mut point_engine = match start(&files) {
+            Ok(e) => e,
+            Err(e) => {
+                println!("  {name:9}  FAILED: {e}");
+                ok = false;
+                continue;
+            }
+        };
+        let mut fresh_reference = match new_reference() {
+            Ok(r) => r,
+            Err(_) => {
+                ok = false;
+                continue;
+            }
+        };
+        let (d_pts, mism_pts) =
+            v::compare_at(&mut point_engine.engine, &mut fresh_reference, &points);
+        let agree =
+            d_loop <= tol && d_pts <= tol && mism_loop == 0 && mism_pts == 0 && viol.is_empty();
+        println!(
+            "  {name:9}  closed loop: max diff {d_loop:.2e} (step {at}), status mismatches {mism_loop}; \
+             random states: max diff {d_pts:.2e}, status mismatches {mism_pts}; violations {}  {}",
+            viol.len(),
+            if agree { "ok" } else { "DISAGREE" }
+        );
+        ok &= agree;
+    }
+    if ok {
+        println!("verify: all engines agree");
+        ExitCode::SUCCESS
+    } else {
+        println!("verify: the engines disagree");
+        ExitCode::from(1)
+    }
 }

@@ -19,7 +19,14 @@ fn examples() -> Vec<PathBuf> {
 
 fn emit_rust(spec: &Path) -> (String, String) {
     let compiled = mpc_codegen::pipeline::compile_file(spec).expect("example compiles");
-    let files = emit::generate(&compiled, Langs { rust: true, c: false }).expect("emits");
+    let files = emit::generate(
+        &compiled,
+        Langs {
+            rust: true,
+            c: false,
+        },
+    )
+    .expect("emits");
     (compiled.problem.name.clone(), files[0].contents.clone())
 }
 
@@ -44,8 +51,27 @@ fn emitting_twice_gives_identical_bytes() {
 fn emitted_rust_is_panic_free_and_safe_by_construction() {
     for spec in examples() {
         let (_, text) = emit_rust(&spec);
-        for banned in ["unsafe ", "unwrap()", "expect(", "panic!", "unreachable!", "todo!", "Vec<", "Box<", "alloc::", "std::", "copy_from_slice", "split_at(", "[..", "..]"] {
-            assert!(!text.contains(banned), "{}: emitted code contains {banned:?}", spec.display());
+        for banned in [
+            "unsafe ",
+            "unwrap()",
+            "expect(",
+            "panic!",
+            "unreachable!",
+            "todo!",
+            "Vec<",
+            "Box<",
+            "alloc::",
+            "std::",
+            "copy_from_slice",
+            "split_at(",
+            "[..",
+            "..]",
+        ] {
+            assert!(
+                !text.contains(banned),
+                "{}: emitted code contains {banned:?}",
+                spec.display()
+            );
         }
         assert!(text.contains("#![forbid(unsafe_code)]"));
     }

@@ -88,7 +88,12 @@ macro_rules! impl_controller {
             const NU: usize = $m::NU;
             const NY: usize = $m::NY;
             const N: usize = $m::N;
-            fn step(&mut self, x: &[$m::Real], r: &[$m::Real], u: &mut [$m::Real]) -> $crate::Status {
+            fn step(
+                &mut self,
+                x: &[$m::Real],
+                r: &[$m::Real],
+                u: &mut [$m::Real],
+            ) -> $crate::Status {
                 let (Ok(x), Ok(r)) = (
                     <&[$m::Real; $m::NX]>::try_from(x),
                     <&[$m::Real; $m::WINDOW]>::try_from(r),

@@ -20,7 +20,12 @@ pub struct Adapter<C: Controller> {
 }
 
 impl<C: Controller> StepEngine for Adapter<C> {
-    fn step(&mut self, x: &DVector<f64>, u_prev: &DVector<f64>, window: &DVector<f64>) -> (DVector<f64>, i32, u32) {
+    fn step(
+        &mut self,
+        x: &DVector<f64>,
+        u_prev: &DVector<f64>,
+        window: &DVector<f64>,
+    ) -> (DVector<f64>, i32, u32) {
         let xs: Vec<C::Real> = x.iter().map(|&v| C::Real::from_f64(v)).collect();
         let up: Vec<C::Real> = u_prev.iter().map(|&v| C::Real::from_f64(v)).collect();
         let r: Vec<C::Real> = window.iter().map(|&v| C::Real::from_f64(v)).collect();
@@ -38,61 +43,7 @@ pub fn run_closed_loop<C: Controller>(compiled: &Compiled, controller: C, steps:
     sim::simulate(&compiled.problem, steps, &mut a)
 }
 
-/// A constraint violation found along a trace.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Violation {
-    /// Step.
-    pub k: u64,
-    /// What was violated, e.g. `u0 <= 2`.
-    pub what: String,
-    /// By how much.
-    pub amount: f64,
-}
-
-/// Check a trace against the hard input, move, state and output bounds (states and
-/// outputs from step 1 on, the stages the QP constrains), with tolerance `tol`
-/// relative to max(1, |bound|).
-pub fn check_constraints(compiled: &Compiled, trace: &Trace, tol: f64) -> Vec<Violation> {
-    let c = &compiled.problem.constraints;
-    let mut out = Vec::new();
-    let mut u_prev = compiled.problem.simulation.u_prev.clone();
-    let test = |k: u64, name: &str, i: usize, v: f64, lo: f64, hi: f64, out: &mut Vec<Violation>| {
-        if v < lo - tol * lo.abs().max(1.0) {
-            out.push(Violation { k, what: std::format!("{name}{i} >= {lo}"), amount: lo - v });
-        }
-        if v > hi + tol * hi.abs().max(1.0) {
-            out.push(Violation { k, what: std::format!("{name}{i} <= {hi}"), amount: v - hi });
-        }
-    };
-    for row in &trace.rows {
-        if let Some(b) = &c.u {
-            for i in 0..row.u.len() {
-                test(row.k, "u", i, row.u[i], b.min[i], b.max[i], &mut out);
-            }
-        }
-        if let Some(b) = &c.du {
-            for i in 0..row.u.len() {
-                test(row.k, "du", i, row.u[i] - u_prev[i], b.min[i], b.max[i], &mut out);
-            }
-        }
-        if row.k >= 1 && c.soft.x.is_none() {
-            if let Some(b) = &c.x {
-                for i in 0..row.x.len() {
-                    test(row.k, "x", i, row.x[i], b.min[i], b.max[i], &mut out);
-                }
-            }
-        }
-        if row.k >= 1 && c.soft.y.is_none() {
-            if let Some(b) = &c.y {
-                for i in 0..row.y.len() {
-                    test(row.k, "y", i, row.y[i], b.min[i], b.max[i], &mut out);
-                }
-            }
-        }
-        u_prev = row.u.clone();
-    }
-    out
-}
+pub use mpc_codegen::verify::{Violation, check_constraints};
 
 /// What [`verify`] found.
 #[derive(Debug, Clone, PartialEq)]

@@ -53,7 +53,12 @@ pub const POLISH_FEAS_TOL: f64 = 1e-9;
 /// Relative dual (multiplier sign) tolerance of an accepted polish.
 pub const POLISH_DUAL_TOL: f64 = 1e-9;
 /// Number of active-set corrections the polish may try.
-pub const POLISH_ROUNDS: usize = 8;
+pub const POLISH_ROUNDS: usize = 30;
+/// A row whose component orthogonal to the rows already kept (in the H⁻¹ metric) is
+/// below this fraction of its length counts as linearly dependent on them: 1e-9 sits
+/// far above the ~1e-15 rounding of the Gram-Schmidt step and far below the angle of
+/// any two genuinely different constraints of a sane problem.
+pub const POLISH_DEPENDENT_TOL: f64 = 1e-9;
 
 /// The answer of one step.
 #[derive(Debug, Clone, PartialEq)]
@@ -262,7 +267,12 @@ impl ReferenceEngine {
         let nc = qp.n_ineq();
         let hinv_q = self.chol.solve(q);
         for _ in 0..POLISH_ROUNDS {
-            let act: Vec<usize> = (0..nc).filter(|&i| active[i]).collect();
+            // Keep only active rows that are linearly independent of the equality rows
+            // and of the rows kept before them (in the H⁻¹ metric): a degenerate active
+            // set (more active rows than the solution needs, e.g. a bound reached by
+            // several stages at once) makes the KKT matrix singular otherwise. Dropped
+            // rows stay satisfied with equality by the others; their multiplier is 0.
+            let act = self.independent_rows(&active);
             let k = neq + act.len();
             if k > qp.nz {
                 return None;
@@ -327,6 +337,47 @@ impl ReferenceEngine {
             active = new_active;
         }
         None
+    }
+
+    /// The active inequality rows (in index order) that are linearly independent of
+    /// the equality rows and of the rows kept before them, in the H⁻¹ metric.
+    fn independent_rows(&self, active: &[bool]) -> Vec<usize> {
+        let qp = &self.qp;
+        let neq = qp.n_eq();
+        // Rows in the metric of H⁻¹: w_i = L⁻¹ g_i, so that w_i'w_j = g_i' H⁻¹ g_j.
+        let l = self.chol.l();
+        let whiten = |row: DVector<f64>| l.solve_lower_triangular(&row).unwrap_or(row);
+        let mut basis: Vec<DVector<f64>> = Vec::new();
+        let push = |w: DVector<f64>, basis: &mut Vec<DVector<f64>>| -> bool {
+            let norm0 = w.norm();
+            if norm0 == 0.0 {
+                return false;
+            }
+            let mut r = w;
+            // Twice-iterated Gram-Schmidt for stability.
+            for _ in 0..2 {
+                for q in basis.iter() {
+                    let c = q.dot(&r);
+                    r -= q * c;
+                }
+            }
+            let norm = r.norm();
+            if norm <= POLISH_DEPENDENT_TOL * norm0 {
+                return false;
+            }
+            basis.push(r / norm);
+            true
+        };
+        for i in 0..neq {
+            let _ = push(whiten(qp.g_eq.row(i).transpose()), &mut basis);
+        }
+        let mut out = Vec::new();
+        for (i, &a) in active.iter().enumerate() {
+            if a && push(whiten(qp.g.row(i).transpose()), &mut basis) {
+                out.push(i);
+            }
+        }
+        out
     }
 
     /// u(k-1) from θ where available, with non-finite entries replaced by 0.

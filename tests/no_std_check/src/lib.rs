@@ -25,7 +25,10 @@ mod tests {
     #[test]
     fn both_controllers_step() {
         let (ua, ub) = super::step_both();
-        assert!(ua < 0.0 && ua >= -1.0, "pushes back towards the origin: {ua}");
+        assert!(
+            ua < 0.0 && ua >= -1.0,
+            "pushes back towards the origin: {ua}"
+        );
         assert!(ub > 0.0 && ub <= 12.0, "drives towards the ramp: {ub}");
     }
 }

@@ -1,0 +1,235 @@
+//! `mpc-gen verify`: every engine on the spec's closed loop and on a seeded set of
+//! random states, compared pairwise, plus the constraint checker.
+//!
+//! Tolerances: inputs agree when |u_a − u_b| <= tol · max(1, |u_b|) with tol =
+//! [`TOL_F64`] for f64 controllers and [`TOL_F32`] for f32 ones. Two engines that both
+//! report an error (status < 0) agree whatever their inputs; one that solves where the
+//! other fails is a disagreement.
+
+use nalgebra::DVector;
+
+use crate::pipeline::Compiled;
+use crate::problem::Scalar;
+use crate::sim::StepEngine;
+use crate::trace::Trace;
+
+/// Agreement tolerance for f64 controllers. The reference engine polishes Clarabel's
+/// answer to the exact active-set point, which agrees with the generated routine to
+/// ~1e-11; where the polish fails (degenerate active sets) Clarabel's own 1e-10 gap
+/// tolerance can leave ~1e-7 on the input, so 1e-6 is the contract's bound.
+pub const TOL_F64: f64 = 1e-6;
+/// Agreement tolerance for f32 controllers: f32 rounding (ε ≈ 1.2e-7) amplified by the
+/// conditioning of the QP.
+pub const TOL_F32: f64 = 2e-3;
+/// Tolerance of the constraint checker, relative to max(1, |bound|).
+pub const CONSTRAINT_TOL: f64 = 1e-7;
+/// Random states compared per spec.
+pub const RANDOM_STATES: usize = 200;
+
+/// A constraint violation found along a trace.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Violation {
+    /// Step.
+    pub k: u64,
+    /// What was violated, e.g. `u0 <= 2`.
+    pub what: String,
+    /// By how much.
+    pub amount: f64,
+}
+
+/// Check a trace against the hard input, move, state and output bounds (states and
+/// outputs from step 1 on, the stages the QP constrains; soft groups are skipped),
+/// with tolerance `tol` relative to max(1, |bound|). Steps with an error status are
+/// checked for the input bounds only (their fallback input need not respect moves).
+pub fn check_constraints(compiled: &Compiled, trace: &Trace, tol: f64) -> Vec<Violation> {
+    let c = &compiled.problem.constraints;
+    let mut out = Vec::new();
+    let mut u_prev = compiled.problem.simulation.u_prev.clone();
+    let test =
+        |k: u64, name: &str, i: usize, v: f64, lo: f64, hi: f64, out: &mut Vec<Violation>| {
+            if v.is_nan() || v < lo - tol * lo.abs().max(1.0) {
+                out.push(Violation {
+                    k,
+                    what: format!("{name}{i} >= {lo}"),
+                    amount: lo - v,
+                });
+            }
+            if v > hi + tol * hi.abs().max(1.0) {
+                out.push(Violation {
+                    k,
+                    what: format!("{name}{i} <= {hi}"),
+                    amount: v - hi,
+                });
+            }
+        };
+    for row in &trace.rows {
+        if let Some(b) = &c.u {
+            for i in 0..row.u.len() {
+                test(row.k, "u", i, row.u[i], b.min[i], b.max[i], &mut out);
+            }
+        }
+        if row.status >= 0 {
+            if let Some(b) = &c.du {
+                for i in 0..row.u.len() {
+                    test(
+                        row.k,
+                        "du",
+                        i,
+                        row.u[i] - u_prev[i],
+                        b.min[i],
+                        b.max[i],
+                        &mut out,
+                    );
+                }
+            }
+            if row.k >= 1 && c.soft.x.is_none() {
+                if let Some(b) = &c.x {
+                    for i in 0..row.x.len() {
+                        test(row.k, "x", i, row.x[i], b.min[i], b.max[i], &mut out);
+                    }
+                }
+            }
+            if row.k >= 1 && c.soft.y.is_none() {
+                if let Some(b) = &c.y {
+                    for i in 0..row.y.len() {
+                        test(row.k, "y", i, row.y[i], b.min[i], b.max[i], &mut out);
+                    }
+                }
+            }
+        }
+        u_prev = row.u.clone();
+    }
+    out
+}
+
+/// The agreement tolerance for this problem's scalar type.
+pub fn tolerance(compiled: &Compiled) -> f64 {
+    match compiled.problem.codegen.scalar {
+        Scalar::F64 => TOL_F64,
+        Scalar::F32 => TOL_F32,
+    }
+}
+
+/// A small deterministic generator (SplitMix64) for reproducible random states.
+pub struct Rng(u64);
+
+impl Rng {
+    /// Seeded generator.
+    pub fn new(seed: u64) -> Self {
+        Rng(seed)
+    }
+    /// Uniform in [0, 1).
+    pub fn unit(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        (z >> 11) as f64 / (1u64 << 53) as f64
+    }
+    /// Uniform in [lo, hi).
+    pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.unit()
+    }
+}
+
+/// One random test point: (x, u(k-1), window).
+pub type Sample = (DVector<f64>, DVector<f64>, DVector<f64>);
+
+/// `count` random states (seeded): x uniform in the state box where finite, else
+/// within ±2·max(1, |x0|, |targets|) per entry; u(k-1) uniform in the input bounds
+/// (±scale where unbounded); the reference window of a random step of the loop.
+pub fn random_samples(compiled: &Compiled, count: usize, seed: u64) -> Vec<Sample> {
+    let p = &compiled.problem;
+    let (n, m) = (p.nx(), p.nu());
+    let mut rng = Rng::new(seed);
+    let mut scale_x = vec![1.0f64; n];
+    for t in &compiled.analysis.targets {
+        for i in 0..n {
+            scale_x[i] = scale_x[i].max(t.xs[i].abs());
+        }
+    }
+    for i in 0..n {
+        scale_x[i] = 2.0 * scale_x[i].max(p.simulation.x0[i].abs());
+    }
+    let steps = p.simulation.steps.max(1) as u64;
+    let mut out = Vec::with_capacity(count);
+    for _ in 0..count {
+        let x = DVector::from_iterator(
+            n,
+            (0..n).map(|i| {
+                let (lo, hi) = match &p.constraints.x {
+                    Some(b) if b.min[i].is_finite() && b.max[i].is_finite() => (b.min[i], b.max[i]),
+                    _ => (-scale_x[i], scale_x[i]),
+                };
+                rng.range(lo, hi)
+            }),
+        );
+        let u = DVector::from_iterator(
+            m,
+            (0..m).map(|i| {
+                let (lo, hi) = match &p.constraints.u {
+                    Some(b) if b.min[i].is_finite() && b.max[i].is_finite() => (b.min[i], b.max[i]),
+                    _ => (-1.0, 1.0),
+                };
+                rng.range(lo, hi)
+            }),
+        );
+        let k = (rng.unit() * steps as f64) as u64;
+        out.push((x, u, p.reference_window(k)));
+    }
+    out
+}
+
+/// The largest disagreement between two engines on the given samples:
+/// (largest relative input difference, status mismatches).
+pub fn compare_at(
+    a: &mut dyn StepEngine,
+    b: &mut dyn StepEngine,
+    samples: &[Sample],
+) -> (f64, usize) {
+    let mut worst = 0.0f64;
+    let mut mismatches = 0;
+    for (x, u, w) in samples {
+        let (ua, sa, _) = a.step(x, u, w);
+        let (ub, sb, _) = b.step(x, u, w);
+        if sa < 0 && sb < 0 {
+            continue;
+        }
+        if (sa < 0) != (sb < 0) {
+            mismatches += 1;
+            continue;
+        }
+        for (p, q) in ua.iter().zip(ub.iter()) {
+            let d = (p - q).abs() / q.abs().max(1.0);
+            if !(d <= worst) {
+                worst = d;
+            }
+        }
+    }
+    (worst, mismatches)
+}
+
+/// The largest relative input difference between two closed loops, and the step.
+pub fn compare_traces(a: &Trace, b: &Trace) -> (f64, u64, usize) {
+    let mut worst = 0.0f64;
+    let mut at = 0;
+    let mut mismatches = 0;
+    for (ra, rb) in a.rows.iter().zip(&b.rows) {
+        if (ra.status < 0) != (rb.status < 0) {
+            mismatches += 1;
+        }
+        for (p, q) in
+            ra.u.iter()
+                .zip(rb.u.iter())
+                .chain(ra.x.iter().zip(rb.x.iter()))
+        {
+            let d = (p - q).abs() / q.abs().max(1.0);
+            if !(d <= worst) {
+                worst = d;
+                at = ra.k;
+            }
+        }
+    }
+    (worst, at, mismatches)
+}
