@@ -82,20 +82,18 @@ pub fn check_constraints(compiled: &Compiled, trace: &Trace, tol: f64) -> Vec<Vi
                     );
                 }
             }
-            if row.k >= 1 && c.soft.x.is_none() {
-                if let Some(b) = &c.x {
+            if row.k >= 1 && c.soft.x.is_none()
+                && let Some(b) = &c.x {
                     for i in 0..row.x.len() {
                         test(row.k, "x", i, row.x[i], b.min[i], b.max[i], &mut out);
                     }
                 }
-            }
-            if row.k >= 1 && c.soft.y.is_none() {
-                if let Some(b) = &c.y {
+            if row.k >= 1 && c.soft.y.is_none()
+                && let Some(b) = &c.y {
                     for i in 0..row.y.len() {
                         test(row.k, "y", i, row.y[i], b.min[i], b.max[i], &mut out);
                     }
                 }
-            }
         }
         u_prev = row.u.clone();
     }
@@ -145,12 +143,12 @@ pub fn random_samples(compiled: &Compiled, count: usize, seed: u64) -> Vec<Sampl
     let mut rng = Rng::new(seed);
     let mut scale_x = vec![1.0f64; n];
     for t in &compiled.analysis.targets {
-        for i in 0..n {
-            scale_x[i] = scale_x[i].max(t.xs[i].abs());
+        for (s, v) in scale_x.iter_mut().zip(t.xs.iter()) {
+            *s = s.max(v.abs());
         }
     }
-    for i in 0..n {
-        scale_x[i] = 2.0 * scale_x[i].max(p.simulation.x0[i].abs());
+    for (s, v) in scale_x.iter_mut().zip(p.simulation.x0.iter()) {
+        *s = 2.0 * s.max(v.abs());
     }
     let steps = p.simulation.steps.max(1) as u64;
     let mut out = Vec::with_capacity(count);
@@ -202,7 +200,7 @@ pub fn compare_at(
         }
         for (p, q) in ua.iter().zip(ub.iter()) {
             let d = (p - q).abs() / q.abs().max(1.0);
-            if !(d <= worst) {
+            if d.is_nan() || d > worst {
                 worst = d;
             }
         }
@@ -225,7 +223,7 @@ pub fn compare_traces(a: &Trace, b: &Trace) -> (f64, u64, usize) {
                 .chain(ra.x.iter().zip(rb.x.iter()))
         {
             let d = (p - q).abs() / q.abs().max(1.0);
-            if !(d <= worst) {
+            if d.is_nan() || d > worst {
                 worst = d;
                 at = ra.k;
             }

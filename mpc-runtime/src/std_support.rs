@@ -81,7 +81,7 @@ pub fn verify<C: Controller>(spec: &Path, controller: C) -> Result<Report, Strin
         }
         for (x, y) in a.u.iter().zip(b.u.iter()) {
             let d = (x - y).abs() / y.abs().max(1.0);
-            if !(d <= report.max_input_diff) {
+            if d.is_nan() || d > report.max_input_diff {
                 report.max_input_diff = d;
                 report.worst_step = a.k;
             }

@@ -26,7 +26,7 @@ mod tests {
     fn both_controllers_step() {
         let (ua, ub) = super::step_both();
         assert!(
-            ua < 0.0 && ua >= -1.0,
+            (-1.0..0.0).contains(&ua),
             "pushes back towards the origin: {ua}"
         );
         assert!(ub > 0.0 && ub <= 12.0, "drives towards the ramp: {ub}");
