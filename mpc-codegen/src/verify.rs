@@ -82,18 +82,22 @@ pub fn check_constraints(compiled: &Compiled, trace: &Trace, tol: f64) -> Vec<Vi
                     );
                 }
             }
-            if row.k >= 1 && c.soft.x.is_none()
-                && let Some(b) = &c.x {
-                    for i in 0..row.x.len() {
-                        test(row.k, "x", i, row.x[i], b.min[i], b.max[i], &mut out);
-                    }
+            if row.k >= 1
+                && c.soft.x.is_none()
+                && let Some(b) = &c.x
+            {
+                for i in 0..row.x.len() {
+                    test(row.k, "x", i, row.x[i], b.min[i], b.max[i], &mut out);
                 }
-            if row.k >= 1 && c.soft.y.is_none()
-                && let Some(b) = &c.y {
-                    for i in 0..row.y.len() {
-                        test(row.k, "y", i, row.y[i], b.min[i], b.max[i], &mut out);
-                    }
+            }
+            if row.k >= 1
+                && c.soft.y.is_none()
+                && let Some(b) = &c.y
+            {
+                for i in 0..row.y.len() {
+                    test(row.k, "y", i, row.y[i], b.min[i], b.max[i], &mut out);
                 }
+            }
         }
         u_prev = row.u.clone();
     }
