@@ -6,6 +6,7 @@
 
 use std::path::{Path, PathBuf};
 
+pub mod c;
 pub mod rust;
 
 /// Every emitted file starts with a comment holding this marker; `mpc-gen` only

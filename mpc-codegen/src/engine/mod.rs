@@ -8,6 +8,7 @@
 
 pub mod baked;
 pub mod compiled;
+pub mod compiled_c;
 pub mod external;
 pub mod reference;
 

@@ -1,0 +1,133 @@
+//! `simulate --engine c`: the emitted C plus a small driver, compiled with the system's
+//! C compiler (`$CC`, default `cc`) and run as an [`ExternalEngine`].
+//!
+//! The driver speaks the line protocol of [`super::external`]: per request it reads
+//! NX + NU + WINDOW hexadecimal f64 bit patterns (x, u(k-1), the reference window),
+//! converts them to `<name>_real`, writes u(k-1) into the workspace field
+//! `<name>_workspace::u_prev` (the controller's own record of the last applied input,
+//! which `<name>_step` reads and then overwrites with the input it returns), calls
+//! `<name>_step` and answers `status iterations u...` (u widened to double, as bit
+//! patterns). The closed loop itself stays in [`crate::sim`].
+
+use std::process::Command;
+
+use super::external::{BuildDir, ExternalEngine, ExternalError, run_build};
+use crate::problem::Problem;
+
+/// The default flags of [`start_c`]: strict ISO C99, optimised.
+pub const DEFAULT_FLAGS: &[&str] = &["-std=c99", "-O2"];
+
+/// A compiled C engine and the folder that holds its build (removed on drop).
+pub struct CompiledEngine {
+    /// The running driver.
+    pub engine: ExternalEngine,
+    _dir: BuildDir,
+}
+
+/// The driver's C source for the controller `name` (its header is `<name>.h`).
+pub fn c_driver(name: &str) -> String {
+    let upper = name.to_uppercase();
+    format!(
+        r#"/* Closed-loop driver of mpc-gen's c engine: reads requests, answers steps. */
+#include <stdio.h>
+#include <string.h>
+
+#include "{name}.h"
+
+#define COUNT ({upper}_NX + {upper}_NU + {upper}_WINDOW)
+
+static double from_bits(unsigned long long b)
+{{
+    double v;
+    memcpy(&v, &b, sizeof v);
+    return v;
+}}
+
+static unsigned long long to_bits(double v)
+{{
+    unsigned long long b;
+    memcpy(&b, &v, sizeof b);
+    return b;
+}}
+
+int main(void)
+{{
+    static {name}_workspace ws;
+    static {name}_real x[{upper}_NX], r[{upper}_WINDOW], u[{upper}_NU];
+    static double req[COUNT];
+    int i, st;
+    if (sizeof(double) != sizeof(unsigned long long)) {{
+        return 2;
+    }}
+    {name}_init(&ws);
+    for (;;) {{
+        for (i = 0; i < COUNT; ++i) {{
+            unsigned long long b;
+            if (scanf("%llx", &b) != 1) {{
+                return 0;
+            }}
+            req[i] = from_bits(b);
+        }}
+        for (i = 0; i < {upper}_NX; ++i) {{
+            x[i] = ({name}_real)req[i];
+        }}
+        /* u(k-1) lives in the workspace: the request's value overrides it. */
+        for (i = 0; i < {upper}_NU; ++i) {{
+            ws.u_prev[i] = ({name}_real)req[{upper}_NX + i];
+        }}
+        for (i = 0; i < {upper}_WINDOW; ++i) {{
+            r[i] = ({name}_real)req[{upper}_NX + {upper}_NU + i];
+        }}
+        st = {name}_step(&ws, x, r, u);
+        printf("%d %d", st, ws.iterations);
+        for (i = 0; i < {upper}_NU; ++i) {{
+            printf(" %016llx", to_bits((double)u[i]));
+        }}
+        printf("\n");
+        fflush(stdout);
+    }}
+}}
+"#
+    )
+}
+
+/// Build the emitted C (`header`, `source`) of `problem` with `$CC` (default `cc`)
+/// `-std=c99 -O2` and start it.
+pub fn start_c(
+    problem: &Problem,
+    header: &str,
+    source: &str,
+) -> Result<CompiledEngine, ExternalError> {
+    let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
+    start_c_with(problem, header, source, &cc, DEFAULT_FLAGS)
+}
+
+/// [`start_c`] with an explicit compiler and flags (e.g. sanitizers).
+pub fn start_c_with(
+    problem: &Problem,
+    header: &str,
+    source: &str,
+    cc: &str,
+    flags: &[&str],
+) -> Result<CompiledEngine, ExternalError> {
+    let dir = BuildDir::new("c")?;
+    let name = &problem.name;
+    std::fs::write(dir.path.join(format!("{name}.h")), header)?;
+    let src = dir.path.join(format!("{name}.c"));
+    std::fs::write(&src, source)?;
+    let main = dir.path.join("driver.c");
+    std::fs::write(&main, c_driver(name))?;
+    let exe = dir.path.join("driver");
+    let mut cmd = Command::new(cc);
+    cmd.args(flags)
+        .arg("-I")
+        .arg(&dir.path)
+        .arg("-o")
+        .arg(&exe)
+        .arg(&main)
+        .arg(&src)
+        .current_dir(&dir.path);
+    run_build(cmd, cc)?;
+    let engine = ExternalEngine::start(&exe, problem.nu())?;
+    Ok(CompiledEngine { engine, _dir: dir })
+}

@@ -1,0 +1,676 @@
+//! The emitted C against compilers and engines, for every example in `examples/`:
+//!
+//! * strict builds: gcc and clang (each when present) at `-std=c99` and `-std=c11` with
+//!   `-Wall -Wextra -Werror -pedantic -Wshadow -Wconversion` (+ `-Wdouble-promotion`),
+//!   g++ as C++ (`-x c++ -Wall -Wextra -Werror`), the header alone included twice, no
+//!   allocation symbol and no unprefixed exported symbol (`nm`), byte-identical text on
+//!   a second emission; the same for an f32 build of every example;
+//! * closed loops: the C engine (`engine::compiled_c`, built with
+//!   `-fsanitize=address,undefined`) in `sim::simulate` against the in-process baked
+//!   engine (1e-9) and the reference engine (1e-6); the f32 build against the f32 baked
+//!   engine;
+//! * two different controllers linked into one program (`tests/c/two_controllers.c`),
+//!   both loops interleaved, against the baked engine and the trajectory;
+//! * the f32 build for Cortex-M4F with `arm-none-eabi-gcc`, with its size figures;
+//! * a problem without constraints, which compiles to the gain law.
+//!
+//! A missing optional tool (clang, g++, arm-none-eabi-gcc, nm) prints a skip line.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+use mpc_codegen::bake::{Baked, bake};
+use mpc_codegen::emit::{self, c};
+use mpc_codegen::engine::baked::{BakedEngine, BakedEngineF32};
+use mpc_codegen::engine::compiled::have_tool;
+use mpc_codegen::engine::compiled_c;
+use mpc_codegen::engine::reference::ReferenceEngine;
+use mpc_codegen::pipeline::{self, Compiled};
+use mpc_codegen::problem::{Constraints, Problem, Scalar, Soft, Terminal};
+use mpc_codegen::sim::simulate;
+use mpc_codegen::trace::Trace;
+
+/// The C engine against the in-process baked engine.
+const TOL_BAKED: f64 = 1e-9;
+/// The C engine against the reference engine.
+const TOL_REFERENCE: f64 = 1e-6;
+/// The f32 C engine against the f32 baked engine.
+const TOL_F32: f64 = 1e-5;
+
+const STRICT: &[&str] = &[
+    "-Wall",
+    "-Wextra",
+    "-Werror",
+    "-pedantic",
+    "-Wshadow",
+    "-Wconversion",
+];
+const SANITIZE: &[&str] = &[
+    "-std=c99",
+    "-O1",
+    "-g",
+    "-fno-omit-frame-pointer",
+    "-fsanitize=address,undefined",
+    "-fno-sanitize-recover=all",
+];
+const ALLOC: &[&str] = &[
+    "malloc",
+    "calloc",
+    "realloc",
+    "free",
+    "aligned_alloc",
+    "posix_memalign",
+    "memalign",
+    "valloc",
+    "alloca",
+    "__builtin_alloca",
+    "sbrk",
+    "brk",
+    "mmap",
+    "_Znwm",
+    "_Znam",
+    "_Znwj",
+    "_Znaj",
+];
+
+fn examples() -> Vec<(String, Compiled)> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .expect("examples/")
+        .map(|e| e.expect("entry").path())
+        .filter(|p| p.extension().and_then(|e| e.to_str()) == Some("yaml"))
+        .collect();
+    files.sort();
+    files
+        .into_iter()
+        .map(|p| {
+            let c = pipeline::compile_file(&p).expect("example compiles");
+            let label = p.file_name().expect("name").to_string_lossy().into_owned();
+            (label, c)
+        })
+        .collect()
+}
+
+/// The problem with `codegen.scalar` forced, baked, and its C text.
+struct Generated {
+    problem: Problem,
+    baked: Baked,
+    header: String,
+    source: String,
+}
+
+fn generate(compiled: &Compiled, scalar: Scalar) -> Generated {
+    let mut problem = compiled.problem.clone();
+    problem.codegen.scalar = scalar;
+    let baked = bake(&compiled.qp, &problem).expect("bakes");
+    let (header, source) = c::emit(&problem, &baked).expect("emits C");
+    Generated {
+        problem,
+        baked,
+        header,
+        source,
+    }
+}
+
+/// A fresh scratch folder (removed on drop).
+struct Scratch(PathBuf);
+
+impl Scratch {
+    fn new(label: &str) -> Self {
+        let p = std::env::temp_dir().join(format!("c_matrix-{}-{label}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&p);
+        std::fs::create_dir_all(&p).expect("scratch folder");
+        Scratch(p)
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn write_pair(dir: &Path, g: &Generated) -> PathBuf {
+    let name = &g.problem.name;
+    std::fs::write(dir.join(format!("{name}.h")), &g.header).expect("write .h");
+    let src = dir.join(format!("{name}.c"));
+    std::fs::write(&src, &g.source).expect("write .c");
+    src
+}
+
+/// Runs a command; Err with its diagnostics when it fails.
+fn run(cmd: &mut Command) -> Result<String, String> {
+    let out = cmd
+        .output()
+        .map_err(|e| format!("cannot run {cmd:?}: {e}"))?;
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    if out.status.success() {
+        Ok(String::from_utf8_lossy(&out.stdout).into_owned())
+    } else {
+        Err(format!("{cmd:?} failed:\n{text}"))
+    }
+}
+
+/// The C compilers present (gcc required).
+fn c_compilers() -> Vec<&'static str> {
+    assert!(have_tool("gcc"), "gcc is required for the C tests");
+    let mut v = vec!["gcc"];
+    if have_tool("clang") {
+        v.push("clang");
+    } else {
+        println!("skipping: clang not found");
+    }
+    v
+}
+
+/// Relative difference |a - b| / max(1, |b|) over x and u of two traces.
+fn trace_diff(a: &Trace, b: &Trace) -> f64 {
+    assert_eq!(a.rows.len(), b.rows.len(), "row counts");
+    let mut worst: f64 = 0.0;
+    for (ra, rb) in a.rows.iter().zip(&b.rows) {
+        for (x, y) in
+            ra.x.iter()
+                .chain(ra.u.iter())
+                .zip(rb.x.iter().chain(rb.u.iter()))
+        {
+            worst = worst.max((x - y).abs() / 1f64.max(y.abs()));
+        }
+    }
+    worst
+}
+
+fn header_api_source(g: &Generated) -> String {
+    let nm = &g.problem.name;
+    let up = nm.to_uppercase();
+    let d = &g.baked.dims;
+    let real = match g.problem.codegen.scalar {
+        Scalar::F64 => "double",
+        Scalar::F32 => "float",
+    };
+    let mut s = format!("#include \"{nm}.h\"\n#include \"{nm}.h\"\n");
+    for (mac, val) in [("NX", d.nx), ("NU", d.nu), ("NY", d.ny), ("N", d.horizon)] {
+        s.push_str(&format!(
+            "typedef char t_{}[(({up}_{mac}) == {val}) ? 1 : -1];\n",
+            mac.to_lowercase()
+        ));
+    }
+    s.push_str(&format!(
+        "typedef char t_real[(sizeof({nm}_real) == sizeof({real})) ? 1 : -1];\n\
+         void (*const p_init)({nm}_workspace *) = {nm}_init;\n\
+         int (*const p_step)({nm}_workspace *, const {nm}_real *, const {nm}_real *, {nm}_real *) = {nm}_step;\n\
+         void (*const p_reference)(unsigned long, {nm}_real *) = {nm}_reference;\n\
+         {nm}_workspace ws_instance;\n"
+    ));
+    s
+}
+
+/// Every strict build of one generated controller; returns the failures.
+fn strict_builds(g: &Generated, dir: &Path, compilers: &[&str], gxx: bool) -> Vec<String> {
+    let mut failures = Vec::new();
+    let src = write_pair(dir, g);
+    let name = &g.problem.name;
+    let f32 = g.problem.codegen.scalar == Scalar::F32;
+    let api = dir.join("api.c");
+    std::fs::write(&api, header_api_source(g)).expect("write api.c");
+    let mut flags: Vec<&str> = STRICT.to_vec();
+    if f32 {
+        flags.push("-Wdouble-promotion");
+    }
+    for cc in compilers {
+        for std in ["-std=c99", "-std=c11"] {
+            let obj = dir.join(format!("{name}-{cc}{std}.o"));
+            if let Err(e) = run(Command::new(cc)
+                .arg(std)
+                .arg("-O2")
+                .args(&flags)
+                .arg("-I")
+                .arg(dir)
+                .arg("-c")
+                .arg(&src)
+                .arg("-o")
+                .arg(&obj))
+            {
+                failures.push(e);
+            }
+            if let Err(e) = run(Command::new(cc)
+                .arg(std)
+                .args(&flags)
+                .arg("-fsyntax-only")
+                .arg("-I")
+                .arg(dir)
+                .arg(&api))
+            {
+                failures.push(e);
+            }
+        }
+    }
+    if gxx {
+        for file in [&src, &api] {
+            if let Err(e) = run(Command::new("g++")
+                .args(["-x", "c++", "-Wall", "-Wextra", "-Werror", "-O2", "-c"])
+                .arg("-I")
+                .arg(dir)
+                .arg(file)
+                .arg("-o")
+                .arg(dir.join("cxx.o")))
+            {
+                failures.push(e);
+            }
+        }
+    }
+    // Symbols of the gcc -std=c99 object.
+    let obj = dir.join(format!("{name}-gcc-std=c99.o"));
+    if have_tool("nm") && obj.exists() {
+        match run(Command::new("nm").arg("-P").arg(&obj)) {
+            Ok(out) => {
+                for line in out.lines() {
+                    let parts: Vec<&str> = line.split_whitespace().collect();
+                    if parts.len() < 2 {
+                        continue;
+                    }
+                    let (sym, kind) = (parts[0], parts[1]);
+                    if kind == "U" && ALLOC.contains(&sym) {
+                        failures.push(format!("{name}.c references {sym}"));
+                    }
+                    let exported = kind != "U" && kind.chars().all(|c| c.is_ascii_uppercase());
+                    if exported && !sym.starts_with(&format!("{name}_")) {
+                        failures.push(format!("{name}.c exports {sym} without the prefix"));
+                    }
+                }
+            }
+            Err(e) => failures.push(e),
+        }
+    }
+    failures
+}
+
+#[test]
+fn emitted_c_builds_strictly_in_f64_and_f32() {
+    let compilers = c_compilers();
+    let gxx = have_tool("g++");
+    if !gxx {
+        println!("skipping C++ builds: g++ not found");
+    }
+    if !have_tool("nm") {
+        println!("skipping the symbol checks: nm not found");
+    }
+    let mut failures = Vec::new();
+    for (label, compiled) in examples() {
+        for scalar in [Scalar::F64, Scalar::F32] {
+            let g = generate(&compiled, scalar);
+            let first_h = g.header.lines().next().unwrap_or("");
+            let first_c = g.source.lines().next().unwrap_or("");
+            assert!(first_h.contains(emit::MARKER), "{label}: {first_h}");
+            assert!(first_c.contains(emit::MARKER), "{label}: {first_c}");
+            let again = generate(&compiled, scalar);
+            assert_eq!(
+                g.header, again.header,
+                "{label}: the header is deterministic"
+            );
+            assert_eq!(
+                g.source, again.source,
+                "{label}: the source is deterministic"
+            );
+            assert!(!g.source.contains("malloc"), "{label}");
+            let dir = Scratch::new(&format!("strict-{label}-{scalar:?}"));
+            let f = strict_builds(&g, &dir.0, &compilers, gxx);
+            println!(
+                "{label} {scalar:?}: {} strict builds {}",
+                compilers.len() * 4 + if gxx { 2 } else { 0 },
+                if f.is_empty() { "passed" } else { "FAILED" }
+            );
+            failures.extend(f.into_iter().map(|e| format!("{label} {scalar:?}: {e}")));
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n\n"));
+}
+
+#[test]
+fn c_closed_loops_match_the_baked_and_reference_engines() {
+    assert!(have_tool("gcc"), "gcc is required for the C tests");
+    let mut failures = Vec::new();
+    for (label, compiled) in examples() {
+        let problem = &compiled.problem;
+        let steps = problem.simulation.steps;
+
+        // f64: C (sanitized) vs baked vs reference.
+        let g = generate(&compiled, Scalar::F64);
+        let mut c_eng = compiled_c::start_c_with(&g.problem, &g.header, &g.source, "gcc", SANITIZE)
+            .expect("the sanitized C driver builds");
+        let tc = simulate(&g.problem, steps, &mut c_eng.engine);
+        if let Some(f) = c_eng.engine.failure() {
+            failures.push(format!("{label}: the C driver stopped answering: {f}"));
+            continue;
+        }
+        let mut baked = BakedEngine::new(&g.baked);
+        let tb = simulate(&g.problem, steps, &mut baked);
+        let mut reference = ReferenceEngine::new(compiled.qp.clone()).expect("reference");
+        let tr = simulate(&g.problem, steps, &mut reference);
+        let d_baked = trace_diff(&tc, &tb);
+        let d_ref = trace_diff(&tc, &tr);
+        let status_diff = tc
+            .rows
+            .iter()
+            .zip(&tb.rows)
+            .filter(|(a, b)| a.status != b.status || a.iterations != b.iterations)
+            .count();
+        let not_solved = tc.rows.iter().filter(|r| r.status != 0).count();
+        println!(
+            "{label} f64, {steps} steps: C vs baked {d_baked:.1e}, C vs reference {d_ref:.1e}, \
+             {status_diff} status/iteration differences, {not_solved} steps not solved"
+        );
+        if d_baked > TOL_BAKED || status_diff > 0 {
+            failures.push(format!(
+                "{label}: C vs baked {d_baked:e}, {status_diff} status differences"
+            ));
+        }
+        if d_ref > TOL_REFERENCE {
+            failures.push(format!("{label}: C vs reference {d_ref:e}"));
+        }
+
+        // f32: C vs the f32 baked engine.
+        let g32 = generate(&compiled, Scalar::F32);
+        let mut c32 =
+            compiled_c::start_c_with(&g32.problem, &g32.header, &g32.source, "gcc", SANITIZE)
+                .expect("the sanitized f32 C driver builds");
+        let tc32 = simulate(&g32.problem, steps, &mut c32.engine);
+        let mut b32 = BakedEngineF32::new(&g32.baked);
+        let tb32 = simulate(&g32.problem, steps, &mut b32);
+        let d32 = trace_diff(&tc32, &tb32);
+        let d32_ref = trace_diff(&tc32, &tr);
+        println!("{label} f32: C vs f32 baked {d32:.1e} (vs the f64 reference {d32_ref:.1e})");
+        if c32.engine.failure().is_some() || d32 > TOL_F32 {
+            failures.push(format!("{label}: f32 C vs f32 baked {d32:e}"));
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+fn hex(v: f64) -> String {
+    format!("{:016x}", v.to_bits())
+}
+
+fn unhex(s: &str) -> f64 {
+    f64::from_bits(u64::from_str_radix(s, 16).expect("hex"))
+}
+
+/// Input block of `two_controllers.c` for one controller.
+fn loop_input(p: &Problem) -> String {
+    let mut s = format!("{}\n", p.simulation.steps);
+    let mut vals: Vec<f64> = p.simulation.x0.iter().copied().collect();
+    for i in 0..p.nx() {
+        vals.extend(p.simulation.plant_a.row(i).iter());
+    }
+    for i in 0..p.nx() {
+        vals.extend(p.simulation.plant_b.row(i).iter());
+    }
+    s.push_str(&vals.iter().map(|v| hex(*v)).collect::<Vec<_>>().join(" "));
+    s.push('\n');
+    s
+}
+
+/// Checks the lines tagged `tag` of the two-controller program against the baked engine
+/// and the trajectory; returns (max difference of x and u, max window difference).
+fn check_loop(out: &str, tag: &str, g: &Generated) -> Result<(f64, f64), String> {
+    let p = &g.problem;
+    let (n, m) = (p.nx(), p.nu());
+    let win = g.baked.dims.window;
+    let mut baked = BakedEngine::new(&g.baked);
+    let tb = simulate(p, p.simulation.steps, &mut baked);
+    let rows: Vec<Vec<&str>> = out
+        .lines()
+        .map(|l| l.split_whitespace().collect::<Vec<_>>())
+        .filter(|f| f.first() == Some(&tag))
+        .collect();
+    if rows.len() != tb.rows.len() {
+        return Err(format!("{} rows, expected {}", rows.len(), tb.rows.len()));
+    }
+    let (mut dxu, mut dr) = (0f64, 0f64);
+    for (k, (f, b)) in rows.iter().zip(&tb.rows).enumerate() {
+        if f.len() != 4 + n + m + win {
+            return Err(format!("step {k}: {} fields", f.len()));
+        }
+        let status: i32 = f[2].parse().map_err(|_| "status")?;
+        if status != b.status {
+            return Err(format!("step {k}: status {status}, baked {}", b.status));
+        }
+        for (i, s) in f[4..4 + n + m].iter().enumerate() {
+            let want = if i < n { b.x[i] } else { b.u[i - n] };
+            dxu = dxu.max((unhex(s) - want).abs() / 1f64.max(want.abs()));
+        }
+        let window = p.reference_window(k as u64);
+        for (i, s) in f[4 + n + m..].iter().enumerate() {
+            dr = dr.max((unhex(s) - window[i]).abs() / 1f64.max(window[i].abs()));
+        }
+    }
+    Ok((dxu, dr))
+}
+
+#[test]
+fn two_controllers_link_into_one_program() {
+    let compilers = c_compilers();
+    let all: Vec<Generated> = examples()
+        .iter()
+        .map(|(_, c)| generate(c, Scalar::F64))
+        .collect();
+    assert!(all.len() >= 2, "two examples are needed");
+    let tests_c = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/c");
+    let mut failures = Vec::new();
+    // Pairs (0, 1), (2, 3), ...; an odd one out pairs with the first.
+    let mut pairs: Vec<(usize, usize)> = (0..all.len() / 2).map(|i| (2 * i, 2 * i + 1)).collect();
+    if all.len() % 2 == 1 {
+        pairs.push((all.len() - 1, 0));
+    }
+    for (ia, ib) in pairs {
+        let (a, b) = (&all[ia], &all[ib]);
+        let (na, nb) = (&a.problem.name, &b.problem.name);
+        let dir = Scratch::new(&format!("two-{na}-{nb}"));
+        let sa = write_pair(&dir.0, a);
+        let sb = write_pair(&dir.0, b);
+        let input = format!("{}{}", loop_input(&a.problem), loop_input(&b.problem));
+        for cc in &compilers {
+            let exe = dir.0.join(format!("two-{cc}"));
+            let build = run(Command::new(cc)
+                .args(SANITIZE)
+                .args(STRICT)
+                .arg(format!("-DCA={na}"))
+                .arg(format!("-DCA_UPPER={}", na.to_uppercase()))
+                .arg(format!("-DCA_HEADER=\"{na}.h\""))
+                .arg(format!("-DCB={nb}"))
+                .arg(format!("-DCB_UPPER={}", nb.to_uppercase()))
+                .arg(format!("-DCB_HEADER=\"{nb}.h\""))
+                .arg("-I")
+                .arg(&dir.0)
+                .arg("-I")
+                .arg(&tests_c)
+                .arg(tests_c.join("two_controllers.c"))
+                .arg(&sa)
+                .arg(&sb)
+                .arg("-o")
+                .arg(&exe));
+            if let Err(e) = build {
+                failures.push(e);
+                continue;
+            }
+            let mut child = Command::new(&exe)
+                .stdin(Stdio::piped())
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped())
+                .spawn()
+                .expect("starts");
+            child
+                .stdin
+                .take()
+                .expect("stdin")
+                .write_all(input.as_bytes())
+                .expect("input");
+            let out = child.wait_with_output().expect("runs");
+            if !out.status.success() {
+                failures.push(format!(
+                    "{na} + {nb} [{cc}]: {}\n{}",
+                    out.status,
+                    String::from_utf8_lossy(&out.stderr)
+                ));
+                continue;
+            }
+            let text = String::from_utf8_lossy(&out.stdout);
+            for (tag, g) in [("A", a), ("B", b)] {
+                match check_loop(&text, tag, g) {
+                    Ok((dxu, dr)) => {
+                        println!(
+                            "{na} + {nb} [{cc}]: {} vs baked {dxu:.1e}, reference window {dr:.1e}",
+                            g.problem.name
+                        );
+                        if dxu > TOL_BAKED || dr > 1e-12 {
+                            failures.push(format!(
+                                "{na} + {nb} [{cc}]: {} differs: {dxu:e}, window {dr:e}",
+                                g.problem.name
+                            ));
+                        }
+                    }
+                    Err(e) => failures.push(format!("{na} + {nb} [{cc}] {tag}: {e}")),
+                }
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+#[test]
+fn f32_builds_for_cortex_m4f() {
+    if !have_tool("arm-none-eabi-gcc") {
+        println!("skipping: arm-none-eabi-gcc not found");
+        return;
+    }
+    let size = have_tool("arm-none-eabi-size");
+    let mut failures = Vec::new();
+    for (label, compiled) in examples() {
+        let g = generate(&compiled, Scalar::F32);
+        let dir = Scratch::new(&format!("m4f-{label}"));
+        let src = write_pair(&dir.0, &g);
+        let obj = dir.0.join("m4f.o");
+        let r = run(Command::new("arm-none-eabi-gcc")
+            .args([
+                "-std=c99",
+                "-mcpu=cortex-m4",
+                "-mthumb",
+                "-mfloat-abi=hard",
+                "-mfpu=fpv4-sp-d16",
+                "-Os",
+                "-c",
+            ])
+            .args(STRICT)
+            .arg("-Wdouble-promotion")
+            .arg("-I")
+            .arg(&dir.0)
+            .arg(&src)
+            .arg("-o")
+            .arg(&obj));
+        if let Err(e) = r {
+            failures.push(format!("{label}: {e}"));
+            continue;
+        }
+        if size {
+            match run(Command::new("arm-none-eabi-size").arg(&obj)) {
+                Ok(out) => {
+                    let fig = out
+                        .lines()
+                        .nth(1)
+                        .unwrap_or("")
+                        .split_whitespace()
+                        .collect::<Vec<_>>();
+                    let ws = g.baked.work_reals.iter().map(|w| w.len * 4).sum::<usize>()
+                        + g.baked.work_indices.iter().map(|w| w.len).sum::<usize>();
+                    println!(
+                        "{label} f32 Cortex-M4F -Os: text {} data {} bss {} (workspace ~{ws} bytes, on the caller's side)",
+                        fig.first().unwrap_or(&"?"),
+                        fig.get(1).unwrap_or(&"?"),
+                        fig.get(2).unwrap_or(&"?")
+                    );
+                }
+                Err(e) => failures.push(e),
+            }
+        } else {
+            println!(
+                "{label}: built for Cortex-M4F; skipping the size figures: arm-none-eabi-size not found"
+            );
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+#[test]
+fn unconstrained_problem_compiles_to_the_gain_law() {
+    let compilers = c_compilers();
+    let (_, compiled) = examples()
+        .into_iter()
+        .find(|(l, _)| l.starts_with("speed_tracking"))
+        .expect("the speed_tracking example");
+    let mut problem = compiled.problem.clone();
+    problem.constraints = Constraints {
+        u: None,
+        du: None,
+        x: None,
+        x_poly: None,
+        y: None,
+        terminal: Terminal::None,
+        soft: Soft::default(),
+    };
+    let qp = mpc_codegen::qp::build(&problem).expect("qp");
+    let steps = 150;
+    for scalar in [Scalar::F64, Scalar::F32] {
+        problem.codegen.scalar = scalar;
+        let baked = bake(&qp, &problem).expect("bakes");
+        assert!(baked.unconstrained());
+        let (header, source) = c::emit(&problem, &baked).expect("emits");
+        assert!(!source.contains("solve_parts"), "the gain law alone");
+        let g = Generated {
+            problem: problem.clone(),
+            baked,
+            header,
+            source,
+        };
+        let dir = Scratch::new(&format!("gain-{scalar:?}"));
+        let f = strict_builds(&g, &dir.0, &compilers, have_tool("g++"));
+        assert!(f.is_empty(), "{}", f.join("\n\n"));
+        let mut ce = compiled_c::start_c_with(&g.problem, &g.header, &g.source, "gcc", SANITIZE)
+            .expect("builds");
+        let tc = simulate(&g.problem, steps, &mut ce.engine);
+        let tb = match scalar {
+            Scalar::F64 => simulate(&g.problem, steps, &mut BakedEngine::new(&g.baked)),
+            Scalar::F32 => simulate(&g.problem, steps, &mut BakedEngineF32::new(&g.baked)),
+        };
+        let d = trace_diff(&tc, &tb);
+        println!("unconstrained speed_tracking {scalar:?}: gain law vs baked {d:.1e}");
+        assert!(ce.engine.failure().is_none());
+        assert!(
+            d <= if scalar == Scalar::F64 {
+                TOL_BAKED
+            } else {
+                TOL_F32
+            },
+            "{d:e}"
+        );
+    }
+}
+
+#[test]
+fn default_c_engine_runs() {
+    // start_c as `simulate --engine c` uses it: $CC (default cc) -std=c99 -O2.
+    if !have_tool("cc") && std::env::var_os("CC").is_none() {
+        println!("skipping: cc not found");
+        return;
+    }
+    let (_, compiled) = examples().into_iter().next().expect("an example");
+    let g = generate(&compiled, Scalar::F64);
+    let mut ce = compiled_c::start_c(&g.problem, &g.header, &g.source).expect("builds");
+    let tc = simulate(&g.problem, 50, &mut ce.engine);
+    let tb = simulate(&g.problem, 50, &mut BakedEngine::new(&g.baked));
+    assert!(ce.engine.failure().is_none());
+    assert!(trace_diff(&tc, &tb) <= TOL_BAKED);
+}
