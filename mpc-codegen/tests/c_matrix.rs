@@ -674,3 +674,141 @@ fn default_c_engine_runs() {
     assert!(ce.engine.failure().is_none());
     assert!(trace_diff(&tc, &tb) <= TOL_BAKED);
 }
+
+/// Builds, bakes and emits a modified problem.
+fn generate_problem(problem: &Problem) -> Generated {
+    let qp = mpc_codegen::qp::build(problem).expect("qp");
+    let baked = bake(&qp, problem).expect("bakes");
+    let (header, source) = c::emit(problem, &baked).expect("emits C");
+    Generated {
+        problem: problem.clone(),
+        baked,
+        header,
+        source,
+    }
+}
+
+#[test]
+fn code_paths_the_examples_miss_match_the_baked_engine() {
+    assert!(have_tool("gcc"), "gcc is required for the C tests");
+    let all = examples();
+    let find = |stem: &str| {
+        all.iter()
+            .find(|(l, _)| l.starts_with(stem))
+            .map(|(_, c)| c.problem.clone())
+            .expect("example")
+    };
+    let mut variants: Vec<(&str, Problem)> = Vec::new();
+    // Equality rows (terminal equality).
+    let mut p = find("double_integrator");
+    p.constraints.terminal = Terminal::Equality;
+    p.simulation.x0 = nalgebra::DVector::from_column_slice(&[1.0, 0.0]);
+    variants.push(("double_integrator, terminal equality", p));
+    let mut p = find("speed_tracking");
+    p.constraints.terminal = Terminal::Equality;
+    p.simulation.steps = 300;
+    variants.push(("speed_tracking, terminal equality", p));
+    // Infeasible starts: x0 outside the state bounds.
+    let mut p = find("double_integrator");
+    p.simulation.x0 = nalgebra::DVector::from_column_slice(&[12.0, 3.0]);
+    p.simulation.steps = 40;
+    variants.push(("double_integrator, infeasible x0", p));
+    // Soft output constraints and an iteration cap that binds.
+    let mut p = find("speed_tracking");
+    p.constraints.soft.y = Some(1e4);
+    p.codegen.max_iter = 3;
+    p.simulation.steps = 300;
+    variants.push(("speed_tracking, soft y, max_iter 3", p));
+    // No preview.
+    let mut p = find("speed_tracking");
+    if let Some(t) = p.trajectory.as_mut() {
+        t.preview = false;
+    }
+    p.simulation.steps = 300;
+    variants.push(("speed_tracking, preview false", p));
+    let mut failures = Vec::new();
+    for (label, p) in variants {
+        for scalar in [Scalar::F64, Scalar::F32] {
+            let mut p = p.clone();
+            p.codegen.scalar = scalar;
+            let g = generate_problem(&p);
+            let mut ce =
+                compiled_c::start_c_with(&g.problem, &g.header, &g.source, "gcc", SANITIZE)
+                    .expect("builds");
+            let steps = p.simulation.steps;
+            let tc = simulate(&g.problem, steps, &mut ce.engine);
+            let tb = match scalar {
+                Scalar::F64 => simulate(&g.problem, steps, &mut BakedEngine::new(&g.baked)),
+                Scalar::F32 => simulate(&g.problem, steps, &mut BakedEngineF32::new(&g.baked)),
+            };
+            let d = trace_diff(&tc, &tb);
+            let statuses = |t: &Trace| {
+                let mut v: Vec<i32> = t.rows.iter().map(|r| r.status).collect();
+                v.sort_unstable();
+                v.dedup();
+                v
+            };
+            let same = tc
+                .rows
+                .iter()
+                .zip(&tb.rows)
+                .all(|(a, b)| a.status == b.status && a.iterations == b.iterations);
+            println!(
+                "{label} {scalar:?}: C vs baked {d:.1e}, statuses {:?}, identical statuses and iterations: {same}",
+                statuses(&tc)
+            );
+            let tol = if scalar == Scalar::F64 {
+                TOL_BAKED
+            } else {
+                TOL_F32
+            };
+            if ce.engine.failure().is_some() || d > tol || !same {
+                failures.push(format!("{label} {scalar:?}: {d:e}, same statuses {same}"));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+#[test]
+fn non_finite_inputs_give_a_bounded_fallback() {
+    use mpc_codegen::sim::StepEngine;
+    let (_, compiled) = examples()
+        .into_iter()
+        .find(|(l, _)| l.starts_with("speed_tracking"))
+        .expect("example");
+    let g = generate(&compiled, Scalar::F64);
+    let mut ce = compiled_c::start_c_with(&g.problem, &g.header, &g.source, "gcc", SANITIZE)
+        .expect("builds");
+    let mut be = BakedEngine::new(&g.baked);
+    let p = &g.problem;
+    let window = p.reference_window(100);
+    let x = nalgebra::DVector::from_column_slice(&[3.0, 0.5]);
+    let nan = f64::NAN;
+    let cases = [
+        (
+            nalgebra::DVector::from_column_slice(&[nan, 0.0]),
+            nalgebra::DVector::from_element(1, 1.5),
+            window.clone(),
+        ),
+        (
+            x.clone(),
+            nalgebra::DVector::from_element(1, f64::INFINITY),
+            window.clone(),
+        ),
+        (
+            x.clone(),
+            nalgebra::DVector::from_element(1, 7.0),
+            window.map(|v| if v > 4.0 { nan } else { v }),
+        ),
+        (x, nalgebra::DVector::from_element(1, 0.25), window),
+    ];
+    for (x, up, w) in cases {
+        let (uc, sc, _) = ce.engine.step(&x, &up, &w);
+        let (ub, sb, _) = be.step(&x, &up, &w);
+        println!("u(k-1) {}: C {sc} {}, baked {sb} {}", up[0], uc[0], ub[0]);
+        assert_eq!(sc, sb);
+        assert_eq!(uc[0].to_bits(), ub[0].to_bits());
+        assert!(uc[0].is_finite() && (-3.0..=2.0).contains(&uc[0]));
+    }
+}
