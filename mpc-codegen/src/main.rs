@@ -313,7 +313,7 @@ fn simulate(
                 Engine::Rust => {
                     mpc_codegen::engine::compiled::start_rust(problem, &files[0].contents)
                 }
-                _ => mpc_codegen::engine::compiled::start_c(
+                _ => mpc_codegen::engine::compiled_c::start_c(
                     problem,
                     &files[0].contents,
                     &files[1].contents,
@@ -437,7 +437,7 @@ fn verify(path: &std::path::Path, samples: usize, seed: u64, engines: &[String])
             if langs.rust {
                 mpc_codegen::engine::compiled::start_rust(problem, &files[0].contents)
             } else {
-                mpc_codegen::engine::compiled::start_c(
+                mpc_codegen::engine::compiled_c::start_c(
                     problem,
                     &files[0].contents,
                     &files[1].contents,

@@ -38,6 +38,39 @@ fn emitted_rust_matches_the_reviewed_snapshots() {
     }
 }
 
+fn emit_c(spec: &Path) -> (String, String, String) {
+    let compiled = mpc_codegen::pipeline::compile_file(spec).expect("example compiles");
+    let files = emit::generate(
+        &compiled,
+        Langs {
+            rust: false,
+            c: true,
+        },
+    )
+    .expect("emits");
+    (
+        compiled.problem.name.clone(),
+        files[0].contents.clone(),
+        files[1].contents.clone(),
+    )
+}
+
+#[test]
+fn emitted_c_matches_the_reviewed_snapshots() {
+    for spec in examples() {
+        let (name, h, c) = emit_c(&spec);
+        insta::assert_snapshot!(format!("{name}.h"), h);
+        insta::assert_snapshot!(format!("{name}.c"), c);
+    }
+}
+
+#[test]
+fn emitting_c_twice_gives_identical_bytes() {
+    for spec in examples() {
+        assert_eq!(emit_c(&spec), emit_c(&spec), "{}", spec.display());
+    }
+}
+
 #[test]
 fn emitting_twice_gives_identical_bytes() {
     for spec in examples() {

@@ -259,10 +259,8 @@ pub fn generate(
 }
 
 fn emit_c(
-    _compiled: &crate::pipeline::Compiled,
-    _baked: &crate::bake::Baked,
+    compiled: &crate::pipeline::Compiled,
+    baked: &crate::bake::Baked,
 ) -> Result<(String, String), GenerateError> {
-    Err(GenerateError::C(
-        "the C emitter is not part of this build yet; use --lang rust".into(),
-    ))
+    c::emit(&compiled.problem, baked).map_err(|e| GenerateError::C(e.to_string()))
 }

@@ -14,7 +14,8 @@ use crate::problem::{Problem, Scalar};
 pub struct CompiledEngine {
     /// The running driver.
     pub engine: ExternalEngine,
-    _dir: BuildDir,
+    /// The build folder, removed when the engine is dropped.
+    pub(crate) _dir: BuildDir,
 }
 
 fn rust_driver(problem: &Problem) -> String {
@@ -92,18 +93,4 @@ pub fn have_tool(tool: &str) -> bool {
         .arg("--version")
         .output()
         .is_ok_and(|o| o.status.success())
-}
-
-/// Build the emitted C (`header`, `source`) of `problem` and start it (the C back end
-/// provides the driver; until it is part of the build this reports so).
-pub fn start_c(
-    problem: &Problem,
-    header: &str,
-    source: &str,
-) -> Result<CompiledEngine, ExternalError> {
-    let _ = (problem, header, source);
-    Err(ExternalError::Tool {
-        tool: "cc".into(),
-        cause: "the C engine is not part of this build yet".into(),
-    })
 }

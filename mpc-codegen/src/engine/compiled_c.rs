@@ -17,12 +17,7 @@ use crate::problem::Problem;
 /// The default flags of [`start_c`]: strict ISO C99, optimised.
 pub const DEFAULT_FLAGS: &[&str] = &["-std=c99", "-O2"];
 
-/// A compiled C engine and the folder that holds its build (removed on drop).
-pub struct CompiledEngine {
-    /// The running driver.
-    pub engine: ExternalEngine,
-    _dir: BuildDir,
-}
+pub use super::compiled::CompiledEngine;
 
 /// The driver's C source for the controller `name` (its header is `<name>.h`).
 pub fn c_driver(name: &str) -> String {
