@@ -406,6 +406,8 @@ impl<'a> Figure<'a> {
             (Kind::Input, _) => String::from("u"),
         };
         self.draw_fault_bands(&mut chart, y_lo, y_hi)?;
+        let span = y_hi - y_lo;
+        let y_fmt = move |v: &f64| tick(snap_zero(*v, span));
         let mut mesh = chart.configure_mesh();
         mesh.y_desc(y_desc)
             .x_labels(12)
@@ -415,7 +417,7 @@ impl<'a> Figure<'a> {
             .axis_style(RGBColor(90, 90, 90))
             .axis_desc_style((FAMILY, 15))
             .label_style((FAMILY, 13))
-            .y_label_formatter(&|v| tick(*v))
+            .y_label_formatter(&y_fmt)
             .x_label_formatter(&|v| tick(*v));
         if bottom {
             mesh.x_desc(x_desc);
@@ -728,6 +730,12 @@ fn padded(lo: f64, hi: f64) -> (f64, f64) {
 }
 
 /// A short tick label: no trailing zeros, scientific for extreme magnitudes.
+/// A tick value that is zero up to the rounding of the axis arithmetic (relative to
+/// the axis span) shows as 0, not as `-1.39e-17`.
+fn snap_zero(v: f64, span: f64) -> f64 {
+    if v.abs() <= 1e-9 * span.abs() { 0.0 } else { v }
+}
+
 fn tick(v: f64) -> String {
     let a = v.abs();
     if a != 0.0 && !(1e-3..1e6).contains(&a) {
