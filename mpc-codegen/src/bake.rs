@@ -4,12 +4,18 @@
 //! From the [`ParametricQp`] `min ½z'Hz + (f0 + Fθ)'z, G z <= w + Eθ, G_eq z = w_eq +
 //! E_eq θ`:
 //!
-//! * `H = L Lᵀ` (Cholesky) and `L⁻ᵀ` (`lt_inv`);
+//! * `T` (`t_mat`), lower triangular with `Tᵀ H T = I` (from the "reversed" Cholesky
+//!   factorisation `H = U Uᵀ`, U upper triangular, `T = U⁻ᵀ`), so that a row of G that
+//!   only involves the first inputs keeps trailing zeros in `G T`;
 //! * the unconstrained minimiser `z0(θ) = -H⁻¹(f0 + Fθ) = z0_c + z0_m θ`;
-//! * the least-distance rows `D = [G_eq; G] L⁻ᵀ` and rhs
+//! * the least-distance rows `D = [G_eq; G] T` and rhs
 //!   `d(θ) = [w_eq; w] + [E_eq; E] θ - [G_eq; G] z0(θ) = d_c + d_m θ`, each row (of D, d_c
 //!   and d_m together) divided by the Euclidean norm of the D row (rows whose D row is
 //!   exactly zero are left as they are);
+//! * the structure the kernel exploits: rows equal up to sign (in D and d_m, e.g. the
+//!   two sides of a box bound) share one primary row (`row_map`), primaries are sorted
+//!   by their nonzero extent (`prim_len`, `col_cnt`), and the θ columns that enter d
+//!   and z0 (`d_cols`, `z_cols`); the matrices are packed column-major on those.
 //! * the fallback bounds `u_min`, `u_max`, `du_min`, `du_max` (possibly infinite);
 //! * the dimensions and the iteration cap (`codegen.max_iter`).
 //!
@@ -158,12 +164,163 @@ impl Baked {
     /// u bounds, which an unconstrained QP does not have) when [`Baked::unconstrained`].
     pub fn gain(&self) -> (Vec<f64>, Vec<f64>) {
         let (m, nt) = (self.dims.nu, self.dims.ntheta);
-        let zm = self.real("z0_m").unwrap_or(&[]);
+        let zm = self.z0_m_matrix();
         let zc = self.real("z0_c").unwrap_or(&[]);
-        (
-            zm.iter().take(m * nt).copied().collect(),
-            zc.iter().take(m).copied().collect(),
-        )
+        let mut k = Vec::with_capacity(m * nt);
+        for i in 0..m.min(zm.nrows()) {
+            k.extend(zm.row(i).iter().copied());
+        }
+        (k, zc.iter().take(m).copied().collect())
+    }
+
+    /// The index array of `Data` with this name.
+    pub fn index(&self, name: &str) -> Option<&[usize]> {
+        self.indices
+            .iter()
+            .find(|a| a.name == name)
+            .map(|a| a.values.as_slice())
+    }
+
+    /// z0_m unpacked: nz × nθ.
+    pub fn z0_m_matrix(&self) -> DMatrix<f64> {
+        let (nz, nt) = (self.dims.nz, self.dims.ntheta);
+        let mut out = DMatrix::zeros(nz, nt);
+        let cols = self.index("z_cols").unwrap_or(&[]);
+        let vals = self.real("z0_m").unwrap_or(&[]);
+        for (q, &c) in cols.iter().enumerate() {
+            for i in 0..nz {
+                out[(i, c)] = vals.get(q * nz + i).copied().unwrap_or(0.0);
+            }
+        }
+        out
+    }
+
+    /// The least-distance rows D unpacked from the primary rows: nrow × nz.
+    pub fn d_matrix(&self) -> DMatrix<f64> {
+        let (nrow, nz) = (self.dims.nrow, self.dims.nz);
+        let npr = self.index("prim_len").map_or(0, |v| v.len());
+        let map = self.index("row_map").unwrap_or(&[]);
+        let vals = self.real("d_prim").unwrap_or(&[]);
+        DMatrix::from_fn(nrow, nz, |j, c| {
+            let rm = map.get(j).copied().unwrap_or(0);
+            let v = vals.get(c * npr + rm / 2).copied().unwrap_or(0.0);
+            if rm % 2 == 1 { -v } else { v }
+        })
+    }
+
+    /// The parametric part of d unpacked: nrow × nθ.
+    pub fn d_m_matrix(&self) -> DMatrix<f64> {
+        let (nrow, nt) = (self.dims.nrow, self.dims.ntheta);
+        let npr = self.index("prim_len").map_or(0, |v| v.len());
+        let map = self.index("row_map").unwrap_or(&[]);
+        let cols = self.index("d_cols").unwrap_or(&[]);
+        let vals = self.real("d_m").unwrap_or(&[]);
+        let mut out = DMatrix::zeros(nrow, nt);
+        for (q, &c) in cols.iter().enumerate() {
+            for j in 0..nrow {
+                let rm = map.get(j).copied().unwrap_or(0);
+                let v = vals.get(q * npr + rm / 2).copied().unwrap_or(0.0);
+                out[(j, c)] = if rm % 2 == 1 { -v } else { v };
+            }
+        }
+        out
+    }
+}
+
+/// T = U⁻ᵀ for the "reversed" Cholesky factorisation H = U Uᵀ (U upper triangular):
+/// lower triangular with Tᵀ H T = I. With J the reversal, J H J = L̃ L̃ᵀ gives
+/// U = J L̃ J, so T = J L̃⁻ᵀ J.
+fn reversed_inverse_factor(h: &DMatrix<f64>) -> Option<DMatrix<f64>> {
+    let nz = h.nrows();
+    let rev = DMatrix::from_fn(nz, nz, |i, j| h[(nz - 1 - i, nz - 1 - j)]);
+    let l = rev.cholesky()?.l();
+    let linv = l.solve_lower_triangular(&DMatrix::identity(nz, nz))?;
+    let lt_inv = linv.transpose();
+    Some(DMatrix::from_fn(nz, nz, |i, j| {
+        if j <= i {
+            lt_inv[(nz - 1 - i, nz - 1 - j)]
+        } else {
+            0.0
+        }
+    }))
+}
+
+/// The baked structure: primary rows, row map, nonzero extents and θ columns.
+struct Structure {
+    /// Row index (into D) of each primary row, in primary order.
+    prims: Vec<usize>,
+    row_map: Vec<usize>,
+    col_cnt: Vec<usize>,
+    prim_len: Vec<usize>,
+    d_cols: Vec<usize>,
+    z_cols: Vec<usize>,
+}
+
+/// The bits of a value with both zeros alike.
+fn key_bits(v: f64) -> u64 {
+    if v == 0.0 { 0 } else { v.to_bits() }
+}
+
+fn structure(d_rows: &DMatrix<f64>, d_m: &DMatrix<f64>, z0_m: &DMatrix<f64>) -> Structure {
+    use std::collections::HashMap;
+    let (nrow, nz, nt) = (d_rows.nrows(), d_rows.ncols(), d_m.ncols());
+    // Rows whose D and d_m rows are exactly the same or exactly negated share a primary.
+    let key = |j: usize, sign: f64| -> Vec<u64> {
+        d_rows
+            .row(j)
+            .iter()
+            .chain(d_m.row(j).iter())
+            .map(|v| key_bits(sign * v))
+            .collect()
+    };
+    let mut seen: HashMap<Vec<u64>, usize> = HashMap::new();
+    let mut first: Vec<usize> = Vec::new();
+    let mut map: Vec<(usize, usize)> = Vec::with_capacity(nrow);
+    for j in 0..nrow {
+        if let Some(&p) = seen.get(&key(j, 1.0)) {
+            map.push((p, 0));
+        } else if let Some(&p) = seen.get(&key(j, -1.0)) {
+            map.push((p, 1));
+        } else {
+            let p = first.len();
+            first.push(j);
+            seen.insert(key(j, 1.0), p);
+            map.push((p, 0));
+        }
+    }
+    let len_of = |r: usize| -> usize {
+        (0..nz)
+            .rev()
+            .find(|&c| d_rows[(r, c)] != 0.0)
+            .map_or(0, |c| c + 1)
+    };
+    // Primaries by decreasing extent (stable), so that column c's nonzeros are a prefix.
+    let mut order: Vec<usize> = (0..first.len()).collect();
+    order.sort_by_key(|&p| std::cmp::Reverse(len_of(first[p])));
+    let mut pos = vec![0usize; first.len()];
+    for (new, &old) in order.iter().enumerate() {
+        pos[old] = new;
+    }
+    let prims: Vec<usize> = order.iter().map(|&p| first[p]).collect();
+    let prim_len: Vec<usize> = prims.iter().map(|&r| len_of(r)).collect();
+    let col_cnt = (0..nz)
+        .map(|c| prim_len.iter().filter(|&&l| l > c).count())
+        .collect();
+    let row_map = map.iter().map(|&(p, s)| 2 * pos[p] + s).collect();
+    let nonzero_cols = |m: &DMatrix<f64>, rows: &[usize]| -> Vec<usize> {
+        let v: Vec<usize> = (0..nt)
+            .filter(|&q| rows.iter().any(|&r| m[(r, q)] != 0.0))
+            .collect();
+        if v.is_empty() { vec![0] } else { v }
+    };
+    let all_z: Vec<usize> = (0..z0_m.nrows()).collect();
+    Structure {
+        d_cols: nonzero_cols(d_m, &prims),
+        z_cols: nonzero_cols(z0_m, &all_z),
+        prims,
+        row_map,
+        col_cnt,
+        prim_len,
     }
 }
 
@@ -211,11 +368,7 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
             .ok_or(BakeError::HessianNotPositiveDefinite)?;
     let eig = qp.h.clone().symmetric_eigenvalues();
     let h_condition = eig.max() / eig.min();
-    let l = chol.l();
-    let linv = l
-        .solve_lower_triangular(&DMatrix::identity(nz, nz))
-        .ok_or(BakeError::HessianNotPositiveDefinite)?;
-    let lt_inv = linv.transpose();
+    let t_mat = reversed_inverse_factor(&qp.h).ok_or(BakeError::HessianNotPositiveDefinite)?;
     let z0_c: DVector<f64> = -chol.solve(&qp.f0);
     let z0_m: DMatrix<f64> = -chol.solve(&qp.f);
 
@@ -232,7 +385,7 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
         w_all[neq + i] = qp.w[i];
         e_all.row_mut(neq + i).copy_from(&qp.e.row(i));
     }
-    let mut d_rows = &g_all * &lt_inv;
+    let mut d_rows = &g_all * &t_mat;
     let mut d_c = &w_all - &g_all * &z0_c;
     let mut d_m = &e_all - &g_all * &z0_m;
     for i in 0..nrow {
@@ -243,7 +396,8 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
             d_m.row_mut(i).scale_mut(1.0 / nrm);
         }
     }
-
+    let st = structure(&d_rows, &d_m, &z0_m);
+    let npr = st.prims.len();
     let max_iter = problem.codegen.max_iter;
     let dims = Dims {
         nx: qp.n,
@@ -265,6 +419,22 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
     kdims[f64k::DIM_NC] = nc;
     kdims[f64k::DIM_NTHETA] = nt;
     kdims[f64k::DIM_MAX_ITER] = max_iter;
+    kdims[f64k::DIM_NPR] = npr;
+    kdims[f64k::DIM_NDCOL] = st.d_cols.len();
+    kdims[f64k::DIM_NZCOL] = st.z_cols.len();
+    // Column-major packings of the primary rows and of the θ maps on their columns.
+    let mut d_prim = Vec::with_capacity(nz * npr);
+    for c in 0..nz {
+        d_prim.extend(st.prims.iter().map(|&r| d_rows[(r, c)]));
+    }
+    let mut d_m_cm = Vec::with_capacity(st.d_cols.len() * npr);
+    for &q in &st.d_cols {
+        d_m_cm.extend(st.prims.iter().map(|&r| d_m[(r, q)]));
+    }
+    let mut z0_m_cm = Vec::with_capacity(st.z_cols.len() * nz);
+    for &q in &st.z_cols {
+        z0_m_cm.extend(z0_m.column(q).iter().copied());
+    }
 
     let arr = |name, doc, values: Vec<f64>| BakedArray { name, doc, values };
     let reals = vec![
@@ -275,8 +445,8 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
         ),
         arr(
             "z0_m",
-            "parametric part of z0 (nz x ntheta, row-major)",
-            row_major(&z0_m),
+            "parametric part of z0 on the columns z_cols (nzcol x nz, column-major)",
+            z0_m_cm,
         ),
         arr(
             "d_c",
@@ -285,18 +455,18 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
         ),
         arr(
             "d_m",
-            "parametric part of d ((neq + nc) x ntheta, row-major)",
-            row_major(&d_m),
+            "parametric part of d per primary row on the columns d_cols (ndcol x npr, column-major)",
+            d_m_cm,
         ),
         arr(
-            "d_rows",
-            "least-distance rows D = [G_eq; G] L^-T, unit length ((neq + nc) x nz, row-major)",
-            row_major(&d_rows),
+            "d_prim",
+            "primary least-distance rows P of D = [G_eq; G] T, unit length (nz x npr, column-major)",
+            d_prim,
         ),
         arr(
-            "lt_inv",
-            "L^-T with H = L L^T (nz x nz, row-major, upper triangular)",
-            row_major(&lt_inv),
+            "t_mat",
+            "T, lower triangular with T^T H T = I (nz x nz, row-major): z = z0 + T v",
+            row_major(&t_mat),
         ),
         arr(
             "u_min",
@@ -330,11 +500,39 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
             return Err(BakeError::NonFinite(a.name));
         }
     }
-    let indices = vec![BakedIndexArray {
-        name: "dims",
-        doc: "[n, m, nz, neq, nc, ntheta, max_iter]",
-        values: kdims,
-    }];
+    let ia = |name, doc, values: Vec<usize>| BakedIndexArray { name, doc, values };
+    let indices = vec![
+        ia(
+            "dims",
+            "[n, m, nz, neq, nc, ntheta, max_iter, npr, ndcol, nzcol]",
+            kdims,
+        ),
+        ia(
+            "row_map",
+            "per row: 2 p + s, p its primary row, s = 1 when the row is -P_p",
+            st.row_map,
+        ),
+        ia(
+            "col_cnt",
+            "per column of z: the primary rows 0..col_cnt that can be nonzero there",
+            st.col_cnt,
+        ),
+        ia(
+            "prim_len",
+            "per primary row: its entries from this column on are zero",
+            st.prim_len,
+        ),
+        ia(
+            "d_cols",
+            "the theta indices that enter d (increasing)",
+            st.d_cols,
+        ),
+        ia(
+            "z_cols",
+            "the theta indices that enter z0 (increasing)",
+            st.z_cols,
+        ),
+    ];
     let wa = |name, len, doc| WorkArray { name, len, doc };
     let work_indices = vec![
         wa("active", nz, "working-set rows by position"),
@@ -342,6 +540,11 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
             "flags",
             nrow,
             "per row: nonzero when in the working set (warm start)",
+        ),
+        wa(
+            "nact",
+            2,
+            "size of the kept working-set factor, updates since it was built",
         ),
     ];
     let work_reals = vec![
@@ -354,6 +557,7 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
         wa("dir", nz, "scratch direction"),
         wa("l", (nz + 1) * nz, "unit lower LDL^T factor, one spare row"),
         wa("dl", nz, "LDL^T diagonal"),
+        wa("sp", npr, "per primary row: scratch products"),
     ];
     Ok(Baked {
         dims,
@@ -435,13 +639,18 @@ mod tests {
         let q = qp::build(&pb).expect("qp");
         let b = bake(&q, &pb).expect("bake");
         let (nz, nt, nrow) = (b.dims.nz, b.dims.ntheta, b.dims.nrow);
-        assert_eq!(b.real("d_rows").map_or(0, |v| v.len()), nrow * nz);
-        let d_rows = DMatrix::from_row_slice(nrow, nz, b.real("d_rows").expect("d"));
+        let d_rows = b.d_matrix();
         let d_c = DVector::from_column_slice(b.real("d_c").expect("d_c"));
-        let d_m = DMatrix::from_row_slice(nrow, nt, b.real("d_m").expect("d_m"));
-        let lt_inv = DMatrix::from_row_slice(nz, nz, b.real("lt_inv").expect("lt"));
+        let d_m = b.d_m_matrix();
+        let lt_inv = DMatrix::from_row_slice(nz, nz, b.real("t_mat").expect("t"));
         let z0_c = DVector::from_column_slice(b.real("z0_c").expect("z0c"));
-        let z0_m = DMatrix::from_row_slice(nz, nt, b.real("z0_m").expect("z0m"));
+        let z0_m = b.z0_m_matrix();
+        assert_eq!(d_rows.shape(), (nrow, nz));
+        assert_eq!(d_m.shape(), (nrow, nt));
+        // T is lower triangular, Tᵀ H T = I, and the box rows pair up.
+        assert!((0..nz).all(|i| (i + 1..nz).all(|j| lt_inv[(i, j)] == 0.0)));
+        assert!((lt_inv.transpose() * &q.h * &lt_inv - DMatrix::identity(nz, nz)).abs().max() <= 1e-9);
+        assert!(b.dims.nrow > b.index("prim_len").map_or(0, |v| v.len()));
         let mut rng = Rng::new(8);
         for _ in 0..10 {
             let theta = rng.vector(nt, 2.0);
@@ -458,7 +667,7 @@ mod tests {
             // And the objective differs from ½‖v‖² by a θ-only constant: gradient check.
             let grad = &q.h * &z + q.linear_term(&theta);
             let lt = lt_inv.clone().try_inverse().expect("inv");
-            let expect = lt.transpose() * &v; // L v
+            let expect = lt.transpose() * &v; // T⁻ᵀ v
             assert!((grad - expect).abs().max() <= 1e-8);
         }
     }

@@ -161,7 +161,8 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<(String, String), EmitEr
 
     // The layout the C kernel is written for.
     let names = |v: Vec<&'static str>| v;
-    if names(baked.reals.iter().map(|a| a.name).collect()) != kernel::f64k::DATA_REAL_FIELDS
+    if names(baked.indices.iter().map(|a| a.name).collect()) != kernel::f64k::DATA_INDEX_FIELDS
+        || names(baked.reals.iter().map(|a| a.name).collect()) != kernel::f64k::DATA_REAL_FIELDS
         || names(baked.work_indices.iter().map(|a| a.name).collect())
             != kernel::f64k::WORK_INDEX_FIELDS
         || names(baked.work_reals.iter().map(|a| a.name).collect())
@@ -184,6 +185,22 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<(String, String), EmitEr
     let mut arrays = Vec::new();
     let bound = |n: &str| matches!(n, "u_min" | "u_max" | "du_min" | "du_max");
     if constrained {
+        for a in baked.indices.iter().filter(|a| a.name != "dims") {
+            if a.values.is_empty() || a.values.iter().any(|&v| i32::try_from(v).is_err()) {
+                return Err(EmitError::Layout(format!(
+                    "the index array `{}` is empty or does not fit an int",
+                    a.name
+                )));
+            }
+            let items: Vec<String> = a.values.iter().map(|v| v.to_string()).collect();
+            arrays.push(CArray {
+                ctype: "int".into(),
+                field: a.name.to_owned(),
+                len: a.values.len(),
+                doc: a.doc.to_owned(),
+                body: body(&items),
+            });
+        }
         for a in &baked.reals {
             arrays.push(real_array(
                 name,
@@ -261,7 +278,7 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<(String, String), EmitEr
     if constrained {
         for w in &baked.work_indices {
             let ctype = match w.name {
-                "active" => "int",
+                "active" | "nact" => "int",
                 _ => "unsigned char",
             }
             .to_owned();
@@ -317,6 +334,18 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<(String, String), EmitEr
     ctx.insert("neq", &d.neq);
     ctx.insert("nrow", &d.nrow);
     ctx.insert("max_iter", &baked.max_iter);
+    let dim = |i: usize| {
+        baked
+            .indices
+            .first()
+            .and_then(|a| a.values.get(i))
+            .copied()
+            .unwrap_or(0)
+    };
+    ctx.insert("npr", &dim(kernel::f64k::DIM_NPR));
+    ctx.insert("ndcol", &dim(kernel::f64k::DIM_NDCOL));
+    ctx.insert("nzcol", &dim(kernel::f64k::DIM_NZCOL));
+    ctx.insert("refresh", &kernel::f64k::REFRESH_UPDATES);
     ctx.insert("constrained", &constrained);
     ctx.insert("preview", &problem.preview());
     ctx.insert("has_trajectory", &has_trajectory);

@@ -30,10 +30,10 @@ macro_rules! baked_engine {
         $(#[$doc])*
         #[derive(Debug, Clone)]
         pub struct $name {
-            dims: Vec<usize>,
+            idx: [Vec<usize>; 6],
             reals: [Vec<$real>; 10],
-            w_idx: [Vec<usize>; 2],
-            w_reals: [Vec<$real>; 9],
+            w_idx: [Vec<usize>; 3],
+            w_reals: [Vec<$real>; 10],
             cold: bool,
             nu: usize,
         }
@@ -52,18 +52,20 @@ macro_rules! baked_engine {
                 let work = |list: &[crate::bake::WorkArray], name: &str| -> usize {
                     list.iter().find(|a| a.name == name).map_or(0, |a| a.len)
                 };
-                let dims = baked
-                    .indices
-                    .iter()
-                    .find(|a| a.name == "dims")
-                    .map(|a| a.values.clone())
-                    .unwrap_or_default();
+                let idx = $k::DATA_INDEX_FIELDS.map(|name| {
+                    baked
+                        .indices
+                        .iter()
+                        .find(|a| a.name == name)
+                        .map(|a| a.values.clone())
+                        .unwrap_or_default()
+                });
                 let reals = $k::DATA_REAL_FIELDS.map(find);
                 let w_idx = $k::WORK_INDEX_FIELDS.map(|n| vec![0usize; work(&baked.work_indices, n)]);
                 let w_reals =
                     $k::WORK_REAL_FIELDS.map(|n| vec![0.0 as $real; work(&baked.work_reals, n)]);
                 $name {
-                    dims,
+                    idx,
                     reals,
                     w_idx,
                     w_reals,
@@ -84,7 +86,7 @@ macro_rules! baked_engine {
 
             /// Overrides the baked iteration cap used by `step`.
             pub fn set_max_iter(&mut self, max_iter: usize) {
-                if let Some(v) = self.dims.get_mut(f64k::DIM_MAX_ITER) {
+                if let Some(v) = self.idx[0].get_mut(f64k::DIM_MAX_ITER) {
                     *v = max_iter;
                 }
             }
@@ -102,26 +104,33 @@ macro_rules! baked_engine {
             }
 
             fn run<T>(&mut self, f: impl FnOnce(&$k::Data, &mut $k::Work) -> T) -> T {
-                let [z0_c, z0_m, d_c, d_m, d_rows, lt_inv, u_min, u_max, du_min, du_max] =
+                let [z0_c, z0_m, d_c, d_m, d_prim, t_mat, u_min, u_max, du_min, du_max] =
                     &self.reals;
+                let [dims, row_map, col_cnt, prim_len, d_cols, z_cols] = &self.idx;
                 let data = $k::Data {
-                    dims: &self.dims,
+                    dims,
+                    row_map,
+                    col_cnt,
+                    prim_len,
+                    d_cols,
+                    z_cols,
                     z0_c,
                     z0_m,
                     d_c,
                     d_m,
-                    d_rows,
-                    lt_inv,
+                    d_prim,
+                    t_mat,
                     u_min,
                     u_max,
                     du_min,
                     du_max,
                 };
-                let [active, flags] = &mut self.w_idx;
-                let [z, z0, d, v, lam, lam_star, dir, l, dl] = &mut self.w_reals;
+                let [active, flags, nact] = &mut self.w_idx;
+                let [z, z0, d, v, lam, lam_star, dir, l, dl, sp] = &mut self.w_reals;
                 let mut work = $k::Work {
                     active,
                     flags,
+                    nact,
                     z,
                     z0,
                     d,
@@ -131,6 +140,7 @@ macro_rules! baked_engine {
                     dir,
                     l,
                     dl,
+                    sp,
                 };
                 f(&data, &mut work)
             }
@@ -152,7 +162,7 @@ macro_rules! baked_engine {
 
             /// Solves the QP at θ with the baked cap.
             pub fn solve(&mut self, theta: &DVector<f64>) -> BakedSolution {
-                let cap = self.dims.get(f64k::DIM_MAX_ITER).copied().unwrap_or(0);
+                let cap = self.idx[0].get(f64k::DIM_MAX_ITER).copied().unwrap_or(0);
                 self.solve_capped(theta, cap)
             }
         }

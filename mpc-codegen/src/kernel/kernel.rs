@@ -16,14 +16,24 @@
 //   const EPS_FEAS: Real primal feasibility tolerance, relative to 1 + |d_i| + max|v|
 //
 // The QP (see `mpc_codegen::qp`): min ½z'Hz + (f0 + Fθ)'z s.t. G z <= w + Eθ,
-// G_eq z = w_eq + E_eq θ. Offline (bake): H = L Lᵀ, z0(θ) = -H⁻¹(f0 + Fθ) = z0_c + z0_m θ,
-// and with v = Lᵀ(z - z0) the QP becomes the least-distance problem
+// G_eq z = w_eq + E_eq θ. Offline (bake): a lower triangular T with Tᵀ H T = I (the
+// inverse transpose of the "reversed" Cholesky factor H = U Uᵀ, U upper triangular),
+// z0(θ) = -H⁻¹(f0 + Fθ) = z0_c + z0_m θ, and with v = T⁻¹(z - z0) the QP becomes the
+// least-distance problem
 //
 //   min ½‖v‖²  s.t.  D_i v = d_i (i < neq),  D_i v <= d_i (neq <= i < neq + nc)
 //
-// with D = [G_eq; G] L⁻ᵀ, every row scaled to unit length (rows that are exactly zero
-// stay zero), and d(θ) = d_c + d_m θ scaled alike. Online: two matrix-vector products,
-// the dual active-set iterations on D, and z = z0 + L⁻ᵀ v.
+// with D = [G_eq; G] T, every row scaled to unit length (rows that are exactly zero
+// stay zero), and d(θ) = d_c + d_m θ scaled alike. Because T is lower triangular, a
+// row of G that only involves the first inputs (a bound or a state row of an early
+// stage) gives a row of D that is zero past those columns: `prim_len` records where
+// each row ends, and the products skip the zeros. Rows that are the same up to sign
+// (the two sides of every box bound) share one baked "primary" row of D and of d_m
+// (`row_map`), so each is stored and multiplied once. θ columns that do not enter a
+// map at all are left out of it (`d_cols`, `z_cols`). Online: the two affine maps
+// (column by column, so that each sum keeps its order and the loops vectorise), the
+// dual active-set iterations on D, and z = z0 + T v (`step` needs only z[..m], and T
+// lower triangular makes that an m × m product).
 //
 // Dual iterations (as DAQP, Arnström, Bemporad & Axehill 2022). The working set A holds
 // every equality row (free multipliers) and some inequality rows; λ >= 0 on the latter.
@@ -45,14 +55,17 @@
 // the multipliers grow without bound): a dependent add whose null-space direction is not
 // a descent direction of the dual, or a full working set (k = nz) whose pivot claims
 // independence, stops with STATUS_SOLVER_ERROR instead of cycling to the cap.
-// Iteration cap: STATUS_MAX_ITERATIONS with z = z0 + L⁻ᵀ v, v = -D_Aᵀλ of the current
+// Iteration cap: STATUS_MAX_ITERATIONS with z = z0 + T v, v = -D_Aᵀλ of the current
 // dual iterate (it satisfies the working-set rows but not necessarily the others); the
 // step clips its first move to the input and move bounds.
 //
-// Warm start: `Work::flags` keeps the final working set of the previous solve. Unless
-// `cold`, a solve starts from those inequality rows (added in index order, a row that
-// is linearly dependent is dropped) with λ = 0; rows with negative multipliers then
-// leave through step 2. M_A does not depend on θ, so this is always valid.
+// Warm start: M_A does not depend on θ, so the factor of the final working set of the
+// previous solve stays valid. Unless `cold`, a solve starts from it as it is (`nact`
+// holds its size) with λ = 0; rows with negative multipliers then leave through step 2.
+// When that factor cannot be reused as is (an equality row is dependent, the flags were
+// reset, or REFRESH_UPDATES up/downdates have accumulated since it was last built) the
+// working set is refactored from scratch from `flags` (rows added in index order, a row
+// that is linearly dependent is dropped).
 
 /// Status: solved (the KKT conditions hold to the tolerances).
 pub const STATUS_SOLVED: i32 = 0;
@@ -81,38 +94,64 @@ pub const DIM_NC: usize = 4;
 pub const DIM_NTHETA: usize = 5;
 /// Position of the iteration cap used by [`step`] in [`Data::dims`].
 pub const DIM_MAX_ITER: usize = 6;
+/// Position of npr (number of distinct rows up to sign, "primary rows") in [`Data::dims`].
+pub const DIM_NPR: usize = 7;
+/// Position of the number of θ columns that enter d(θ) in [`Data::dims`].
+pub const DIM_NDCOL: usize = 8;
+/// Position of the number of θ columns that enter z0(θ) in [`Data::dims`].
+pub const DIM_NZCOL: usize = 9;
 /// Length of [`Data::dims`].
-pub const DIMS_LEN: usize = 7;
+pub const DIMS_LEN: usize = 10;
+
+/// Updates of a kept factor after which the warm start refactors from scratch, so that
+/// rounding in the up- and downdates cannot accumulate over a long closed loop.
+pub const REFRESH_UPDATES: usize = 64;
 
 /// Names of the index fields of [`Data`], in declaration order (they come first).
-pub const DATA_INDEX_FIELDS: [&str; 1] = ["dims"];
+pub const DATA_INDEX_FIELDS: [&str; 6] =
+    ["dims", "row_map", "col_cnt", "prim_len", "d_cols", "z_cols"];
 /// Names of the real fields of [`Data`], in declaration order (after the index fields).
 pub const DATA_REAL_FIELDS: [&str; 10] = [
-    "z0_c", "z0_m", "d_c", "d_m", "d_rows", "lt_inv", "u_min", "u_max", "du_min", "du_max",
+    "z0_c", "z0_m", "d_c", "d_m", "d_prim", "t_mat", "u_min", "u_max", "du_min", "du_max",
 ];
 /// Names of the index fields of [`Work`], in declaration order (they come first).
-pub const WORK_INDEX_FIELDS: [&str; 2] = ["active", "flags"];
+pub const WORK_INDEX_FIELDS: [&str; 3] = ["active", "flags", "nact"];
 /// Names of the real fields of [`Work`], in declaration order (after the index fields).
-pub const WORK_REAL_FIELDS: [&str; 9] = ["z", "z0", "d", "v", "lam", "lam_star", "dir", "l", "dl"];
+pub const WORK_REAL_FIELDS: [&str; 10] =
+    ["z", "z0", "d", "v", "lam", "lam_star", "dir", "l", "dl", "sp"];
 
-/// The offline (baked) data of one controller. Matrices are row-major. With
-/// `nrow = neq + nc`, rows `0..neq` are the equality rows and `neq..nrow` the
-/// inequality rows.
+/// The offline (baked) data of one controller. With `nrow = neq + nc`, rows `0..neq`
+/// are the equality rows and `neq..nrow` the inequality rows. Row j of D is
+/// `±P_p` for the primary row `p = row_map[j] / 2` (minus when `row_map[j]` is odd),
+/// and d_j(θ) = d_c_j ± (d_m θ)_p alike: the two sides of a bound share one row.
 pub struct Data<'a> {
-    /// `[n, m, nz, neq, nc, nθ, max_iter]` (see the `DIM_*` constants).
+    /// `[n, m, nz, neq, nc, nθ, max_iter, npr, ndcol, nzcol]` (see the `DIM_*` constants).
     pub dims: &'a [usize],
+    /// Per row (nrow): `2 p + s`, p its primary row, s = 1 when the row is `-P_p`.
+    pub row_map: &'a [usize],
+    /// Per column c of z (nz): the primary rows `0..col_cnt[c]` are the ones that can
+    /// be nonzero in column c (primaries are sorted by decreasing `prim_len`).
+    pub col_cnt: &'a [usize],
+    /// Per primary row (npr): its entries at columns `>= prim_len[p]` are zero.
+    pub prim_len: &'a [usize],
+    /// The θ indices (ndcol, increasing) whose column of d_m is not all zero.
+    pub d_cols: &'a [usize],
+    /// The θ indices (nzcol, increasing) whose column of z0_m is not all zero.
+    pub z_cols: &'a [usize],
     /// Constant part of the unconstrained minimiser z0(θ) = -H⁻¹(f0 + Fθ) (nz).
     pub z0_c: &'a [Real],
-    /// Parametric part of z0(θ) (nz × nθ).
+    /// Parametric part of z0(θ) on the columns `z_cols`, column-major (nzcol × nz).
     pub z0_m: &'a [Real],
-    /// Constant part of the least-distance rhs d(θ) (nrow), rows scaled like `d_rows`.
+    /// Constant part of the least-distance rhs d(θ) (nrow), rows scaled like D.
     pub d_c: &'a [Real],
-    /// Parametric part of d(θ) (nrow × nθ).
+    /// Parametric part of d(θ) per primary row on the columns `d_cols`, column-major
+    /// (ndcol × npr).
     pub d_m: &'a [Real],
-    /// The least-distance rows D = [G_eq; G] L⁻ᵀ, each of unit length or zero (nrow × nz).
-    pub d_rows: &'a [Real],
-    /// L⁻ᵀ with H = L Lᵀ (nz × nz, upper triangular): z = z0 + L⁻ᵀ v.
-    pub lt_inv: &'a [Real],
+    /// The primary rows P of D = [G_eq; G] T (each of unit length or zero), column-major
+    /// (nz × npr).
+    pub d_prim: &'a [Real],
+    /// T, lower triangular with Tᵀ H T = I (nz × nz, row-major): z = z0 + T v.
+    pub t_mat: &'a [Real],
     /// Input lower bounds (m), `-inf` where none.
     pub u_min: &'a [Real],
     /// Input upper bounds (m), `+inf` where none.
@@ -130,7 +169,11 @@ pub struct Work<'a> {
     /// Per row (nrow): nonzero when the row is in the working set; kept between solves
     /// as the warm start. All zeros is a cold start.
     pub flags: &'a mut [usize],
-    /// The solution z of the last solve (nz); zeros after an error.
+    /// `[k, updates]`: the size of the working set whose factor `l`, `dl`, `active`
+    /// hold, and the up/downdates since it was last built from scratch (2).
+    pub nact: &'a mut [usize],
+    /// The solution z of the last solve (nz; `step` computes the first m entries only
+    /// and leaves the others 0); zeros after an error.
     pub z: &'a mut [Real],
     /// The unconstrained minimiser z0(θ) (nz).
     pub z0: &'a mut [Real],
@@ -148,6 +191,8 @@ pub struct Work<'a> {
     pub l: &'a mut [Real],
     /// Diagonal Δ_A (nz).
     pub dl: &'a mut [Real],
+    /// Scratch per primary row (npr): (d_m θ)_p, then P_p v.
+    pub sp: &'a mut [Real],
 }
 
 /// The validated dimensions.
@@ -160,6 +205,7 @@ struct Dm {
     nrow: usize,
     ntheta: usize,
     max_iter: usize,
+    npr: usize,
 }
 
 #[inline(always)]
@@ -204,22 +250,13 @@ fn clampr(v: Real, lo: Real, hi: Real) -> Real {
     if a < lo { lo } else { a }
 }
 
-/// Row `r` of a row-major matrix with `w` columns (empty when out of range).
+/// `a[from..from + len]` (empty when out of range).
 #[inline(always)]
-fn row(a: &[Real], r: usize, w: usize) -> &[Real] {
-    match a.get(r * w..r * w + w) {
+fn seg(a: &[Real], from: usize, len: usize) -> &[Real] {
+    match a.get(from..from + len) {
         Some(s) => s,
         None => &[],
     }
-}
-
-#[inline(always)]
-fn dot(a: &[Real], b: &[Real]) -> Real {
-    let mut s: Real = 0.0;
-    for (x, y) in a.iter().zip(b.iter()) {
-        s += x * y;
-    }
-    s
 }
 
 fn all_finite(a: &[Real]) -> bool {
@@ -239,7 +276,7 @@ fn len_is(a: usize, rows: usize, cols: usize) -> bool {
     }
 }
 
-/// Checks every slice of `data` and `work` against `data.dims`.
+/// Checks every slice of `data` and `work` against `data.dims`, and every baked index.
 fn validate(data: &Data, work: &Work) -> Option<Dm> {
     if data.dims.len() != DIMS_LEN {
         return None;
@@ -251,23 +288,37 @@ fn validate(data: &Data, work: &Work) -> Option<Dm> {
     let nc = ati(data.dims, DIM_NC);
     let ntheta = ati(data.dims, DIM_NTHETA);
     let max_iter = ati(data.dims, DIM_MAX_ITER);
+    let npr = ati(data.dims, DIM_NPR);
+    let ndcol = ati(data.dims, DIM_NDCOL);
+    let nzcol = ati(data.dims, DIM_NZCOL);
     let nrow = neq.checked_add(nc)?;
     let nm = n.checked_add(m)?;
     let nz1 = nz.checked_add(1)?;
     let ok = nm <= ntheta
         && m <= nz
+        && data.row_map.len() == nrow
+        && data.col_cnt.len() == nz
+        && data.prim_len.len() == npr
+        && data.d_cols.len() == ndcol
+        && data.z_cols.len() == nzcol
         && data.z0_c.len() == nz
-        && len_is(data.z0_m.len(), nz, ntheta)
+        && len_is(data.z0_m.len(), nzcol, nz)
         && data.d_c.len() == nrow
-        && len_is(data.d_m.len(), nrow, ntheta)
-        && len_is(data.d_rows.len(), nrow, nz)
-        && len_is(data.lt_inv.len(), nz, nz)
+        && len_is(data.d_m.len(), ndcol, npr)
+        && len_is(data.d_prim.len(), nz, npr)
+        && len_is(data.t_mat.len(), nz, nz)
         && data.u_min.len() == m
         && data.u_max.len() == m
         && data.du_min.len() == m
         && data.du_max.len() == m
+        && data.row_map.iter().all(|r| r / 2 < npr)
+        && data.col_cnt.iter().all(|c| *c <= npr)
+        && data.prim_len.iter().all(|c| *c <= nz)
+        && data.d_cols.iter().all(|c| *c < ntheta)
+        && data.z_cols.iter().all(|c| *c < ntheta)
         && work.active.len() == nz
         && work.flags.len() == nrow
+        && work.nact.len() == 2
         && work.z.len() == nz
         && work.z0.len() == nz
         && work.d.len() == nrow
@@ -276,7 +327,8 @@ fn validate(data: &Data, work: &Work) -> Option<Dm> {
         && work.lam_star.len() == nz
         && work.dir.len() == nz
         && len_is(work.l.len(), nz1, nz)
-        && work.dl.len() == nz;
+        && work.dl.len() == nz
+        && work.sp.len() == npr;
     if ok {
         Some(Dm {
             n,
@@ -286,31 +338,73 @@ fn validate(data: &Data, work: &Work) -> Option<Dm> {
             nrow,
             ntheta,
             max_iter,
+            npr,
         })
     } else {
         None
     }
 }
 
-/// `out = c + M θ` with θ = (x, u_prev, r), M row-major with nθ columns.
-fn affine(
-    c: &[Real],
-    mat: &[Real],
-    ntheta: usize,
-    th: (&[Real], &[Real], &[Real]),
-    out: &mut [Real],
-) {
-    for (i, o) in out.iter_mut().enumerate() {
-        let mr = row(mat, i, ntheta);
-        let mut s = at(c, i);
-        for (a, b) in mr
-            .iter()
-            .zip(th.0.iter().chain(th.1.iter()).chain(th.2.iter()))
-        {
-            s += a * b;
-        }
-        *o = s;
+/// θ_i with θ = (x, u_prev, r).
+#[inline(always)]
+fn theta_at(th: (&[Real], &[Real], &[Real]), i: usize) -> Real {
+    let (x, up, r) = th;
+    if i < x.len() {
+        at(x, i)
+    } else if i - x.len() < up.len() {
+        at(up, i - x.len())
+    } else {
+        at(r, i - x.len() - up.len())
     }
+}
+
+/// `z0[..nout] = z0_c + z0_m θ` (the constant first, then the θ columns in order).
+fn affine_z0(data: &Data, work: &mut Work, dm: Dm, th: (&[Real], &[Real], &[Real]), nout: usize) {
+    let nz = dm.nz;
+    for (o, c) in work.z0.iter_mut().zip(data.z0_c.iter()).take(nout) {
+        *o = *c;
+    }
+    for (q, col) in data.z_cols.iter().enumerate() {
+        let t = theta_at(th, *col);
+        let mc = seg(data.z0_m, q * nz, nout);
+        for (o, a) in work.z0.iter_mut().zip(mc.iter()) {
+            *o += a * t;
+        }
+    }
+}
+
+/// `d = d_c ± (d_m θ)_p` per row, the primary products accumulated in `sp`.
+fn affine_d(data: &Data, work: &mut Work, dm: Dm, th: (&[Real], &[Real], &[Real])) {
+    let npr = dm.npr;
+    fill(work.sp, 0.0);
+    for (q, col) in data.d_cols.iter().enumerate() {
+        let t = theta_at(th, *col);
+        let mc = seg(data.d_m, q * npr, npr);
+        for (o, a) in work.sp.iter_mut().zip(mc.iter()) {
+            *o += a * t;
+        }
+    }
+    for ((o, c), rm) in work.d.iter_mut().zip(data.d_c.iter()).zip(data.row_map.iter()) {
+        let t = at(work.sp, rm / 2);
+        *o = if rm % 2 == 1 { *c - t } else { *c + t };
+    }
+}
+
+/// `D_a · D_b` for rows a and b: the primary rows' dot product over their common
+/// nonzero columns, with the rows' signs.
+fn row_dot(data: &Data, dm: Dm, a: usize, b: usize) -> Real {
+    let npr = dm.npr;
+    let ra = ati(data.row_map, a);
+    let rb = ati(data.row_map, b);
+    let (pa, pb) = (ra / 2, rb / 2);
+    let la = ati(data.prim_len, pa);
+    let lb = ati(data.prim_len, pb);
+    let len = if la < lb { la } else { lb };
+    let mut s: Real = 0.0;
+    for c in 0..len {
+        s += at(data.d_prim, c * npr + pa) * at(data.d_prim, c * npr + pb);
+    }
+    if (ra + rb) % 2 == 1 { -s } else { s }
 }
 
 /// Computes row `k` of L for appending row `j` to a working set of size `k`:
@@ -318,11 +412,10 @@ fn affine(
 /// `δ = D_j D_jᵀ - rᵀ Δ_A r`.
 fn new_row(data: &Data, work: &mut Work, dm: Dm, k: usize, j: usize) -> Real {
     let nz = dm.nz;
-    let dj = row(data.d_rows, j, nz);
     let base = k * nz;
     for p in 0..k {
         let ap = ati(work.active, p);
-        put(work.l, base + p, dot(row(data.d_rows, ap, nz), dj));
+        put(work.l, base + p, row_dot(data, dm, ap, j));
     }
     for p in 0..k {
         let mut s = at(work.l, base + p);
@@ -331,7 +424,7 @@ fn new_row(data: &Data, work: &mut Work, dm: Dm, k: usize, j: usize) -> Real {
         }
         put(work.l, base + p, s);
     }
-    let mut delta = dot(dj, dj);
+    let mut delta = row_dot(data, dm, j, j);
     for p in 0..k {
         let u = at(work.l, base + p);
         let r = u / at(work.dl, p);
@@ -424,22 +517,52 @@ fn ldl_solve(work: &mut Work, dm: Dm, k: usize) {
     }
 }
 
-/// `v = -D_Aᵀ λ` over the first k positions.
+/// `v = -D_Aᵀ λ` over the first k positions (each row over its nonzero columns).
 fn primal_v(data: &Data, work: &mut Work, dm: Dm, k: usize) {
+    let npr = dm.npr;
     fill(work.v, 0.0);
     for p in 0..k {
         let lp = at(work.lam, p);
-        let dr = row(data.d_rows, ati(work.active, p), dm.nz);
-        for (vi, di) in work.v.iter_mut().zip(dr.iter()) {
-            *vi -= lp * di;
+        let rm = ati(data.row_map, ati(work.active, p));
+        let pr = rm / 2;
+        // v -= λ (±P): the sign folded into the coefficient (negation is exact).
+        let coef = if rm % 2 == 1 { lp } else { -lp };
+        let len = ati(data.prim_len, pr);
+        for (c, vi) in work.v.iter_mut().enumerate().take(len) {
+            *vi += coef * at(data.d_prim, c * npr + pr);
         }
     }
 }
 
-/// `z = z0 + L⁻ᵀ v`; false when z is not finite (z is then zeroed).
-fn primal_z(data: &Data, work: &mut Work, dm: Dm) -> bool {
+/// `sp = P v` for every primary row, column by column over the rows that can be
+/// nonzero there (per row the same sum as a dot product in column order).
+fn prim_times_v(data: &Data, work: &mut Work, dm: Dm) {
+    let npr = dm.npr;
+    fill(work.sp, 0.0);
+    for (c, vc) in work.v.iter().enumerate() {
+        let cnt = ati(data.col_cnt, c);
+        let col = seg(data.d_prim, c * npr, cnt);
+        for (s, a) in work.sp.iter_mut().zip(col.iter()) {
+            *s += a * *vc;
+        }
+    }
+}
+
+/// `z[..nout] = z0 + T v` (T lower triangular), the rest of z zero; false when z is not
+/// finite (z is then zeroed).
+fn primal_z(data: &Data, work: &mut Work, dm: Dm, nout: usize) -> bool {
+    let nz = dm.nz;
     for (i, zi) in work.z.iter_mut().enumerate() {
-        *zi = at(work.z0, i) + dot(row(data.lt_inv, i, dm.nz), work.v);
+        if i < nout {
+            let tr = seg(data.t_mat, i * nz, i + 1);
+            let mut s: Real = 0.0;
+            for (a, b) in tr.iter().zip(work.v.iter()) {
+                s += a * b;
+            }
+            *zi = at(work.z0, i) + s;
+        } else {
+            *zi = 0.0;
+        }
     }
     if all_finite(work.z) {
         true
@@ -449,39 +572,35 @@ fn primal_z(data: &Data, work: &mut Work, dm: Dm) -> bool {
     }
 }
 
-/// The solver proper on validated dimensions; the result is in `work.z`.
-fn solve_parts(
-    data: &Data,
-    work: &mut Work,
-    dm: Dm,
-    th: (&[Real], &[Real], &[Real]),
-    max_iter: usize,
-    cold: bool,
-) -> (i32, u32) {
-    if !all_finite(th.0) || !all_finite(th.1) || !all_finite(th.2) {
-        fill(work.z, 0.0);
-        return (STATUS_NON_FINITE, 0);
+/// True when the kept factor (`nact[0]` rows in `active`, `l`, `dl`) is a working set
+/// the warm start can reuse as it is: every equality row in it, and `flags` marking
+/// exactly its rows.
+fn kept_factor_usable(work: &Work, dm: Dm) -> bool {
+    let k = ati(work.nact, 0);
+    if k > dm.nz || ati(work.nact, 1) >= REFRESH_UPDATES {
+        return false;
     }
-    affine(data.z0_c, data.z0_m, dm.ntheta, th, work.z0);
-    affine(data.d_c, data.d_m, dm.ntheta, th, work.d);
-    if !all_finite(work.z0) || !all_finite(work.d) {
-        fill(work.z, 0.0);
-        return (STATUS_SOLVER_ERROR, 0);
-    }
-    fill(work.v, 0.0);
-    if dm.nrow == 0 {
-        if primal_z(data, work, dm) {
-            return (STATUS_SOLVED, 0);
+    let mut eq = 0usize;
+    for p in 0..k {
+        let a = ati(work.active, p);
+        if a >= dm.nrow || ati(work.flags, a) == 0 {
+            return false;
         }
-        return (STATUS_SOLVER_ERROR, 0);
+        if a < dm.neq {
+            eq += 1;
+        }
     }
-    let nz = dm.nz;
-    let neq = dm.neq;
-    let nrow = dm.nrow;
+    let set = work.flags.iter().filter(|f| **f != 0).count();
+    eq == dm.neq && set == k
+}
 
-    // The initial working set: every independent equality row, then the warm start.
+/// Builds the initial working set from scratch: every independent equality row, then
+/// (unless `cold`) the warm-start rows of `flags` in index order. `None` when the
+/// equality rows are inconsistent (infeasible).
+fn build_working_set(data: &Data, work: &mut Work, dm: Dm, cold: bool) -> Option<usize> {
+    let nz = dm.nz;
     let mut k = 0usize;
-    for i in 0..neq {
+    for i in 0..dm.neq {
         puti(work.flags, i, 1);
         let delta = new_row(data, work, dm, k, i);
         if k < nz && delta > EPS_ZERO {
@@ -497,12 +616,12 @@ fn solve_parts(
                 res += at(work.dir, p) * at(work.d, ati(work.active, p));
             }
             if absr(res) > EPS_FEAS * (1.0 + absr(di)) {
-                fill(work.z, 0.0);
-                return (STATUS_INFEASIBLE, 0);
+                puti(work.nact, 0, k);
+                return None;
             }
         }
     }
-    for i in neq..nrow {
+    for i in dm.neq..dm.nrow {
         if cold || ati(work.flags, i) == 0 {
             puti(work.flags, i, 0);
             continue;
@@ -515,12 +634,108 @@ fn solve_parts(
             puti(work.flags, i, 0);
         }
     }
-    fill(work.lam, 0.0);
+    puti(work.nact, 0, k);
+    puti(work.nact, 1, 0);
+    Some(k)
+}
 
+/// The solver proper on validated dimensions; `z[..nout]` is in `work.z`.
+fn solve_parts(
+    data: &Data,
+    work: &mut Work,
+    dm: Dm,
+    th: (&[Real], &[Real], &[Real]),
+    max_iter: usize,
+    cold: bool,
+    nout: usize,
+) -> (i32, u32) {
+    if !all_finite(th.0) || !all_finite(th.1) || !all_finite(th.2) {
+        fill(work.z, 0.0);
+        return (STATUS_NON_FINITE, 0);
+    }
+    affine_z0(data, work, dm, th, nout);
+    affine_d(data, work, dm, th);
+    if !all_finite(seg(work.z0, 0, nout)) || !all_finite(work.d) {
+        fill(work.z, 0.0);
+        return (STATUS_SOLVER_ERROR, 0);
+    }
+    fill(work.v, 0.0);
+    if dm.nrow == 0 {
+        if primal_z(data, work, dm, nout) {
+            return (STATUS_SOLVED, 0);
+        }
+        return (STATUS_SOLVER_ERROR, 0);
+    }
+    // The initial working set: the factor kept from the last solve when it is usable
+    // (M_A does not depend on θ), else built from scratch.
+    let k = if !cold && kept_factor_usable(work, dm) {
+        ati(work.nact, 0)
+    } else {
+        match build_working_set(data, work, dm, cold) {
+            Some(k) => k,
+            None => {
+                fill(work.z, 0.0);
+                return (STATUS_INFEASIBLE, 0);
+            }
+        }
+    };
+    fill(work.lam, 0.0);
+    let (st, it, k) = iterate(data, work, dm, k, max_iter, nout);
+    puti(work.nact, 0, k);
+    (st, it)
+}
+
+/// Counts one up- or downdate of the kept factor.
+fn aged(work: &mut Work) {
+    let a = ati(work.nact, 1);
+    puti(work.nact, 1, a.saturating_add(1));
+}
+
+/// The dual iterations from a working set of size `k` with λ = 0; returns (status,
+/// iterations, final working-set size).
+fn iterate(
+    data: &Data,
+    work: &mut Work,
+    dm: Dm,
+    k0: usize,
+    max_iter: usize,
+    nout: usize,
+) -> (i32, u32, usize) {
+    let nz = dm.nz;
+    let neq = dm.neq;
+    let nrow = dm.nrow;
+    let mut k = k0;
     let mut iter = 0usize;
+    // Warm-start pruning (λ = 0, so every ratio of step 2 would be 0): the rows whose
+    // λ* is negative leave together, repeated until none is; at most k passes, not
+    // counted as iterations. The last λ* is reused by the first iteration.
+    let mut have_lam_star = false;
+    for _pass in 0..=nz {
+        ldl_solve(work, dm, k);
+        have_lam_star = true;
+        let mut dropped = false;
+        let mut p = k;
+        while p > 0 {
+            p -= 1;
+            if ati(work.active, p) >= neq && at(work.lam_star, p) < 0.0 {
+                remove(work, dm, k, p);
+                aged(work);
+                k -= 1;
+                dropped = true;
+            }
+        }
+        if !dropped {
+            break;
+        }
+        have_lam_star = false;
+    }
     while iter < max_iter {
         iter += 1;
-        ldl_solve(work, dm, k);
+        if have_lam_star {
+            have_lam_star = false;
+        } else {
+            ldl_solve(work, dm, k);
+        }
         // 2. A negative inequality multiplier: partial step and removal.
         let mut block = k;
         let mut alpha: Real = 0.0;
@@ -545,6 +760,7 @@ fn solve_parts(
             }
             clip_lam(work, neq, k);
             remove(work, dm, k, block);
+            aged(work);
             k -= 1;
             continue;
         }
@@ -560,6 +776,7 @@ fn solve_parts(
                 vmax = a;
             }
         }
+        prim_times_v(data, work, dm);
         let mut add = nrow;
         let mut worst: Real = 0.0;
         for j in neq..nrow {
@@ -567,17 +784,19 @@ fn solve_parts(
                 continue;
             }
             let dj = at(work.d, j);
-            let viol = dot(row(data.d_rows, j, nz), work.v) - dj;
+            let rm = ati(data.row_map, j);
+            let s = at(work.sp, rm / 2);
+            let viol = if rm % 2 == 1 { -s - dj } else { s - dj };
             if viol > EPS_FEAS * (1.0 + absr(dj) + vmax) && (add == nrow || viol > worst) {
                 add = j;
                 worst = viol;
             }
         }
         if add == nrow {
-            if primal_z(data, work, dm) {
-                return (STATUS_SOLVED, iter_u32(iter));
+            if primal_z(data, work, dm, nout) {
+                return (STATUS_SOLVED, iter_u32(iter), k);
             }
-            return (STATUS_SOLVER_ERROR, iter_u32(iter));
+            return (STATUS_SOLVER_ERROR, iter_u32(iter), k);
         }
         // Add `add`, stepping along null-space directions while it is dependent.
         let mut lam_j: Real = 0.0;
@@ -586,6 +805,7 @@ fn solve_parts(
             let delta = new_row(data, work, dm, k, add);
             if k < nz && delta > EPS_ZERO {
                 append(work, k, add, delta, lam_j);
+                aged(work);
                 k += 1;
                 added = true;
                 break;
@@ -594,7 +814,7 @@ fn solve_parts(
                 // k == nz yet the pivot says independent: the factorisation has lost
                 // all accuracy (M_A numerically singular, huge multipliers).
                 fill(work.z, 0.0);
-                return (STATUS_SOLVER_ERROR, iter_u32(iter));
+                return (STATUS_SOLVER_ERROR, iter_u32(iter), k);
             }
             null_dir(work, dm, k);
             // Along dir the dual objective changes at the rate d_j + Σ dir_p d_{A_p},
@@ -607,7 +827,7 @@ fn solve_parts(
             let descent = rate < 0.0;
             if !descent {
                 fill(work.z, 0.0);
-                return (STATUS_SOLVER_ERROR, iter_u32(iter));
+                return (STATUS_SOLVER_ERROR, iter_u32(iter), k);
             }
             let mut blk = k;
             let mut t: Real = 0.0;
@@ -626,7 +846,7 @@ fn solve_parts(
             }
             if blk == k {
                 fill(work.z, 0.0);
-                return (STATUS_INFEASIBLE, iter_u32(iter));
+                return (STATUS_INFEASIBLE, iter_u32(iter), k);
             }
             for p in 0..k {
                 put(work.lam, p, at(work.lam, p) + t * at(work.dir, p));
@@ -635,19 +855,20 @@ fn solve_parts(
             clip_lam(work, neq, k);
             lam_j += t;
             remove(work, dm, k, blk);
+            aged(work);
             k -= 1;
         }
         if !added {
             fill(work.z, 0.0);
-            return (STATUS_SOLVER_ERROR, iter_u32(iter));
+            return (STATUS_SOLVER_ERROR, iter_u32(iter), k);
         }
     }
     // The cap: the primal candidate of the current dual iterate.
     primal_v(data, work, dm, k);
-    if primal_z(data, work, dm) {
-        return (STATUS_MAX_ITERATIONS, iter_u32(iter));
+    if primal_z(data, work, dm, nout) {
+        return (STATUS_MAX_ITERATIONS, iter_u32(iter), k);
     }
-    (STATUS_SOLVER_ERROR, iter_u32(iter))
+    (STATUS_SOLVER_ERROR, iter_u32(iter), k)
 }
 
 /// Rounding may leave an inequality multiplier a hair below 0 after a step: set it to 0
@@ -664,9 +885,9 @@ fn iter_u32(i: usize) -> u32 {
     u32::try_from(i).unwrap_or(u32::MAX)
 }
 
-/// Solves the QP at `theta` (length nθ) with at most `max_iter` iterations; the solution
-/// is left in `work.z` (zeros on an error). `cold` ignores the warm start kept in
-/// `work.flags`. Returns (status, iterations); see the `STATUS_*` constants.
+/// Solves the QP at `theta` (length nθ) with at most `max_iter` iterations; the whole
+/// solution is left in `work.z` (zeros on an error). `cold` ignores the warm start kept
+/// in `work`. Returns (status, iterations); see the `STATUS_*` constants.
 pub fn solve(
     data: &Data,
     work: &mut Work,
@@ -690,7 +911,7 @@ pub fn solve(
         Some(s) => s,
         None => return (STATUS_BAD_DIMENSION, 0),
     };
-    solve_parts(data, work, dm, (x, up, r), max_iter, cold)
+    solve_parts(data, work, dm, (x, up, r), max_iter, cold, dm.nz)
 }
 
 /// u(k-1) entry i with a non-finite value replaced by 0.
@@ -753,7 +974,7 @@ pub fn step(
         fallback(data, u_prev, u);
         return (STATUS_BAD_DIMENSION, 0);
     }
-    let (st, it) = solve_parts(data, work, dm, (x, u_prev, r), dm.max_iter, cold);
+    let (st, it) = solve_parts(data, work, dm, (x, u_prev, r), dm.max_iter, cold, dm.m);
     if st < 0 {
         fallback(data, u_prev, u);
         return (st, it);
