@@ -649,7 +649,12 @@ mod tests {
         assert_eq!(d_m.shape(), (nrow, nt));
         // T is lower triangular, Tᵀ H T = I, and the box rows pair up.
         assert!((0..nz).all(|i| (i + 1..nz).all(|j| lt_inv[(i, j)] == 0.0)));
-        assert!((lt_inv.transpose() * &q.h * &lt_inv - DMatrix::identity(nz, nz)).abs().max() <= 1e-9);
+        assert!(
+            (lt_inv.transpose() * &q.h * &lt_inv - DMatrix::identity(nz, nz))
+                .abs()
+                .max()
+                <= 1e-9
+        );
         assert!(b.dims.nrow > b.index("prim_len").map_or(0, |v| v.len()));
         let mut rng = Rng::new(8);
         for _ in 0..10 {

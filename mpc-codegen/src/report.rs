@@ -57,9 +57,23 @@ fn qp_json(qp: &ParametricQp) -> Value {
     })
 }
 
+/// [`worst_iterations`] on the parts `check` has, with the standard samples.
+fn worst_sampled(problem: &Problem, an: &Analysis, qp: &ParametricQp) -> Option<u32> {
+    let compiled = crate::pipeline::Compiled {
+        problem: problem.clone(),
+        analysis: an.clone(),
+        qp: qp.clone(),
+    };
+    worst_iterations(&compiled, WORST_ITERATION_SAMPLES, WORST_ITERATION_SEED)
+}
+
 /// The JSON object of `check --json`.
 pub fn json(problem: &Problem, an: &Analysis, qp: &ParametricQp) -> Value {
     let mut o = Map::new();
+    o.insert(
+        "worst_iterations".into(),
+        worst_sampled(problem, an, qp).map_or(Value::Null, |w| json!(w)),
+    );
     o.insert("qp".into(), qp_json(qp));
     o.insert("name".into(), json!(problem.name));
     o.insert("n".into(), json!(problem.nx()));
@@ -384,6 +398,21 @@ pub fn text(problem: &Problem, an: &Analysis, qp: &ParametricQp, source: &str) -
             set.base_rows
         );
     }
+    match worst_sampled(problem, an, qp) {
+        Some(w) => {
+            let _ = writeln!(
+                o,
+                "  worst QP iterations: {w} (cap {}) over the closed loop and {WORST_ITERATION_SAMPLES} seeded random states, warm and cold",
+                problem.codegen.max_iter
+            );
+        }
+        None => {
+            let _ = writeln!(
+                o,
+                "  worst QP iterations: not available (the QP does not bake)"
+            );
+        }
+    }
     if an.warnings.is_empty() {
         let _ = writeln!(o, "\nwarnings: none");
     } else {
@@ -394,4 +423,35 @@ pub fn text(problem: &Problem, an: &Analysis, qp: &ParametricQp, source: &str) -
     }
     let _ = writeln!(o, "\nok: the spec can be compiled");
     o
+}
+
+/// Seeded random states (and u(k-1), reference windows) that `check` samples for the
+/// worst iteration count (the same sampler as `verify`).
+pub const WORST_ITERATION_SAMPLES: usize = 200;
+/// Seed of those samples.
+pub const WORST_ITERATION_SEED: u64 = 0x5eed_17e2;
+
+/// The largest QP iteration count of the baked kernel (what the generated controllers
+/// run) over the spec's closed loop and over `count` seeded random states, each random
+/// state solved warm from the previous one and cold. `None` when the QP cannot be
+/// baked.
+pub fn worst_iterations(
+    compiled: &crate::pipeline::Compiled,
+    count: usize,
+    seed: u64,
+) -> Option<u32> {
+    use crate::engine::baked::BakedEngine;
+    let (qp, pb) = (&compiled.qp, &compiled.problem);
+    let mut warm = BakedEngine::from_qp(qp, pb).ok()?;
+    let mut cold = warm.clone();
+    cold.set_cold(true);
+    let mut worst = 0u32;
+    let trace = crate::sim::simulate(pb, pb.simulation.steps, &mut warm.clone());
+    worst = worst.max(trace.rows.iter().map(|r| r.iterations).max().unwrap_or(0));
+    for (x, u, w) in crate::verify::random_samples(compiled, count, seed) {
+        let th = qp.theta(&x, &u, &w);
+        worst = worst.max(warm.solve(&th).iterations);
+        worst = worst.max(cold.solve(&th).iterations);
+    }
+    Some(worst)
 }

@@ -32,8 +32,8 @@
 // (`row_map`), so each is stored and multiplied once. θ columns that do not enter a
 // map at all are left out of it (`d_cols`, `z_cols`). Online: the two affine maps
 // (column by column, so that each sum keeps its order and the loops vectorise), the
-// dual active-set iterations on D, and z = z0 + T v (`step` needs only z[..m], and T
-// lower triangular makes that an m × m product).
+// dual active-set iterations on D, and z = z0 + T v (`step` needs only the first m
+// entries of z, and T lower triangular makes that an m × m product).
 //
 // Dual iterations (as DAQP, Arnström, Bemporad & Axehill 2022). The working set A holds
 // every equality row (free multipliers) and some inequality rows; λ >= 0 on the latter.
@@ -358,7 +358,7 @@ fn theta_at(th: (&[Real], &[Real], &[Real]), i: usize) -> Real {
     }
 }
 
-/// `z0[..nout] = z0_c + z0_m θ` (the constant first, then the θ columns in order).
+/// The first `nout` entries of `z0 = z0_c + z0_m θ` (the constant first, then the θ columns in order).
 fn affine_z0(data: &Data, work: &mut Work, dm: Dm, th: (&[Real], &[Real], &[Real]), nout: usize) {
     let nz = dm.nz;
     for (o, c) in work.z0.iter_mut().zip(data.z0_c.iter()).take(nout) {
@@ -548,7 +548,7 @@ fn prim_times_v(data: &Data, work: &mut Work, dm: Dm) {
     }
 }
 
-/// `z[..nout] = z0 + T v` (T lower triangular), the rest of z zero; false when z is not
+/// The first `nout` entries of `z = z0 + T v` (T lower triangular), the rest of z zero; false when z is not
 /// finite (z is then zeroed).
 fn primal_z(data: &Data, work: &mut Work, dm: Dm, nout: usize) -> bool {
     let nz = dm.nz;
@@ -639,7 +639,7 @@ fn build_working_set(data: &Data, work: &mut Work, dm: Dm, cold: bool) -> Option
     Some(k)
 }
 
-/// The solver proper on validated dimensions; `z[..nout]` is in `work.z`.
+/// The solver proper on validated dimensions; the first `nout` entries of z are in `work.z`.
 fn solve_parts(
     data: &Data,
     work: &mut Work,
