@@ -258,8 +258,8 @@ fn benches(cr: &mut Criterion) {
                 let sol = reference.solve(&c.thetas[k]);
                 ref_t.push(t.elapsed().as_secs_f64());
                 if st == 0 && sol.status == 0 && constrained {
-                    for i in 0..nu {
-                        let d = (u[i] - sol.u[i]).abs() / 1f64.max(sol.u[i].abs());
+                    for (ui, ri) in u.iter().zip(sol.u.iter()) {
+                        let d = (ui - ri).abs() / 1f64.max(ri.abs());
                         max_du = max_du.max(d);
                     }
                 }
@@ -323,9 +323,8 @@ fn benches(cr: &mut Criterion) {
     }
     let _ = writeln!(
         table,
-        "\nTimes in µs per step (timer overhead {:.0} ns subtracted). Clarabel = the reference engine (Clarabel + active-set polish) at the first {} loop states.",
+        "\nTimes in µs per step (timer overhead {:.0} ns subtracted). Clarabel = the reference engine (Clarabel + active-set polish) at the first ≤ 120 (≤ 30 for nz > 60) loop states.",
         overhead * 1e9,
-        "≤ 120 (≤ 30 for nz > 60)"
     );
     println!("\n{table}");
     let _ = std::fs::write(out_dir.join("table.md"), &table);
