@@ -52,8 +52,82 @@ pub fn compile_file(path: &Path) -> Result<Compiled, SpecError> {
     finish(problem, analysis)
 }
 
-fn finish(problem: Problem, analysis: Analysis) -> Result<Compiled, SpecError> {
+/// cond(H) above which `check` warns that the routine loses digits, in f64 ...
+pub const COND_WARN_F64: f64 = 1e8;
+/// ... and in f32.
+pub const COND_WARN_F32: f64 = 1e4;
+/// Spread (largest / smallest non-zero magnitude) of the entries of A, B, C, D, Q, R
+/// above which `check` warns that the model is badly scaled.
+pub const SCALE_WARN: f64 = 1e8;
+
+/// The conditioning warnings of a compiled problem (cond(H), pre-stabilisation,
+/// scaling of the model and weights).
+pub fn conditioning_warnings(problem: &Problem, qp: &ParametricQp) -> Vec<spec::Warning> {
+    let mut out = Vec::new();
+    let warn = |path: &str, message: String| spec::Warning {
+        path: path.into(),
+        loc: None,
+        message,
+    };
+    if let Some(map) = &qp.u_map {
+        out.push(warn(
+            "N",
+            format!(
+                "the QP is pre-stabilised by the LQR gain (u_j = K x_j + v_j for j >= 1): \
+                 cond(H) {:.3e} instead of {:.3e} with plain condensing",
+                map.cond_prestab, map.cond_plain
+            ),
+        ));
+    }
+    let cond = match &qp.u_map {
+        Some(map) => map.cond_prestab,
+        None => qp::prestab::condition(&qp.h),
+    };
+    let limit = match problem.codegen.scalar {
+        crate::problem::Scalar::F64 => COND_WARN_F64,
+        crate::problem::Scalar::F32 => COND_WARN_F32,
+    };
+    if cond > limit {
+        out.push(warn(
+            "",
+            format!(
+                "the QP Hessian is ill-conditioned (cond(H) = {cond:.3e} > {limit:.0e}): the \
+                 generated routine loses about {:.0} of its {} significant digits; scale states \
+                 and inputs to similar magnitudes, shorten N or raise R",
+                cond.log10(),
+                match problem.codegen.scalar {
+                    crate::problem::Scalar::F64 => 16,
+                    crate::problem::Scalar::F32 => 7,
+                }
+            ),
+        ));
+    }
+    let mut lo = f64::INFINITY;
+    let mut hi = 0.0f64;
+    for m in [&problem.a, &problem.b, &problem.c, &problem.d, &problem.q, &problem.r] {
+        for v in m.iter().map(|v| v.abs()).filter(|v| *v > 0.0) {
+            lo = lo.min(v);
+            hi = hi.max(v);
+        }
+    }
+    if hi > 0.0 && hi / lo > SCALE_WARN {
+        out.push(warn(
+            "",
+            format!(
+                "the model and weights are badly scaled: their non-zero entries span {:.1e} \
+                 (from {lo:.2e} to {hi:.2e}); express states and inputs in units of similar size",
+                hi / lo
+            ),
+        ));
+    }
+    out
+}
+
+fn finish(problem: Problem, mut analysis: Analysis) -> Result<Compiled, SpecError> {
     let qp = qp::build(&problem).map_err(|e| qp_error(&problem, e))?;
+    analysis
+        .warnings
+        .extend(conditioning_warnings(&problem, &qp));
     Ok(Compiled {
         problem,
         analysis,

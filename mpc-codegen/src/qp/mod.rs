@@ -60,6 +60,7 @@ use crate::problem::{Bounds, Problem, Terminal};
 
 mod invariant;
 pub(crate) mod lp;
+pub mod prestab;
 #[cfg(test)]
 pub(crate) mod testutil;
 
@@ -76,7 +77,9 @@ pub const SLACK_QUAD_REL: f64 = 1e-3;
 /// The origin of one constraint row of the [`ParametricQp`].
 ///
 /// `stage` is the prediction stage j, `i` the component (or the polyhedron / set row).
-/// `UMin`/`UMax` rows are exactly `∓ z_{stage·m + i} <= ∓ bound` with zero E row, and
+/// `UMin`/`UMax` rows are exactly `∓ z_{stage·m + i} <= ∓ bound` with zero E row (at
+/// stage 0 always; at stages >= 1 only when the QP is not pre-stabilised, see
+/// [`prestab`] and [`ParametricQp::u_map`]), and
 /// `SlackNonneg` rows are `-z_{m N + slack} <= 0`: back ends may treat both as simple
 /// bounds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -313,6 +316,11 @@ pub struct ParametricQp {
     pub du_max: DVector<f64>,
     /// The invariant terminal set, when `terminal: invariant`.
     pub invariant: Option<InvariantSet>,
+    /// `None`: z is `(u_0, ..., u_{N-1}, s)` (plain condensing). `Some`: the QP is
+    /// pre-stabilised ([`prestab`]): z = `(u_0, v_1, ..., v_{N-1}, s)` with
+    /// `u_j = K x_j + v_j`, and the map gives the input sequence back. Either way the
+    /// first m entries of z are u_0, the input to apply.
+    pub u_map: Option<prestab::InputMap>,
 }
 
 impl ParametricQp {
@@ -367,6 +375,16 @@ impl ParametricQp {
             return DVector::from_element(self.n_eq(), f64::NAN);
         }
         &self.w_eq + &self.e_eq * theta
+    }
+
+    /// The input sequence `(u_0, ..., u_{N-1})` of the QP point z at θ (the first
+    /// m N entries of z without pre-stabilisation; NaN when a length does not fit).
+    pub fn inputs(&self, z: &DVector<f64>, theta: &DVector<f64>) -> DVector<f64> {
+        match &self.u_map {
+            Some(map) => map.inputs(z, theta),
+            None if z.len() == self.nz => z.rows(0, self.nu_vars).into_owned(),
+            None => DVector::from_element(self.nu_vars, f64::NAN),
+        }
     }
 
     /// The full objective `½ z'Hz + (f0 + Fθ)'z + θ' cost_theta θ`: the SPEC cost of the
@@ -551,7 +569,34 @@ fn add_quad(
 }
 
 /// Compiles the problem into its parametric QP (see the module documentation).
+///
+/// For an unstable A whose plain QP has cond(H) > [`prestab::PRESTAB_MIN_COND`], the
+/// pre-stabilised QP ([`prestab`]) is built as well and used when its cond(H) is at
+/// least [`prestab::PRESTAB_GAIN`] times smaller.
 pub fn build(problem: &Problem) -> Result<ParametricQp, QpError> {
+    let plain = build_with(problem, false)?;
+    if !prestab::is_unstable(&problem.a) {
+        return Ok(plain);
+    }
+    let cond_plain = prestab::condition(&plain.h);
+    if cond_plain <= prestab::PRESTAB_MIN_COND {
+        return Ok(plain);
+    }
+    let mut pre = build_with(problem, true)?;
+    let cond_pre = prestab::condition(&pre.h);
+    if cond_pre * prestab::PRESTAB_GAIN <= cond_plain {
+        if let Some(map) = pre.u_map.as_mut() {
+            map.cond_plain = cond_plain;
+            map.cond_prestab = cond_pre;
+        }
+        Ok(pre)
+    } else {
+        Ok(plain)
+    }
+}
+
+/// [`build`] in the plain (`prestabilise = false`) or the pre-stabilised basis.
+pub fn build_with(problem: &Problem, prestabilise: bool) -> Result<ParametricQp, QpError> {
     let n = problem.nx();
     let m = problem.nu();
     let p = problem.ny();
@@ -576,34 +621,22 @@ pub fn build(problem: &Problem) -> Result<ParametricQp, QpError> {
     };
     let xs_sel = |j: usize| &mx * rsel(j);
     let us_sel = |j: usize| &mu * rsel(j);
-    // Selection of u_j from z (m × nu).
-    let su = |j: usize| {
-        let mut s = DMatrix::zeros(m, nu);
-        for i in 0..m {
-            s[(i, j * m + i)] = 1.0;
-        }
-        s
-    };
     let mut uprev_sel = DMatrix::zeros(m, ntheta);
     for i in 0..m {
         uprev_sel[(i, n + i)] = 1.0;
     }
 
-    // Condensed prediction x_j = px[j] θ + gx[j] z.
-    let mut px = Vec::with_capacity(big_n + 1);
-    let mut gx = Vec::with_capacity(big_n + 1);
-    let mut px0 = DMatrix::zeros(n, ntheta);
-    for i in 0..n {
-        px0[(i, i)] = 1.0;
-    }
-    px.push(px0);
-    gx.push(DMatrix::zeros(n, nu));
-    for j in 0..big_n {
-        let pn = a * &px[j];
-        let gn = a * &gx[j] + b * su(j);
-        px.push(pn);
-        gx.push(gn);
-    }
+    // Condensed prediction x_j = px[j] θ + gx[j] z, inputs u_j = su[j] z + pu[j] θ.
+    let pred = prestab::predict(
+        a,
+        b,
+        prestabilise.then_some(&problem.k_lqr),
+        big_n,
+        ntheta,
+    );
+    let (px, gx) = (&pred.px, &pred.gx);
+    let su = |j: usize| pred.su[j].clone();
+    let pu = |j: usize| pred.pu[j].clone();
 
     // ---- Cost ----
     let mut h = DMatrix::zeros(nu, nu);
@@ -612,14 +645,14 @@ pub fn build(problem: &Problem) -> Result<ParametricQp, QpError> {
     for j in 0..big_n {
         let ex_m = &px[j] - xs_sel(j);
         add_quad(&mut h, &mut f, &mut cost_theta, &gx[j], &ex_m, &problem.q);
-        let eu_m = -us_sel(j);
+        let eu_m = pu(j) - us_sel(j);
         add_quad(&mut h, &mut f, &mut cost_theta, &su(j), &eu_m, &problem.r);
         if j == 0 {
             let du_m = -&uprev_sel;
             add_quad(&mut h, &mut f, &mut cost_theta, &su(0), &du_m, &problem.s);
         } else {
             let du_l = su(j) - su(j - 1);
-            let du_m = DMatrix::zeros(m, ntheta);
+            let du_m = pu(j) - pu(j - 1);
             add_quad(&mut h, &mut f, &mut cost_theta, &du_l, &du_m, &problem.s);
         }
     }
@@ -638,13 +671,12 @@ pub fn build(problem: &Problem) -> Result<ParametricQp, QpError> {
     let soft_x = cons.soft.x;
     let soft_y = cons.soft.y;
     let mut rows: Vec<RowBuild> = Vec::new();
-    let zero_m = DMatrix::zeros(m, ntheta);
     if let Some(ub) = &cons.u {
         for j in 0..big_n {
             push_bounds(
                 &mut rows,
                 &su(j),
-                &zero_m,
+                &pu(j),
                 ub,
                 None,
                 |i| RowKind::UMin { stage: j, i },
@@ -657,7 +689,7 @@ pub fn build(problem: &Problem) -> Result<ParametricQp, QpError> {
             let (l, mm) = if j == 0 {
                 (su(0), -&uprev_sel)
             } else {
-                (su(j) - su(j - 1), zero_m.clone())
+                (su(j) - su(j - 1), pu(j) - pu(j - 1))
             };
             push_bounds(
                 &mut rows,
@@ -700,7 +732,7 @@ pub fn build(problem: &Problem) -> Result<ParametricQp, QpError> {
             let (l, mm) = if j < big_n {
                 (
                     &problem.c * &gx[j] + &problem.d * su(j),
-                    &problem.c * &px[j],
+                    &problem.c * &px[j] + &problem.d * pu(j),
                 )
             } else {
                 (&problem.c * &gx[j], &problem.c * &px[j])
@@ -752,7 +784,7 @@ pub fn build(problem: &Problem) -> Result<ParametricQp, QpError> {
             if let (Some(db), true) = (&cons.du, big_n >= 1) {
                 let k = &problem.k_lqr;
                 let l = k * &gx[big_n] - su(big_n - 1);
-                let mm = us_sel(big_n) + k * &en_m;
+                let mm = us_sel(big_n) + k * &en_m - pu(big_n - 1);
                 push_bounds(
                     &mut rows,
                     &l,
@@ -853,6 +885,7 @@ pub fn build(problem: &Problem) -> Result<ParametricQp, QpError> {
         du_min,
         du_max,
         invariant: inv_set,
+        u_map: prestabilise.then(|| prestab::input_map(&pred, nz, ntheta)),
     })
 }
 
@@ -918,7 +951,7 @@ mod tests {
             for _ in 0..5 {
                 let theta = rng.vector(qp.ntheta, 2.0);
                 let z = rng.vector(qp.nz, 2.0);
-                let brute = stage_cost_bruteforce(&pb, &theta, &z);
+                let brute = stage_cost_bruteforce(&pb, &theta, &qp.inputs(&z, &theta));
                 let cond = qp.objective(&z, &theta);
                 assert!(
                     (brute - cond).abs() <= 1e-9 * (1.0 + brute.abs()),
