@@ -104,7 +104,9 @@ pub fn conditioning_warnings(problem: &Problem, qp: &ParametricQp) -> Vec<spec::
     }
     let mut lo = f64::INFINITY;
     let mut hi = 0.0f64;
-    for m in [&problem.a, &problem.b, &problem.c, &problem.d, &problem.q, &problem.r] {
+    for m in [
+        &problem.a, &problem.b, &problem.c, &problem.d, &problem.q, &problem.r,
+    ] {
         for v in m.iter().map(|v| v.abs()).filter(|v| *v > 0.0) {
             lo = lo.min(v);
             hi = hi.max(v);

@@ -79,7 +79,10 @@ fn prestabilisation_fixes_a_long_unstable_horizon() {
             worst_ref_plain = worst_ref_plain.max(d);
         }
         let seq = pre.inputs(&rs.z, &theta);
-        assert!((seq.rows(0, 1)[0] - rs.z[0]).abs() == 0.0, "u_0 is z's first entry");
+        assert!(
+            (seq.rows(0, 1)[0] - rs.z[0]).abs() == 0.0,
+            "u_0 is z's first entry"
+        );
         let (ub, sb, _) = baked_pre.step(x, u, w);
         assert_eq!(sb, 0);
         worst_pre = worst_pre.max((&ub - &rs.u).amax());
@@ -118,7 +121,10 @@ fn stable_and_short_problems_keep_the_plain_basis() {
     assert!(c.qp.u_map.is_none(), "cond(H) is small at N = 5");
     let stable = SPEC.replace("[[1.2, 0.1], [0.0, 1.1]]", "[[0.9, 0.1], [0.0, 0.8]]");
     let c = pipeline::compile_bytes(stable.as_bytes()).expect("compiles");
-    assert!(c.qp.u_map.is_none(), "stable plants are never pre-stabilised");
+    assert!(
+        c.qp.u_map.is_none(),
+        "stable plants are never pre-stabilised"
+    );
 }
 
 #[test]
@@ -136,7 +142,12 @@ constraints:
   u: {min: [-1.0], max: [1.0]}
 ";
     let c = pipeline::compile_bytes(spec.as_bytes()).expect("compiles");
-    let msgs: Vec<&str> = c.analysis.warnings.iter().map(|w| w.message.as_str()).collect();
+    let msgs: Vec<&str> = c
+        .analysis
+        .warnings
+        .iter()
+        .map(|w| w.message.as_str())
+        .collect();
     println!("{msgs:#?}");
     assert!(msgs.iter().any(|m| m.contains("badly scaled")));
     // And a well-scaled example has none of them.

@@ -105,8 +105,7 @@ struct Batch {
 fn within_bounds(c: &Compiled, u: &DVector<f64>) -> bool {
     let qp = &c.qp;
     u.len() == qp.m
-        && u
-            .iter()
+        && u.iter()
             .enumerate()
             .all(|(i, v)| v.is_finite() && *v >= qp.u_min[i] && *v <= qp.u_max[i])
 }
@@ -152,7 +151,8 @@ fn run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes) -> (Stats, 
         let baked = match bake(&compiled.qp, &compiled.problem) {
             Ok(b) => b,
             Err(e) => {
-                st.failures.push(format!("{tag}: bake failed: {e}\n{}", drawn.yaml));
+                st.failures
+                    .push(format!("{tag}: bake failed: {e}\n{}", drawn.yaml));
                 continue;
             }
         };
@@ -206,8 +206,9 @@ fn run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes) -> (Stats, 
                 answers.push((sb, ub.iter().copied().collect()));
             }
             if !within_bounds(&compiled, &ub) {
-                st.failures
-                    .push(format!("{tag} point {k}: input {ub} not finite or out of bounds"));
+                st.failures.push(format!(
+                    "{tag} point {k}: input {ub} not finite or out of bounds"
+                ));
             }
             if sb == 2 || zs.status == 2 {
                 st.baked_capped += 1;
@@ -249,7 +250,9 @@ fn run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes) -> (Stats, 
                 // (4 ε cond(H)) when the baked answer is itself a KKT point.
                 let tol_u = TOL_U.max(4.0 * f64::EPSILON * cond);
                 if kkt > TOL_KKT {
-                    st.kkt_over.push(format!("{tag} point {k}: cond {cond:.2e}, |du| {d:.2e}, KKT {kkt:.2e}"));
+                    st.kkt_over.push(format!(
+                        "{tag} point {k}: cond {cond:.2e}, |du| {d:.2e}, KKT {kkt:.2e}"
+                    ));
                 }
                 if d > tol_u || kkt > TOL_KKT_CEILING {
                     st.failures.push(format!(
@@ -278,7 +281,11 @@ fn run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes) -> (Stats, 
                 ));
             }
             if k < LOOP_STEPS {
-                let u_apply = if rs.status >= 0 { rs.u.clone() } else { ub.clone() };
+                let u_apply = if rs.status >= 0 {
+                    rs.u.clone()
+                } else {
+                    ub.clone()
+                };
                 x = &p.simulation.plant_a * &x + &p.simulation.plant_b * &u_apply;
                 u_prev = u_apply;
             }
@@ -292,7 +299,13 @@ fn run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes) -> (Stats, 
             ));
         }
         if with_compiled {
-            match emit::generate(&compiled, Langs { rust: true, c: true }) {
+            match emit::generate(
+                &compiled,
+                Langs {
+                    rust: true,
+                    c: true,
+                },
+            ) {
                 Ok(files) => batches.push(Batch {
                     name: p.name.clone(),
                     files,
@@ -364,7 +377,8 @@ fn c_batch_source(batches: &[Batch]) -> String {
 }
 
 fn rust_batch_source(batches: &[Batch]) -> String {
-    let mut s = String::from("// mpc-codegen tests/differential.rs: several controllers in one program.\n");
+    let mut s =
+        String::from("// mpc-codegen tests/differential.rs: several controllers in one program.\n");
     for b in batches {
         let _ = writeln!(s, "#[path = \"{0}.rs\"]\nmod {0};", b.name);
     }
@@ -440,7 +454,13 @@ fn run_batch(batches: &[Batch], lang: &str) -> Result<(usize, usize), String> {
         let main = dir.join("main.rs");
         std::fs::write(&main, rust_batch_source(batches)).map_err(|e| e.to_string())?;
         Command::new(std::env::var("RUSTC").unwrap_or_else(|_| "rustc".into()))
-            .args(["--edition=2021", "-O", "--crate-name", "mpc_diff_batch", "-o"])
+            .args([
+                "--edition=2021",
+                "-O",
+                "--crate-name",
+                "mpc_diff_batch",
+                "-o",
+            ])
             .arg(&exe)
             .arg(&main)
             .output()
@@ -480,7 +500,10 @@ fn run_batch(batches: &[Batch], lang: &str) -> Result<(usize, usize), String> {
             let exp: Vec<u64> = u_exp.iter().map(|v| v.to_bits()).collect();
             if s != *s_exp || u != exp {
                 mismatches += 1;
-                eprintln!("{lang} {} point {k}: {s} {u:x?} vs baked {s_exp} {exp:x?}", b.name);
+                eprintln!(
+                    "{lang} {} point {k}: {s} {u:x?} vs baked {s_exp} {exp:x?}",
+                    b.name
+                );
             }
         }
     }
@@ -580,7 +603,11 @@ fn full_run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes, label:
     // Above cond(H) 1e8 the kernel may still report a wrong answer as solved (see the
     // report of issue #7); MPC_DIFF_STRICT_ILL=1 makes that an error too.
     if std::env::var("MPC_DIFF_STRICT_ILL").is_ok_and(|v| v == "1") {
-        assert!(st.ill_wrong.is_empty(), "{} ill-conditioned wrong answers", st.ill_wrong.len());
+        assert!(
+            st.ill_wrong.is_empty(),
+            "{} ill-conditioned wrong answers",
+            st.ill_wrong.len()
+        );
     }
 }
 
@@ -601,6 +628,16 @@ fn differential_large() {
     let count = env("MPC_DIFF_COUNT", 20_000) as usize;
     let seed = env("MPC_DIFF_SEED", 0xb16_5eed);
     let every = env("MPC_DIFF_COMPILED_EVERY", 200) as usize;
-    let sizes = if env("MPC_DIFF_FULL", 0) == 1 { FULL } else { CI };
-    full_run(count, seed, every, sizes, &format!("large run, seed {seed:#x}"));
+    let sizes = if env("MPC_DIFF_FULL", 0) == 1 {
+        FULL
+    } else {
+        CI
+    };
+    full_run(
+        count,
+        seed,
+        every,
+        sizes,
+        &format!("large run, seed {seed:#x}"),
+    );
 }

@@ -51,11 +51,21 @@ impl StepEngine for Held {
     }
 }
 
+/// (label, x, u_prev, window, expected status).
+type Case = (&'static str, DVector<f64>, DVector<f64>, DVector<f64>, i32);
+
 type Engines = Vec<(&'static str, Box<dyn StepEngine>)>;
 
 /// The engines under test: baked, and the compiled Rust and C when the tools exist.
 fn engines(c: &Compiled) -> (Engines, ()) {
-    let files = emit::generate(c, Langs { rust: true, c: true }).expect("generate");
+    let files = emit::generate(
+        c,
+        Langs {
+            rust: true,
+            c: true,
+        },
+    )
+    .expect("generate");
     let text = |suffix: &str| {
         files
             .iter()
@@ -88,15 +98,18 @@ fn clip(v: f64, lo: f64, hi: f64) -> f64 {
 /// The documented fallback: u(k-1), non-finite entries 0, clipped to the input bounds.
 fn fallback(c: &Compiled, u_prev: &DVector<f64>) -> DVector<f64> {
     DVector::from_fn(c.qp.m, |i, _| {
-        let v = if u_prev[i].is_finite() { u_prev[i] } else { 0.0 };
+        let v = if u_prev[i].is_finite() {
+            u_prev[i]
+        } else {
+            0.0
+        };
         clip(v, c.qp.u_min[i], c.qp.u_max[i])
     })
 }
 
 fn bounded(c: &Compiled, u: &DVector<f64>) -> bool {
     u.len() == c.qp.m
-        && u
-            .iter()
+        && u.iter()
             .enumerate()
             .all(|(i, v)| v.is_finite() && *v >= c.qp.u_min[i] && *v <= c.qp.u_max[i])
 }
@@ -113,12 +126,42 @@ fn non_finite_infeasible_and_unreachable_inputs() {
     let inf = f64::INFINITY;
     for (name, e) in list.iter_mut() {
         // (label, x, u_prev, window, expected status)
-        let mut cases: Vec<(&str, DVector<f64>, DVector<f64>, DVector<f64>, i32)> = vec![
-            ("NaN in x", DVector::from_vec(vec![nan, 0.0]), up.clone(), w.clone(), -2),
-            ("+Inf in x", DVector::from_vec(vec![inf, 0.0]), up.clone(), w.clone(), -2),
-            ("-Inf in x", DVector::from_vec(vec![0.0, -inf]), up.clone(), w.clone(), -2),
-            ("NaN in u_prev", x.clone(), DVector::from_vec(vec![nan]), w.clone(), -2),
-            ("Inf in u_prev", x.clone(), DVector::from_vec(vec![inf]), w.clone(), -2),
+        let mut cases: Vec<Case> = vec![
+            (
+                "NaN in x",
+                DVector::from_vec(vec![nan, 0.0]),
+                up.clone(),
+                w.clone(),
+                -2,
+            ),
+            (
+                "+Inf in x",
+                DVector::from_vec(vec![inf, 0.0]),
+                up.clone(),
+                w.clone(),
+                -2,
+            ),
+            (
+                "-Inf in x",
+                DVector::from_vec(vec![0.0, -inf]),
+                up.clone(),
+                w.clone(),
+                -2,
+            ),
+            (
+                "NaN in u_prev",
+                x.clone(),
+                DVector::from_vec(vec![nan]),
+                w.clone(),
+                -2,
+            ),
+            (
+                "Inf in u_prev",
+                x.clone(),
+                DVector::from_vec(vec![inf]),
+                w.clone(),
+                -2,
+            ),
         ];
         let mut wn = w.clone();
         wn[3] = nan;
@@ -158,7 +201,10 @@ fn non_finite_infeasible_and_unreachable_inputs() {
         let mut uk = up.clone();
         for _ in 0..30 {
             let (u, s, _) = e.step(&xk, &uk, &far);
-            assert!(s == 0 || s == -1, "{name}: unreachable reference: status {s}");
+            assert!(
+                s == 0 || s == -1,
+                "{name}: unreachable reference: status {s}"
+            );
             assert!(bounded(&c, &u), "{name}: unreachable reference: u = {u}");
             xk = &p.a * &xk + &p.b * &u;
             uk = u;
@@ -188,7 +234,10 @@ fn iteration_cap_gives_a_clipped_candidate() {
                 capped += 1;
                 let lo = c.qp.u_min[0].max(up[0] + c.qp.du_min[0]);
                 let hi = c.qp.u_max[0].min(up[0] + c.qp.du_max[0]);
-                assert!(u[0] >= lo && u[0] <= hi, "{name}: capped u inside the move bounds");
+                assert!(
+                    u[0] >= lo && u[0] <= hi,
+                    "{name}: capped u inside the move bounds"
+                );
             } else {
                 assert!(s == 0 || s == -1, "{name}: status {s}");
             }

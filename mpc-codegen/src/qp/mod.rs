@@ -627,13 +627,7 @@ pub fn build_with(problem: &Problem, prestabilise: bool) -> Result<ParametricQp,
     }
 
     // Condensed prediction x_j = px[j] θ + gx[j] z, inputs u_j = su[j] z + pu[j] θ.
-    let pred = prestab::predict(
-        a,
-        b,
-        prestabilise.then_some(&problem.k_lqr),
-        big_n,
-        ntheta,
-    );
+    let pred = prestab::predict(a, b, prestabilise.then_some(&problem.k_lqr), big_n, ntheta);
     let (px, gx) = (&pred.px, &pred.gx);
     let su = |j: usize| pred.su[j].clone();
     let pu = |j: usize| pred.pu[j].clone();

@@ -152,7 +152,9 @@ pub(crate) fn input_map(pred: &Prediction, nz: usize, ntheta: usize) -> InputMap
     let mut t_theta = DMatrix::zeros(nu, ntheta);
     for j in 0..horizon {
         t_z.view_mut((j * m, 0), (m, nu)).copy_from(&pred.su[j]);
-        t_theta.view_mut((j * m, 0), (m, ntheta)).copy_from(&pred.pu[j]);
+        t_theta
+            .view_mut((j * m, 0), (m, ntheta))
+            .copy_from(&pred.pu[j]);
     }
     InputMap {
         t_z,
@@ -166,7 +168,6 @@ pub(crate) fn input_map(pred: &Prediction, nz: usize, ntheta: usize) -> InputMap
 mod tests {
     use super::super::testutil::*;
     use super::super::{build_with, stage_cost_bruteforce};
-    use super::*;
 
     /// The pre-stabilised QP is the plain QP under the change of variables: the same
     /// objective and the same row values at every (z, θ), row by row.

@@ -985,6 +985,19 @@ fn read_name(node: &Node) -> R<String> {
             "use lower-case letters, digits and underscores, starting with a letter, e.g. speed_tracking",
         );
     }
+    // C reserves identifiers containing `__` in C++ (the header is usable from C++) and
+    // a leading `__` / `_X` in C: the name starts with a letter, so only `__` inside
+    // it can make `<name>_step` or `<NAME>_NX` reserved.
+    if name.contains("__") {
+        return err(
+            "name",
+            node,
+            format!(
+                "the name `{name}` contains `__`: identifiers with a double underscore are reserved in C++, which includes the emitted header"
+            ),
+            "use single underscores, e.g. speed_tracking",
+        );
+    }
     if RESERVED_NAMES.contains(&name) {
         return err(
             "name",

@@ -201,7 +201,9 @@ pub fn random_spec(rng: &mut Rng, name: &str, sizes: Sizes) -> Drawn {
     let r = DMatrix::from_fn(m, m, |i, j| if i == j { rng.range(0.01, 1.0) } else { 0.0 });
     let s_w = if rng.unit() < 0.3 {
         features.push("S");
-        Some(DMatrix::from_fn(m, m, |i, j| if i == j { rng.range(0.0, 1.0) } else { 0.0 }))
+        Some(DMatrix::from_fn(m, m, |i, j| {
+            if i == j { rng.range(0.0, 1.0) } else { 0.0 }
+        }))
     } else {
         None
     };
@@ -240,13 +242,23 @@ pub fn random_spec(rng: &mut Rng, name: &str, sizes: Sizes) -> Drawn {
     if rng.unit() < 0.85 {
         features.push("u");
         let umin: Vec<f64> = umax.iter().map(|v| -v * rng.range(0.5, 1.5)).collect();
-        let _ = writeln!(cons, "  u: {{min: {}, max: {}}}", yaml_vec(&umin), yaml_vec(&umax));
+        let _ = writeln!(
+            cons,
+            "  u: {{min: {}, max: {}}}",
+            yaml_vec(&umin),
+            yaml_vec(&umax)
+        );
     }
     if rng.unit() < 0.3 {
         features.push("du");
         let dmax: Vec<f64> = umax.iter().map(|v| v * rng.range(0.3, 1.0)).collect();
         let dmin: Vec<f64> = dmax.iter().map(|v| -v).collect();
-        let _ = writeln!(cons, "  du: {{min: {}, max: {}}}", yaml_vec(&dmin), yaml_vec(&dmax));
+        let _ = writeln!(
+            cons,
+            "  du: {{min: {}, max: {}}}",
+            yaml_vec(&dmin),
+            yaml_vec(&dmax)
+        );
     }
     let xbox: Vec<f64> = xs.iter().map(|s| s * rng.range(2.0, 8.0)).collect();
     let has_x = rng.unit() < 0.35;
@@ -257,7 +269,13 @@ pub fn random_spec(rng: &mut Rng, name: &str, sizes: Sizes) -> Drawn {
             features.push("x");
             let lo: Vec<f64> = xbox
                 .iter()
-                .map(|v| if rng.unit() < 0.2 { f64::NEG_INFINITY } else { -v })
+                .map(|v| {
+                    if rng.unit() < 0.2 {
+                        f64::NEG_INFINITY
+                    } else {
+                        -v
+                    }
+                })
                 .collect();
             parts.push(format!("min: {}, max: {}", yaml_vec(&lo), yaml_vec(&xbox)));
         }
@@ -274,7 +292,12 @@ pub fn random_spec(rng: &mut Rng, name: &str, sizes: Sizes) -> Drawn {
         features.push("y");
         let ym: Vec<f64> = (0..p).map(|_| rng.range(3.0, 10.0)).collect();
         let lo: Vec<f64> = ym.iter().map(|v| -v).collect();
-        let _ = writeln!(cons, "  y: {{min: {}, max: {}}}", yaml_vec(&lo), yaml_vec(&ym));
+        let _ = writeln!(
+            cons,
+            "  y: {{min: {}, max: {}}}",
+            yaml_vec(&lo),
+            yaml_vec(&ym)
+        );
     }
     let tr = rng.unit();
     if tr < 0.15 && horizon >= n {
@@ -293,7 +316,12 @@ pub fn random_spec(rng: &mut Rng, name: &str, sizes: Sizes) -> Drawn {
             qv.push(10.0 * xbox[i]);
             qv.push(10.0 * xbox[i]);
         }
-        let _ = writeln!(cons, "  terminal: {{P: {}, q: {}}}", yaml_mat(&pm), yaml_vec(&qv));
+        let _ = writeln!(
+            cons,
+            "  terminal: {{P: {}, q: {}}}",
+            yaml_mat(&pm),
+            yaml_vec(&qv)
+        );
     }
     let soft_ok = 2 * (n + 3) * horizon <= sizes.max_slacks;
     if (has_x || has_poly) && soft_ok && rng.unit() < 0.5 {
@@ -358,7 +386,10 @@ pub fn kkt_residual(qp: &ParametricQp, theta: &DVector<f64>, z: &DVector<f64>) -
     let hz = &qp.h * z;
     let grad = &hz + &q;
     let scale_s = 1.0 + q.amax() + hz.amax();
-    let scale_b = 1.0 + b.iter().chain(beq.iter()).fold(0.0f64, |a, v| a.max(v.abs()));
+    let scale_b = 1.0
+        + b.iter()
+            .chain(beq.iter())
+            .fold(0.0f64, |a, v| a.max(v.abs()));
     let slack = &b - &qp.g * z; // >= 0 when feasible
     let mut primal = 0.0f64;
     for v in slack.iter() {
@@ -412,9 +443,13 @@ fn kkt_with(
         let res = grad + &at * &mu;
         stat = res.amax();
         // The most negative inequality multiplier, relative to the gradient scale.
-        let (worst, wv) = (0..active.len())
-            .map(|c| (c, mu[neq + c]))
-            .fold((usize::MAX, 0.0), |acc, (c, v)| if v < acc.1 { (c, v) } else { acc });
+        let (worst, wv) =
+            (0..active.len())
+                .map(|c| (c, mu[neq + c]))
+                .fold(
+                    (usize::MAX, 0.0),
+                    |acc, (c, v)| if v < acc.1 { (c, v) } else { acc },
+                );
         if worst != usize::MAX && -wv > 1e-9 * scale_s {
             active.remove(worst);
             continue;
