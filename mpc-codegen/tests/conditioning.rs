@@ -2,7 +2,7 @@
 //! example, and the `check` warnings.
 //!
 //! The example: an unstable two-state plant (eigenvalues 1.2 and 1.1), N = 60, input
-//! and state bounds. Plain condensing gives cond(H) ~ 5e11 (the columns of the
+//! state and output bounds (no input bounds: see the rule in `qp/prestab.rs`). Plain condensing gives cond(H) ~ 5e11 (the columns of the
 //! prediction grow like 1.2^60 ≈ 5.6e4); pre-stabilised by the LQR gain it is ~1e2.
 //! The same QP in both bases: the reference engine gives the same u_0 in both; the baked
 //! engine (what the emitted code computes) is accurate only in the pre-stabilised one.
@@ -27,8 +27,8 @@ Q: {diag: [1.0, 1.0]}
 R: 1.0
 N: 60
 constraints:
-  u: {min: [-2.0], max: [2.0]}
   x: {min: [-10.0, -10.0], max: [10.0, 10.0]}
+  y: {min: [-5.0], max: [5.0]}
 trajectory: {points: [[0.0], [3.0], [-2.0]], hold: 20}
 simulation: {x0: [1.0, 0.5], steps: 60}
 codegen: {max_iter: 500}
@@ -115,7 +115,13 @@ fn prestabilisation_fixes_a_long_unstable_horizon() {
 }
 
 #[test]
-fn stable_and_short_problems_keep_the_plain_basis() {
+fn stable_short_or_input_bounded_problems_keep_the_plain_basis() {
+    let bounded = SPEC.replace(
+        "constraints:\n",
+        "constraints:\n  u: {min: [-2.0], max: [2.0]}\n",
+    );
+    let c = pipeline::compile_bytes(bounded.as_bytes()).expect("compiles");
+    assert!(c.qp.u_map.is_none(), "input bounds keep the plain basis");
     let spec = SPEC.replace("N: 60", "N: 5");
     let c = pipeline::compile_bytes(spec.as_bytes()).expect("compiles");
     assert!(c.qp.u_map.is_none(), "cond(H) is small at N = 5");

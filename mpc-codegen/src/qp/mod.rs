@@ -570,12 +570,19 @@ fn add_quad(
 
 /// Compiles the problem into its parametric QP (see the module documentation).
 ///
-/// For an unstable A whose plain QP has cond(H) > [`prestab::PRESTAB_MIN_COND`], the
+/// For an unstable A without input or move bounds whose plain QP has
+/// cond(H) > [`prestab::PRESTAB_MIN_COND`], the
 /// pre-stabilised QP ([`prestab`]) is built as well and used when its cond(H) is at
 /// least [`prestab::PRESTAB_GAIN`] times smaller.
 pub fn build(problem: &Problem) -> Result<ParametricQp, QpError> {
     let plain = build_with(problem, false)?;
-    if !prestab::is_unstable(&problem.a) {
+    let input_rows = problem.constraints.u.as_ref().is_some_and(|b| !b.is_void())
+        || problem
+            .constraints
+            .du
+            .as_ref()
+            .is_some_and(|b| !b.is_void());
+    if input_rows || !prestab::is_unstable(&problem.a) {
         return Ok(plain);
     }
     let cond_plain = prestab::condition(&plain.h);

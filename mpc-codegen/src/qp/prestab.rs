@@ -32,9 +32,20 @@
 //! the map back to the input sequence.
 //!
 //! **The rule** (applied automatically by [`super::build`]): the pre-stabilised QP is
-//! built only when A has an eigenvalue with `|λ| > 1` and the plain `cond(H)` exceeds
-//! [`PRESTAB_MIN_COND`]; it replaces the plain QP when its `cond(H)` is at least
-//! [`PRESTAB_GAIN`] times smaller.
+//! built only when A has an eigenvalue with `|λ| > 1`, the spec has no input or move
+//! bounds, and the plain `cond(H)` exceeds [`PRESTAB_MIN_COND`]; it replaces the plain
+//! QP when its `cond(H)` is at least [`PRESTAB_GAIN`] times smaller.
+//!
+//! **Why not with input bounds.** The change of variables is an exact reformulation,
+//! and the least-distance data the kernel works on are the same up to a rotation in
+//! exact arithmetic; but the input rows of stages >= 1 become `K x_j + v_j`, and the
+//! conditioning that left H (cond(T)² ≈ cond(H_plain) / cond(H_pre)) lands in them.
+//! In the randomised differential test, long unstable horizons with input and move
+//! bounds on every stage then made both the reference (Clarabel: `AlmostSolved`, KKT
+//! residual 6e-4) and the kernel (reported solved, KKT residual 1.0) fail where the
+//! plain basis was merely inaccurate. State and output rows are well conditioned in the
+//! new basis, so problems constrained only there gain without that risk. A rule that
+//! also measures the conditioning of the transformed rows would extend this.
 
 use nalgebra::{DMatrix, DVector};
 
