@@ -46,7 +46,7 @@ fuzz_target!(|data: &[u8]| {
             let v = f64::from_le_bytes(b);
             // Half the time keep values in a physical range, so that feasible and
             // infeasible problems are both reached, not only non-finite input.
-            if data[1] & 2 == 2 && v.is_finite() { (v % 50.0) } else { v }
+            if data[1] & 2 == 2 && v.is_finite() { v % 50.0 } else { v }
         })
         .collect();
     let get = |i: usize| vals.get(i).copied().unwrap_or(0.0);
