@@ -45,7 +45,20 @@ pub mod status {
     pub const SOLVER_ERROR: i32 = f64k::STATUS_SOLVER_ERROR;
     /// A slice has the wrong length.
     pub const BAD_DIMENSION: i32 = f64k::STATUS_BAD_DIMENSION;
+    /// Solved by the routine, but cond(H) is above [`super::ILL_CONDITIONED_F64`]
+    /// ([`super::ILL_CONDITIONED_F32`] for f32): the routine works in the factor's
+    /// coordinates, where accuracy degrades like ε·cond(H), so the answer is usable
+    /// but not guaranteed optimal. Never reported as solved (0).
+    pub const ILL_CONDITIONED: i32 = 1;
 }
+
+/// cond(H) above which an f64 controller reports [`status::ILL_CONDITIONED`] instead of
+/// solved: at 1e8 the transformed data keep about 1e-8 relative accuracy (ε·cond), the
+/// agreement the differential tests require; above it randomised tests found answers
+/// with KKT residuals up to 1 reported as solved.
+pub const ILL_CONDITIONED_F64: f64 = 1e8;
+/// The f32 counterpart of [`ILL_CONDITIONED_F64`]: ε ≈ 1.2e-7, so 1e4 keeps ~1e-3.
+pub const ILL_CONDITIONED_F32: f64 = 1e4;
 
 /// Errors of the baking step.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -145,6 +158,17 @@ pub struct Baked {
 }
 
 impl Baked {
+    /// Whether cond(H) is above the threshold of `scalar` ([`ILL_CONDITIONED_F64`],
+    /// [`ILL_CONDITIONED_F32`]; a non-finite condition counts as above): the controller
+    /// then reports [`status::ILL_CONDITIONED`] instead of solved.
+    pub fn ill_conditioned(&self, scalar: crate::problem::Scalar) -> bool {
+        let limit = match scalar {
+            crate::problem::Scalar::F64 => ILL_CONDITIONED_F64,
+            crate::problem::Scalar::F32 => ILL_CONDITIONED_F32,
+        };
+        self.h_condition.is_nan() || self.h_condition > limit
+    }
+
     /// True when the QP has no inequality and no equality row: the controller is then
     /// the affine law [`Baked::gain`].
     pub fn unconstrained(&self) -> bool {

@@ -600,15 +600,13 @@ fn full_run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes, label:
     println!("  time {:.1} s", t0.elapsed().as_secs_f64());
     assert!(st.problems >= count * 9 / 10, "too many specs rejected");
     assert!(st.failures.is_empty(), "{} failures", st.failures.len());
-    // Above cond(H) 1e8 the kernel may still report a wrong answer as solved (see the
-    // report of issue #7); MPC_DIFF_STRICT_ILL=1 makes that an error too.
-    if std::env::var("MPC_DIFF_STRICT_ILL").is_ok_and(|v| v == "1") {
-        assert!(
-            st.ill_wrong.is_empty(),
-            "{} ill-conditioned wrong answers",
-            st.ill_wrong.len()
-        );
-    }
+    // Above cond(H) 1e8 a controller never reports "solved" (status 0): it reports
+    // STATUS_ILL_CONDITIONED (1), so no wrong answer is ever reported as solved.
+    assert!(
+        st.ill_wrong.is_empty(),
+        "{} ill-conditioned wrong answers reported as solved",
+        st.ill_wrong.len()
+    );
 }
 
 #[test]

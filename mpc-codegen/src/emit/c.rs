@@ -347,6 +347,8 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<(String, String), EmitEr
     ctx.insert("nzcol", &dim(kernel::f64k::DIM_NZCOL));
     ctx.insert("refresh", &kernel::f64k::REFRESH_UPDATES);
     ctx.insert("constrained", &constrained);
+    let ill = baked.ill_conditioned(problem.codegen.scalar);
+    ctx.insert("ill", &ill);
     ctx.insert("preview", &problem.preview());
     ctx.insert("has_trajectory", &has_trajectory);
     ctx.insert("linear", &linear);

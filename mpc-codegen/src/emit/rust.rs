@@ -238,6 +238,8 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
     let nc_l = usize_lit(d.nc);
     let neq_l = usize_lit(d.neq);
     let max_iter_l = usize_lit(baked.max_iter);
+    let ill = baked.ill_conditioned(scalar);
+    let ill_l = if ill { quote!(true) } else { quote!(false) };
     let eps_zero_l = real_lit(eps_zero, scalar);
     let eps_feas_l = real_lit(eps_feas, scalar);
     let scalar_name = match scalar {
@@ -252,7 +254,7 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
          `step` solves the MPC problem for the state x(k) and the reference window \
          r(k), ..., r(k+N) (`WINDOW` = NY·(N+1) values, r(k+j) starting at index j·NY) and \
          returns the input u(k), which becomes u(k-1) of the next step.\n\n \
-         Statuses: 0 solved; 2 the iteration cap `MAX_ITER` was reached (u is the first \
+         Statuses: 0 solved; 1 solved but the QP is ill-conditioned (cond(H) above 1e8, 1e4 for f32: usable, not guaranteed optimal; see `ILL_CONDITIONED`); 2 the iteration cap `MAX_ITER` was reached (u is the first \
          move of the current candidate, clipped to the input and move bounds); -1 the \
          QP is infeasible, -2 x, r or u(k-1) is not finite, -3 a numerical breakdown \
          (u is then u(k-1), non-finite entries set to 0, clipped to the input bounds). \
@@ -291,6 +293,11 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
         pub const MAX_ITER: usize = #max_iter_l;
         /// Status: solved.
         pub const STATUS_SOLVED: i32 = 0;
+        /// Status: solved by the routine, but the QP is so ill-conditioned (cond(H)
+        /// above the scalar's threshold) that optimality is not guaranteed.
+        pub const STATUS_ILL_CONDITIONED: i32 = 1;
+        /// Whether this controller's QP is that ill-conditioned.
+        pub const ILL_CONDITIONED: bool = #ill_l;
         /// Status: the iteration cap was reached; the input is usable, not optimal.
         pub const STATUS_MAX_ITERATIONS: i32 = 2;
         /// Status: the QP is infeasible.
@@ -366,6 +373,11 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
                 let mut work = kernel::Work { #(#work_fields,)* };
                 let mut u = [0.0; NU];
                 let (status, iterations) = kernel::step(&data, &mut work, x, &u_prev, r, &mut u, false);
+                let status = if ILL_CONDITIONED && status == STATUS_SOLVED {
+                    STATUS_ILL_CONDITIONED
+                } else {
+                    status
+                };
                 self.iterations = iterations;
                 self.u_prev = u;
                 (u, status)

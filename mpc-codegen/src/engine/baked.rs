@@ -26,7 +26,7 @@ pub struct BakedSolution {
 }
 
 macro_rules! baked_engine {
-    ($(#[$doc:meta])* $name:ident, $real:ty, $k:ident) => {
+    ($(#[$doc:meta])* $name:ident, $real:ty, $k:ident, $ill:expr) => {
         $(#[$doc])*
         #[derive(Debug, Clone)]
         pub struct $name {
@@ -36,6 +36,9 @@ macro_rules! baked_engine {
             w_reals: [Vec<$real>; 10],
             cold: bool,
             nu: usize,
+            /// cond(H) above the scalar's threshold: "solved" is reported as
+            /// [`crate::bake::status::ILL_CONDITIONED`].
+            ill: bool,
         }
 
         impl $name {
@@ -71,6 +74,7 @@ macro_rules! baked_engine {
                     w_reals,
                     cold: false,
                     nu: baked.dims.nu,
+                    ill: baked.h_condition.is_nan() || baked.h_condition > $ill,
                 }
             }
 
@@ -179,6 +183,11 @@ macro_rules! baked_engine {
                 let mut u = vec![0.0 as $real; self.nu];
                 let cold = self.cold;
                 let (s, i) = self.run(|data, work| $k::step(data, work, &x, &up, &r, &mut u, cold));
+                let s = if self.ill && s == crate::bake::status::SOLVED {
+                    crate::bake::status::ILL_CONDITIONED
+                } else {
+                    s
+                };
                 (DVector::from_iterator(u.len(), u.iter().map(|v| *v as f64)), s, i)
             }
         }
@@ -189,14 +198,16 @@ baked_engine!(
     /// The baked kernel in f64: what the emitted `scalar: f64` controller computes.
     BakedEngine,
     f64,
-    f64k
+    f64k,
+    crate::bake::ILL_CONDITIONED_F64
 );
 baked_engine!(
     /// The baked kernel in f32 (inputs rounded to f32, outputs widened): what the
     /// emitted `scalar: f32` controller computes.
     BakedEngineF32,
     f32,
-    f32k
+    f32k,
+    crate::bake::ILL_CONDITIONED_F32
 );
 
 #[cfg(test)]
