@@ -53,3 +53,58 @@ fn trait_rejects_wrong_lengths() {
     );
     assert!(u[0] < 0.0);
 }
+
+/// Two different generated controllers on four threads give bit-identical inputs to a
+/// sequential run (no shared state: every controller owns its workspace).
+#[test]
+fn controllers_on_threads_match_a_sequential_run() {
+    fn run_di(steps: usize) -> Vec<u64> {
+        let mut c = double_integrator::Controller::new();
+        let mut x = [3.0, 0.0];
+        let r = [0.0; double_integrator::WINDOW];
+        let (a, b) = (&double_integrator::MODEL_A, &double_integrator::MODEL_B);
+        (0..steps)
+            .map(|_| {
+                let (u, _) = c.step(&x, &r);
+                x = [
+                    a[0] * x[0] + a[1] * x[1] + b[0] * u[0],
+                    a[2] * x[0] + a[3] * x[1] + b[1] * u[0],
+                ];
+                u[0].to_bits()
+            })
+            .collect()
+    }
+    fn run_st(steps: usize) -> Vec<u64> {
+        let mut c = speed_tracking::Controller::new();
+        let mut x = [0.0; 2];
+        let mut r = [0.0; speed_tracking::WINDOW];
+        let (a, b) = (&speed_tracking::MODEL_A, &speed_tracking::MODEL_B);
+        (0..steps as u64)
+            .map(|k| {
+                speed_tracking::reference(k, &mut r);
+                let (u, _) = c.step(&x, &r);
+                x = [
+                    a[0] * x[0] + a[1] * x[1] + b[0] * u[0],
+                    a[2] * x[0] + a[3] * x[1] + b[1] * u[0],
+                ];
+                u[0].to_bits()
+            })
+            .collect()
+    }
+    let (seq_di, seq_st) = (run_di(120), run_st(300));
+    let handles: Vec<_> = (0..4)
+        .map(|t| std::thread::spawn(move || if t % 2 == 0 { run_di(120) } else { run_st(300) }))
+        .collect();
+    for (t, h) in handles.into_iter().enumerate() {
+        let got = h.join().expect("thread");
+        assert_eq!(
+            got,
+            if t % 2 == 0 {
+                seq_di.clone()
+            } else {
+                seq_st.clone()
+            },
+            "thread {t}"
+        );
+    }
+}
