@@ -10,16 +10,8 @@ use std::process::Command;
 use mpc_codegen::emit::{self, Langs};
 use mpc_codegen::pipeline::{self, Compiled};
 
-fn examples() -> Vec<PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
-    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
-        .expect("examples/")
-        .map(|e| e.expect("entry").path())
-        .filter(|p| p.extension().and_then(|e| e.to_str()) == Some("yaml"))
-        .collect();
-    v.sort();
-    v
-}
+mod common;
+use common::examples;
 
 fn have(tool: &str) -> bool {
     Command::new(tool)

@@ -4,20 +4,10 @@
 
 use nalgebra::DMatrix;
 use serde_json::Value;
-use std::path::{Path, PathBuf};
 use std::process::Command;
 
-fn examples() -> Vec<PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
-    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
-        .expect("examples/")
-        .map(|e| e.expect("entry").path())
-        .filter(|p| p.extension().and_then(|e| e.to_str()) == Some("yaml"))
-        .collect();
-    v.sort();
-    assert!(v.len() >= 4, "speed_tracking plus three classic systems");
-    v
-}
+mod common;
+use common::examples;
 
 fn mat(v: &Value, key: &str) -> DMatrix<f64> {
     let rows = v[key]

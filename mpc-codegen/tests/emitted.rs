@@ -4,18 +4,10 @@
 //! a reviewed change.
 
 use mpc_codegen::emit::{self, Langs};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-fn examples() -> Vec<PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
-    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
-        .expect("examples/")
-        .map(|e| e.expect("entry").path())
-        .filter(|p| p.extension().and_then(|e| e.to_str()) == Some("yaml"))
-        .collect();
-    v.sort();
-    v
-}
+mod common;
+use common::examples;
 
 fn emit_rust(spec: &Path) -> (String, String) {
     let compiled = mpc_codegen::pipeline::compile_file(spec).expect("example compiles");

@@ -10,21 +10,13 @@
 //! Along each loop no hard constraint may be violated by more than 1e-7 (u and du at
 //! every step, x and y at steps >= 1 when the plant is the model).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 const GOLDEN_RTOL: f64 = 1e-7;
 const CONSTRAINT_TOL: f64 = 1e-7;
 
-fn examples() -> Vec<PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
-    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
-        .expect("examples/")
-        .map(|e| e.expect("entry").path())
-        .filter(|p| p.extension().and_then(|e| e.to_str()) == Some("yaml"))
-        .collect();
-    v.sort();
-    v
-}
+mod common;
+use common::examples;
 
 fn parse(text: &str) -> (Vec<String>, Vec<Vec<f64>>) {
     let mut lines = text.lines();

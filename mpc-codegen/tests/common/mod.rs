@@ -4,6 +4,7 @@
 #![allow(dead_code)]
 
 use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
 
 use mpc_codegen::qp::ParametricQp;
 use mpc_codegen::verify::Rng;
@@ -460,4 +461,16 @@ fn kkt_with(
         break;
     }
     (stat / scale_s).max(compl)
+}
+
+/// The bundled example specs (`examples/*.yaml`), sorted by path.
+pub fn examples() -> Vec<PathBuf> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .expect("examples/")
+        .map(|e| e.expect("entry").path())
+        .filter(|p| p.extension().and_then(|e| e.to_str()) == Some("yaml"))
+        .collect();
+    v.sort();
+    v
 }
