@@ -38,10 +38,13 @@ use crate::qp::lp::dense_to_csc;
 use crate::qp::{self, ParametricQp, QpError};
 use crate::sim::StepEngine;
 
-/// Clarabel's absolute duality-gap tolerance (`tol_gap_abs`).
-pub const TOL_GAP_ABS: f64 = 1e-10;
-/// Clarabel's relative duality-gap tolerance (`tol_gap_rel`).
-pub const TOL_GAP_REL: f64 = 1e-10;
+/// Clarabel's absolute duality-gap tolerance (`tol_gap_abs`). 1e-12, not 1e-10: where
+/// the polish fails (a near-degenerate active set), Clarabel's own point is the answer,
+/// and on a flat objective a 1e-10 gap left input errors of ~2e-6 (quadcopter example,
+/// random states); 1e-12 brings them to ~3e-8, still reachable in Clarabel's iterations.
+pub const TOL_GAP_ABS: f64 = 1e-12;
+/// Clarabel's relative duality-gap tolerance (`tol_gap_rel`); see [`TOL_GAP_ABS`].
+pub const TOL_GAP_REL: f64 = 1e-12;
 /// Clarabel's feasibility tolerance (`tol_feas`).
 pub const TOL_FEAS: f64 = 1e-10;
 /// Clarabel's κ/τ ratio tolerance (`tol_ktratio`).
@@ -53,12 +56,17 @@ pub const POLISH_FEAS_TOL: f64 = 1e-9;
 /// Relative dual (multiplier sign) tolerance of an accepted polish.
 pub const POLISH_DUAL_TOL: f64 = 1e-9;
 /// Number of active-set corrections the polish may try.
-pub const POLISH_ROUNDS: usize = 30;
+pub const POLISH_ROUNDS: usize = 200;
 /// A row whose component orthogonal to the rows already kept (in the H⁻¹ metric) is
 /// below this fraction of its length counts as linearly dependent on them: 1e-9 sits
 /// far above the ~1e-15 rounding of the Gram-Schmidt step and far below the angle of
 /// any two genuinely different constraints of a sane problem.
 pub const POLISH_DEPENDENT_TOL: f64 = 1e-9;
+/// A row whose slack at Clarabel's point is below this (relative to 1 + |rhs|) is
+/// tight, for the polish's second guess of the active set: Clarabel stops at gap and
+/// feasibility 1e-10, so active rows have slacks far below 1e-7 and inactive ones of a
+/// well-posed problem far above it.
+pub const POLISH_TIGHT_TOL: f64 = 1e-7;
 
 /// The answer of one step.
 #[derive(Debug, Clone, PartialEq)]
@@ -225,7 +233,15 @@ impl ReferenceEngine {
         let lam_eq_cl = DVector::from_column_slice(&sol.z[..neq]);
         let lam_cl = DVector::from_column_slice(&sol.z[neq..]);
         let active: Vec<bool> = (0..nc).map(|i| sol.z[neq + i] > sol.s[neq + i]).collect();
-        if let Some((z, lam, lam_eq)) = self.polish(&q, &b, &beq, active) {
+        // Second guess when the first fails (a near-degenerate point where multipliers
+        // and slacks are both tiny): every row that is tight at Clarabel's point.
+        let tight: Vec<bool> = (0..nc)
+            .map(|i| sol.s[neq + i] <= POLISH_TIGHT_TOL * (1.0 + b[i].abs()))
+            .collect();
+        let polished = self
+            .polish(&q, &b, &beq, active)
+            .or_else(|| self.polish(&q, &b, &beq, tight));
+        if let Some((z, lam, lam_eq)) = polished {
             return self.finish(
                 theta,
                 z,
@@ -312,16 +328,26 @@ impl ReferenceEngine {
             }
             let viol = &qp.g * &z - b;
             let numax = nu.iter().fold(0.0f64, |acc, v| acc.max(v.abs()));
+            // One change per round (dropping every negative row and adding every violated
+            // one at once cycles on near-degenerate points): first the most negative
+            // multiplier leaves, else the most violated row enters.
             let mut changed = false;
             let mut new_active = active.clone();
-            for (r, &i) in act.iter().enumerate() {
-                if nu[neq + r] < -POLISH_DUAL_TOL * (1.0 + numax) {
-                    new_active[i] = false;
-                    changed = true;
-                }
-            }
-            for i in 0..nc {
-                if !active[i] && viol[i] > POLISH_FEAS_TOL * (1.0 + b[i].abs()) {
+            let worst_neg = act
+                .iter()
+                .enumerate()
+                .filter(|(r, _)| nu[neq + r] < -POLISH_DUAL_TOL * (1.0 + numax))
+                .min_by(|a, b| nu[neq + a.0].total_cmp(&nu[neq + b.0]));
+            if let Some((_, &i)) = worst_neg {
+                new_active[i] = false;
+                changed = true;
+            } else {
+                let worst_viol = (0..nc)
+                    .filter(|&i| !active[i] && viol[i] > POLISH_FEAS_TOL * (1.0 + b[i].abs()))
+                    .max_by(|&a, &c| {
+                        (viol[a] / (1.0 + b[a].abs())).total_cmp(&(viol[c] / (1.0 + b[c].abs())))
+                    });
+                if let Some(i) = worst_viol {
                     new_active[i] = true;
                     changed = true;
                 }
