@@ -135,21 +135,7 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
         work_fields.push(quote!(#field: &mut self.#field));
     }
     let u_prev0 = real_array("u_prev0", &baked.u_prev0, scalar, false)?;
-    let row_major = |m: &nalgebra::DMatrix<f64>| -> Vec<f64> {
-        (0..m.nrows())
-            .flat_map(|i| (0..m.ncols()).map(move |j| m[(i, j)]))
-            .collect()
-    };
-    let model_a = real_array("A", &row_major(&problem.a), scalar, false)?;
-    let model_b = real_array("B", &row_major(&problem.b), scalar, false)?;
-    let model_c = real_array("C", &row_major(&problem.c), scalar, false)?;
-    let model_d = real_array("D", &row_major(&problem.d), scalar, false)?;
-    let (la, lb, lc, ld) = (
-        usize_lit(nx * nx),
-        usize_lit(nx * nu),
-        usize_lit(ny * nx),
-        usize_lit(ny * nu),
-    );
+    let model = model_statics(problem, scalar)?;
 
     // The reference window.
     let reference = match &problem.trajectory {
@@ -307,15 +293,7 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
         /// Status: numerical breakdown of the QP routine.
         pub const STATUS_SOLVER_ERROR: i32 = -3;
 
-        /// The controller's discrete-time model x(k+1) = A x(k) + B u(k) (after the
-        /// zero-order hold of a continuous spec): A, row-major NX × NX.
-        pub static MODEL_A: [Real; #la] = #model_a;
-        /// B of the model, row-major NX × NU.
-        pub static MODEL_B: [Real; #lb] = #model_b;
-        /// C of y = C x + D u, row-major NY × NX.
-        pub static MODEL_C: [Real; #lc] = #model_c;
-        /// D of y = C x + D u, row-major NY × NU.
-        pub static MODEL_D: [Real; #ld] = #model_d;
+        #model
 
         #(#statics)*
 
@@ -386,15 +364,7 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
 
         #reference
     };
-    let file: syn::File = syn::parse2(items).map_err(|e| EmitError::Parse(e.to_string()))?;
-    let body = prettyplease::unparse(&file);
-
-    let mut out = String::new();
-    out.push_str(&format!(
-        "// {MARKER} {} from the spec `{name}`. Do not edit: change the spec and regenerate.\n",
-        env!("CARGO_PKG_VERSION")
-    ));
-    out.push_str(&body);
+    let mut out = unparse(name, items)?;
     out.push_str(
         "\n/// The QP routine: a dual active-set method on the least-distance form of the\n\
          /// parametric QP (see the comment at its top). Identical in every controller.\n\
@@ -445,21 +415,7 @@ fn emit_gain_law(
     let k_arr = real_array("gain", &k, scalar, false)?;
     let k0_arr = real_array("offset", &k0, scalar, false)?;
     let u_prev0 = real_array("u_prev0", &baked.u_prev0, scalar, false)?;
-    let row_major = |m: &nalgebra::DMatrix<f64>| -> Vec<f64> {
-        (0..m.nrows())
-            .flat_map(|i| (0..m.ncols()).map(move |j| m[(i, j)]))
-            .collect()
-    };
-    let model_a = real_array("A", &row_major(&problem.a), scalar, false)?;
-    let model_b = real_array("B", &row_major(&problem.b), scalar, false)?;
-    let model_c = real_array("C", &row_major(&problem.c), scalar, false)?;
-    let model_d = real_array("D", &row_major(&problem.d), scalar, false)?;
-    let (la, lb, lc, ld) = (
-        usize_lit(nx * nx),
-        usize_lit(nx * nu),
-        usize_lit(ny * nx),
-        usize_lit(ny * nu),
-    );
+    let model = model_statics(problem, scalar)?;
     let (nx_l, nu_l, ny_l, n_l, win_l, nt_l) = (
         usize_lit(nx),
         usize_lit(nu),
@@ -510,14 +466,7 @@ fn emit_gain_law(
         /// Status: x, r or u(k-1) is not finite.
         pub const STATUS_NON_FINITE: i32 = -2;
 
-        /// The controller's discrete-time model: A, row-major NX × NX.
-        pub static MODEL_A: [Real; #la] = #model_a;
-        /// B of the model, row-major NX × NU.
-        pub static MODEL_B: [Real; #lb] = #model_b;
-        /// C of y = C x + D u, row-major NY × NX.
-        pub static MODEL_C: [Real; #lc] = #model_c;
-        /// D of y = C x + D u, row-major NY × NU.
-        pub static MODEL_D: [Real; #ld] = #model_d;
+        #model
         /// K of u = K θ + k, row-major NU × NTHETA.
         static GAIN: [Real; #kl] = #k_arr;
         /// k of u = K θ + k.
@@ -584,6 +533,42 @@ fn emit_gain_law(
 
         #reference
     };
+    unparse(name, items)
+}
+
+/// The model statics of every controller (the discrete-time A, B, C, D, row-major).
+fn model_statics(problem: &Problem, scalar: Scalar) -> Result<TokenStream, EmitError> {
+    let row_major = |m: &nalgebra::DMatrix<f64>| -> Vec<f64> {
+        (0..m.nrows())
+            .flat_map(|i| (0..m.ncols()).map(move |j| m[(i, j)]))
+            .collect()
+    };
+    let array =
+        |what: &str, m: &nalgebra::DMatrix<f64>| -> Result<(TokenStream, Literal), EmitError> {
+            Ok((
+                real_array(what, &row_major(m), scalar, false)?,
+                usize_lit(m.len()),
+            ))
+        };
+    let (a, la) = array("A", &problem.a)?;
+    let (b, lb) = array("B", &problem.b)?;
+    let (c, lc) = array("C", &problem.c)?;
+    let (d, ld) = array("D", &problem.d)?;
+    Ok(quote! {
+        /// The controller's discrete-time model x(k+1) = A x(k) + B u(k) (after the
+        /// zero-order hold of a continuous spec): A, row-major NX × NX.
+        pub static MODEL_A: [Real; #la] = #a;
+        /// B of the model, row-major NX × NU.
+        pub static MODEL_B: [Real; #lb] = #b;
+        /// C of y = C x + D u, row-major NY × NX.
+        pub static MODEL_C: [Real; #lc] = #c;
+        /// D of y = C x + D u, row-major NY × NU.
+        pub static MODEL_D: [Real; #ld] = #d;
+    })
+}
+
+/// The marker line and the laid-out items of a controller module.
+fn unparse(name: &str, items: TokenStream) -> Result<String, EmitError> {
     let file: syn::File = syn::parse2(items).map_err(|e| EmitError::Parse(e.to_string()))?;
     let mut out = format!(
         "// {MARKER} {} from the spec `{name}`. Do not edit: change the spec and regenerate.\n",
