@@ -155,6 +155,10 @@ pub struct Baked {
     /// data, so its accuracy degrades like ε·cond(H): above ~1e10 (f64) or ~1e4 (f32)
     /// expect visibly inexact inputs; callers may warn.
     pub h_condition: f64,
+    /// σ_max/σ_min of the (row-normalised) equality block of the least-distance form,
+    /// 1 without equalities: how nearly dependent the equalities are (the kernel sees
+    /// them orthonormalised, see `orthonormal_equalities`).
+    pub eq_condition: f64,
 }
 
 impl Baked {
@@ -356,6 +360,70 @@ fn row_major(m: &DMatrix<f64>) -> Vec<f64> {
     v
 }
 
+/// Singular values at most this times the largest one make the equality block rank
+/// deficient: a few hundred ε, far below any genuine equality (the terminal equality of
+/// a weakly controllable plant, the hardest seen, has ratios near 1e-7), far above the
+/// rounding of a structurally dependent row (~ε).
+const EQ_RANK_TOL: f64 = 1e-13;
+
+/// Replaces the equality rows `0..neq` of the least-distance form by an equivalent
+/// orthonormal block, computed offline by an SVD: with `D_eq = U Σ Vᵀ` (rank r by
+/// [`EQ_RANK_TOL`]), `D_eq v = d_eq` is `V_rᵀ v = Σ_r⁻¹ U_rᵀ d_eq` plus the consistency
+/// conditions `0 = U_iᵀ d_eq` (i >= r). The first r rows become `V_iᵀ` (unit, mutually
+/// orthogonal), the others exact zero rows whose rhs the kernel checks for consistency.
+/// Without this the kernel's pivot test (squared distance <= `EPS_ZERO`) declared the
+/// rows of a nearly dependent but genuine equality block (σ_min/σ_max ~ 1e-6)
+/// dependent and the QP infeasible. Returns σ_max/σ_r (1 without equalities).
+fn orthonormal_equalities(
+    d_rows: &mut DMatrix<f64>,
+    d_c: &mut DVector<f64>,
+    d_m: &mut DMatrix<f64>,
+    neq: usize,
+) -> f64 {
+    if neq == 0 {
+        return 1.0;
+    }
+    let nz = d_rows.ncols();
+    // Zero columns pad the block to at least neq columns, so that U is square.
+    let wide = nz.max(neq);
+    let mut block = DMatrix::zeros(neq, wide);
+    block
+        .view_mut((0, 0), (neq, nz))
+        .copy_from(&d_rows.view((0, 0), (neq, nz)));
+    // The SVD of the transpose (wide x neq, tall): its V is the square U of the block.
+    let Some(t) = crate::analysis::svd(&block.transpose()) else {
+        return f64::INFINITY;
+    };
+    let (u, sv) = (t.v, t.s);
+    let smax = sv.iter().fold(0.0f64, |a, v| a.max(*v));
+    let rank = sv.iter().filter(|&&x| x > EQ_RANK_TOL * smax).count();
+    let dc_eq = d_c.rows(0, neq).into_owned();
+    let dm_eq = d_m.rows(0, neq).into_owned();
+    for row in 0..neq {
+        // Row `row` of the new block from the `row`-th singular triplet (descending).
+        let ui = u.column(row);
+        let rhs_c = ui.dot(&dc_eq);
+        let rhs_m = ui.transpose() * &dm_eq;
+        if row < rank {
+            let s = sv[row];
+            for c in 0..nz {
+                d_rows[(row, c)] = t.u[(c, row)];
+            }
+            d_c[row] = rhs_c / s;
+            d_m.row_mut(row).copy_from(&(rhs_m / s));
+        } else {
+            d_rows.row_mut(row).fill(0.0);
+            d_c[row] = rhs_c;
+            d_m.row_mut(row).copy_from(&rhs_m);
+        }
+    }
+    if rank == 0 {
+        f64::INFINITY
+    } else {
+        smax / sv[rank - 1]
+    }
+}
+
 /// Bakes the QP of `problem` (see the module documentation).
 pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
     let nz = qp.nz;
@@ -420,6 +488,7 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
             d_m.row_mut(i).scale_mut(1.0 / nrm);
         }
     }
+    let eq_condition = orthonormal_equalities(&mut d_rows, &mut d_c, &mut d_m, neq);
     let st = structure(&d_rows, &d_m, &z0_m);
     let npr = st.prims.len();
     let max_iter = problem.codegen.max_iter;
@@ -592,6 +661,7 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
         max_iter,
         u_prev0: problem.simulation.u_prev.iter().copied().collect(),
         h_condition,
+        eq_condition,
     })
 }
 

@@ -21,7 +21,8 @@
 //!
 //! `cargo test --release --test differential` runs `CI_PROBLEMS` problems; the large
 //! run is `MPC_DIFF_COUNT=20000 cargo test --release --test differential -- --ignored
-//! --nocapture` (also `MPC_DIFF_SEED`, `MPC_DIFF_COMPILED_EVERY`).
+//! --nocapture` (also `MPC_DIFF_SEED`, `MPC_DIFF_COMPILED_EVERY`, and `MPC_DIFF_DUMP=<dir>`
+//! to keep the specs of the problems that fail).
 
 mod common;
 
@@ -90,6 +91,9 @@ struct Stats {
     kkt_over: Vec<String>,
     ill_wrong: Vec<String>,
     ref_failed_baked_ok: usize,
+    /// Points where the reference reported solved with a point that fails the KKT
+    /// check (> TOL_KKT_CEILING) and the routine disagreed on the status.
+    ref_unverified: usize,
     beyond_1e8: usize,
     beyond_1e8_max_cond: f64,
 }
@@ -148,6 +152,7 @@ fn run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes) -> (Stats, 
         }] += 1;
         let tag = format!("problem {idx} [{}]", drawn.features);
         let t_problem = std::time::Instant::now();
+        let failures_before = st.failures.len() + st.kkt_over.len();
         let baked = match bake(&compiled.qp, &compiled.problem) {
             Ok(b) => b,
             Err(e) => {
@@ -274,6 +279,11 @@ fn run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes) -> (Stats, 
                 }
             } else if rs.status > 0 || sb > 0 {
                 // The reference is only almost solved, or the baked cap (2000) bound.
+            } else if rs.status == 0 && kkt_residual(&compiled.qp, &theta, &rs.z) > TOL_KKT_CEILING
+            {
+                // The reference says solved but its own point is not a KKT point (a
+                // nearly infeasible QP, |z| huge): no ground truth to hold the routine to.
+                st.ref_unverified += 1;
             } else {
                 st.failures.push(format!(
                     "{tag} point {k}: cond {cond:.2e}, status baked {sb} vs reference {} ('{}')\n{}",
@@ -289,6 +299,14 @@ fn run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes) -> (Stats, 
                 x = &p.simulation.plant_a * &x + &p.simulation.plant_b * &u_apply;
                 u_prev = u_apply;
             }
+        }
+        // `MPC_DIFF_DUMP=<dir>` keeps the spec of every problem with a failure or a
+        // KKT residual above 1e-9, for replaying it alone (`mpc-gen verify <dir>/pN.yaml`).
+        if st.failures.len() + st.kkt_over.len() > failures_before
+            && let Ok(dir) = std::env::var("MPC_DIFF_DUMP")
+        {
+            let _ = std::fs::create_dir_all(&dir);
+            let _ = std::fs::write(format!("{dir}/p{idx}.yaml"), &drawn.yaml);
         }
         let el = t_problem.elapsed().as_secs_f64();
         if el > 1.0 {
@@ -533,8 +551,8 @@ fn report(st: &Stats, label: &str) {
         st.beyond_1e8, st.beyond_1e8_max_cond
     );
     println!(
-        "  reference only almost solved {}, reference failed but baked a verified KKT point {}, iteration cap bound {}",
-        st.ref_unreliable, st.ref_failed_baked_ok, st.baked_capped
+        "  reference only almost solved {}, reference failed but baked a verified KKT point {}, reference 'solved' without a KKT point where baked disagrees {}, iteration cap bound {}",
+        st.ref_unreliable, st.ref_failed_baked_ok, st.ref_unverified, st.baked_capped
     );
     println!(
         "  cond(H) > 1e8: {} problems, {} points ({} solved, max KKT residual {:.2e}; {} errors); max cond {:.2e}",

@@ -74,14 +74,8 @@ pub fn lqr_gain(
     let g = &bp * a;
     match solve_spd(&h, &g) {
         Some(x) => -x,
-        None => match h
-            .clone()
-            .try_svd(true, true, f64::EPSILON, 1000 * h.nrows().max(1))
-        {
-            Some(svd) if all_finite(&g) => match svd.solve(&g, f64::EPSILON) {
-                Ok(x) if all_finite(&x) => -x,
-                _ => DMatrix::from_element(b.ncols(), a.ncols(), f64::NAN),
-            },
+        None => match super::linalg::lstsq(&h, &g, f64::EPSILON) {
+            Some(x) if all_finite(&x) => -x,
             _ => DMatrix::from_element(b.ncols(), a.ncols(), f64::NAN),
         },
     }

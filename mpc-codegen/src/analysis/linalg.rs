@@ -43,6 +43,113 @@ pub fn singular_values(m: &DMatrix<f64>) -> Option<DVector<f64>> {
         .map(|s| s.singular_values)
 }
 
+/// A thin singular value decomposition `M = U Σ Vᵀ` (k = min(rows, cols)).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Svd {
+    /// Left singular vectors (rows × k, orthonormal columns where σ > 0, a zero
+    /// column where σ = 0 and rows >= cols).
+    pub u: DMatrix<f64>,
+    /// Singular values, descending (k).
+    pub s: DVector<f64>,
+    /// Right singular vectors (cols × k, orthonormal columns where σ > 0, a zero
+    /// column where σ = 0 and rows < cols).
+    pub v: DMatrix<f64>,
+}
+
+/// Sweeps of [`svd`] before it gives up (it converges quadratically; 60 is far more
+/// than any matrix here needs).
+const JACOBI_MAX_SWEEPS: usize = 60;
+
+/// The thin SVD by one-sided Jacobi rotations (Hestenes; Demmel & Veselić 1992): the
+/// columns of a tall matrix are rotated in pairs until they are mutually orthogonal
+/// to ε; their norms are the singular values, the accumulated rotations V. It is
+/// accurate to ε relative to each singular value (not only to σ_max), and it is used
+/// instead of nalgebra's `svd(true, _)`, which in nalgebra 0.35 returns wrong
+/// singular values on some inputs once vectors are requested (nalgebra issue #1172;
+/// found here by the differential tests: a 36 × 5 matrix of full rank came back with a
+/// reconstruction error of 0.1). Every result is checked: `None` unless
+/// `‖U Σ Vᵀ - M‖_F <= 1e-12 ‖M‖_F` (scaled by the size) and the input is finite.
+pub fn svd(m: &DMatrix<f64>) -> Option<Svd> {
+    let (rows, cols) = m.shape();
+    if !all_finite(m) {
+        return None;
+    }
+    if rows < cols {
+        let t = svd(&m.transpose())?;
+        return Some(Svd {
+            u: t.v,
+            s: t.s,
+            v: t.u,
+        });
+    }
+    let n = cols;
+    let mut w = m.clone();
+    let mut v = DMatrix::<f64>::identity(n, n);
+    for _sweep in 0..JACOBI_MAX_SWEEPS {
+        let mut rotated = false;
+        for p in 0..n {
+            for q in p + 1..n {
+                let alpha = w.column(p).norm_squared();
+                let beta = w.column(q).norm_squared();
+                let gamma = w.column(p).dot(&w.column(q));
+                if gamma == 0.0 || gamma.abs() <= f64::EPSILON * (alpha * beta).sqrt() {
+                    continue;
+                }
+                rotated = true;
+                let zeta = (beta - alpha) / (2.0 * gamma);
+                let t = zeta.signum() / (zeta.abs() + (1.0 + zeta * zeta).sqrt());
+                let c = 1.0 / (1.0 + t * t).sqrt();
+                let sn = c * t;
+                for mat in [&mut w, &mut v] {
+                    for r in 0..mat.nrows() {
+                        let (a, b) = (mat[(r, p)], mat[(r, q)]);
+                        mat[(r, p)] = c * a - sn * b;
+                        mat[(r, q)] = sn * a + c * b;
+                    }
+                }
+            }
+        }
+        if !rotated {
+            break;
+        }
+    }
+    let norms: Vec<f64> = (0..n).map(|j| w.column(j).norm()).collect();
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&a, &b| norms[b].total_cmp(&norms[a]));
+    let mut u = DMatrix::zeros(rows, n);
+    let mut vs = DMatrix::zeros(n, n);
+    let mut s = DVector::zeros(n);
+    for (k, &j) in order.iter().enumerate() {
+        s[k] = norms[j];
+        if norms[j] > 0.0 {
+            u.set_column(k, &(w.column(j) / norms[j]));
+        }
+        vs.set_column(k, &v.column(j));
+    }
+    let recon = &u * DMatrix::from_diagonal(&s) * vs.transpose();
+    let err = (recon - m).norm();
+    let scale = m.norm() * (rows.max(cols).max(1) as f64);
+    if !err.is_finite() || err > 1e-12 * scale {
+        return None;
+    }
+    Some(Svd { u, s, v: vs })
+}
+
+/// Minimum-norm least-squares solution of `M X = B` through [`svd`], singular
+/// values at most `rel_tol · σ_max` treated as zero; `None` when the SVD fails.
+pub fn lstsq(m: &DMatrix<f64>, b: &DMatrix<f64>, rel_tol: f64) -> Option<DMatrix<f64>> {
+    let d = svd(m)?;
+    let smax = d.s.iter().fold(0.0f64, |a, v| a.max(*v));
+    let mut x = DMatrix::zeros(m.ncols(), b.ncols());
+    let utb = d.u.transpose() * b;
+    for k in 0..d.s.len() {
+        if d.s[k] > rel_tol * smax && d.s[k] > 0.0 {
+            x += d.v.column(k) * (utb.row(k) / d.s[k]);
+        }
+    }
+    Some(x)
+}
+
 /// Singular values of a complex matrix, in descending order; `None` on failure.
 pub fn complex_singular_values(m: &DMatrix<Complex<f64>>) -> Option<DVector<f64>> {
     if m.nrows() == 0 || m.ncols() == 0 {
@@ -95,14 +202,10 @@ pub fn orth(m: &DMatrix<f64>) -> Option<DMatrix<f64>> {
     if !all_finite(m) {
         return None;
     }
-    let svd = m
-        .clone()
-        .try_svd(true, false, DECOMP_EPS, max_iter(rows, m.ncols()))?;
-    let u = svd.u.as_ref()?;
-    let sv = &svd.singular_values;
-    let thr = rank_threshold(rows, m.ncols(), sv[0]);
-    let r = count_above(sv, thr);
-    Some(u.columns(0, r).into_owned())
+    let d = svd(m)?;
+    let thr = rank_threshold(rows, m.ncols(), d.s[0]);
+    let r = count_above(&d.s, thr);
+    Some(d.u.columns(0, r).into_owned())
 }
 
 /// Eigenvalues of a general real square matrix (real Schur form), sorted by
@@ -406,5 +509,92 @@ mod tests {
         // Negative eigenvalues are clamped: diag(1, -1) -> diag(1, 0).
         let r = psd_sqrt(&m(2, 2, &[1.0, 0.0, 0.0, -1.0]));
         assert!((r - m(2, 2, &[1.0, 0.0, 0.0, 0.0])).norm() < 1e-14);
+    }
+
+    fn check_svd(a: &DMatrix<f64>) {
+        let d = svd(a).expect("svd");
+        let k = a.nrows().min(a.ncols());
+        assert_eq!(d.s.len(), k);
+        for i in 1..k {
+            assert!(d.s[i - 1] >= d.s[i], "descending");
+        }
+        let rec = &d.u * DMatrix::from_diagonal(&d.s) * d.v.transpose();
+        assert!((rec - a).norm() <= 1e-13 * a.norm().max(1e-300) * k as f64);
+        // Orthonormal columns where σ > 0.
+        let r = d.s.iter().filter(|&&x| x > 1e-14 * d.s[0]).count();
+        for (w, name) in [(&d.u, "U"), (&d.v, "V")] {
+            let g = w.columns(0, r).transpose() * w.columns(0, r);
+            assert!(
+                (g - DMatrix::<f64>::identity(r, r)).amax() < 1e-13,
+                "{name} orthonormal"
+            );
+        }
+        // Σσ² = ‖A‖_F², the identity nalgebra 0.35's SVD with vectors breaks.
+        let ss: f64 = d.s.iter().map(|x| x * x).sum();
+        assert!((ss - a.norm_squared()).abs() <= 1e-13 * a.norm_squared().max(1e-300));
+    }
+
+    #[test]
+    fn jacobi_svd_on_inputs_that_break_nalgebra() {
+        // nalgebra issue #1172: all-ones matrices (rank one, σ = sqrt(rows cols)) and a
+        // small full-rank integer matrix come back with wrong singular values from
+        // nalgebra 0.35's `svd(true, true)`.
+        for (r, c) in [(3, 5), (5, 3), (6, 21), (2, 2), (30, 7)] {
+            let a = DMatrix::from_element(r, c, 1.0);
+            check_svd(&a);
+            let d = svd(&a).unwrap();
+            assert!((d.s[0] - ((r * c) as f64).sqrt()).abs() < 1e-13 * d.s[0]);
+            assert!(d.s.iter().skip(1).all(|&x| x < 1e-13));
+        }
+        let a = m(3, 3, &[1.0, 2.0, 2.0, 2.0, -1.0, -1.0, 2.0, 1.0, -1.0]);
+        check_svd(&a);
+        // The 36 x 5 active-row matrix the differential tests found: a deterministic
+        // stand-in with the same shape and structure (bound rows plus one dense row).
+        let mut b = DMatrix::zeros(36, 5);
+        for i in 0..36 {
+            b[(i, 0)] = 1.0 + (i as f64).sin();
+        }
+        b[(3, 1)] = 1.0;
+        b[(4, 2)] = -1.0;
+        b[(7, 3)] = 1.0;
+        b[(7, 4)] = 1.0;
+        b[(8, 4)] = 1.0;
+        check_svd(&b);
+    }
+
+    #[test]
+    fn jacobi_svd_random_and_graded() {
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for case in 0..60 {
+            let (r, c) = (1 + case % 9, 1 + (case * 7) % 11);
+            let mut a = DMatrix::from_fn(r, c, |_, _| next());
+            // Graded columns: singular values over many decades.
+            for j in 0..c {
+                let g = 10f64.powi(-((j * 3) as i32 % 13));
+                a.column_mut(j).scale_mut(g);
+            }
+            check_svd(&a);
+            // Same singular values as nalgebra's values-only path (which is correct).
+            let ours = svd(&a).unwrap().s;
+            let theirs = singular_values(&a).unwrap();
+            let mut t: Vec<f64> = theirs.iter().copied().collect();
+            t.sort_by(|x, y| y.total_cmp(x));
+            for (x, y) in ours.iter().zip(t.iter()) {
+                assert!((x - y).abs() <= 1e-12 * ours[0]);
+            }
+        }
+        // Non-finite input and the least-squares helper.
+        assert!(svd(&m(1, 2, &[f64::NAN, 1.0])).is_none());
+        let a = m(3, 2, &[1.0, 0.0, 0.0, 1.0, 1.0, 1.0]);
+        let b = m(3, 1, &[1.0, 2.0, 3.0]);
+        let x = lstsq(&a, &b, 1e-13).unwrap();
+        // Normal equations: [[2, 1], [1, 2]] x = [4, 5] -> x = [1, 2].
+        assert!((x - m(2, 1, &[1.0, 2.0])).amax() < 1e-14);
     }
 }

@@ -19,8 +19,8 @@ pub use nalgebra::{Complex, DMatrix, DVector};
 pub use dare::{DareError, DareSolution, dare, lqr_gain};
 pub use gains::horizon_gain;
 pub use linalg::{
-    Definiteness, check_pd, check_psd, eigenvalues, numerical_rank, psd_sqrt, rank_threshold,
-    singular_values, spectral_radius,
+    Definiteness, Svd, check_pd, check_psd, eigenvalues, lstsq, numerical_rank, psd_sqrt,
+    rank_threshold, singular_values, spectral_radius, svd,
 };
 pub use rank::{
     PbhReport, RankReport, controllability, controllability_matrix, detectable, observability,

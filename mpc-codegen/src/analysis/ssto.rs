@@ -2,8 +2,7 @@
 
 use nalgebra::DMatrix;
 
-use super::linalg::{all_finite, count_above, rank_threshold, solve_lu};
-use super::tol::{DECOMP_EPS, DECOMP_MAX_ITER_PER_DIM};
+use super::linalg::{all_finite, count_above, rank_threshold, solve_lu, svd};
 
 /// The steady-state target map of SPEC §2.
 #[derive(Debug, Clone, PartialEq)]
@@ -72,11 +71,11 @@ pub fn ssto(a: &DMatrix<f64>, b: &DMatrix<f64>, c: &DMatrix<f64>, d: &DMatrix<f6
     if !all_finite(&t) {
         return failed;
     }
-    let it = DECOMP_MAX_ITER_PER_DIM * rows.max(cols);
-    let Some(svd) = t.clone().try_svd(true, true, DECOMP_EPS, it) else {
+    // One-sided Jacobi, not nalgebra's SVD with vectors (see `linalg::svd`).
+    let Some(svd) = svd(&t) else {
         return failed;
     };
-    let sv = &svd.singular_values;
+    let sv = &svd.s;
     let smax = sv[0];
     let thr = rank_threshold(rows, cols, smax);
     let rank = count_above(sv, thr);
@@ -98,16 +97,13 @@ pub fn ssto(a: &DMatrix<f64>, b: &DMatrix<f64>, c: &DMatrix<f64>, d: &DMatrix<f6
         };
     }
     // Minimum-norm least squares: V Σ^+ U' rhs over the singular values above thr.
-    let (Some(u), Some(vt)) = (svd.u.as_ref(), svd.v_t.as_ref()) else {
-        return failed;
-    };
-    let utr = u.columns(0, rank).transpose() * &rhs;
+    let utr = svd.u.columns(0, rank).transpose() * &rhs;
     let mut scaled = utr;
     for i in 0..rank {
         let inv = 1.0 / sv[i];
         scaled.row_mut(i).scale_mut(inv);
     }
-    let map = vt.rows(0, rank).transpose() * scaled;
+    let map = svd.v.columns(0, rank) * scaled;
     Ssto {
         map,
         rank,

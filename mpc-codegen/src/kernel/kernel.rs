@@ -43,7 +43,8 @@
 //      reaches 0 (ratio test, lowest position on ties), remove that row (LDLᵀ downdate:
 //      a rank-one update of the trailing block, Gill-Golub-Murray-Saunders C1).
 //   3. Else λ = λ*, v = -D_Aᵀλ. If no inequality row outside A is violated by more than
-//      EPS_FEAS (1 + |d_i| + max|v|), v is optimal. Else the most violated row j (lowest
+//      EPS_FEAS (1 + |d_i| + max|v|), v is optimal (λ then gets one step of iterative
+//      refinement on the kept factor, `refine`). Else the most violated row j (lowest
 //      index on ties) is added: append a row to L_A; if its pivot is <= EPS_ZERO (D_j
 //      depends on D_A) follow the null-space direction p (D_{A+j}ᵀ p = 0, p_j = 1) of the
 //      dual, which decreases the dual objective linearly, until an inequality multiplier
@@ -517,6 +518,43 @@ fn ldl_solve(work: &mut Work, dm: Dm, k: usize) {
     }
 }
 
+/// One step of iterative refinement at the optimal working set: the residual of the
+/// dual system, `res = -d_A - M_A λ = D_A v - d_A` (from `sp = P v`), is solved with
+/// the kept factor and added to λ, then v is recomputed. The factor has been up- and
+/// downdated many times; this recovers the digits those updates lost.
+fn refine(data: &Data, work: &mut Work, dm: Dm, k: usize) {
+    let nz = dm.nz;
+    for p in 0..k {
+        let j = ati(work.active, p);
+        let rm = ati(data.row_map, j);
+        let s = at(work.sp, rm / 2);
+        let dv = if rm % 2 == 1 { -s } else { s };
+        put(work.dir, p, dv - at(work.d, j));
+    }
+    for p in 0..k {
+        let mut s = at(work.dir, p);
+        for q in 0..p {
+            s -= at(work.l, p * nz + q) * at(work.lam_star, q);
+        }
+        put(work.lam_star, p, s);
+    }
+    for p in 0..k {
+        let y = at(work.lam_star, p) / at(work.dl, p);
+        put(work.lam_star, p, y);
+    }
+    for p in (0..k).rev() {
+        let mut s = at(work.lam_star, p);
+        for q in p + 1..k {
+            s -= at(work.l, q * nz + p) * at(work.lam_star, q);
+        }
+        put(work.lam_star, p, s);
+    }
+    for p in 0..k {
+        put(work.lam, p, at(work.lam, p) + at(work.lam_star, p));
+    }
+    primal_v(data, work, dm, k);
+}
+
 /// `v = -D_Aᵀ λ` over the first k positions (each row over its nonzero columns).
 fn primal_v(data: &Data, work: &mut Work, dm: Dm, k: usize) {
     let npr = dm.npr;
@@ -793,6 +831,7 @@ fn iterate(
             }
         }
         if add == nrow {
+            refine(data, work, dm, k);
             if primal_z(data, work, dm, nout) {
                 return (STATUS_SOLVED, iter_u32(iter), k);
             }

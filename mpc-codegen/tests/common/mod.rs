@@ -419,48 +419,115 @@ fn kkt_with(
     scale_s: f64,
     scale_b: f64,
 ) -> f64 {
-    let mut active: Vec<usize> = (0..qp.n_ineq()).filter(|&i| slack[i] <= act_tol).collect();
+    let active: Vec<usize> = (0..qp.n_ineq()).filter(|&i| slack[i] <= act_tol).collect();
     let neq = qp.n_eq();
-    let mut stat;
+    let k = neq + active.len();
+    if k == 0 {
+        return grad.amax() / scale_s;
+    }
+    let mut at = DMatrix::zeros(qp.nz, k);
+    for i in 0..neq {
+        at.set_column(i, &qp.g_eq.row(i).transpose());
+    }
+    for (c, &i) in active.iter().enumerate() {
+        at.set_column(neq + c, &qp.g.row(i).transpose());
+    }
+    // The best multipliers: min ‖grad + Aᵀμ‖ with μ >= 0 on the inequality rows and
+    // free on the equality rows (non-negative least squares; a greedy removal of the
+    // most negative multiplier can fail on degenerate active sets).
+    let mu = nnls_free(&at, &(-grad), neq);
+    let res = grad + &at * &mu;
+    let stat = res.amax();
     let mut compl = 0.0f64;
-    loop {
-        let k = neq + active.len();
-        if k == 0 {
-            stat = grad.amax();
-            break;
-        }
-        let mut at = DMatrix::zeros(qp.nz, k);
-        for i in 0..neq {
-            at.set_column(i, &qp.g_eq.row(i).transpose());
-        }
-        for (c, &i) in active.iter().enumerate() {
-            at.set_column(neq + c, &qp.g.row(i).transpose());
-        }
-        let svd = at.clone().svd(true, true);
-        let mu = match svd.solve(&(-grad), 1e-13 * svd.singular_values.max().max(1e-300)) {
-            Ok(v) => v,
-            Err(_) => return f64::INFINITY,
-        };
-        let res = grad + &at * &mu;
-        stat = res.amax();
-        // The most negative inequality multiplier, relative to the gradient scale.
-        let (worst, wv) =
-            (0..active.len())
-                .map(|c| (c, mu[neq + c]))
-                .fold(
-                    (usize::MAX, 0.0),
-                    |acc, (c, v)| if v < acc.1 { (c, v) } else { acc },
-                );
-        if worst != usize::MAX && -wv > 1e-9 * scale_s {
-            active.remove(worst);
-            continue;
-        }
-        for (c, &i) in active.iter().enumerate() {
-            compl = compl.max((mu[neq + c] * slack[i]).abs() / (scale_s * scale_b));
-        }
-        break;
+    for (c, &i) in active.iter().enumerate() {
+        compl = compl.max((mu[neq + c] * slack[i]).abs() / (scale_s * scale_b));
     }
     (stat / scale_s).max(compl)
+}
+
+/// Least squares on the columns `cols` of `a` (truncated SVD, the generator's
+/// one-sided Jacobi: nalgebra's SVD with vectors is wrong on some inputs), scattered
+/// into a vector of length `a.ncols()`.
+fn ls_on(a: &DMatrix<f64>, b: &DVector<f64>, cols: &[usize]) -> DVector<f64> {
+    let mut out = DVector::zeros(a.ncols());
+    if cols.is_empty() {
+        return out;
+    }
+    let sub = DMatrix::from_fn(a.nrows(), cols.len(), |r, c| a[(r, cols[c])]);
+    // Householder QR when the columns are clearly independent (the common case, and
+    // fast); the SVD when they are not.
+    if sub.nrows() >= sub.ncols() {
+        let qr = sub.clone().qr();
+        let r = qr.r();
+        let d: Vec<f64> = (0..r.nrows()).map(|i| r[(i, i)].abs()).collect();
+        let dmax = d.iter().fold(0.0f64, |x, v| x.max(*v));
+        if dmax > 0.0 && d.iter().all(|v| *v > 1e-8 * dmax) {
+            let qtb = qr.q().transpose() * b;
+            if let Some(x) = r.solve_upper_triangular(&qtb) {
+                for (c, &j) in cols.iter().enumerate() {
+                    out[j] = x[c];
+                }
+                return out;
+            }
+        }
+    }
+    let rhs = DMatrix::from_column_slice(b.len(), 1, b.as_slice());
+    if let Some(x) = mpc_codegen::analysis::lstsq(&sub, &rhs, 1e-13) {
+        for (c, &j) in cols.iter().enumerate() {
+            out[j] = x[(c, 0)];
+        }
+    }
+    out
+}
+
+/// Lawson–Hanson non-negative least squares `min ‖a x - b‖`, with the first `nfree`
+/// entries of x free and the others `>= 0`.
+fn nnls_free(a: &DMatrix<f64>, b: &DVector<f64>, nfree: usize) -> DVector<f64> {
+    let n = a.ncols();
+    // The unconstrained least-squares solution, when it is non-negative, is the answer.
+    let all: Vec<usize> = (0..n).collect();
+    let x_all = ls_on(a, b, &all);
+    if (nfree..n).all(|j| x_all[j] >= 0.0) {
+        return x_all;
+    }
+    let mut passive: Vec<bool> = (0..n).map(|j| j < nfree).collect();
+    let cols = |p: &[bool]| -> Vec<usize> { (0..n).filter(|&j| p[j]).collect() };
+    let mut x = ls_on(a, b, &cols(&passive));
+    let scale = 1.0 + b.amax() + a.amax() * x.amax();
+    for _outer in 0..3 * n + 10 {
+        let w = a.transpose() * (b - a * &x);
+        let cand = (nfree..n)
+            .filter(|&j| !passive[j] && w[j] > 1e-13 * scale * (1.0 + a.column(j).norm()))
+            .max_by(|&i, &j| w[i].total_cmp(&w[j]));
+        let Some(j) = cand else { break };
+        passive[j] = true;
+        for _inner in 0..n + 1 {
+            let s = ls_on(a, b, &cols(&passive));
+            let bad: Vec<usize> = (nfree..n).filter(|&i| passive[i] && s[i] <= 0.0).collect();
+            if bad.is_empty() {
+                x = s;
+                break;
+            }
+            let mut alpha = 1.0f64;
+            for &i in &bad {
+                let d = x[i] - s[i];
+                if d > 0.0 {
+                    alpha = alpha.min(x[i] / d);
+                }
+            }
+            x = &x + (&s - &x) * alpha;
+            for i in nfree..n {
+                if passive[i] && x[i] <= 1e-15 * scale {
+                    passive[i] = false;
+                    x[i] = 0.0;
+                }
+            }
+        }
+    }
+    for i in nfree..n {
+        x[i] = x[i].max(0.0);
+    }
+    x
 }
 
 /// The bundled example specs (`examples/*.yaml`), sorted by path.
