@@ -424,6 +424,11 @@ fn orthonormal_equalities(
     }
 }
 
+/// Primary rows up to which the Gram matrix P Pᵀ is baked (npr² reals: 128 KB in f64
+/// at the limit). Above it the kernel forms P v from P itself, which then costs about as
+/// much as from the Gram matrix at a working set of a few dozen rows anyway.
+pub const GRAM_MAX_PRIMARIES: usize = 128;
+
 /// Bakes the QP of `problem` (see the module documentation).
 pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
     let nz = qp.nz;
@@ -459,7 +464,13 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
             .cholesky()
             .ok_or(BakeError::HessianNotPositiveDefinite)?;
     let eig = qp.h.clone().symmetric_eigenvalues();
-    let h_condition = eig.max() / eig.min();
+    // A Cholesky factor can exist for a matrix whose computed smallest eigenvalue is
+    // not positive (cond ~ 1/ε): that is infinitely ill-conditioned, not negative.
+    let h_condition = if eig.min() > 0.0 {
+        eig.max() / eig.min()
+    } else {
+        f64::INFINITY
+    };
     let t_mat = reversed_inverse_factor(&qp.h).ok_or(BakeError::HessianNotPositiveDefinite)?;
     let z0_c: DVector<f64> = -chol.solve(&qp.f0);
     let z0_m: DMatrix<f64> = -chol.solve(&qp.f);
@@ -515,11 +526,31 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
     kdims[f64k::DIM_NPR] = npr;
     kdims[f64k::DIM_NDCOL] = st.d_cols.len();
     kdims[f64k::DIM_NZCOL] = st.z_cols.len();
+    let prim_nnz: usize = st.prim_len.iter().sum();
+    let use_gram = npr <= GRAM_MAX_PRIMARIES;
+    kdims[f64k::DIM_GRAM] = usize::from(use_gram);
+    kdims[f64k::DIM_PRIM_NNZ] = prim_nnz;
     // Column-major packings of the primary rows and of the θ maps on their columns.
     let mut d_prim = Vec::with_capacity(nz * npr);
     for c in 0..nz {
         d_prim.extend(st.prims.iter().map(|&r| d_rows[(r, c)]));
     }
+    // The Gram matrix of the primary rows (symmetric, so rows and columns alike).
+    let gram = if use_gram {
+        let mut g = vec![0.0; npr * npr];
+        for a in 0..npr {
+            for b in 0..=a {
+                let s: f64 = (0..nz)
+                    .map(|c| d_prim[c * npr + a] * d_prim[c * npr + b])
+                    .sum();
+                g[a * npr + b] = s;
+                g[b * npr + a] = s;
+            }
+        }
+        g
+    } else {
+        vec![0.0]
+    };
     let mut d_m_cm = Vec::with_capacity(st.d_cols.len() * npr);
     for &q in &st.d_cols {
         d_m_cm.extend(st.prims.iter().map(|&r| d_m[(r, q)]));
@@ -557,6 +588,11 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
             d_prim,
         ),
         arr(
+            "gram",
+            "the Gram matrix P P^T of the primary rows (npr x npr) when dims[DIM_GRAM] = 1, else one 0",
+            gram,
+        ),
+        arr(
             "t_mat",
             "T, lower triangular with T^T H T = I (nz x nz, row-major): z = z0 + T v",
             row_major(&t_mat),
@@ -592,12 +628,17 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
         if bad {
             return Err(BakeError::NonFinite(a.name));
         }
+        // The kernel skips finiteness tests on its affine maps because no baked value
+        // (and no accepted |θ_i|) exceeds THETA_MAX.
+        if !bound && a.values.iter().any(|v| v.abs() > f64k::THETA_MAX) {
+            return Err(BakeError::NonFinite(a.name));
+        }
     }
     let ia = |name, doc, values: Vec<usize>| BakedIndexArray { name, doc, values };
     let indices = vec![
         ia(
             "dims",
-            "[n, m, nz, neq, nc, ntheta, max_iter, npr, ndcol, nzcol]",
+            "[n, m, nz, neq, nc, ntheta, max_iter, npr, ndcol, nzcol, gram, prim_nnz]",
             kdims,
         ),
         ia(

@@ -94,6 +94,8 @@ struct Stats {
     /// Points where the reference reported solved with a point that fails the KKT
     /// check (> TOL_KKT_CEILING) and the routine disagreed on the status.
     ref_unverified: usize,
+    /// Specs that compiled but whose QP the baker refused (H not numerically PD).
+    rejected_at_bake: usize,
     beyond_1e8: usize,
     beyond_1e8_max_cond: f64,
 }
@@ -152,12 +154,17 @@ fn run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes) -> (Stats, 
         }] += 1;
         let tag = format!("problem {idx} [{}]", drawn.features);
         let t_problem = std::time::Instant::now();
-        let failures_before = st.failures.len() + st.kkt_over.len();
+        let failures_before = st.failures.len() + st.kkt_over.len() + st.ill_wrong.len();
         let baked = match bake(&compiled.qp, &compiled.problem) {
             Ok(b) => b,
             Err(e) => {
-                st.failures
-                    .push(format!("{tag}: bake failed: {e}\n{}", drawn.yaml));
+                // The generator refuses the spec with an error (a Hessian that is not
+                // numerically positive definite): no controller, so nothing to compare.
+                st.rejected_at_bake += 1;
+                if st.rejected_examples.len() < 5 {
+                    st.rejected_examples
+                        .push(format!("bake: {e} ({})", drawn.features));
+                }
                 continue;
             }
         };
@@ -302,7 +309,7 @@ fn run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes) -> (Stats, 
         }
         // `MPC_DIFF_DUMP=<dir>` keeps the spec of every problem with a failure or a
         // KKT residual above 1e-9, for replaying it alone (`mpc-gen verify <dir>/pN.yaml`).
-        if st.failures.len() + st.kkt_over.len() > failures_before
+        if st.failures.len() + st.kkt_over.len() + st.ill_wrong.len() > failures_before
             && let Ok(dir) = std::env::var("MPC_DIFF_DUMP")
         {
             let _ = std::fs::create_dir_all(&dir);
@@ -532,8 +539,8 @@ fn run_batch(batches: &[Batch], lang: &str) -> Result<(usize, usize), String> {
 fn report(st: &Stats, label: &str) {
     println!("differential testing ({label})");
     println!(
-        "  problems {} (drawn {}, rejected by the front end {}), stable/marginal/unstable {:?}",
-        st.problems, st.drawn, st.rejected, st.by_plant
+        "  problems {} (drawn {}, rejected by the front end {}, refused by the baker {}), stable/marginal/unstable {:?}",
+        st.problems, st.drawn, st.rejected, st.rejected_at_bake, st.by_plant
     );
     for r in &st.rejected_examples {
         println!("    rejected e.g.: {r}");

@@ -304,14 +304,18 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<(String, String), EmitEr
         }
     }
 
-    let (eps_zero, eps_feas) = match scalar {
+    let (eps_zero, eps_feas, theta_max, mach_eps) = match scalar {
         Scalar::F64 => (
             float_text(kernel::f64k::EPS_ZERO),
             float_text(kernel::f64k::EPS_FEAS),
+            float_text(kernel::f64k::THETA_MAX),
+            float_text(f64::EPSILON),
         ),
         Scalar::F32 => (
             format!("{}f", float_text_f32(f64::from(kernel::f32k::EPS_ZERO))),
             format!("{}f", float_text_f32(f64::from(kernel::f32k::EPS_FEAS))),
+            format!("{}f", float_text_f32(f64::from(kernel::f32k::THETA_MAX))),
+            format!("{}f", float_text_f32(f64::from(f32::EPSILON))),
         ),
     };
     let kernel_text = KERNEL_C_SOURCE
@@ -355,6 +359,10 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<(String, String), EmitEr
     ctx.insert("npoints", &npoints);
     ctx.insert("eps_zero", &eps_zero);
     ctx.insert("eps_feas", &eps_feas);
+    ctx.insert("theta_max", &theta_max);
+    ctx.insert("mach_eps", &mach_eps);
+    ctx.insert("gram", &dim(kernel::f64k::DIM_GRAM));
+    ctx.insert("prim_nnz", &dim(kernel::f64k::DIM_PRIM_NNZ));
     ctx.insert("arrays", &arrays);
     ctx.insert("work", &work);
     ctx.insert("kernel", &kernel_text);

@@ -78,9 +78,17 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
         Scalar::F64 => quote!(f64),
         Scalar::F32 => quote!(f32),
     };
-    let (eps_zero, eps_feas) = match scalar {
-        Scalar::F64 => (kernel::f64k::EPS_ZERO, kernel::f64k::EPS_FEAS),
-        Scalar::F32 => (kernel::f32k::EPS_ZERO as f64, kernel::f32k::EPS_FEAS as f64),
+    let (eps_zero, eps_feas, theta_max) = match scalar {
+        Scalar::F64 => (
+            kernel::f64k::EPS_ZERO,
+            kernel::f64k::EPS_FEAS,
+            kernel::f64k::THETA_MAX,
+        ),
+        Scalar::F32 => (
+            f64::from(kernel::f32k::EPS_ZERO),
+            f64::from(kernel::f32k::EPS_FEAS),
+            f64::from(kernel::f32k::THETA_MAX),
+        ),
     };
 
     // Baked data as statics.
@@ -228,6 +236,7 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
     let ill_l = if ill { quote!(true) } else { quote!(false) };
     let eps_zero_l = real_lit(eps_zero, scalar);
     let eps_feas_l = real_lit(eps_feas, scalar);
+    let theta_max_l = real_lit(theta_max, scalar);
     let scalar_name = match scalar {
         Scalar::F64 => "f64",
         Scalar::F32 => "f32",
@@ -376,9 +385,12 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
          /// Pivot threshold for a linearly dependent working-set row.\n    \
          pub const EPS_ZERO: Real = {};\n    \
          /// Primal feasibility tolerance (relative).\n    \
-         pub const EPS_FEAS: Real = {};\n\n",
+         pub const EPS_FEAS: Real = {};\n    \
+         /// The largest |theta_i| accepted (and the largest baked value).\n    \
+         pub const THETA_MAX: Real = {};\n\n",
         tokens_text(&eps_zero_l),
-        tokens_text(&eps_feas_l)
+        tokens_text(&eps_feas_l),
+        tokens_text(&theta_max_l)
     ));
     for line in kernel::KERNEL_SOURCE.lines() {
         if line.is_empty() {

@@ -31,7 +31,7 @@ macro_rules! baked_engine {
         #[derive(Debug, Clone)]
         pub struct $name {
             idx: [Vec<usize>; 6],
-            reals: [Vec<$real>; 10],
+            reals: [Vec<$real>; 11],
             w_idx: [Vec<usize>; 3],
             w_reals: [Vec<$real>; 10],
             cold: bool,
@@ -108,7 +108,7 @@ macro_rules! baked_engine {
             }
 
             fn run<T>(&mut self, f: impl FnOnce(&$k::Data, &mut $k::Work) -> T) -> T {
-                let [z0_c, z0_m, d_c, d_m, d_prim, t_mat, u_min, u_max, du_min, du_max] =
+                let [z0_c, z0_m, d_c, d_m, d_prim, gram, t_mat, u_min, u_max, du_min, du_max] =
                     &self.reals;
                 let [dims, row_map, col_cnt, prim_len, d_cols, z_cols] = &self.idx;
                 let data = $k::Data {
@@ -123,6 +123,7 @@ macro_rules! baked_engine {
                     d_c,
                     d_m,
                     d_prim,
+                    gram,
                     t_mat,
                     u_min,
                     u_max,

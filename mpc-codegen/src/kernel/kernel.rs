@@ -14,6 +14,9 @@
 //                        the span of the working set (rows are unit length) is at most
 //                        this is linearly dependent
 //   const EPS_FEAS: Real primal feasibility tolerance, relative to 1 + |d_i| + max|v|
+//   const THETA_MAX: Real the largest |θ_i| accepted: the baker guarantees every baked
+//                        value is at most THETA_MAX too, and nθ·THETA_MAX² overflows
+//                        nothing, so the affine maps need no finiteness test
 //
 // The QP (see `mpc_codegen::qp`): min ½z'Hz + (f0 + Fθ)'z s.t. G z <= w + Eθ,
 // G_eq z = w_eq + E_eq θ. Offline (bake): a lower triangular T with Tᵀ H T = I (the
@@ -30,7 +33,11 @@
 // each row ends, and the products skip the zeros. Rows that are the same up to sign
 // (the two sides of every box bound) share one baked "primary" row of D and of d_m
 // (`row_map`), so each is stored and multiplied once. θ columns that do not enter a
-// map at all are left out of it (`d_cols`, `z_cols`). Online: the two affine maps
+// map at all are left out of it (`d_cols`, `z_cols`). When the baker stored the Gram
+// matrix P Pᵀ of the primary rows (`gram`, for up to a few hundred primaries), the
+// working-set products D_a·D_b are looked up, and P v = -Σ λ_p (±P P_pᵀ) is summed over
+// the k working-set columns of it whenever k·npr is below the nonzeros of P
+// (`prim_nnz`). Online: the two affine maps
 // (column by column, so that each sum keeps its order and the loops vectorise), the
 // dual active-set iterations on D, and z = z0 + T v (`step` needs only the first m
 // entries of z, and T lower triangular makes that an m × m product).
@@ -54,8 +61,10 @@
 // (then redundant, left out) or makes the QP infeasible.
 // Numerical breakdown (only seen on (near-)infeasible, badly conditioned problems, where
 // the multipliers grow without bound): a dependent add whose null-space direction is not
-// a descent direction of the dual, or a full working set (k = nz) whose pivot claims
-// independence, stops with STATUS_SOLVER_ERROR instead of cycling to the cap.
+// a descent direction of the dual, a full working set (k = nz) whose pivot claims
+// independence, or multipliers with ε·max|λ| > 0.01 (1 + max|v|) (their rounding then
+// exceeds the violations being tested: a row could enter and leave at a zero step
+// forever) stops with STATUS_SOLVER_ERROR instead of cycling to the cap.
 // Iteration cap: STATUS_MAX_ITERATIONS with z = z0 + T v, v = -D_Aᵀλ of the current
 // dual iterate (it satisfies the working-set rows but not necessarily the others); the
 // step clips its first move to the input and move bounds.
@@ -101,8 +110,12 @@ pub const DIM_NPR: usize = 7;
 pub const DIM_NDCOL: usize = 8;
 /// Position of the number of θ columns that enter z0(θ) in [`Data::dims`].
 pub const DIM_NZCOL: usize = 9;
+/// Position of the Gram flag in [`Data::dims`]: 1 when [`Data::gram`] holds P Pᵀ.
+pub const DIM_GRAM: usize = 10;
+/// Position of the number of stored entries of P (Σ `prim_len`) in [`Data::dims`].
+pub const DIM_PRIM_NNZ: usize = 11;
 /// Length of [`Data::dims`].
-pub const DIMS_LEN: usize = 10;
+pub const DIMS_LEN: usize = 12;
 
 /// Updates of a kept factor after which the warm start refactors from scratch, so that
 /// rounding in the up- and downdates cannot accumulate over a long closed loop.
@@ -112,8 +125,9 @@ pub const REFRESH_UPDATES: usize = 64;
 pub const DATA_INDEX_FIELDS: [&str; 6] =
     ["dims", "row_map", "col_cnt", "prim_len", "d_cols", "z_cols"];
 /// Names of the real fields of [`Data`], in declaration order (after the index fields).
-pub const DATA_REAL_FIELDS: [&str; 10] = [
-    "z0_c", "z0_m", "d_c", "d_m", "d_prim", "t_mat", "u_min", "u_max", "du_min", "du_max",
+pub const DATA_REAL_FIELDS: [&str; 11] = [
+    "z0_c", "z0_m", "d_c", "d_m", "d_prim", "gram", "t_mat", "u_min", "u_max", "du_min",
+    "du_max",
 ];
 /// Names of the index fields of [`Work`], in declaration order (they come first).
 pub const WORK_INDEX_FIELDS: [&str; 3] = ["active", "flags", "nact"];
@@ -126,7 +140,8 @@ pub const WORK_REAL_FIELDS: [&str; 10] =
 /// `±P_p` for the primary row `p = row_map[j] / 2` (minus when `row_map[j]` is odd),
 /// and d_j(θ) = d_c_j ± (d_m θ)_p alike: the two sides of a bound share one row.
 pub struct Data<'a> {
-    /// `[n, m, nz, neq, nc, nθ, max_iter, npr, ndcol, nzcol]` (see the `DIM_*` constants).
+    /// `[n, m, nz, neq, nc, nθ, max_iter, npr, ndcol, nzcol, gram, prim_nnz]` (see the
+    /// `DIM_*` constants).
     pub dims: &'a [usize],
     /// Per row (nrow): `2 p + s`, p its primary row, s = 1 when the row is `-P_p`.
     pub row_map: &'a [usize],
@@ -151,6 +166,8 @@ pub struct Data<'a> {
     /// The primary rows P of D = [G_eq; G] T (each of unit length or zero), column-major
     /// (nz × npr).
     pub d_prim: &'a [Real],
+    /// P Pᵀ (npr × npr, symmetric) when `dims[DIM_GRAM]` is 1, else a single 0.
+    pub gram: &'a [Real],
     /// T, lower triangular with Tᵀ H T = I (nz × nz, row-major): z = z0 + T v.
     pub t_mat: &'a [Real],
     /// Input lower bounds (m), `-inf` where none.
@@ -207,6 +224,8 @@ struct Dm {
     ntheta: usize,
     max_iter: usize,
     npr: usize,
+    gram: bool,
+    prim_nnz: usize,
 }
 
 #[inline(always)]
@@ -292,6 +311,8 @@ fn validate(data: &Data, work: &Work) -> Option<Dm> {
     let npr = ati(data.dims, DIM_NPR);
     let ndcol = ati(data.dims, DIM_NDCOL);
     let nzcol = ati(data.dims, DIM_NZCOL);
+    let gram = ati(data.dims, DIM_GRAM);
+    let prim_nnz = ati(data.dims, DIM_PRIM_NNZ);
     let nrow = neq.checked_add(nc)?;
     let nm = n.checked_add(m)?;
     let nz1 = nz.checked_add(1)?;
@@ -307,6 +328,12 @@ fn validate(data: &Data, work: &Work) -> Option<Dm> {
         && data.d_c.len() == nrow
         && len_is(data.d_m.len(), ndcol, npr)
         && len_is(data.d_prim.len(), nz, npr)
+        && gram <= 1
+        && (if gram == 1 {
+            len_is(data.gram.len(), npr, npr)
+        } else {
+            data.gram.len() == 1
+        })
         && len_is(data.t_mat.len(), nz, nz)
         && data.u_min.len() == m
         && data.u_max.len() == m
@@ -340,6 +367,8 @@ fn validate(data: &Data, work: &Work) -> Option<Dm> {
             ntheta,
             max_iter,
             npr,
+            gram: gram == 1,
+            prim_nnz,
         })
     } else {
         None
@@ -374,16 +403,41 @@ fn affine_z0(data: &Data, work: &mut Work, dm: Dm, th: (&[Real], &[Real], &[Real
     }
 }
 
-/// `d = d_c ± (d_m θ)_p` per row, the primary products accumulated in `sp`.
+/// `d = d_c ± (d_m θ)_p` per row, the primary products accumulated in `sp`: four
+/// columns per pass over `sp` (each entry still sums the columns in order).
 fn affine_d(data: &Data, work: &mut Work, dm: Dm, th: (&[Real], &[Real], &[Real])) {
     let npr = dm.npr;
+    let ncol = data.d_cols.len();
     fill(work.sp, 0.0);
-    for (q, col) in data.d_cols.iter().enumerate() {
-        let t = theta_at(th, *col);
+    let mut q = 0usize;
+    while q + 4 <= ncol {
+        let t0 = theta_at(th, ati(data.d_cols, q));
+        let t1 = theta_at(th, ati(data.d_cols, q + 1));
+        let t2 = theta_at(th, ati(data.d_cols, q + 2));
+        let t3 = theta_at(th, ati(data.d_cols, q + 3));
+        let m0 = seg(data.d_m, q * npr, npr);
+        let m1 = seg(data.d_m, (q + 1) * npr, npr);
+        let m2 = seg(data.d_m, (q + 2) * npr, npr);
+        let m3 = seg(data.d_m, (q + 3) * npr, npr);
+        for ((((o, a), b), c), e) in work
+            .sp
+            .iter_mut()
+            .zip(m0.iter())
+            .zip(m1.iter())
+            .zip(m2.iter())
+            .zip(m3.iter())
+        {
+            *o = (((*o + a * t0) + b * t1) + c * t2) + e * t3;
+        }
+        q += 4;
+    }
+    while q < ncol {
+        let t = theta_at(th, ati(data.d_cols, q));
         let mc = seg(data.d_m, q * npr, npr);
         for (o, a) in work.sp.iter_mut().zip(mc.iter()) {
             *o += a * t;
         }
+        q += 1;
     }
     for ((o, c), rm) in work.d.iter_mut().zip(data.d_c.iter()).zip(data.row_map.iter()) {
         let t = at(work.sp, rm / 2);
@@ -398,6 +452,10 @@ fn row_dot(data: &Data, dm: Dm, a: usize, b: usize) -> Real {
     let ra = ati(data.row_map, a);
     let rb = ati(data.row_map, b);
     let (pa, pb) = (ra / 2, rb / 2);
+    if dm.gram {
+        let g = at(data.gram, pa * npr + pb);
+        return if (ra + rb) % 2 == 1 { -g } else { g };
+    }
     let la = ati(data.prim_len, pa);
     let lb = ati(data.prim_len, pb);
     let len = if la < lb { la } else { lb };
@@ -521,15 +579,26 @@ fn ldl_solve(work: &mut Work, dm: Dm, k: usize) {
 /// One step of iterative refinement at the optimal working set: the residual of the
 /// dual system, `res = -d_A - M_A λ = D_A v - d_A` (from `sp = P v`), is solved with
 /// the kept factor and added to λ, then v is recomputed. The factor has been up- and
-/// downdated many times; this recovers the digits those updates lost.
+/// downdated many times; this recovers the digits those updates lost. Skipped when
+/// every |res_p| is at most `EPS_FEAS / 100 · (1 + |d_p|)` (f64: 1e-12; residuals of
+/// well-conditioned problems are ~1e-14, those that refinement helps ~1e-8).
 fn refine(data: &Data, work: &mut Work, dm: Dm, k: usize) {
     let nz = dm.nz;
+    let mut needed = false;
     for p in 0..k {
         let j = ati(work.active, p);
         let rm = ati(data.row_map, j);
         let s = at(work.sp, rm / 2);
         let dv = if rm % 2 == 1 { -s } else { s };
-        put(work.dir, p, dv - at(work.d, j));
+        let dj = at(work.d, j);
+        let res = dv - dj;
+        put(work.dir, p, res);
+        if absr(res) > EPS_FEAS * 0.01 * (1.0 + absr(dj)) {
+            needed = true;
+        }
+    }
+    if !needed {
+        return;
     }
     for p in 0..k {
         let mut s = at(work.dir, p);
@@ -572,11 +641,26 @@ fn primal_v(data: &Data, work: &mut Work, dm: Dm, k: usize) {
     }
 }
 
-/// `sp = P v` for every primary row, column by column over the rows that can be
-/// nonzero there (per row the same sum as a dot product in column order).
-fn prim_times_v(data: &Data, work: &mut Work, dm: Dm) {
+/// `sp = P v` for every primary row, with v = -D_Aᵀλ of the k working-set rows: from
+/// the Gram matrix (`sp = Σ_p c_p (P P_pᵀ)`, c_p = -λ_p with the row's sign, the
+/// coefficients of `primal_v`) when it is stored and k·npr is below the nonzeros of P,
+/// else column by column over the rows that can be nonzero there (per row the same
+/// sum as a dot product in column order).
+fn prim_times_v(data: &Data, work: &mut Work, dm: Dm, k: usize) {
     let npr = dm.npr;
     fill(work.sp, 0.0);
+    if dm.gram && k * npr < dm.prim_nnz {
+        for p in 0..k {
+            let lp = at(work.lam, p);
+            let rm = ati(data.row_map, ati(work.active, p));
+            let coef = if rm % 2 == 1 { lp } else { -lp };
+            let col = seg(data.gram, (rm / 2) * npr, npr);
+            for (s, g) in work.sp.iter_mut().zip(col.iter()) {
+                *s += coef * g;
+            }
+        }
+        return;
+    }
     for (c, vc) in work.v.iter().enumerate() {
         let cnt = ati(data.col_cnt, c);
         let col = seg(data.d_prim, c * npr, cnt);
@@ -687,16 +771,27 @@ fn solve_parts(
     cold: bool,
     nout: usize,
 ) -> (i32, u32) {
-    if !all_finite(th.0) || !all_finite(th.1) || !all_finite(th.2) {
+    // One pass over θ: a NaN or an infinity is NON_FINITE; a finite entry beyond
+    // THETA_MAX is outside the range in which the affine maps cannot overflow.
+    let mut out_of_range = false;
+    let mut non_finite = false;
+    for t in th.0.iter().chain(th.1.iter()).chain(th.2.iter()) {
+        // (A NaN fails the comparison too.)
+        let in_range = absr(*t) <= THETA_MAX;
+        if !in_range {
+            out_of_range = true;
+            if !t.is_finite() {
+                non_finite = true;
+            }
+        }
+    }
+    if out_of_range {
         fill(work.z, 0.0);
-        return (STATUS_NON_FINITE, 0);
+        let st = if non_finite { STATUS_NON_FINITE } else { STATUS_SOLVER_ERROR };
+        return (st, 0);
     }
     affine_z0(data, work, dm, th, nout);
     affine_d(data, work, dm, th);
-    if !all_finite(seg(work.z0, 0, nout)) || !all_finite(work.d) {
-        fill(work.z, 0.0);
-        return (STATUS_SOLVER_ERROR, 0);
-    }
     fill(work.v, 0.0);
     if dm.nrow == 0 {
         if primal_z(data, work, dm, nout) {
@@ -814,7 +909,21 @@ fn iterate(
                 vmax = a;
             }
         }
-        prim_times_v(data, work, dm);
+        // Multipliers so large that their rounding (ε·max|λ|) swamps the violation test
+        // at the scale of v: the dual is diverging (an infeasible or numerically
+        // singular QP), and a row added now can leave again at a zero step forever.
+        let mut lmax: Real = 0.0;
+        for p in 0..k {
+            let a = absr(at(work.lam, p));
+            if a > lmax {
+                lmax = a;
+            }
+        }
+        if lmax * Real::EPSILON > 0.01 * (1.0 + vmax) {
+            fill(work.z, 0.0);
+            return (STATUS_SOLVER_ERROR, iter_u32(iter), k);
+        }
+        prim_times_v(data, work, dm, k);
         let mut add = nrow;
         let mut worst: Real = 0.0;
         for j in neq..nrow {

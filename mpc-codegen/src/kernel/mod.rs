@@ -2,17 +2,18 @@
 //!
 //! [`kernel.rs`](KERNEL_SOURCE) is written once, without `use`, std, allocation,
 //! `unsafe` or panicking indexing, and without its scalar type: the includer defines
-//! `Real`, [`f64k::EPS_ZERO`] and [`f64k::EPS_FEAS`] and then `include!`s it. This
+//! `Real`, [`f64k::EPS_ZERO`], [`f64k::EPS_FEAS`] and [`f64k::THETA_MAX`] and then
+//! `include!`s it. This
 //! module instantiates it twice ([`f64k`], [`f32k`]) under lints that forbid every
 //! panicking construct; the emitters write [`KERNEL_SOURCE`] verbatim into each
-//! generated Rust controller after the same three definitions.
+//! generated Rust controller after the same four definitions.
 //!
 //! See the comment at the top of `kernel.rs` for the algorithm (a DAQP-style dual
 //! active-set method on the least-distance form of the QP, with square-root-free
 //! LDLᵀ updates) and [`crate::bake`] for the data it reads.
 
 /// The kernel's source text, for the emitters (included verbatim after `type Real`,
-/// `EPS_ZERO` and `EPS_FEAS` are defined).
+/// `EPS_ZERO`, `EPS_FEAS` and `THETA_MAX` are defined).
 pub const KERNEL_SOURCE: &str = include_str!("kernel.rs");
 
 /// The kernel in f64.
@@ -40,6 +41,9 @@ pub mod f64k {
     /// scale (≈ 1e-15), and 1e-10 is well inside the 1e-9 relative feasibility the
     /// reference engine's polish accepts.
     pub const EPS_FEAS: Real = 1e-10;
+    /// The largest |θ_i| the routine accepts (and, by the baker's check, the largest
+    /// baked value): products stay below 1e200 and sums over any nθ below 1e300.
+    pub const THETA_MAX: Real = 1e100;
     include!("kernel.rs");
 }
 
@@ -63,5 +67,8 @@ pub mod f32k {
     /// Feasibility tolerance (see [`super::f64k::EPS_FEAS`]): the rounding of
     /// `D_i v - d_i` is ~√nz·ε ≈ 1e-6 of the scale for nz ~ 50, so 1e-5.
     pub const EPS_FEAS: Real = 1e-5;
+    /// The f32 counterpart of [`super::f64k::THETA_MAX`]: products below 1e30, sums over
+    /// nθ <= 1e4 below 1e34 (f32 overflows at 3.4e38).
+    pub const THETA_MAX: Real = 1e15;
     include!("kernel.rs");
 }
