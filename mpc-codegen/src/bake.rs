@@ -677,8 +677,8 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
         ),
         wa(
             "nact",
-            2,
-            "size of the kept working-set factor, updates since it was built",
+            3,
+            "size of the kept working-set factor, updates since it was built, indices checked",
         ),
     ];
     let work_reals = vec![

@@ -227,6 +227,32 @@ mod tests {
 
     const TOL: f64 = 1e-8;
 
+    #[test]
+    fn baked_indices_are_checked_once_and_again_after_a_reset() {
+        let (_, c) = examples()
+            .into_iter()
+            .find(|(n, _)| n == "dc_servo.yaml")
+            .expect("dc_servo");
+        let mut e = BakedEngine::from_qp(&c.qp, &c.problem).expect("bakes");
+        let th = c.qp.theta(
+            &c.problem.simulation.x0,
+            &c.problem.simulation.u_prev,
+            &c.problem.reference_window(0),
+        );
+        assert_eq!(e.solve(&th).status, status::SOLVED);
+        // Corrupt one row index: the check already passed, so it is not seen...
+        let npr = e.idx[0][f64k::DIM_NPR];
+        let saved = e.idx[1][0];
+        e.idx[1][0] = 2 * npr + 7;
+        assert_ne!(e.solve(&th).status, status::BAD_DIMENSION);
+        // ...until the work is zeroed, which checks the indices again.
+        e.reset();
+        assert_eq!(e.solve(&th).status, status::BAD_DIMENSION);
+        e.idx[1][0] = saved;
+        e.reset();
+        assert_eq!(e.solve(&th).status, status::SOLVED);
+    }
+
     fn examples() -> Vec<(String, pipeline::Compiled)> {
         let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../examples");
         let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)

@@ -187,8 +187,9 @@ pub struct Work<'a> {
     /// Per row (nrow): nonzero when the row is in the working set; kept between solves
     /// as the warm start. All zeros is a cold start.
     pub flags: &'a mut [usize],
-    /// `[k, updates]`: the size of the working set whose factor `l`, `dl`, `active`
-    /// hold, and the up/downdates since it was last built from scratch (2).
+    /// `[k, updates, checked]`: the size of the working set whose factor `l`, `dl`,
+    /// `active` hold, the up/downdates since it was last built from scratch, and 1 once
+    /// the baked indices of `Data` were checked (3).
     pub nact: &'a mut [usize],
     /// The solution z of the last solve (nz; `step` computes the first m entries only
     /// and leaves the others 0); zeros after an error.
@@ -296,8 +297,13 @@ fn len_is(a: usize, rows: usize, cols: usize) -> bool {
     }
 }
 
-/// Checks every slice of `data` and `work` against `data.dims`, and every baked index.
-fn validate(data: &Data, work: &Work) -> Option<Dm> {
+/// Checks every slice of `data` and `work` against `data.dims` (every call, O(1)), and
+/// every baked index (once: `work.nact[2]` records that the indices were checked, and
+/// zeroed work, as after a reset, checks them again). An index out of range could
+/// not make the routine panic (every access is checked) but would make its answer
+/// meaningless, so it is reported as a bad dimension; checking the indices on every
+/// call cost a fifth of a step on mid-sized problems.
+fn validate(data: &Data, work: &mut Work) -> Option<Dm> {
     if data.dims.len() != DIMS_LEN {
         return None;
     }
@@ -339,14 +345,9 @@ fn validate(data: &Data, work: &Work) -> Option<Dm> {
         && data.u_max.len() == m
         && data.du_min.len() == m
         && data.du_max.len() == m
-        && data.row_map.iter().all(|r| r / 2 < npr)
-        && data.col_cnt.iter().all(|c| *c <= npr)
-        && data.prim_len.iter().all(|c| *c <= nz)
-        && data.d_cols.iter().all(|c| *c < ntheta)
-        && data.z_cols.iter().all(|c| *c < ntheta)
         && work.active.len() == nz
         && work.flags.len() == nrow
-        && work.nact.len() == 2
+        && work.nact.len() == 3
         && work.z.len() == nz
         && work.z0.len() == nz
         && work.d.len() == nrow
@@ -357,22 +358,32 @@ fn validate(data: &Data, work: &Work) -> Option<Dm> {
         && len_is(work.l.len(), nz1, nz)
         && work.dl.len() == nz
         && work.sp.len() == npr;
-    if ok {
-        Some(Dm {
-            n,
-            m,
-            nz,
-            neq,
-            nrow,
-            ntheta,
-            max_iter,
-            npr,
-            gram: gram == 1,
-            prim_nnz,
-        })
-    } else {
-        None
+    if !ok {
+        return None;
     }
+    if ati(work.nact, 2) == 0 {
+        let indices_ok = data.row_map.iter().all(|r| r / 2 < npr)
+            && data.col_cnt.iter().all(|c| *c <= npr)
+            && data.prim_len.iter().all(|c| *c <= nz)
+            && data.d_cols.iter().all(|c| *c < ntheta)
+            && data.z_cols.iter().all(|c| *c < ntheta);
+        if !indices_ok {
+            return None;
+        }
+        puti(work.nact, 2, 1);
+    }
+    Some(Dm {
+        n,
+        m,
+        nz,
+        neq,
+        nrow,
+        ntheta,
+        max_iter,
+        npr,
+        gram: gram == 1,
+        prim_nnz,
+    })
 }
 
 /// θ_i with θ = (x, u_prev, r).
@@ -775,13 +786,15 @@ fn solve_parts(
     // THETA_MAX is outside the range in which the affine maps cannot overflow.
     let mut out_of_range = false;
     let mut non_finite = false;
-    for t in th.0.iter().chain(th.1.iter()).chain(th.2.iter()) {
-        // (A NaN fails the comparison too.)
-        let in_range = absr(*t) <= THETA_MAX;
-        if !in_range {
-            out_of_range = true;
-            if !t.is_finite() {
-                non_finite = true;
+    for part in [th.0, th.1, th.2] {
+        for t in part.iter() {
+            // (A NaN fails the comparison too.)
+            let in_range = absr(*t) <= THETA_MAX;
+            if !in_range {
+                out_of_range = true;
+                if !t.is_finite() {
+                    non_finite = true;
+                }
             }
         }
     }
