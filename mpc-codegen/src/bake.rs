@@ -59,6 +59,14 @@ pub mod status {
 pub const ILL_CONDITIONED_F64: f64 = 1e8;
 /// The f32 counterpart of [`ILL_CONDITIONED_F64`]: ε ≈ 1.2e-7, so 1e4 keeps ~1e-3.
 pub const ILL_CONDITIONED_F32: f64 = 1e4;
+/// cond(H) of the plain QP above which a pre-stabilised controller still reports
+/// [`status::ILL_CONDITIONED`]: the pre-stabilised H is well conditioned, but the rows
+/// of G in the new basis lose about half the digits of the plain conditioning (the
+/// change of basis grows like its square root), so at 1e14 an answer keeps ~ε·1e7 of
+/// |z|. Found by the randomised tests: at 2.8e15 a random state whose slacks reach 3e6
+/// came back with a KKT residual of 9e-3; the long-horizon example at 5.1e11 is exact
+/// to 5e-14.
+pub const PRESTAB_PLAIN_LIMIT: f64 = 1e14;
 
 /// Errors of the baking step.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -159,6 +167,10 @@ pub struct Baked {
     /// 1 without equalities: how nearly dependent the equalities are (the kernel sees
     /// them orthonormalised, see `orthonormal_equalities`).
     pub eq_condition: f64,
+    /// cond(H) of the plain (not pre-stabilised) condensed QP when the QP in use is
+    /// pre-stabilised, else 1: the change of basis u = Kx + v carries that
+    /// conditioning in the constraint rows (see [`PRESTAB_PLAIN_LIMIT`]).
+    pub basis_condition: f64,
 }
 
 impl Baked {
@@ -170,7 +182,10 @@ impl Baked {
             crate::problem::Scalar::F64 => ILL_CONDITIONED_F64,
             crate::problem::Scalar::F32 => ILL_CONDITIONED_F32,
         };
-        self.h_condition.is_nan() || self.h_condition > limit
+        self.h_condition.is_nan()
+            || self.h_condition > limit
+            || self.basis_condition.is_nan()
+            || self.basis_condition > PRESTAB_PLAIN_LIMIT
     }
 
     /// True when the QP has no inequality and no equality row: the controller is then
@@ -703,6 +718,7 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
         u_prev0: problem.simulation.u_prev.iter().copied().collect(),
         h_condition,
         eq_condition,
+        basis_condition: qp.u_map.as_ref().map_or(1.0, |m| m.cond_plain),
     })
 }
 

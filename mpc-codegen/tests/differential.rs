@@ -96,6 +96,9 @@ struct Stats {
     ref_unverified: usize,
     /// Specs that compiled but whose QP the baker refused (H not numerically PD).
     rejected_at_bake: usize,
+    /// Both solved, inputs apart, the routine's answer a verified KKT point (<= 1e-9)
+    /// and the reference's not.
+    ref_less_accurate: Vec<String>,
     beyond_1e8: usize,
     beyond_1e8_max_cond: f64,
 }
@@ -266,7 +269,17 @@ fn run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes) -> (Stats, 
                         "{tag} point {k}: cond {cond:.2e}, |du| {d:.2e}, KKT {kkt:.2e}"
                     ));
                 }
-                if d > tol_u || kkt > TOL_KKT_CEILING {
+                // A difference where the routine's answer is a verified KKT point and
+                // the reference's is not: the independent certificate sides with the
+                // routine (the reference's polish fell back to Clarabel's point).
+                let ref_worse = d > tol_u
+                    && kkt <= TOL_KKT
+                    && kkt_residual(&compiled.qp, &theta, &rs.z) > TOL_KKT;
+                if ref_worse {
+                    st.ref_less_accurate.push(format!(
+                        "{tag} point {k}: cond {cond:.2e}, |du| {d:.2e}, baked KKT {kkt:.2e}"
+                    ));
+                } else if d > tol_u || kkt > TOL_KKT_CEILING {
                     st.failures.push(format!(
                         "{tag} point {k}: cond {cond:.2e}, |du| {d:.2e}, KKT {kkt:.2e}, ref '{}' \n{}",
                         rs.solver_status, drawn.yaml
@@ -583,6 +596,13 @@ fn report(st: &Stats, label: &str) {
     );
     for w in st.kkt_over.iter().take(10) {
         println!("    kkt: {w}");
+    }
+    println!(
+        "  inputs apart where only the routine's answer is a verified KKT point (reference less accurate): {}",
+        st.ref_less_accurate.len()
+    );
+    for w in st.ref_less_accurate.iter().take(10) {
+        println!("    ref: {w}");
     }
     println!("  failures {}", st.failures.len());
     for f in st.failures.iter().take(40) {

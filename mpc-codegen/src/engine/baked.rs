@@ -74,7 +74,10 @@ macro_rules! baked_engine {
                     w_reals,
                     cold: false,
                     nu: baked.dims.nu,
-                    ill: baked.h_condition.is_nan() || baked.h_condition > $ill,
+                    ill: baked.h_condition.is_nan()
+                        || baked.h_condition > $ill
+                        || baked.basis_condition.is_nan()
+                        || baked.basis_condition > crate::bake::PRESTAB_PLAIN_LIMIT,
                 }
             }
 
