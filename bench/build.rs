@@ -3,6 +3,11 @@
 //! controller, plus a dense reference pass over the same QP's matrices), and writes
 //! `controllers.rs` (the Rust modules and the C bindings) and `sizes.rs` (the `size`
 //! figures of each controller's object file) into OUT_DIR.
+//!
+//! With the feature `daqp`, it also compiles DAQP's C sources (`-O2`) from the
+//! directory in the environment variable `DAQP_SRC` (its `include/` and `src/`, as
+//! `bench/fetch_daqp.sh` extracts them from the PyPI sdist), with the bench's wrapper
+//! `daqp_shim.c`.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -49,8 +54,73 @@ fn size_of(obj: &Path) -> (u64, u64, u64) {
     }
 }
 
+/// DAQP's C files. api.c refers to the branch-and-bound, hierarchical, AVI,
+/// proximal-point, presolve and equality-elimination code, so all of them link in.
+const DAQP_FILES: &[&str] = &[
+    "api.c",
+    "daqp.c",
+    "auxiliary.c",
+    "factorization.c",
+    "utils.c",
+    "bnb.c",
+    "hierarchical.c",
+    "avi.c",
+    "daqp_prox.c",
+    "presolve.c",
+    "eq_elim.c",
+];
+
+/// Compiles DAQP (from `DAQP_SRC`) and the wrapper into the static library `mpcb_daqp`.
+fn build_daqp(manifest: &Path) {
+    println!("cargo:rerun-if-env-changed=DAQP_SRC");
+    let shim = manifest.join("daqp_shim.c");
+    println!("cargo:rerun-if-changed={}", shim.display());
+    let fetch = "sh bench/fetch_daqp.sh [DIR]";
+    let dir = match std::env::var_os("DAQP_SRC") {
+        Some(d) if !d.is_empty() => PathBuf::from(d),
+        _ => panic!(
+            "feature `daqp`: set DAQP_SRC to the directory with DAQP 0.11.0's include/ and src/ \
+             (fetch them with `{fetch}`, which prints the export line)"
+        ),
+    };
+    if !dir.is_dir() {
+        panic!(
+            "feature `daqp`: DAQP_SRC={} is not a directory (fetch DAQP 0.11.0's sources with `{fetch}`)",
+            dir.display()
+        );
+    }
+    let missing: Vec<String> = DAQP_FILES
+        .iter()
+        .map(|f| dir.join("src").join(f))
+        .chain(std::iter::once(dir.join("include").join("api.h")))
+        .filter(|p| !p.is_file())
+        .map(|p| p.display().to_string())
+        .collect();
+    if !missing.is_empty() {
+        panic!(
+            "feature `daqp`: DAQP_SRC={} lacks {} (fetch DAQP 0.11.0's sources with `{fetch}`)",
+            dir.display(),
+            missing.join(", ")
+        );
+    }
+    let mut b = cc::Build::new();
+    for f in DAQP_FILES {
+        let p = dir.join("src").join(f);
+        println!("cargo:rerun-if-changed={}", p.display());
+        b.file(p);
+    }
+    b.file(&shim)
+        .include(dir.join("include"))
+        .opt_level(2)
+        .warnings(false)
+        .compile("mpcb_daqp");
+}
+
 fn main() {
     let manifest = PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").expect("manifest dir"));
+    if std::env::var_os("CARGO_FEATURE_DAQP").is_some() {
+        build_daqp(&manifest);
+    }
     let out = PathBuf::from(std::env::var("OUT_DIR").expect("OUT_DIR"));
     let examples = manifest.join("../examples");
     println!("cargo:rerun-if-changed={}", examples.display());

@@ -19,9 +19,31 @@
 //! others), the ratio to the C controller and the largest |u_OSQP - u_ref| of the
 //! first move against the reference engine; without the feature those columns read —.
 //!
+//! With the cargo feature `daqp` (off by default; DAQP 0.11.0's C sources are not in
+//! the repository: `bench/fetch_daqp.sh` downloads the PyPI sdist with pip, checks its
+//! sha256 and extracts them, and build.rs compiles them at -O2 from `DAQP_SRC`), DAQP
+//! solves the same QP at the same closed-loop states in its field form: the rows of G
+//! that are ± a unit vector on z are its simple bounds, ± row pairs (G_j = -G_i) are
+//! merged into two-sided rows, single rows get blower = -DAQP_INF, equality rows are
+//! DAQP equalities. Set up once per example (default settings); per step f = f0 + F θ
+//! and the bounds are computed outside the timed region and the time is DAQP's update
+//! of the linear term and bounds (`daqp_update_ldp` with the v and d masks only, the
+//! factor of H kept) plus its solve, warm-started from the previous step's working set
+//! (dropped at the start of each pass). The table gains its median and p99, the ratios
+//! C / DAQP of both, and the largest |u_DAQP - u_ref|; the notes give its row counts,
+//! iterations and any exit flag other than optimal. Without the feature those columns
+//! read —.
+//!
 //! Run: `cargo bench -p mpc-bench -- --warm-up-time 1 --measurement-time 3`, or with
 //! OSQP (needs `cmake`):
-//! `cargo bench -p mpc-bench --features osqp -- --warm-up-time 1 --measurement-time 3`.
+//! `cargo bench -p mpc-bench --features osqp -- --warm-up-time 1 --measurement-time 3`,
+//! or with OSQP and DAQP:
+//!
+//! ```text
+//! sh bench/fetch_daqp.sh            # into $CARGO_TARGET_DIR/daqp-0.11.0 (or a DIR argument)
+//! export DAQP_SRC=$CARGO_TARGET_DIR/daqp-0.11.0
+//! cargo bench -p mpc-bench --features osqp,daqp -- --warm-up-time 1 --measurement-time 3
+//! ```
 
 use std::fmt::Write as _;
 use std::hint::black_box;
@@ -169,6 +191,248 @@ mod osqp_qp {
     }
 }
 
+/// DAQP on the same parametric QP, in its field form: the rows of G that are ± a unit
+/// vector on z become DAQP's simple bounds (one upper and one lower row per variable;
+/// the variables with one are ordered first, as DAQP bounds x_0..x_{ms-1}), each other
+/// row i is paired with a row j with G_j = -G_i exactly into one two-sided row
+/// (bupper = w_i + E_i θ, blower = -(w_j + E_j θ)), the rows left single get
+/// blower = -DAQP_INF, and the equality rows (w_eq + E_eq θ on both sides) are
+/// DAQP's equality rows (sense DAQP_ACTIVE | DAQP_IMMUTABLE). Set up once with
+/// DAQP's default settings; per step the caller writes f = f0 + F θ and the bounds,
+/// then DAQP updates v and d only (the factor of H and M are kept) and solves from the
+/// working set of the previous step.
+#[cfg(feature = "daqp")]
+mod daqp_qp {
+    use std::collections::HashMap;
+
+    use mpc_bench::daqp::{self, Daqp};
+    use mpc_codegen::qp::ParametricQp;
+    use nalgebra::{DMatrix, DVector};
+
+    /// Where a DAQP bound comes from: `w_i + E_i θ`, its negation, or none (±DAQP_INF).
+    #[derive(Clone, Copy)]
+    enum Src {
+        Row(usize),
+        NegRow(usize),
+        Eq(usize),
+        Inf,
+    }
+
+    /// The counts of the field form.
+    #[derive(Clone, Copy, Debug, Default)]
+    pub struct Counts {
+        /// Simple bounds (ms).
+        pub simple: usize,
+        /// Of those, with both sides.
+        pub simple_two_sided: usize,
+        /// General rows (m - ms).
+        pub general: usize,
+        /// Of those, two-sided (± pairs), single, equality.
+        pub two_sided: usize,
+        pub single: usize,
+        pub equality: usize,
+        /// Unit-vector rows beyond the first per variable and side (kept as general rows).
+        pub extra_unit: usize,
+    }
+
+    pub struct DaqpQp {
+        pub solver: Daqp,
+        pub counts: Counts,
+        /// DAQP variable i is z[perm[i]].
+        perm: Vec<usize>,
+        upper: Vec<Src>,
+        lower: Vec<Src>,
+        f0: DVector<f64>,
+        f: DMatrix<f64>,
+        w: DVector<f64>,
+        e: DMatrix<f64>,
+        w_eq: DVector<f64>,
+        e_eq: DMatrix<f64>,
+        lin: DVector<f64>,
+        rhs: DVector<f64>,
+        rhs_eq: DVector<f64>,
+        inf: f64,
+    }
+
+    /// The row as a key that compares exactly (-0 as +0).
+    fn key(g: &DMatrix<f64>, i: usize, sign: f64) -> Vec<u64> {
+        g.row(i)
+            .iter()
+            .map(|x| (sign * x + 0.0).to_bits())
+            .collect()
+    }
+
+    /// The variable k and sign when row i of g is ± e_k'.
+    fn unit(g: &DMatrix<f64>, i: usize) -> Option<(usize, bool)> {
+        let mut hit = None;
+        for (k, &x) in g.row(i).iter().enumerate() {
+            if x != 0.0 {
+                if hit.is_some() || x.abs() != 1.0 {
+                    return None;
+                }
+                hit = Some((k, x > 0.0));
+            }
+        }
+        hit
+    }
+
+    impl DaqpQp {
+        pub fn new(qp: &ParametricQp) -> Result<Self, i32> {
+            let (nz, nc, neq) = (qp.nz, qp.n_ineq(), qp.n_eq());
+            let inf = daqp::inf();
+            // Simple bounds: the first +e_k row is the upper bound of z_k, the first -e_k
+            // row its lower bound.
+            let mut up_of = vec![None; nz];
+            let mut lo_of = vec![None; nz];
+            let mut general: Vec<usize> = Vec::new();
+            let mut extra_unit = 0;
+            for i in 0..nc {
+                match unit(&qp.g, i) {
+                    Some((k, true)) if up_of[k].is_none() => up_of[k] = Some(i),
+                    Some((k, false)) if lo_of[k].is_none() => lo_of[k] = Some(i),
+                    Some(_) => {
+                        extra_unit += 1;
+                        general.push(i);
+                    }
+                    None => general.push(i),
+                }
+            }
+            let bounded: Vec<usize> = (0..nz)
+                .filter(|&k| up_of[k].is_some() || lo_of[k].is_some())
+                .collect();
+            let perm: Vec<usize> = bounded
+                .iter()
+                .copied()
+                .chain((0..nz).filter(|&k| up_of[k].is_none() && lo_of[k].is_none()))
+                .collect();
+            let ms = bounded.len();
+            let mut upper = Vec::new();
+            let mut lower = Vec::new();
+            let mut counts = Counts {
+                simple: ms,
+                extra_unit,
+                ..Counts::default()
+            };
+            for &k in &bounded {
+                upper.push(up_of[k].map_or(Src::Inf, Src::Row));
+                lower.push(lo_of[k].map_or(Src::Inf, Src::NegRow));
+                if up_of[k].is_some() && lo_of[k].is_some() {
+                    counts.simple_two_sided += 1;
+                }
+            }
+            // General rows: the equalities, then the other rows of G, ± pairs merged.
+            let mut a_rows: Vec<Vec<f64>> = Vec::new();
+            let mut sense = vec![0i32; ms];
+            let permuted = |row: Vec<f64>| -> Vec<f64> { perm.iter().map(|&k| row[k]).collect() };
+            for r in 0..neq {
+                a_rows.push(permuted(qp.g_eq.row(r).iter().copied().collect()));
+                upper.push(Src::Eq(r));
+                lower.push(Src::Eq(r));
+                sense.push(daqp::sense_eq());
+                counts.equality += 1;
+            }
+            let mut open: HashMap<Vec<u64>, Vec<usize>> = HashMap::new();
+            for &i in &general {
+                open.entry(key(&qp.g, i, 1.0)).or_default().push(i);
+            }
+            let mut used = vec![false; nc];
+            for &i in &general {
+                if used[i] {
+                    continue;
+                }
+                used[i] = true;
+                let partner = open
+                    .get_mut(&key(&qp.g, i, -1.0))
+                    .and_then(|v| v.iter().position(|&j| !used[j]).map(|p| v.remove(p)));
+                a_rows.push(permuted(qp.g.row(i).iter().copied().collect()));
+                upper.push(Src::Row(i));
+                sense.push(0);
+                match partner {
+                    Some(j) => {
+                        used[j] = true;
+                        lower.push(Src::NegRow(j));
+                        counts.two_sided += 1;
+                    }
+                    None => {
+                        lower.push(Src::Inf);
+                        counts.single += 1;
+                    }
+                }
+            }
+            counts.general = a_rows.len();
+            let h: Vec<f64> = perm
+                .iter()
+                .flat_map(|&i| perm.iter().map(move |&j| qp.h[(i, j)]))
+                .collect();
+            let a: Vec<f64> = a_rows.into_iter().flatten().collect();
+            let m = upper.len();
+            let mut s = DaqpQp {
+                solver: Daqp::new(
+                    nz,
+                    ms,
+                    &h,
+                    &a,
+                    &sense,
+                    vec![0.0; nz],
+                    vec![inf; m],
+                    vec![-inf; m],
+                )?,
+                counts,
+                perm,
+                upper,
+                lower,
+                f0: qp.f0.clone(),
+                f: qp.f.clone(),
+                w: qp.w.clone(),
+                e: qp.e.clone(),
+                w_eq: qp.w_eq.clone(),
+                e_eq: qp.e_eq.clone(),
+                lin: DVector::zeros(nz),
+                rhs: DVector::zeros(nc),
+                rhs_eq: DVector::zeros(neq),
+                inf,
+            };
+            s.prepare(&DVector::zeros(qp.ntheta));
+            Ok(s)
+        }
+
+        /// Writes f = f0 + F θ and the bounds at θ into DAQP's arrays (not timed).
+        pub fn prepare(&mut self, theta: &DVector<f64>) {
+            self.lin.copy_from(&self.f0);
+            self.lin.gemv(1.0, &self.f, theta, 1.0);
+            self.rhs.copy_from(&self.w);
+            self.rhs.gemv(1.0, &self.e, theta, 1.0);
+            self.rhs_eq.copy_from(&self.w_eq);
+            self.rhs_eq.gemv(1.0, &self.e_eq, theta, 1.0);
+            let d = &mut self.solver;
+            for (fi, &k) in d.f.iter_mut().zip(&self.perm) {
+                *fi = self.lin[k];
+            }
+            let val = |s: Src, inf: f64| match s {
+                Src::Row(i) => self.rhs[i],
+                Src::NegRow(i) => -self.rhs[i],
+                Src::Eq(i) => self.rhs_eq[i],
+                Src::Inf => inf,
+            };
+            for (b, &s) in d.bupper.iter_mut().zip(&self.upper) {
+                *b = val(s, self.inf);
+            }
+            for (b, &s) in d.blower.iter_mut().zip(&self.lower) {
+                *b = val(s, -self.inf);
+            }
+        }
+
+        /// z (in the QP's order) of the last solve.
+        pub fn z(&self) -> DVector<f64> {
+            let mut z = DVector::zeros(self.perm.len());
+            for (i, &k) in self.perm.iter().enumerate() {
+                z[k] = self.solver.x[i];
+            }
+            z
+        }
+    }
+}
+
 struct Case {
     name: String,
     compiled: Compiled,
@@ -238,6 +502,31 @@ fn sample(
             let t = Instant::now();
             step(k, k == 0);
             out.push((t.elapsed().as_secs_f64() - overhead).max(0.0));
+        }
+        passes += 1;
+        if passes >= 2000 {
+            break;
+        }
+    }
+    out
+}
+
+/// As [`sample`], for a `step(k, reset)` that times its own region and returns it.
+#[cfg_attr(not(feature = "daqp"), allow(dead_code))]
+fn sample_timed(
+    steps: usize,
+    budget: Duration,
+    min_passes: usize,
+    overhead: f64,
+    mut step: impl FnMut(usize, bool) -> Duration,
+) -> Vec<f64> {
+    let mut out = Vec::new();
+    let start = Instant::now();
+    let mut passes = 0;
+    while passes < min_passes || start.elapsed() < budget {
+        for k in 0..steps {
+            let t = step(k, k == 0);
+            out.push((t.as_secs_f64() - overhead).max(0.0));
         }
         passes += 1;
         if passes >= 2000 {
@@ -318,13 +607,14 @@ fn benches(cr: &mut Criterion) {
     let _ = std::fs::create_dir_all(&out_dir);
     let mut table = String::new();
     let mut notes = String::new();
+    let mut daqp_notes = String::new();
     let _ = writeln!(
         table,
-        "| problem | nz / rows | C median | C p99 | Rust median | Rust p99 | Clarabel median | dense pass | Clarabel / C | OSQP median | OSQP p99 | OSQP / C | max \\|u_OSQP - u_ref\\| | C / dense | max rel \\|u_C - u_ref\\| | worst iter (loop / sampled) | C text + const data (B) | workspace C / Rust (B) | generation (ms) |"
+        "| problem | nz / rows | C median | C p99 | Rust median | Rust p99 | Clarabel median | dense pass | Clarabel / C | OSQP median | OSQP p99 | OSQP / C | max \\|u_OSQP - u_ref\\| | DAQP median | DAQP p99 | C / DAQP (median) | C / DAQP (p99) | max \\|u_DAQP - u_ref\\| | C / dense | max rel \\|u_C - u_ref\\| | worst iter (loop / sampled) | C text + const data (B) | workspace C / Rust (B) | generation (ms) |"
     );
     let _ = writeln!(
         table,
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     );
     for c in &all {
         let name = c.name.as_str();
@@ -418,6 +708,7 @@ fn benches(cr: &mut Criterion) {
         let (dm, _) = stats(ds);
         let (refm, _) = stats(ref_t);
         let osqp_cols = osqp_columns(c, &ref_u, budget, overhead, cm, &mut notes);
+        let daqp_cols = daqp_columns(c, &ref_u, budget, overhead, (cm, cp), &mut daqp_notes);
         // Generation: spec → C and Rust text, in process (median of 3).
         let mut gens: Vec<f64> = (0..3)
             .map(|_| {
@@ -453,7 +744,7 @@ fn benches(cr: &mut Criterion) {
         let rows = c.compiled.qp.n_ineq() + c.compiled.qp.n_eq();
         let _ = writeln!(
             table,
-            "| {name} | {nz} / {rows} | {} | {} | {} | {} | {} | {} | {:.0}× | {osqp_cols} | {:.2} | {:.1e} | {} / {} | {text} + {data} | {cws} / {rust_size} | {:.1} |",
+            "| {name} | {nz} / {rows} | {} | {} | {} | {} | {} | {} | {:.0}× | {osqp_cols} | {daqp_cols} | {:.2} | {:.1e} | {} / {} | {text} + {data} | {cws} / {rust_size} | {:.1} |",
             us(cm),
             us(cp),
             us(rm),
@@ -480,6 +771,13 @@ fn benches(cr: &mut Criterion) {
             "\nOSQP = OSQP 0.6.3 (the `osqp` crate, its C library) on the same QP at every loop state: q and the bounds updated, then solved, warm-started from the previous step (reset to x = y = 0 at the start of each pass), eps_abs = eps_rel = 1e-4, polish off; max \\|u_OSQP - u_ref\\| is absolute, over the first move at the Clarabel states.\n"
         );
         table += &notes;
+    }
+    if cfg!(feature = "daqp") {
+        let _ = writeln!(
+            table,
+            "\nDAQP = DAQP 0.11.0 (its C sources from the PyPI sdist, -O2, default settings) on the same QP in its field form (unit-vector rows as simple bounds, ± row pairs as two-sided rows, the others with blower = -DAQP_INF), set up once; per step f = f0 + F θ and the bounds are computed outside the timed region, and the time is DAQP's update of v and d (the factor of H kept) plus its solve, warm-started from the previous step's working set (dropped at the start of each pass); C / DAQP > 1 means DAQP is faster; max \\|u_DAQP - u_ref\\| is absolute, over the first move at the Clarabel states.\n"
+        );
+        table += &daqp_notes;
     }
     println!("\n{table}");
     let _ = std::fs::write(out_dir.join("table.md"), &table);
@@ -565,6 +863,139 @@ fn osqp_columns(
     _notes: &mut String,
 ) -> String {
     "— | — | — | —".into()
+}
+
+/// The DAQP cells of one row (median, p99, C / DAQP for both, max |u_DAQP - u_ref|)
+/// and a note line on its rows, iterations and exit flags.
+#[cfg(feature = "daqp")]
+fn daqp_columns(
+    c: &Case,
+    ref_u: &[Option<nalgebra::DVector<f64>>],
+    budget: Duration,
+    overhead: f64,
+    (c_median, c_p99): (f64, f64),
+    notes: &mut String,
+) -> String {
+    use daqp_qp::DaqpQp;
+    use mpc_bench::daqp::EXIT_OPTIMAL;
+    let qp = &c.compiled.qp;
+    let steps = c.thetas.len();
+    let mut eng = match DaqpQp::new(qp) {
+        Ok(e) => e,
+        Err(flag) => {
+            let _ = writeln!(notes, "- DAQP {}: setup failed (flag {flag}).", c.name);
+            return "setup failed | — | — | — | —".into();
+        }
+    };
+    let mut timed_flags: std::collections::BTreeMap<i32, usize> = Default::default();
+    let ts = sample_timed(steps, budget, 3, overhead, |k, reset| {
+        if reset {
+            eng.solver.reset();
+        }
+        eng.prepare(&c.thetas[k]);
+        let t = Instant::now();
+        let flag = black_box(eng.solver.solve());
+        let el = t.elapsed();
+        if flag != EXIT_OPTIMAL {
+            *timed_flags.entry(flag).or_default() += 1;
+        }
+        el
+    });
+    let timed_solves = ts.len();
+    let (m, p) = stats(ts);
+    // One pass of a fresh instance: the first move against the reference engine at
+    // the states it solved, the rows' violation and the exit flags.
+    let mut eng = DaqpQp::new(qp).expect("DAQP setup");
+    let (mut max_du, mut max_viol, mut iters) = (0.0f64, f64::NEG_INFINITY, Vec::new());
+    let mut odd: Vec<String> = Vec::new();
+    for (k, theta) in c.thetas.iter().enumerate() {
+        eng.prepare(theta);
+        let flag = eng.solver.solve();
+        iters.push(eng.solver.iterations as f64);
+        if flag != EXIT_OPTIMAL {
+            odd.push(format!("k={k} flag {flag}"));
+        }
+        let z = eng.z();
+        if qp.n_ineq() + qp.n_eq() > 0 {
+            max_viol = max_viol.max(qp.max_violation(&z, theta).0);
+        }
+        if let Some(Some(r)) = ref_u.get(k) {
+            for (a, b) in z.iter().take(qp.m).zip(r.iter()) {
+                let d = (a - b).abs();
+                max_du = if d.is_nan() {
+                    f64::INFINITY
+                } else {
+                    max_du.max(d)
+                };
+            }
+        }
+    }
+    let compared = ref_u.iter().filter(|r| r.is_some()).count();
+    let (med_iter, _) = stats(iters.clone());
+    let worst_iter = iters.iter().copied().fold(0.0, f64::max);
+    let n = eng.counts;
+    let timed: Vec<String> = timed_flags
+        .iter()
+        .map(|(f, n)| format!("flag {f}: {n}"))
+        .collect();
+    let _ = writeln!(
+        notes,
+        "- DAQP {}: {} simple bounds ({} two-sided) + {} general rows ({} ± pairs, {} single, {} equality{}) from {} + {} rows of G, G_eq; iterations median {med_iter:.0} / max {worst_iter:.0} along one fresh pass of {steps} steps; max row violation {}; inputs compared at {compared} states; exit flags other than optimal (1): {} in that pass{}, {} of {timed_solves} timed solves{}.",
+        c.name,
+        n.simple,
+        n.simple_two_sided,
+        n.general,
+        n.two_sided,
+        n.single,
+        n.equality,
+        if n.extra_unit > 0 {
+            format!(
+                "; {} of the rows are unit-vector rows beyond the first per variable and side",
+                n.extra_unit
+            )
+        } else {
+            String::new()
+        },
+        qp.n_ineq(),
+        qp.n_eq(),
+        if max_viol.is_finite() {
+            format!("{:.1e}", max_viol.max(0.0))
+        } else {
+            "— (no rows)".into()
+        },
+        odd.len(),
+        if odd.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", odd.join(", "))
+        },
+        timed_flags.values().sum::<usize>(),
+        if timed.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", timed.join(", "))
+        },
+    );
+    format!(
+        "{} | {} | {:.2} | {:.2} | {:.1e}",
+        us(m),
+        us(p),
+        c_median / m.max(1e-12),
+        c_p99 / p.max(1e-12),
+        max_du
+    )
+}
+
+#[cfg(not(feature = "daqp"))]
+fn daqp_columns(
+    _c: &Case,
+    _ref_u: &[Option<nalgebra::DVector<f64>>],
+    _budget: Duration,
+    _overhead: f64,
+    _c_times: (f64, f64),
+    _notes: &mut String,
+) -> String {
+    "— | — | — | — | —".into()
 }
 
 fn spec_of(name: &str) -> &'static str {
