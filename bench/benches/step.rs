@@ -8,8 +8,8 @@
 //! the QP's θ-map and constraint matrix (`F θ`, `E θ + G z`, C at -O2) as a floor.
 //! Criterion measures the mean step; the table (median and 99th percentile per step,
 //! timed one step at a time, less the timer's own median cost) is printed at the end
-//! and written to `$CARGO_TARGET_DIR/mpc-bench/table.md` with the QP data for
-//! `bench/daqp_compare.py`.
+//! and written to `$CARGO_TARGET_DIR/mpc-bench/table.md`, with each loop's QP data as
+//! JSON beside it (for trying other solvers outside the suite).
 //!
 //! With the cargo feature `osqp` (off by default: the `osqp` crate builds OSQP's C
 //! sources with CMake), OSQP solves the same QP at the same closed-loop states too: set
