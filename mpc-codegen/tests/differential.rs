@@ -285,8 +285,11 @@ fn run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes) -> (Stats, 
                         rs.solver_status, drawn.yaml
                     ));
                 }
-            } else if sb == 0 && rs.status == -3 {
-                // The reference failed numerically: the baked answer must be a KKT point.
+            } else if sb == 0 && (rs.status == -3 || rs.status == -1) {
+                // The reference failed numerically or claims infeasibility: the baked
+                // answer must be a KKT point (its primal feasibility to 1e-9 then also
+                // refutes the infeasibility claim, seen from Clarabel on badly scaled
+                // soft-constrained QPs, which are always feasible).
                 let kkt = kkt_residual(&compiled.qp, &theta, &zs.z);
                 st.max_kkt = st.max_kkt.max(kkt);
                 if kkt > TOL_KKT {
