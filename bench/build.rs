@@ -137,10 +137,13 @@ fn main() {
     let mut list = String::from(
         "/// The controllers: name and spec path.\npub const CONTROLLERS: &[(&str, &str)] = &[\n",
     );
+    // Controller names in spec order, for the dispatch functions below.
+    let mut names: Vec<String> = Vec::with_capacity(specs.len());
     for spec in &specs {
         println!("cargo:rerun-if-changed={}", spec.display());
         let compiled = mpc_codegen::pipeline::compile_file(spec).expect("example compiles");
         let name = compiled.problem.name.clone();
+        names.push(name.clone());
         let files = emit::generate(
             &compiled,
             Langs {
@@ -214,11 +217,7 @@ fn main() {
         .expect("write");
     }
     rs += "/// The C controller and dense pass of `name`.\npub fn c_controller(name: &str) -> Option<(crate::CController, crate::DensePass)> {\n    match name {\n";
-    for spec in &specs {
-        let n = mpc_codegen::pipeline::compile_file(spec)
-            .expect("compiles")
-            .problem
-            .name;
+    for n in &names {
         write!(
             rs,
             "        \"{n}\" => {{\n            let size = unsafe {{ {n}_c::{n}_ws_size() }};\n            \
@@ -229,11 +228,7 @@ fn main() {
     }
     rs += "        _ => None,\n    }\n}\n";
     rs += "/// A Rust controller step `(x, r, u, reset) -> status` and its size in bytes.\npub fn rust_controller(name: &str) -> Option<(Box<dyn FnMut(&[f64], &[f64], &mut [f64], bool) -> i32>, usize)> {\n    match name {\n";
-    for spec in &specs {
-        let n = mpc_codegen::pipeline::compile_file(spec)
-            .expect("compiles")
-            .problem
-            .name;
+    for n in &names {
         write!(
             rs,
             "        \"{n}\" => {{\n            let mut c = {n}::Controller::new();\n            \
@@ -248,11 +243,7 @@ fn main() {
     }
     rs += "        _ => None,\n    }\n}\n";
     rs += "/// (NX, NU, window, nz, nc, constrained) of `name`.\npub fn dims(name: &str) -> Option<(usize, usize, usize, usize, usize, bool)> {\n    match name {\n";
-    for spec in &specs {
-        let n = mpc_codegen::pipeline::compile_file(spec)
-            .expect("compiles")
-            .problem
-            .name;
+    for n in &names {
         writeln!(rs, "        \"{n}\" => Some({n}_c::DIMS),").expect("write");
     }
     rs += "        _ => None,\n    }\n}\n";

@@ -473,6 +473,16 @@ fn cases() -> Vec<Case> {
         .collect()
 }
 
+/// `" (a, b, c)"` for a non-empty list, `""` for an empty one.
+#[cfg(any(feature = "osqp", feature = "daqp"))]
+fn paren_list(items: &[String]) -> String {
+    if items.is_empty() {
+        String::new()
+    } else {
+        format!(" ({})", items.join(", "))
+    }
+}
+
 /// Median cost of one `Instant::now()` pair.
 fn timer_overhead() -> f64 {
     let mut v: Vec<f64> = (0..20_000)
@@ -838,11 +848,7 @@ fn osqp_columns(
         "- OSQP {}: iterations median {med_iter:.0} / max {worst_iter} along one fresh pass of {steps} steps; inputs compared at {compared} states; not solved: {} of {steps} in that pass{}, {timed_unsolved} of {timed_solves} timed solves.",
         c.name,
         unsolved.len(),
-        if unsolved.is_empty() {
-            String::new()
-        } else {
-            format!(" ({})", unsolved.join(", "))
-        },
+        paren_list(&unsolved),
     );
     format!(
         "{} | {} | {:.0}× | {:.1e}",
@@ -964,17 +970,9 @@ fn daqp_columns(
             "— (no rows)".into()
         },
         odd.len(),
-        if odd.is_empty() {
-            String::new()
-        } else {
-            format!(" ({})", odd.join(", "))
-        },
+        paren_list(&odd),
         timed_flags.values().sum::<usize>(),
-        if timed.is_empty() {
-            String::new()
-        } else {
-            format!(" ({})", timed.join(", "))
-        },
+        paren_list(&timed),
     );
     format!(
         "{} | {} | {:.2} | {:.2} | {:.1e}",

@@ -223,11 +223,7 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
         return emit_gain_law(problem, baked, reference);
     }
     let name = &problem.name;
-    let nx_l = usize_lit(nx);
     let nu_l = usize_lit(nu);
-    let ny_l = usize_lit(ny);
-    let n_l = usize_lit(horizon);
-    let win_l = usize_lit(window);
     let nz_l = usize_lit(d.nz);
     let nc_l = usize_lit(d.nc);
     let neq_l = usize_lit(d.neq);
@@ -261,23 +257,9 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
         d.neq,
     );
 
+    let prelude = module_prelude(&doc_top, &real_ty, [nx, nu, ny, horizon, window]);
     let items = quote! {
-        #![doc = #doc_top]
-        #![forbid(unsafe_code)]
-        #![allow(clippy::approx_constant, clippy::excessive_precision, clippy::unreadable_literal)]
-
-        /// The scalar type of this controller.
-        pub type Real = #real_ty;
-        /// Number of states.
-        pub const NX: usize = #nx_l;
-        /// Number of inputs.
-        pub const NU: usize = #nu_l;
-        /// Number of outputs.
-        pub const NY: usize = #ny_l;
-        /// Prediction horizon.
-        pub const N: usize = #n_l;
-        /// Length of the reference window r(k), ..., r(k+N).
-        pub const WINDOW: usize = #win_l;
+        #prelude
         /// QP decision variables.
         pub const NZ: usize = #nz_l;
         /// QP inequality rows.
@@ -405,6 +387,30 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
     Ok(out)
 }
 
+/// The head both module kinds share: the module doc and lints, `Real` and the
+/// dimensions `[NX, NU, NY, N, WINDOW]`.
+fn module_prelude(doc_top: &str, real_ty: &TokenStream, dims: [usize; 5]) -> TokenStream {
+    let [nx_l, nu_l, ny_l, n_l, win_l] = dims.map(usize_lit);
+    quote! {
+        #![doc = #doc_top]
+        #![forbid(unsafe_code)]
+        #![allow(clippy::approx_constant, clippy::excessive_precision, clippy::unreadable_literal)]
+
+        /// The scalar type of this controller.
+        pub type Real = #real_ty;
+        /// Number of states.
+        pub const NX: usize = #nx_l;
+        /// Number of inputs.
+        pub const NU: usize = #nu_l;
+        /// Number of outputs.
+        pub const NY: usize = #ny_l;
+        /// Prediction horizon.
+        pub const N: usize = #n_l;
+        /// Length of the reference window r(k), ..., r(k+N).
+        pub const WINDOW: usize = #win_l;
+    }
+}
+
 fn tokens_text(t: &TokenStream) -> String {
     t.to_string().replace(' ', "")
 }
@@ -428,14 +434,7 @@ fn emit_gain_law(
     let k0_arr = real_array("offset", &k0, scalar, false)?;
     let u_prev0 = real_array("u_prev0", &baked.u_prev0, scalar, false)?;
     let model = model_statics(problem, scalar)?;
-    let (nx_l, nu_l, ny_l, n_l, win_l, nt_l) = (
-        usize_lit(nx),
-        usize_lit(nu),
-        usize_lit(ny),
-        usize_lit(horizon),
-        usize_lit(window),
-        usize_lit(ntheta),
-    );
+    let (nu_l, nt_l) = (usize_lit(nu), usize_lit(ntheta));
     let kl = usize_lit(k.len());
     let name = &problem.name;
     let scalar_name = match scalar {
@@ -454,23 +453,9 @@ fn emit_gain_law(
          The module is `no_std`, allocates nothing, has no `unsafe` and cannot panic.",
         env!("CARGO_PKG_VERSION"),
     );
+    let prelude = module_prelude(&doc_top, &real_ty, [nx, nu, ny, horizon, window]);
     let items = quote! {
-        #![doc = #doc_top]
-        #![forbid(unsafe_code)]
-        #![allow(clippy::approx_constant, clippy::excessive_precision, clippy::unreadable_literal)]
-
-        /// The scalar type of this controller.
-        pub type Real = #real_ty;
-        /// Number of states.
-        pub const NX: usize = #nx_l;
-        /// Number of inputs.
-        pub const NU: usize = #nu_l;
-        /// Number of outputs.
-        pub const NY: usize = #ny_l;
-        /// Prediction horizon.
-        pub const N: usize = #n_l;
-        /// Length of the reference window r(k), ..., r(k+N).
-        pub const WINDOW: usize = #win_l;
+        #prelude
         /// Length of θ = (x, u(k-1), window).
         pub const NTHETA: usize = #nt_l;
         /// Status: solved.

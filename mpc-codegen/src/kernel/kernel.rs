@@ -566,9 +566,18 @@ fn remove(work: &mut Work, dm: Dm, k: usize, pos: usize) {
 
 /// `lam_star` = the solution of `L Δ Lᵀ λ = -d_A` on the first k positions.
 fn ldl_solve(work: &mut Work, dm: Dm, k: usize) {
+    for p in 0..k {
+        put(work.lam_star, p, -at(work.d, ati(work.active, p)));
+    }
+    ldl_solve_in_place(work, dm, k);
+}
+
+/// Overwrites the first k entries of `lam_star` (the right-hand side) with the
+/// solution of `L Δ Lᵀ x = lam_star`.
+fn ldl_solve_in_place(work: &mut Work, dm: Dm, k: usize) {
     let nz = dm.nz;
     for p in 0..k {
-        let mut s = -at(work.d, ati(work.active, p));
+        let mut s = at(work.lam_star, p);
         for q in 0..p {
             s -= at(work.l, p * nz + q) * at(work.lam_star, q);
         }
@@ -594,7 +603,6 @@ fn ldl_solve(work: &mut Work, dm: Dm, k: usize) {
 /// every |res_p| is at most `EPS_FEAS / 100 · (1 + |d_p|)` (f64: 1e-12; residuals of
 /// well-conditioned problems are ~1e-14, those that refinement helps ~1e-8).
 fn refine(data: &Data, work: &mut Work, dm: Dm, k: usize) {
-    let nz = dm.nz;
     let mut needed = false;
     for p in 0..k {
         let j = ati(work.active, p);
@@ -603,7 +611,7 @@ fn refine(data: &Data, work: &mut Work, dm: Dm, k: usize) {
         let dv = if rm % 2 == 1 { -s } else { s };
         let dj = at(work.d, j);
         let res = dv - dj;
-        put(work.dir, p, res);
+        put(work.lam_star, p, res);
         if absr(res) > EPS_FEAS * 0.01 * (1.0 + absr(dj)) {
             needed = true;
         }
@@ -611,24 +619,7 @@ fn refine(data: &Data, work: &mut Work, dm: Dm, k: usize) {
     if !needed {
         return;
     }
-    for p in 0..k {
-        let mut s = at(work.dir, p);
-        for q in 0..p {
-            s -= at(work.l, p * nz + q) * at(work.lam_star, q);
-        }
-        put(work.lam_star, p, s);
-    }
-    for p in 0..k {
-        let y = at(work.lam_star, p) / at(work.dl, p);
-        put(work.lam_star, p, y);
-    }
-    for p in (0..k).rev() {
-        let mut s = at(work.lam_star, p);
-        for q in p + 1..k {
-            s -= at(work.l, q * nz + p) * at(work.lam_star, q);
-        }
-        put(work.lam_star, p, s);
-    }
+    ldl_solve_in_place(work, dm, k);
     for p in 0..k {
         put(work.lam, p, at(work.lam, p) + at(work.lam_star, p));
     }
