@@ -51,7 +51,7 @@
 //      a rank-one update of the trailing block, Gill-Golub-Murray-Saunders C1).
 //   3. Else λ = λ*, v = -D_Aᵀλ. If no inequality row outside A is violated by more than
 //      EPS_FEAS (1 + |d_i| + max|v|), v is optimal (λ then gets one step of iterative
-//      refinement on the kept factor, `refine`). Else the most violated row j (lowest
+//      refinement on the kept factor, `refine`, that corrects v in place). Else the most violated row j (lowest
 //      index on ties) is added: append a row to L_A; if its pivot is <= EPS_ZERO (D_j
 //      depends on D_A) follow the null-space direction p (D_{A+j}ᵀ p = 0, p_j = 1) of the
 //      dual, which decreases the dual objective linearly, until an inequality multiplier
@@ -596,35 +596,57 @@ fn ldl_solve_in_place(work: &mut Work, dm: Dm, k: usize) {
     }
 }
 
-/// One step of iterative refinement at the optimal working set: the residual of the
-/// dual system, `res = -d_A - M_A λ = D_A v - d_A` (from `sp = P v`), is solved with
-/// the kept factor and added to λ, then v is recomputed. The factor has been up- and
-/// downdated many times; this recovers the digits those updates lost. Skipped when
-/// every |res_p| is at most `EPS_FEAS / 100 · (1 + |d_p|)` (f64: 1e-12; residuals of
-/// well-conditioned problems are ~1e-14, those that refinement helps ~1e-8).
+/// Iterative refinement at the optimal working set, in the primal: the residual
+/// `res = D_A v - d_A` of the working-set rows is formed from v itself (not from `sp`,
+/// which the Gram path sums from λ), `M_A δ = res` is solved with the kept factor, and
+/// then λ += δ and v -= D_Aᵀ δ. Updating v by the small correction, instead of forming
+/// -D_Aᵀλ again, matters when M_A is ill-conditioned: λ is then large and v = -D_Aᵀλ
+/// cancels, so a v formed from λ carries an error of ε·|λ| that no refinement of λ
+/// removes. At most `REFINE_PASSES` passes, each skipped when every |res_p| is at most
+/// `EPS_FEAS / 100 · (1 + |d_p|)` (f64: 1e-12; residuals of well-conditioned problems
+/// are ~1e-14).
 fn refine(data: &Data, work: &mut Work, dm: Dm, k: usize) {
-    let mut needed = false;
-    for p in 0..k {
-        let j = ati(work.active, p);
-        let rm = ati(data.row_map, j);
-        let s = at(work.sp, rm / 2);
-        let dv = if rm % 2 == 1 { -s } else { s };
-        let dj = at(work.d, j);
-        let res = dv - dj;
-        put(work.lam_star, p, res);
-        if absr(res) > EPS_FEAS * 0.01 * (1.0 + absr(dj)) {
-            needed = true;
+    let npr = dm.npr;
+    for _ in 0..REFINE_PASSES {
+        let mut needed = false;
+        for p in 0..k {
+            let j = ati(work.active, p);
+            let rm = ati(data.row_map, j);
+            let pr = rm / 2;
+            let len = ati(data.prim_len, pr);
+            let mut s: Real = 0.0;
+            for (c, vc) in work.v.iter().enumerate().take(len) {
+                s += at(data.d_prim, c * npr + pr) * *vc;
+            }
+            let dv = if rm % 2 == 1 { -s } else { s };
+            let dj = at(work.d, j);
+            let res = dv - dj;
+            put(work.lam_star, p, res);
+            if absr(res) > EPS_FEAS * 0.01 * (1.0 + absr(dj)) {
+                needed = true;
+            }
+        }
+        if !needed {
+            return;
+        }
+        ldl_solve_in_place(work, dm, k);
+        for p in 0..k {
+            let dp = at(work.lam_star, p);
+            put(work.lam, p, at(work.lam, p) + dp);
+            let rm = ati(data.row_map, ati(work.active, p));
+            let pr = rm / 2;
+            // v -= δ (±P): the sign folded into the coefficient, as in `primal_v`.
+            let coef = if rm % 2 == 1 { dp } else { -dp };
+            let len = ati(data.prim_len, pr);
+            for (c, vi) in work.v.iter_mut().enumerate().take(len) {
+                *vi += coef * at(data.d_prim, c * npr + pr);
+            }
         }
     }
-    if !needed {
-        return;
-    }
-    ldl_solve_in_place(work, dm, k);
-    for p in 0..k {
-        put(work.lam, p, at(work.lam, p) + at(work.lam_star, p));
-    }
-    primal_v(data, work, dm, k);
 }
+
+/// Passes of [`refine`] at most (each only when the residual asks for it).
+const REFINE_PASSES: usize = 2;
 
 /// `v = -D_Aᵀ λ` over the first k positions (each row over its nonzero columns).
 fn primal_v(data: &Data, work: &mut Work, dm: Dm, k: usize) {
@@ -938,7 +960,9 @@ fn iterate(
             let rm = ati(data.row_map, j);
             let s = at(work.sp, rm / 2);
             let viol = if rm % 2 == 1 { -s - dj } else { s - dj };
-            if viol > EPS_FEAS * (1.0 + absr(dj) + vmax) && (add == nrow || viol > worst) {
+            // `worst` starts at 0 and every tolerance is positive, so this is "violated
+            // beyond the tolerance and the worst so far", with the cheap test first.
+            if viol > worst && viol > EPS_FEAS * (1.0 + absr(dj) + vmax) {
                 add = j;
                 worst = viol;
             }
