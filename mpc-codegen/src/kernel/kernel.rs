@@ -573,26 +573,33 @@ fn ldl_solve(work: &mut Work, dm: Dm, k: usize) {
 }
 
 /// Overwrites the first k entries of `lam_star` (the right-hand side) with the
-/// solution of `L Δ Lᵀ x = lam_star`.
+/// solution of `L Δ Lᵀ x = lam_star`. Both substitutions go column by column of the
+/// solved entries (axpy form), so that the updates of different entries are independent
+/// instead of one chain of dependent additions per entry; the forward one subtracts
+/// each entry's terms in the same order as a row-by-row substitution, the backward one
+/// runs over the contiguous row q of L.
 fn ldl_solve_in_place(work: &mut Work, dm: Dm, k: usize) {
     let nz = dm.nz;
-    for p in 0..k {
-        let mut s = at(work.lam_star, p);
-        for q in 0..p {
-            s -= at(work.l, p * nz + q) * at(work.lam_star, q);
+    for q in 0..k {
+        let yq = at(work.lam_star, q);
+        for p in q + 1..k {
+            put(
+                work.lam_star,
+                p,
+                at(work.lam_star, p) - at(work.l, p * nz + q) * yq,
+            );
         }
-        put(work.lam_star, p, s);
     }
     for p in 0..k {
         let y = at(work.lam_star, p) / at(work.dl, p);
         put(work.lam_star, p, y);
     }
-    for p in (0..k).rev() {
-        let mut s = at(work.lam_star, p);
-        for q in p + 1..k {
-            s -= at(work.l, q * nz + p) * at(work.lam_star, q);
+    for q in (0..k).rev() {
+        let xq = at(work.lam_star, q);
+        let row = seg(work.l, q * nz, q);
+        for (xp, lqp) in work.lam_star.iter_mut().zip(row.iter()) {
+            *xp -= lqp * xq;
         }
-        put(work.lam_star, p, s);
     }
 }
 
