@@ -439,6 +439,56 @@ fn orthonormal_equalities(
     }
 }
 
+/// The kernel's `shift_map` (see `Data::shift_map`): per row, `2 t + keep`, where t is
+/// the row of the same constraint (kind and component) one prediction stage earlier
+/// (`nrow` for none: stage 0, or a target that would not lie below the row) and keep = 1
+/// for the last stage of each kind and for every row without a stage (equalities,
+/// terminal rows, slack bounds), which stay where they are.
+fn shift_codes(qp: &ParametricQp) -> Vec<usize> {
+    use crate::qp::RowKind;
+    use std::collections::HashMap;
+    let neq = qp.n_eq();
+    let nrow = neq + qp.n_ineq();
+    let keyed = |kind: &RowKind| -> Option<(u8, usize, usize)> {
+        match *kind {
+            RowKind::UMin { stage, i } => Some((0, i, stage)),
+            RowKind::UMax { stage, i } => Some((1, i, stage)),
+            RowKind::DuMin { stage, i } => Some((2, i, stage)),
+            RowKind::DuMax { stage, i } => Some((3, i, stage)),
+            RowKind::XMin { stage, i } => Some((4, i, stage)),
+            RowKind::XMax { stage, i } => Some((5, i, stage)),
+            RowKind::XPoly { stage, i } => Some((6, i, stage)),
+            RowKind::YMin { stage, i } => Some((7, i, stage)),
+            RowKind::YMax { stage, i } => Some((8, i, stage)),
+            _ => None,
+        }
+    };
+    let mut at: HashMap<(u8, usize, usize), usize> = HashMap::new();
+    let mut last: HashMap<(u8, usize), usize> = HashMap::new();
+    for (r, kind) in qp.rows.iter().enumerate() {
+        if let Some((v, i, stage)) = keyed(kind) {
+            at.insert((v, i, stage), neq + r);
+            let e = last.entry((v, i)).or_insert(stage);
+            *e = (*e).max(stage);
+        }
+    }
+    let mut codes = vec![2 * nrow + 1; nrow];
+    for (r, kind) in qp.rows.iter().enumerate() {
+        let j = neq + r;
+        let Some((v, i, stage)) = keyed(kind) else {
+            continue;
+        };
+        let target = stage
+            .checked_sub(1)
+            .and_then(|s| at.get(&(v, i, s)).copied())
+            .filter(|&t| t < j)
+            .unwrap_or(nrow);
+        let keep = usize::from(last.get(&(v, i)) == Some(&stage));
+        codes[j] = 2 * target + keep;
+    }
+    codes
+}
+
 /// Primary rows up to which the Gram matrix P Pᵀ is baked (npr² reals: 128 KB in f64
 /// at the limit). Above it the kernel forms P v from P itself, which then costs about as
 /// much as from the Gram matrix at a working set of a few dozen rows anyway.
@@ -681,6 +731,11 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
             "the theta indices that enter z0 (increasing)",
             st.z_cols,
         ),
+        ia(
+            "shift_map",
+            "per row: 2 t + keep for the stage-shifted warm start (t the same constraint one stage earlier, nrow for none; keep = 1 at the last stage and for rows without a stage)",
+            shift_codes(qp),
+        ),
     ];
     let wa = |name, len, doc| WorkArray { name, len, doc };
     let work_indices = vec![
@@ -755,6 +810,59 @@ mod tests {
         assert_eq!(f32k::DATA_REAL_FIELDS, f64k::DATA_REAL_FIELDS);
         assert!(!b.unconstrained());
         assert_eq!(b.max_iter, 100);
+    }
+
+    #[test]
+    fn shift_map_hands_each_row_to_the_stage_before() {
+        // u and x boxes over N = 4: a row of stage s points to its kind's row at s - 1
+        // (none at stage 0), and only the last stage of each kind is kept.
+        let horizon = 4;
+        let mut pb = double_integrator(horizon);
+        pb.constraints.u = Some(bounds(&[-1.0], &[1.0]));
+        pb.constraints.x = Some(bounds(&[-3.0, -1.0], &[3.0, 1.0]));
+        let q = qp::build(&pb).expect("qp");
+        let b = bake(&q, &pb).expect("bake");
+        let codes = b.index("shift_map").expect("shift_map");
+        let (neq, nrow) = (b.dims.neq, b.dims.nrow);
+        assert_eq!(codes.len(), nrow);
+        let mut shifted = 0;
+        for (r, kind) in q.rows.iter().enumerate() {
+            let j = neq + r;
+            let (t, keep) = (codes[j] / 2, codes[j] % 2);
+            let Some(stage) = kind.stage() else {
+                assert_eq!((t, keep), (nrow, 1), "row {j} ({kind}) has no stage");
+                continue;
+            };
+            let last = q
+                .rows
+                .iter()
+                .filter(|k| std::mem::discriminant(*k) == std::mem::discriminant(kind))
+                .filter_map(|k| k.stage())
+                .max();
+            assert_eq!(keep == 1, last == Some(stage), "row {j} ({kind})");
+            if t == nrow {
+                assert!(
+                    !q.rows.iter().any(|k| {
+                        std::mem::discriminant(k) == std::mem::discriminant(kind)
+                            && k.stage().map(|s| s + 1) == Some(stage)
+                            && k.to_string().split(' ').next() == kind.to_string().split(' ').next()
+                    }),
+                    "row {j} ({kind}) has a row one stage earlier but no target"
+                );
+            } else {
+                shifted += 1;
+                assert!(t < j);
+                let to = q.rows[t - neq];
+                assert_eq!(std::mem::discriminant(&to), std::mem::discriminant(kind));
+                assert_eq!(to.stage().map(|s| s + 1), Some(stage), "{kind} -> {to}");
+                // Same component: the texts differ only in the stage.
+                assert_eq!(
+                    to.to_string().replace(&format!("stage {}", stage - 1), ""),
+                    kind.to_string().replace(&format!("stage {stage}"), ""),
+                );
+            }
+        }
+        assert!(shifted > 0);
     }
 
     #[test]

@@ -30,7 +30,7 @@ macro_rules! baked_engine {
         $(#[$doc])*
         #[derive(Debug, Clone)]
         pub struct $name {
-            idx: [Vec<usize>; 6],
+            idx: [Vec<usize>; 7],
             reals: [Vec<$real>; 11],
             w_idx: [Vec<usize>; 3],
             w_reals: [Vec<$real>; 10],
@@ -113,7 +113,7 @@ macro_rules! baked_engine {
             fn run<T>(&mut self, f: impl FnOnce(&$k::Data, &mut $k::Work) -> T) -> T {
                 let [z0_c, z0_m, d_c, d_m, d_prim, gram, t_mat, u_min, u_max, du_min, du_max] =
                     &self.reals;
-                let [dims, row_map, col_cnt, prim_len, d_cols, z_cols] = &self.idx;
+                let [dims, row_map, col_cnt, prim_len, d_cols, z_cols, shift_map] = &self.idx;
                 let data = $k::Data {
                     dims,
                     row_map,
@@ -121,6 +121,7 @@ macro_rules! baked_engine {
                     prim_len,
                     d_cols,
                     z_cols,
+                    shift_map,
                     z0_c,
                     z0_m,
                     d_c,

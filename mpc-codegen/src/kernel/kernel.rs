@@ -69,11 +69,14 @@
 // dual iterate (it satisfies the working-set rows but not necessarily the others); the
 // step clips its first move to the input and move bounds.
 //
-// Warm start: M_A does not depend on θ, so the factor of the final working set of the
-// previous solve stays valid. Unless `cold`, a solve starts from it as it is (`nact`
-// holds its size) with λ = 0; rows with negative multipliers then leave through step 2.
-// When that factor cannot be reused as is (an equality row is dependent, the flags were
-// reset, or REFRESH_UPDATES up/downdates have accumulated since it was last built) the
+// Warm start: unless `cold`, a solve starts from the final working set of the previous
+// solve shifted by one prediction stage (`shift_flags`: the row of stage s hands over
+// to the same constraint at stage s - 1, the last stage of each kind stays), with
+// λ = 0; rows with negative multipliers then leave through step 2. M_A does not depend
+// on θ, so when the shift leaves the set as it was (a constraint active over the whole
+// horizon, or none active) the kept factor is reused as it is (`nact` holds its size).
+// Otherwise (the set moved, an equality row is dependent, the flags were reset, or
+// REFRESH_UPDATES up/downdates have accumulated since the factor was last built) the
 // working set is refactored from scratch from `flags` (rows added in index order, a row
 // that is linearly dependent is dropped).
 
@@ -122,8 +125,15 @@ pub const DIMS_LEN: usize = 12;
 pub const REFRESH_UPDATES: usize = 64;
 
 /// Names of the index fields of [`Data`], in declaration order (they come first).
-pub const DATA_INDEX_FIELDS: [&str; 6] =
-    ["dims", "row_map", "col_cnt", "prim_len", "d_cols", "z_cols"];
+pub const DATA_INDEX_FIELDS: [&str; 7] = [
+    "dims",
+    "row_map",
+    "col_cnt",
+    "prim_len",
+    "d_cols",
+    "z_cols",
+    "shift_map",
+];
 /// Names of the real fields of [`Data`], in declaration order (after the index fields).
 pub const DATA_REAL_FIELDS: [&str; 11] = [
     "z0_c", "z0_m", "d_c", "d_m", "d_prim", "gram", "t_mat", "u_min", "u_max", "du_min",
@@ -154,6 +164,12 @@ pub struct Data<'a> {
     pub d_cols: &'a [usize],
     /// The θ indices (nzcol, increasing) whose column of z0_m is not all zero.
     pub z_cols: &'a [usize],
+    /// Per row (nrow): `2 t + keep` for the stage-shifted warm start. A row of the
+    /// working set passes its place to row t, the same constraint one prediction stage
+    /// earlier (t = nrow: none, as at stage 0; t < the row itself otherwise), and stays
+    /// in the set too when keep = 1 (the last stage of its kind, and the rows without a
+    /// stage: equalities, terminal rows, slack bounds).
+    pub shift_map: &'a [usize],
     /// Constant part of the unconstrained minimiser z0(θ) = -H⁻¹(f0 + Fθ) (nz).
     pub z0_c: &'a [Real],
     /// Parametric part of z0(θ) on the columns `z_cols`, column-major (nzcol × nz).
@@ -329,6 +345,7 @@ fn validate(data: &Data, work: &mut Work) -> Option<Dm> {
         && data.prim_len.len() == npr
         && data.d_cols.len() == ndcol
         && data.z_cols.len() == nzcol
+        && data.shift_map.len() == nrow
         && data.z0_c.len() == nz
         && len_is(data.z0_m.len(), nzcol, nz)
         && data.d_c.len() == nrow
@@ -366,7 +383,12 @@ fn validate(data: &Data, work: &mut Work) -> Option<Dm> {
             && data.col_cnt.iter().all(|c| *c <= npr)
             && data.prim_len.iter().all(|c| *c <= nz)
             && data.d_cols.iter().all(|c| *c < ntheta)
-            && data.z_cols.iter().all(|c| *c < ntheta);
+            && data.z_cols.iter().all(|c| *c < ntheta)
+            && data
+                .shift_map
+                .iter()
+                .enumerate()
+                .all(|(j, c)| c / 2 == nrow || c / 2 < j);
         if !indices_ok {
             return None;
         }
@@ -386,6 +408,7 @@ fn validate(data: &Data, work: &mut Work) -> Option<Dm> {
     })
 }
 
+/// The first `nout` entries of `z0 = z0_c + z0_m θ` (the constant first, then the θ columns in order).
 /// θ_i with θ = (x, u_prev, r).
 #[inline(always)]
 fn theta_at(th: (&[Real], &[Real], &[Real]), i: usize) -> Real {
@@ -399,7 +422,6 @@ fn theta_at(th: (&[Real], &[Real], &[Real]), i: usize) -> Real {
     }
 }
 
-/// The first `nout` entries of `z0 = z0_c + z0_m θ` (the constant first, then the θ columns in order).
 fn affine_z0(data: &Data, work: &mut Work, dm: Dm, th: (&[Real], &[Real], &[Real]), nout: usize) {
     let nz = dm.nz;
     for (o, c) in work.z0.iter_mut().zip(data.z0_c.iter()).take(nout) {
@@ -487,12 +509,13 @@ fn new_row(data: &Data, work: &mut Work, dm: Dm, k: usize, j: usize) -> Real {
         let ap = ati(work.active, p);
         put(work.l, base + p, row_dot(data, dm, ap, j));
     }
-    for p in 0..k {
-        let mut s = at(work.l, base + p);
-        for q in 0..p {
-            s -= at(work.l, p * nz + q) * at(work.l, base + q);
+    // Forward substitution column by column (axpy form, as in `ldl_solve_in_place`).
+    for q in 0..k {
+        let rq = at(work.l, base + q);
+        for p in q + 1..k {
+            let v = at(work.l, base + p) - at(work.l, p * nz + q) * rq;
+            put(work.l, base + p, v);
         }
-        put(work.l, base + p, s);
     }
     let mut delta = row_dot(data, dm, j, j);
     for p in 0..k {
@@ -509,12 +532,16 @@ fn new_row(data: &Data, work: &mut Work, dm: Dm, k: usize, j: usize) -> Real {
 fn null_dir(work: &mut Work, dm: Dm, k: usize) {
     let nz = dm.nz;
     let base = k * nz;
-    for p in (0..k).rev() {
-        let mut s = -at(work.l, base + p);
-        for q in p + 1..k {
-            s -= at(work.l, q * nz + p) * at(work.dir, q);
+    for p in 0..k {
+        put(work.dir, p, -at(work.l, base + p));
+    }
+    // Backward substitution column by column over the contiguous rows of L.
+    for q in (0..k).rev() {
+        let dq = at(work.dir, q);
+        let row = seg(work.l, q * nz, q);
+        for (dp, lqp) in work.dir.iter_mut().zip(row.iter()) {
+            *dp -= lqp * dq;
         }
-        put(work.dir, p, s);
     }
 }
 
@@ -725,6 +752,60 @@ fn primal_z(data: &Data, work: &mut Work, dm: Dm, nout: usize) -> bool {
     }
 }
 
+/// The stage-shifted warm start: between two steps of a closed loop the prediction
+/// moves one stage on, so the constraint that was active at stage s is, if the
+/// prediction held, active at stage s - 1 now. Every inequality row of the kept working
+/// set (`active[0..nact[0])`, which `flags` marks) passes its place to its `shift_map`
+/// target and leaves unless it is kept (the last stage of its kind stays, so that a
+/// constraint active over the whole horizon gives the same set). O(k): over the working
+/// set only, in three passes (mark targets, drop rows that are neither kept nor a
+/// target, back to 0/1 flags). Returns true when the set changed.
+fn shift_flags(data: &Data, work: &mut Work, dm: Dm) -> bool {
+    let k = ati(work.nact, 0);
+    if k > dm.nz {
+        return true;
+    }
+    let mut changed = false;
+    for p in 0..k {
+        let j = ati(work.active, p);
+        if j < dm.neq || j >= dm.nrow {
+            continue;
+        }
+        let t = ati(data.shift_map, j) / 2;
+        if t < dm.nrow {
+            let f = ati(work.flags, t);
+            if f == 0 {
+                changed = true;
+            }
+            puti(work.flags, t, f | 2);
+        }
+    }
+    for p in 0..k {
+        let j = ati(work.active, p);
+        if j < dm.neq || j >= dm.nrow {
+            continue;
+        }
+        if ati(data.shift_map, j) & 1 == 0 && ati(work.flags, j) & 2 == 0 {
+            changed = true;
+            puti(work.flags, j, 0);
+        }
+    }
+    for p in 0..k {
+        let j = ati(work.active, p);
+        if j < dm.neq || j >= dm.nrow {
+            continue;
+        }
+        if ati(work.flags, j) != 0 {
+            puti(work.flags, j, 1);
+        }
+        let t = ati(data.shift_map, j) / 2;
+        if t < dm.nrow {
+            puti(work.flags, t, 1);
+        }
+    }
+    changed
+}
+
 /// True when the kept factor (`nact[0]` rows in `active`, `l`, `dl`) is a working set
 /// the warm start can reuse as it is: every equality row in it, and `flags` marking
 /// exactly its rows.
@@ -832,9 +913,11 @@ fn solve_parts(
         }
         return (STATUS_SOLVER_ERROR, 0);
     }
-    // The initial working set: the factor kept from the last solve when it is usable
-    // (M_A does not depend on θ), else built from scratch.
-    let k = if !cold && kept_factor_usable(work, dm) {
+    // The initial working set: the last solve's, shifted by one stage; its kept factor
+    // when the shift left the set as it was (M_A does not depend on θ), else the set
+    // factored from scratch.
+    let moved = !cold && shift_flags(data, work, dm);
+    let k = if !cold && !moved && kept_factor_usable(work, dm) {
         ati(work.nact, 0)
     } else {
         match build_working_set(data, work, dm, cold) {
