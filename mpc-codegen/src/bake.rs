@@ -439,6 +439,38 @@ fn orthonormal_equalities(
     }
 }
 
+/// `H⁻¹ B` by the Cholesky factor and two steps of iterative refinement whose residuals
+/// `B - H X` are summed in double-double (error-free products by `mul_add` and
+/// two-sums), so that the result is accurate to about ε relative, not ε·cond(H).
+fn refined_solve(
+    h: &DMatrix<f64>,
+    chol: &nalgebra::linalg::Cholesky<f64, nalgebra::Dyn>,
+    b: &DMatrix<f64>,
+) -> DMatrix<f64> {
+    let mut x = chol.solve(b);
+    let (n, m) = b.shape();
+    for _ in 0..2 {
+        let mut r = DMatrix::zeros(n, m);
+        for j in 0..m {
+            for i in 0..n {
+                let (mut hi, mut lo) = (b[(i, j)], 0.0f64);
+                for k in 0..n {
+                    let p = -h[(i, k)] * x[(k, j)];
+                    let p_err = (-h[(i, k)]).mul_add(x[(k, j)], -p);
+                    let s = hi + p;
+                    let bb = s - hi;
+                    let s_err = (hi - (s - bb)) + (p - bb);
+                    hi = s;
+                    lo += s_err + p_err;
+                }
+                r[(i, j)] = hi + lo;
+            }
+        }
+        x += chol.solve(&r);
+    }
+    x
+}
+
 /// The kernel's `shift_map` (see `Data::shift_map`): per row, `2 t + keep`, where t is
 /// the row of the same constraint (kind and component) one prediction stage earlier
 /// (`nrow` for none: stage 0, or a target that would not lie below the row) and keep = 1
@@ -537,8 +569,15 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
         f64::INFINITY
     };
     let t_mat = reversed_inverse_factor(&qp.h).ok_or(BakeError::HessianNotPositiveDefinite)?;
-    let z0_c: DVector<f64> = -chol.solve(&qp.f0);
-    let z0_m: DMatrix<f64> = -chol.solve(&qp.f);
+    // z0 = -H⁻¹ [f0 F], refined with residuals in double-double: the baked maps then
+    // carry a forward error near ε instead of ε·cond(H) (the online routine adds only
+    // the rounding of z0_c + z0_m θ).
+    let mut rhs = DMatrix::zeros(nz, nt + 1);
+    rhs.set_column(0, &qp.f0);
+    rhs.columns_mut(1, nt).copy_from(&qp.f);
+    let z0_all = -refined_solve(&qp.h, &chol, &rhs);
+    let z0_c: DVector<f64> = z0_all.column(0).into_owned();
+    let z0_m: DMatrix<f64> = z0_all.columns(1, nt).into_owned();
 
     let mut g_all = DMatrix::zeros(nrow, nz);
     let mut w_all = DVector::zeros(nrow);

@@ -30,7 +30,7 @@ use std::fmt::Write as _;
 use std::io::Write as _;
 use std::process::{Command, Stdio};
 
-use common::{CI, FULL, Plant, Sizes, kkt_residual, random_spec};
+use common::{CI, FULL, Plant, Sizes, kkt_residual, random_spec, refined_optimum};
 use mpc_codegen::bake::bake;
 use mpc_codegen::emit::{self, Langs};
 use mpc_codegen::engine::baked::BakedEngine;
@@ -97,8 +97,11 @@ struct Stats {
     /// Specs that compiled but whose QP the baker refused (H not numerically PD).
     rejected_at_bake: usize,
     /// Both solved, inputs apart, the routine's answer a verified KKT point (<= 1e-9)
-    /// and the reference's not.
+    /// and the reference's not, or the routine's input within 1e-8 of the optimum
+    /// refined in double-double and the reference's not.
     ref_less_accurate: Vec<String>,
+    /// Of those, the ones decided by the refined optimum.
+    ref_refuted_by_refined: usize,
     beyond_1e8: usize,
     beyond_1e8_max_cond: f64,
 }
@@ -272,9 +275,23 @@ fn run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes) -> (Stats, 
                 // A difference where the routine's answer is a verified KKT point and
                 // the reference's is not: the independent certificate sides with the
                 // routine (the reference's polish fell back to Clarabel's point).
-                let ref_worse = d > tol_u
+                let mut ref_worse = d > tol_u
                     && kkt <= TOL_KKT
                     && kkt_residual(&compiled.qp, &theta, &rs.z) > TOL_KKT;
+                // Both KKT points to their f64 residuals (badly scaled data): the
+                // optimum refined in double-double on the routine's active set decides.
+                if !ref_worse
+                    && d > tol_u
+                    && kkt <= TOL_KKT
+                    && let Some(t) = refined_optimum(&compiled.qp, &theta, &zs.z)
+                {
+                    let tu = t.rows(0, rs.u.len()).into_owned();
+                    let (e_ours, e_ref) = (rel_diff(&ub, &tu), rel_diff(&rs.u, &tu));
+                    if e_ours <= TOL_U && e_ref > tol_u {
+                        ref_worse = true;
+                        st.ref_refuted_by_refined += 1;
+                    }
+                }
                 if ref_worse {
                     st.ref_less_accurate.push(format!(
                         "{tag} point {k}: cond {cond:.2e}, |du| {d:.2e}, baked KKT {kkt:.2e}"
@@ -601,8 +618,9 @@ fn report(st: &Stats, label: &str) {
         println!("    kkt: {w}");
     }
     println!(
-        "  inputs apart where only the routine's answer is a verified KKT point (reference less accurate): {}",
-        st.ref_less_accurate.len()
+        "  inputs apart where only the routine's answer is a verified KKT point, or only it matches the refined optimum (reference less accurate): {} ({} by the refined optimum)",
+        st.ref_less_accurate.len(),
+        st.ref_refuted_by_refined
     );
     for w in st.ref_less_accurate.iter().take(10) {
         println!("    ref: {w}");

@@ -445,6 +445,96 @@ fn kkt_with(
     (stat / scale_s).max(compl)
 }
 
+/// The optimum of the QP at θ computed to near full accuracy, to arbitrate between two
+/// answers that are both KKT points to within their f64 residuals (on badly scaled data,
+/// |q| ~ 1e9 with |z| ~ 1, an f64 residual, or even q = f0 + Fθ formed in f64, cannot
+/// tell a 1e-8 error from none). The rows active at `z` (slack within 1e-9 relative)
+/// and the equality rows fix the candidate active set; its KKT system [H Aᵀ; A 0] is
+/// solved by LU and refined three times with residuals, the θ terms of q and of the
+/// right-hand sides included, summed in double-double (error-free products by
+/// `mul_add`, two-sums). `None` unless the result is the optimum: inequality
+/// multipliers ≥ 0 and every other row satisfied (both to 1e-9 relative).
+#[allow(dead_code)]
+pub fn refined_optimum(
+    qp: &ParametricQp,
+    theta: &DVector<f64>,
+    z: &DVector<f64>,
+) -> Option<DVector<f64>> {
+    // hi + lo += a * b, with the rounding errors of the product and the sum kept.
+    fn acc(hi: &mut f64, lo: &mut f64, a: f64, b: f64) {
+        let p = a * b;
+        let e = a.mul_add(b, -p);
+        let s = *hi + p;
+        let bb = s - *hi;
+        *lo += (*hi - (s - bb)) + (p - bb) + e;
+        *hi = s;
+    }
+    let q = qp.linear_term(theta);
+    let b = qp.rhs(theta);
+    let beq = qp.rhs_eq(theta);
+    let scale_b = 1.0
+        + b.iter()
+            .chain(beq.iter())
+            .fold(0.0f64, |a, v| a.max(v.abs()));
+    let slack = &b - &qp.g * z;
+    let active: Vec<usize> = (0..qp.n_ineq())
+        .filter(|&i| slack[i].abs() <= 1e-9 * scale_b)
+        .collect();
+    let (nz, neq, nt) = (qp.nz, qp.n_eq(), qp.ntheta);
+    let k = neq + active.len();
+    let dim = nz + k;
+    // K and, per row, the rhs as its constant and its θ row: [-f0 - Fθ; w + Eθ].
+    let mut kk = DMatrix::zeros(dim, dim);
+    let mut c0 = DVector::zeros(dim);
+    let mut ct = DMatrix::zeros(dim, nt);
+    kk.view_mut((0, 0), (nz, nz)).copy_from(&qp.h);
+    for r in 0..nz {
+        c0[r] = -qp.f0[r];
+        for c in 0..nt {
+            ct[(r, c)] = -qp.f[(r, c)];
+        }
+    }
+    for r in 0..k {
+        let (a, w, e) = if r < neq {
+            (qp.g_eq.row(r), qp.w_eq[r], qp.e_eq.row(r))
+        } else {
+            let i = active[r - neq];
+            (qp.g.row(i), qp.w[i], qp.e.row(i))
+        };
+        for c in 0..nz {
+            kk[(nz + r, c)] = a[c];
+            kk[(c, nz + r)] = a[c];
+        }
+        c0[nz + r] = w;
+        for c in 0..nt {
+            ct[(nz + r, c)] = e[c];
+        }
+    }
+    let rhs = &c0 + &ct * theta;
+    let lu = kk.clone().lu();
+    let mut x = lu.solve(&rhs)?;
+    for _ in 0..3 {
+        let mut res = DVector::zeros(dim);
+        for i in 0..dim {
+            let (mut hi, mut lo) = (c0[i], 0.0f64);
+            for c in 0..nt {
+                acc(&mut hi, &mut lo, ct[(i, c)], theta[c]);
+            }
+            for j in 0..dim {
+                acc(&mut hi, &mut lo, -kk[(i, j)], x[j]);
+            }
+            res[i] = hi + lo;
+        }
+        x += lu.solve(&res)?;
+    }
+    let zt = x.rows(0, nz).into_owned();
+    // H z + Aᵀ μ = -q: the multipliers are x[nz..], those of inequality rows >= 0.
+    let mu_ok = (neq..k).all(|r| x[nz + r] >= -1e-9 * (1.0 + q.amax()));
+    let slack_t = &b - &qp.g * &zt;
+    let feasible = slack_t.iter().all(|s| *s >= -1e-9 * scale_b);
+    (mu_ok && feasible && zt.iter().all(|v| v.is_finite())).then_some(zt)
+}
+
 /// Least squares on the columns `cols` of `a` (truncated SVD, the generator's
 /// one-sided Jacobi: nalgebra's SVD with vectors is wrong on some inputs), scattered
 /// into a vector of length `a.ncols()`.
