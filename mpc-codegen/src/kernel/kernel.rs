@@ -1017,44 +1017,61 @@ fn iterate(
         for p in 0..k {
             put(work.lam, p, at(work.lam_star, p));
         }
-        primal_v(data, work, dm, k);
         let mut vmax: Real = 0.0;
-        for vi in work.v.iter() {
-            let a = absr(*vi);
-            if a > vmax {
-                vmax = a;
-            }
-        }
-        // Multipliers so large that their rounding (ε·max|λ|) swamps the violation test
-        // at the scale of v: the dual is diverging (an infeasible or numerically
-        // singular QP), and a row added now can leave again at a zero step forever.
-        let mut lmax: Real = 0.0;
-        for p in 0..k {
-            let a = absr(at(work.lam, p));
-            if a > lmax {
-                lmax = a;
-            }
-        }
-        if lmax * Real::EPSILON > 0.01 * (1.0 + vmax) {
-            fill(work.z, 0.0);
-            return (STATUS_SOLVER_ERROR, iter_u32(iter), k);
-        }
-        prim_times_v(data, work, dm, k);
         let mut add = nrow;
         let mut worst: Real = 0.0;
-        for j in neq..nrow {
-            if ati(work.flags, j) != 0 {
-                continue;
+        if k == 0 {
+            // The empty working set: v = 0, so row j's violation is -d_j, the value the
+            // general scan below computes from P v = 0, without the products.
+            fill(work.v, 0.0);
+            for j in neq..nrow {
+                if ati(work.flags, j) != 0 {
+                    continue;
+                }
+                let dj = at(work.d, j);
+                let viol = -dj;
+                if viol > worst && viol > EPS_FEAS * (1.0 + absr(dj) + vmax) {
+                    add = j;
+                    worst = viol;
+                }
             }
-            let dj = at(work.d, j);
-            let rm = ati(data.row_map, j);
-            let s = at(work.sp, rm / 2);
-            let viol = if rm % 2 == 1 { -s - dj } else { s - dj };
-            // `worst` starts at 0 and every tolerance is positive, so this is "violated
-            // beyond the tolerance and the worst so far", with the cheap test first.
-            if viol > worst && viol > EPS_FEAS * (1.0 + absr(dj) + vmax) {
-                add = j;
-                worst = viol;
+        } else {
+            primal_v(data, work, dm, k);
+            for vi in work.v.iter() {
+                let a = absr(*vi);
+                if a > vmax {
+                    vmax = a;
+                }
+            }
+            // Multipliers so large that their rounding (ε·max|λ|) swamps the violation test
+            // at the scale of v: the dual is diverging (an infeasible or numerically
+            // singular QP), and a row added now can leave again at a zero step forever.
+            let mut lmax: Real = 0.0;
+            for p in 0..k {
+                let a = absr(at(work.lam, p));
+                if a > lmax {
+                    lmax = a;
+                }
+            }
+            if lmax * Real::EPSILON > 0.01 * (1.0 + vmax) {
+                fill(work.z, 0.0);
+                return (STATUS_SOLVER_ERROR, iter_u32(iter), k);
+            }
+            prim_times_v(data, work, dm, k);
+            for j in neq..nrow {
+                if ati(work.flags, j) != 0 {
+                    continue;
+                }
+                let dj = at(work.d, j);
+                let rm = ati(data.row_map, j);
+                let s = at(work.sp, rm / 2);
+                let viol = if rm % 2 == 1 { -s - dj } else { s - dj };
+                // `worst` starts at 0 and every tolerance is positive, so this is "violated
+                // beyond the tolerance and the worst so far", with the cheap test first.
+                if viol > worst && viol > EPS_FEAS * (1.0 + absr(dj) + vmax) {
+                    add = j;
+                    worst = viol;
+                }
             }
         }
         if add == nrow {
