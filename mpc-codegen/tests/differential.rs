@@ -102,6 +102,9 @@ struct Stats {
     ref_less_accurate: Vec<String>,
     /// Of those, the ones decided by the refined optimum.
     ref_refuted_by_refined: usize,
+    /// Of `ref_failed_baked_ok`, the points verified by the refined optimum (the f64
+    /// KKT residual above 1e-9 on a nearly infeasible QP).
+    ref_failed_by_refined: usize,
     beyond_1e8: usize,
     beyond_1e8_max_cond: f64,
 }
@@ -196,6 +199,10 @@ fn run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes) -> (Stats, 
         let mut warm = BakedEngine::new(&baked);
         let mut cold = BakedEngine::new(&baked);
         cold.set_cold(true);
+        // The warm engine's whole z: `warm.step` returns the first move only, and
+        // `warm_full` solves the same θ sequence from the same warm starts, so its z is
+        // the step's solution (the one whose status `sb` is).
+        let mut warm_full = BakedEngine::new(&baked);
         let with_compiled = compiled_every > 0 && idx % compiled_every == 0;
         let mut requests = Vec::new();
         let mut answers = Vec::new();
@@ -215,6 +222,7 @@ fn run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes) -> (Stats, 
             let rs = reference.solve(&theta);
             let (ub, sb, _) = warm.step(&xk, &uk, &wk);
             let zs = cold.solve(&theta);
+            let wf = warm_full.solve(&theta);
             st.points += 1;
             if ill {
                 st.ill_points += 1;
@@ -254,10 +262,13 @@ fn run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes) -> (Stats, 
                 st.both_solved += 1;
                 let d = rel_diff(&ub, &rs.u);
                 st.max_du = st.max_du.max(d);
-                let kkt = if zs.status == 0 {
-                    kkt_residual(&compiled.qp, &theta, &zs.z)
-                } else {
-                    0.0
+                // Both of the routine's claims: the warm step's and the cold solve's.
+                let kkt_of = |z: &nalgebra::DVector<f64>| kkt_residual(&compiled.qp, &theta, z);
+                let kkt = match (wf.status == 0, zs.status == 0) {
+                    (true, true) => kkt_of(&wf.z).max(kkt_of(&zs.z)),
+                    (true, false) => kkt_of(&wf.z),
+                    (false, true) => kkt_of(&zs.z),
+                    (false, false) => 0.0,
                 };
                 st.max_kkt = st.max_kkt.max(kkt);
                 if d > TOL_U {
@@ -307,15 +318,21 @@ fn run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes) -> (Stats, 
                 // answer must be a KKT point (its primal feasibility to 1e-9 then also
                 // refutes the infeasibility claim, seen from Clarabel on badly scaled
                 // soft-constrained QPs, which are always feasible).
-                let kkt = kkt_residual(&compiled.qp, &theta, &zs.z);
+                let kkt = kkt_residual(&compiled.qp, &theta, &wf.z);
                 st.max_kkt = st.max_kkt.max(kkt);
-                if kkt > TOL_KKT {
+                // On a nearly infeasible QP (|z| ~ 1e6) the f64 residual can miss 1e-9
+                // where the answer is the optimum: the refined optimum then decides.
+                let refined_ok = kkt > TOL_KKT
+                    && refined_optimum(&compiled.qp, &theta, &wf.z)
+                        .is_some_and(|t| rel_diff(&ub, &t.rows(0, ub.len()).into_owned()) <= TOL_U);
+                if kkt <= TOL_KKT || refined_ok {
+                    st.ref_failed_baked_ok += 1;
+                    st.ref_failed_by_refined += usize::from(refined_ok);
+                } else {
                     st.failures.push(format!(
                         "{tag} point {k}: cond {cond:.2e}, reference failed ('{}'), baked KKT {kkt:.2e}",
                         rs.solver_status
                     ));
-                } else {
-                    st.ref_failed_baked_ok += 1;
                 }
             } else if rs.status > 0 || sb > 0 {
                 // The reference is only almost solved, or the baked cap (2000) bound.
@@ -591,8 +608,12 @@ fn report(st: &Stats, label: &str) {
         st.beyond_1e8, st.beyond_1e8_max_cond
     );
     println!(
-        "  reference only almost solved {}, reference failed but baked a verified KKT point {}, reference 'solved' without a KKT point where baked disagrees {}, iteration cap bound {}",
-        st.ref_unreliable, st.ref_failed_baked_ok, st.ref_unverified, st.baked_capped
+        "  reference only almost solved {}, reference failed but baked a verified KKT point {} ({} verified by the refined optimum), reference 'solved' without a KKT point where baked disagrees {}, iteration cap bound {}",
+        st.ref_unreliable,
+        st.ref_failed_baked_ok,
+        st.ref_failed_by_refined,
+        st.ref_unverified,
+        st.baked_capped
     );
     println!(
         "  cond(H) > 1e8: {} problems, {} points ({} solved, max KKT residual {:.2e}; {} errors); max cond {:.2e}",
