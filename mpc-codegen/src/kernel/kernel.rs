@@ -680,7 +680,7 @@ fn refine(data: &Data, work: &mut Work, dm: Dm, k: usize) {
 }
 
 /// Passes of [`refine`] at most (each only when the residual asks for it).
-const REFINE_PASSES: usize = 2;
+const REFINE_PASSES: usize = 4;
 
 /// `v = -D_Aᵀ λ` over the first k positions (each row over its nonzero columns).
 fn primal_v(data: &Data, work: &mut Work, dm: Dm, k: usize) {
