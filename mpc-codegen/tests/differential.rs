@@ -107,6 +107,11 @@ struct Stats {
     ref_failed_by_refined: usize,
     beyond_1e8: usize,
     beyond_1e8_max_cond: f64,
+    /// Of `beyond_1e8`: the routine's input within 1e-8 of the refined optimum, the
+    /// reference's, and the points where the refinement did not give an optimum.
+    beyond_1e8_ours_exact: usize,
+    beyond_1e8_ref_exact: usize,
+    beyond_1e8_unrefined: usize,
 }
 
 /// One compiled-subset problem: its files and the requests with the baked answers.
@@ -274,6 +279,16 @@ fn run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes) -> (Stats, 
                 if d > TOL_U {
                     st.beyond_1e8 += 1;
                     st.beyond_1e8_max_cond = st.beyond_1e8_max_cond.max(cond);
+                    // Which of the two is within 1e-8 of the optimum refined in
+                    // double-double (on the routine's active set)?
+                    match refined_optimum(&compiled.qp, &theta, &wf.z) {
+                        Some(t) => {
+                            let tu = t.rows(0, rs.u.len()).into_owned();
+                            st.beyond_1e8_ours_exact += usize::from(rel_diff(&ub, &tu) <= TOL_U);
+                            st.beyond_1e8_ref_exact += usize::from(rel_diff(&rs.u, &tu) <= TOL_U);
+                        }
+                        None => st.beyond_1e8_unrefined += 1,
+                    }
                 }
                 // Agreement within 1e-8, or within what the conditioning allows
                 // (4 ε cond(H)) when the baked answer is itself a KKT point.
@@ -604,8 +619,12 @@ fn report(st: &Stats, label: &str) {
         st.both_solved, st.both_error, st.max_du, st.max_kkt
     );
     println!(
-        "  inputs differing by more than 1e-8: {} (largest cond(H) among them {:.2e}, all within 4 eps cond(H))",
-        st.beyond_1e8, st.beyond_1e8_max_cond
+        "  inputs differing by more than 1e-8: {} (largest cond(H) among them {:.2e}, all within 4 eps cond(H)); within 1e-8 of the optimum refined in double-double: the routine {}, the reference {} (no refined optimum at {})",
+        st.beyond_1e8,
+        st.beyond_1e8_max_cond,
+        st.beyond_1e8_ours_exact,
+        st.beyond_1e8_ref_exact,
+        st.beyond_1e8_unrefined
     );
     println!(
         "  reference only almost solved {}, reference failed but baked a verified KKT point {} ({} verified by the refined optimum), reference 'solved' without a KKT point where baked disagrees {}, iteration cap bound {}",
