@@ -50,10 +50,11 @@
 //      reaches 0 (ratio test, lowest position on ties), remove that row (LDLᵀ downdate:
 //      a rank-one update of the trailing block, Gill-Golub-Murray-Saunders C1).
 //   3. Else λ = λ*, v = -D_Aᵀλ. If no inequality row outside A is violated by more than
-//      EPS_FEAS (1 + |d_i| + max|v|), v is optimal (λ then gets one step of iterative
-//      refinement on the kept factor, `refine`, that corrects v in place). Else the most violated row j (lowest
-//      index on ties) is added: append a row to L_A; if its pivot is <= EPS_ZERO (D_j
-//      depends on D_A) follow the null-space direction p (D_{A+j}ᵀ p = 0, p_j = 1) of the
+//      EPS_FEAS (1 + |d_i| + max|v|), v is optimal (then refined in the primal on the
+//      kept factor, `refine`: up to four passes that correct v in place). Else the
+//      most violated row j (lowest index on ties) is added: append a row to L_A; if
+//      its pivot is <= EPS_ZERO (D_j depends on D_A) follow the null-space direction
+//      p (D_{A+j}ᵀ p = 0, p_j = 1) of the
 //      dual, which decreases the dual objective linearly, until an inequality multiplier
 //      of A reaches 0; remove that row and retry the add. If no multiplier blocks, the
 //      dual is unbounded: the QP is infeasible.
