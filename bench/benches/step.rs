@@ -546,6 +546,18 @@ fn sample_timed(
     out
 }
 
+/// max |a_i - b_i| over the pairs (a baseline's first move against the reference's);
+/// infinite when a difference is NaN.
+#[cfg(any(feature = "osqp", feature = "daqp"))]
+fn max_abs_diff<'a>(a: impl Iterator<Item = &'a f64>, b: &[f64]) -> f64 {
+    a.zip(b.iter())
+        .map(|(x, y)| {
+            let d = (x - y).abs();
+            if d.is_nan() { f64::INFINITY } else { d }
+        })
+        .fold(0.0, f64::max)
+}
+
 fn stats(mut v: Vec<f64>) -> (f64, f64) {
     v.sort_by(f64::total_cmp);
     let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
@@ -831,14 +843,7 @@ fn osqp_columns(
             unsolved.push(format!("k={k} {outcome:?}"));
         }
         if let Some(Some(r)) = ref_u.get(k) {
-            for (a, b) in eng.u0.iter().zip(r.iter()) {
-                let d = (a - b).abs();
-                max_du = if d.is_nan() {
-                    f64::INFINITY
-                } else {
-                    max_du.max(d)
-                };
-            }
+            max_du = max_du.max(max_abs_diff(eng.u0.iter(), r.as_slice()));
         }
     }
     let compared = ref_u.iter().filter(|r| r.is_some()).count();
@@ -926,14 +931,7 @@ fn daqp_columns(
             max_viol = max_viol.max(qp.max_violation(&z, theta).0);
         }
         if let Some(Some(r)) = ref_u.get(k) {
-            for (a, b) in z.iter().take(qp.m).zip(r.iter()) {
-                let d = (a - b).abs();
-                max_du = if d.is_nan() {
-                    f64::INFINITY
-                } else {
-                    max_du.max(d)
-                };
-            }
+            max_du = max_du.max(max_abs_diff(z.iter().take(qp.m), r.as_slice()));
         }
     }
     let compared = ref_u.iter().filter(|r| r.is_some()).count();

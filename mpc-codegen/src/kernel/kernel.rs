@@ -640,19 +640,27 @@ fn ldl_solve_in_place(work: &mut Work, dm: Dm, k: usize) {
 /// removes. At most `REFINE_PASSES` passes, each skipped when every |res_p| is at most
 /// `EPS_FEAS / 100 · (1 + |d_p|)` (f64: 1e-12; residuals of well-conditioned problems
 /// are ~1e-14).
-fn refine(data: &Data, work: &mut Work, dm: Dm, k: usize) {
+///
+/// `sp_is_pv`: `sp` holds P v by the direct product (`prim_times_v` returned true), the
+/// same sums in the same order as the row products here, so the first pass reads them.
+fn refine(data: &Data, work: &mut Work, dm: Dm, k: usize, sp_is_pv: bool) {
     let npr = dm.npr;
-    for _ in 0..REFINE_PASSES {
+    for pass in 0..REFINE_PASSES {
         let mut needed = false;
         for p in 0..k {
             let j = ati(work.active, p);
             let rm = ati(data.row_map, j);
             let pr = rm / 2;
-            let len = ati(data.prim_len, pr);
-            let mut s: Real = 0.0;
-            for (c, vc) in work.v.iter().enumerate().take(len) {
-                s += at(data.d_prim, c * npr + pr) * *vc;
-            }
+            let s = if pass == 0 && sp_is_pv {
+                at(work.sp, pr)
+            } else {
+                let len = ati(data.prim_len, pr);
+                let mut s: Real = 0.0;
+                for (c, vc) in work.v.iter().enumerate().take(len) {
+                    s += at(data.d_prim, c * npr + pr) * *vc;
+                }
+                s
+            };
             let dv = if rm % 2 == 1 { -s } else { s };
             let dj = at(work.d, j);
             let res = dv - dj;
@@ -666,17 +674,9 @@ fn refine(data: &Data, work: &mut Work, dm: Dm, k: usize) {
         }
         ldl_solve_in_place(work, dm, k);
         for p in 0..k {
-            let dp = at(work.lam_star, p);
-            put(work.lam, p, at(work.lam, p) + dp);
-            let rm = ati(data.row_map, ati(work.active, p));
-            let pr = rm / 2;
-            // v -= δ (±P): the sign folded into the coefficient, as in `primal_v`.
-            let coef = if rm % 2 == 1 { dp } else { -dp };
-            let len = ati(data.prim_len, pr);
-            for (c, vi) in work.v.iter_mut().enumerate().take(len) {
-                *vi += coef * at(data.d_prim, c * npr + pr);
-            }
+            put(work.lam, p, at(work.lam, p) + at(work.lam_star, p));
         }
+        sub_rows(data, work, dm, k, true);
     }
 }
 
@@ -685,10 +685,20 @@ const REFINE_PASSES: usize = 4;
 
 /// `v = -D_Aᵀ λ` over the first k positions (each row over its nonzero columns).
 fn primal_v(data: &Data, work: &mut Work, dm: Dm, k: usize) {
-    let npr = dm.npr;
     fill(work.v, 0.0);
+    sub_rows(data, work, dm, k, false);
+}
+
+/// `v -= Σ_p c_p D_{A_p}` over the first k positions (each row over its nonzero
+/// columns), with c = λ (`primal_v`) or, for `delta`, the refinement's δ in `lam_star`.
+fn sub_rows(data: &Data, work: &mut Work, dm: Dm, k: usize, delta: bool) {
+    let npr = dm.npr;
     for p in 0..k {
-        let lp = at(work.lam, p);
+        let lp = if delta {
+            at(work.lam_star, p)
+        } else {
+            at(work.lam, p)
+        };
         let rm = ati(data.row_map, ati(work.active, p));
         let pr = rm / 2;
         // v -= λ (±P): the sign folded into the coefficient (negation is exact).
@@ -700,12 +710,13 @@ fn primal_v(data: &Data, work: &mut Work, dm: Dm, k: usize) {
     }
 }
 
-/// `sp = P v` for every primary row, with v = -D_Aᵀλ of the k working-set rows: from
+/// `sp = P v` for every primary row, with v = -D_Aᵀλ of the k working-set rows (true
+/// when by the direct product, which `refine` can then reuse): from
 /// the Gram matrix (`sp = Σ_p c_p (P P_pᵀ)`, c_p = -λ_p with the row's sign, the
 /// coefficients of `primal_v`) when it is stored and k·npr is below the nonzeros of P,
 /// else column by column over the rows that can be nonzero there (per row the same
 /// sum as a dot product in column order).
-fn prim_times_v(data: &Data, work: &mut Work, dm: Dm, k: usize) {
+fn prim_times_v(data: &Data, work: &mut Work, dm: Dm, k: usize) -> bool {
     let npr = dm.npr;
     fill(work.sp, 0.0);
     if dm.gram && k * npr < dm.prim_nnz {
@@ -718,7 +729,7 @@ fn prim_times_v(data: &Data, work: &mut Work, dm: Dm, k: usize) {
                 *s += coef * g;
             }
         }
-        return;
+        return false;
     }
     for (c, vc) in work.v.iter().enumerate() {
         let cnt = ati(data.col_cnt, c);
@@ -727,6 +738,7 @@ fn prim_times_v(data: &Data, work: &mut Work, dm: Dm, k: usize) {
             *s += a * *vc;
         }
     }
+    true
 }
 
 /// The first `nout` entries of `z = z0 + T v` (T lower triangular), the rest of z zero; false when z is not
@@ -1021,6 +1033,7 @@ fn iterate(
         let mut vmax: Real = 0.0;
         let mut add = nrow;
         let mut worst: Real = 0.0;
+        let mut sp_is_pv = false;
         if k == 0 {
             // The empty working set: v = 0, so row j's violation is -d_j, the value the
             // general scan below computes from P v = 0, without the products.
@@ -1058,7 +1071,7 @@ fn iterate(
                 fill(work.z, 0.0);
                 return (STATUS_SOLVER_ERROR, iter_u32(iter), k);
             }
-            prim_times_v(data, work, dm, k);
+            sp_is_pv = prim_times_v(data, work, dm, k);
             for j in neq..nrow {
                 if ati(work.flags, j) != 0 {
                     continue;
@@ -1076,7 +1089,7 @@ fn iterate(
             }
         }
         if add == nrow {
-            refine(data, work, dm, k);
+            refine(data, work, dm, k, sp_is_pv);
             if primal_z(data, work, dm, nout) {
                 return (STATUS_SOLVED, iter_u32(iter), k);
             }
