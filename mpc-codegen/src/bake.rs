@@ -15,7 +15,10 @@
 //! * the structure the kernel exploits: rows equal up to sign (in D and d_m, e.g. the
 //!   two sides of a box bound) share one primary row (`row_map`), primaries are sorted
 //!   by their nonzero extent (`prim_len`, `col_cnt`), and the θ columns that enter d
-//!   and z0 (`d_cols`, `z_cols`); the matrices are packed column-major on those.
+//!   and z0 (`cols`); the matrices are packed column-major on those. The maps are
+//!   stored on θ̃, with the reference window as r(0) and its stage-to-stage changes
+//!   ([`window_pairs`]), so that a window whose stages are equal costs the kernel only
+//!   its first stage's columns.
 //! * the fallback bounds `u_min`, `u_max`, `du_min`, `du_max` (possibly infinite);
 //! * the dimensions and the iteration cap (`codegen.max_iter`).
 //!
@@ -224,15 +227,33 @@ impl Baked {
             .map(|a| a.values.as_slice())
     }
 
-    /// z0_m unpacked: nz × nθ.
+    /// z0_m unpacked onto θ: nz × nθ.
     pub fn z0_m_matrix(&self) -> DMatrix<f64> {
-        let (nz, nt) = (self.dims.nz, self.dims.ntheta);
-        let mut out = DMatrix::zeros(nz, nt);
-        let cols = self.index("z_cols").unwrap_or(&[]);
+        let nz = self.dims.nz;
         let vals = self.real("z0_m").unwrap_or(&[]);
-        for (q, &c) in cols.iter().enumerate() {
-            for i in 0..nz {
-                out[(i, c)] = vals.get(q * nz + i).copied().unwrap_or(0.0);
+        self.unpack(nz, |q, i| vals.get(q * nz + i).copied().unwrap_or(0.0))
+    }
+
+    /// A map stored on the column pairs `cols` (`Data::cols`) as a `rows` × nθ matrix
+    /// on θ: column q, which multiplies θ_a - θ_b, adds to column a and subtracts from
+    /// column b. `val(q, i)` is entry i of stored column q.
+    fn unpack(&self, rows: usize, val: impl Fn(usize, usize) -> f64) -> DMatrix<f64> {
+        let nt = self.dims.ntheta;
+        let mut out = DMatrix::zeros(rows, nt);
+        let cols = self.index("cols").unwrap_or(&[]);
+        for (q, pair) in cols.chunks(2).enumerate() {
+            let (a, b) = match pair {
+                [a, b] => (*a, *b),
+                _ => continue,
+            };
+            for i in 0..rows {
+                let v = val(q, i);
+                if a < nt {
+                    out[(i, a)] += v;
+                }
+                if b < nt {
+                    out[(i, b)] -= v;
+                }
             }
         }
         out
@@ -251,22 +272,17 @@ impl Baked {
         })
     }
 
-    /// The parametric part of d unpacked: nrow × nθ.
+    /// The parametric part of d unpacked onto θ: nrow × nθ.
     pub fn d_m_matrix(&self) -> DMatrix<f64> {
-        let (nrow, nt) = (self.dims.nrow, self.dims.ntheta);
+        let nrow = self.dims.nrow;
         let npr = self.index("prim_len").map_or(0, |v| v.len());
         let map = self.index("row_map").unwrap_or(&[]);
-        let cols = self.index("d_cols").unwrap_or(&[]);
         let vals = self.real("d_m").unwrap_or(&[]);
-        let mut out = DMatrix::zeros(nrow, nt);
-        for (q, &c) in cols.iter().enumerate() {
-            for j in 0..nrow {
-                let rm = map.get(j).copied().unwrap_or(0);
-                let v = vals.get(q * npr + rm / 2).copied().unwrap_or(0.0);
-                out[(j, c)] = if rm % 2 == 1 { -v } else { v };
-            }
-        }
-        out
+        self.unpack(nrow, |q, j| {
+            let rm = map.get(j).copied().unwrap_or(0);
+            let v = vals.get(q * npr + rm / 2).copied().unwrap_or(0.0);
+            if rm % 2 == 1 { -v } else { v }
+        })
     }
 }
 
@@ -295,8 +311,8 @@ struct Structure {
     row_map: Vec<usize>,
     col_cnt: Vec<usize>,
     prim_len: Vec<usize>,
-    d_cols: Vec<usize>,
-    z_cols: Vec<usize>,
+    /// The θ̃ columns that are not zero in d_m (primary rows) or in z0_m.
+    cols: Vec<usize>,
 }
 
 /// The bits of a value with both zeros alike.
@@ -350,16 +366,13 @@ fn structure(d_rows: &DMatrix<f64>, d_m: &DMatrix<f64>, z0_m: &DMatrix<f64>) -> 
         .map(|c| prim_len.iter().filter(|&&l| l > c).count())
         .collect();
     let row_map = map.iter().map(|&(p, s)| 2 * pos[p] + s).collect();
-    let nonzero_cols = |m: &DMatrix<f64>, rows: &[usize]| -> Vec<usize> {
-        let v: Vec<usize> = (0..nt)
-            .filter(|&q| rows.iter().any(|&r| m[(r, q)] != 0.0))
-            .collect();
-        if v.is_empty() { vec![0] } else { v }
-    };
-    let all_z: Vec<usize> = (0..z0_m.nrows()).collect();
+    let cols: Vec<usize> = (0..nt)
+        .filter(|&q| {
+            prims.iter().any(|&r| d_m[(r, q)] != 0.0) || z0_m.column(q).iter().any(|&v| v != 0.0)
+        })
+        .collect();
     Structure {
-        d_cols: nonzero_cols(d_m, &prims),
-        z_cols: nonzero_cols(z0_m, &all_z),
+        cols: if cols.is_empty() { vec![0] } else { cols },
         prims,
         row_map,
         col_cnt,
@@ -521,6 +534,72 @@ fn shift_codes(qp: &ParametricQp) -> Vec<usize> {
     codes
 }
 
+/// The θ̃ coordinates of the baked maps: per θ̃ column, the pair `(a, b)` with
+/// θ̃ = θ_a - θ_b (`b = nθ`: θ̃ = θ_a). The first `nxu` columns (x, u(k-1)) and the
+/// window's stage 0 are plain; stage j >= 1 of the window (p entries per stage) is the
+/// change r(j) - r(j-1). With M_j the map's columns on r(j),
+/// `Σ_j M_j r(j) = S_0 r(0) + Σ_{j>=1} S_j (r(j) - r(j-1))` with the tail sums
+/// `S_j = Σ_{i>=j} M_i` ([`window_tail_sums`]). Along a piecewise-constant reference
+/// (set points, the common case) the changes are exactly 0 at all but the stages where
+/// the reference steps, and the kernel skips those columns, so its affine maps cost
+/// about the x, u(k-1) and r(0) columns instead of the whole window.
+fn window_pairs(nxu: usize, p: usize, nt: usize) -> Vec<(usize, usize)> {
+    (0..nt)
+        .map(|q| {
+            if p > 0 && q >= nxu + p && (nt - nxu).is_multiple_of(p) {
+                (q, q - p)
+            } else {
+                (q, nt)
+            }
+        })
+        .collect()
+}
+
+/// The map `m` (columns on θ) on θ̃ ([`window_pairs`]): column q becomes the sum of the
+/// columns on θ_q and on the later stages of the same window entry, summed in
+/// double-double from the last stage back, so that each tail sum is rounded once
+/// instead of once per stage.
+fn window_tail_sums(m: &DMatrix<f64>, pairs: &[(usize, usize)]) -> DMatrix<f64> {
+    let nt = m.ncols();
+    // next[q]: the column of the same window entry one stage later, if any.
+    let mut next = vec![None; nt];
+    for (q, &(a, b)) in pairs.iter().enumerate() {
+        if b < nt && a == q {
+            next[b] = Some(q);
+        }
+    }
+    let mut out = m.clone();
+    for i in 0..m.nrows() {
+        // Stages from the last back: hi/lo carry the tail sum of each window entry.
+        let mut hi = vec![0.0f64; nt];
+        let mut lo = vec![0.0f64; nt];
+        for q in (0..nt).rev() {
+            let (th, tl) = match next[q] {
+                Some(n) => (hi[n], lo[n]),
+                None => (0.0, 0.0),
+            };
+            let x = m[(i, q)];
+            let s = th + x;
+            let bb = s - th;
+            let err = (th - (s - bb)) + (x - bb);
+            hi[q] = s;
+            lo[q] = tl + err;
+            out[(i, q)] = s + lo[q];
+        }
+    }
+    out
+}
+
+/// The kernel's column pairs (`Data::cols`) of the θ̃ columns `cols`.
+fn encode_pairs(cols: &[usize], pairs: &[(usize, usize)]) -> Vec<usize> {
+    cols.iter()
+        .flat_map(|&q| {
+            let (a, b) = pairs.get(q).copied().unwrap_or((q, pairs.len()));
+            [a, b]
+        })
+        .collect()
+}
+
 /// Primary rows up to which the Gram matrix P Pᵀ is baked (npr² reals: 128 KB in f64
 /// at the limit). Above it the kernel forms P v from P itself, which then costs about as
 /// much as from the Gram matrix at a working set of a few dozen rows anyway.
@@ -604,6 +683,10 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
         }
     }
     let eq_condition = orthonormal_equalities(&mut d_rows, &mut d_c, &mut d_m, neq);
+    // The maps on θ̃ (the reference window as r(0) and its stage-to-stage changes).
+    let pairs = window_pairs(qp.n + qp.m, qp.p, nt);
+    let d_m = window_tail_sums(&d_m, &pairs);
+    let z0_m = window_tail_sums(&z0_m, &pairs);
     let st = structure(&d_rows, &d_m, &z0_m);
     let npr = st.prims.len();
     let max_iter = problem.codegen.max_iter;
@@ -628,8 +711,7 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
     kdims[f64k::DIM_NTHETA] = nt;
     kdims[f64k::DIM_MAX_ITER] = max_iter;
     kdims[f64k::DIM_NPR] = npr;
-    kdims[f64k::DIM_NDCOL] = st.d_cols.len();
-    kdims[f64k::DIM_NZCOL] = st.z_cols.len();
+    kdims[f64k::DIM_NCOL] = st.cols.len();
     let prim_nnz: usize = st.prim_len.iter().sum();
     let use_gram = npr <= GRAM_MAX_PRIMARIES;
     kdims[f64k::DIM_GRAM] = usize::from(use_gram);
@@ -655,12 +737,12 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
     } else {
         vec![0.0]
     };
-    let mut d_m_cm = Vec::with_capacity(st.d_cols.len() * npr);
-    for &q in &st.d_cols {
+    let mut d_m_cm = Vec::with_capacity(st.cols.len() * npr);
+    for &q in &st.cols {
         d_m_cm.extend(st.prims.iter().map(|&r| d_m[(r, q)]));
     }
-    let mut z0_m_cm = Vec::with_capacity(st.z_cols.len() * nz);
-    for &q in &st.z_cols {
+    let mut z0_m_cm = Vec::with_capacity(st.cols.len() * nz);
+    for &q in &st.cols {
         z0_m_cm.extend(z0_m.column(q).iter().copied());
     }
 
@@ -673,7 +755,7 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
         ),
         arr(
             "z0_m",
-            "parametric part of z0 on the columns z_cols (nzcol x nz, column-major)",
+            "parametric part of z0 on the columns cols (ncol x nz, column-major)",
             z0_m_cm,
         ),
         arr(
@@ -683,7 +765,7 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
         ),
         arr(
             "d_m",
-            "parametric part of d per primary row on the columns d_cols (ndcol x npr, column-major)",
+            "parametric part of d per primary row on the columns cols (ncol x npr, column-major)",
             d_m_cm,
         ),
         arr(
@@ -742,7 +824,7 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
     let indices = vec![
         ia(
             "dims",
-            "[n, m, nz, neq, nc, ntheta, max_iter, npr, ndcol, nzcol, gram, prim_nnz]",
+            "[n, m, nz, neq, nc, ntheta, max_iter, npr, ncol, gram, prim_nnz]",
             kdims,
         ),
         ia(
@@ -761,14 +843,9 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
             st.prim_len,
         ),
         ia(
-            "d_cols",
-            "the theta indices that enter d (increasing)",
-            st.d_cols,
-        ),
-        ia(
-            "z_cols",
-            "the theta indices that enter z0 (increasing)",
-            st.z_cols,
+            "cols",
+            "per stored column q of z0_m and d_m: a, b with the column multiplying theta_a - theta_b (theta_ntheta = 0)",
+            encode_pairs(&st.cols, &pairs),
         ),
         ia(
             "shift_map",
@@ -789,6 +866,11 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
             3,
             "size of the kept working-set factor, updates since it was built, indices checked",
         ),
+        wa(
+            "tcol",
+            st.cols.len(),
+            "scratch: the columns whose theta difference is not 0",
+        ),
     ];
     let work_reals = vec![
         wa("z", nz, "solution of the last solve"),
@@ -801,6 +883,12 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
         wa("l", (nz + 1) * nz, "unit lower LDL^T factor, one spare row"),
         wa("dl", nz, "LDL^T diagonal"),
         wa("sp", npr, "per primary row: scratch products"),
+        wa("th", nt + 1, "scratch: theta = (x, u(k-1), r), then a 0"),
+        wa(
+            "tval",
+            st.cols.len(),
+            "scratch: the theta differences of the columns in tcol",
+        ),
     ];
     Ok(Baked {
         dims,

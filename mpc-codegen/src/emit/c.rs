@@ -278,7 +278,7 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<(String, String), EmitEr
     if constrained {
         for w in &baked.work_indices {
             let ctype = match w.name {
-                "active" | "nact" => "int",
+                "active" | "nact" | "tcol" => "int",
                 _ => "unsigned char",
             }
             .to_owned();
@@ -347,8 +347,7 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<(String, String), EmitEr
             .unwrap_or(0)
     };
     ctx.insert("npr", &dim(kernel::f64k::DIM_NPR));
-    ctx.insert("ndcol", &dim(kernel::f64k::DIM_NDCOL));
-    ctx.insert("nzcol", &dim(kernel::f64k::DIM_NZCOL));
+    ctx.insert("ncol", &dim(kernel::f64k::DIM_NCOL));
     ctx.insert("refresh", &kernel::f64k::REFRESH_UPDATES);
     ctx.insert("constrained", &constrained);
     let ill = baked.ill_conditioned(problem.codegen.scalar);

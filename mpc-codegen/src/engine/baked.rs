@@ -30,10 +30,10 @@ macro_rules! baked_engine {
         $(#[$doc])*
         #[derive(Debug, Clone)]
         pub struct $name {
-            idx: [Vec<usize>; 7],
+            idx: [Vec<usize>; 6],
             reals: [Vec<$real>; 11],
-            w_idx: [Vec<usize>; 3],
-            w_reals: [Vec<$real>; 10],
+            w_idx: [Vec<usize>; 4],
+            w_reals: [Vec<$real>; 12],
             cold: bool,
             nu: usize,
             /// cond(H) above the scalar's threshold: "solved" is reported as
@@ -113,14 +113,13 @@ macro_rules! baked_engine {
             fn run<T>(&mut self, f: impl FnOnce(&$k::Data, &mut $k::Work) -> T) -> T {
                 let [z0_c, z0_m, d_c, d_m, d_prim, gram, t_mat, u_min, u_max, du_min, du_max] =
                     &self.reals;
-                let [dims, row_map, col_cnt, prim_len, d_cols, z_cols, shift_map] = &self.idx;
+                let [dims, row_map, col_cnt, prim_len, cols, shift_map] = &self.idx;
                 let data = $k::Data {
                     dims,
                     row_map,
                     col_cnt,
                     prim_len,
-                    d_cols,
-                    z_cols,
+                    cols,
                     shift_map,
                     z0_c,
                     z0_m,
@@ -134,12 +133,13 @@ macro_rules! baked_engine {
                     du_min,
                     du_max,
                 };
-                let [active, flags, nact] = &mut self.w_idx;
-                let [z, z0, d, v, lam, lam_star, dir, l, dl, sp] = &mut self.w_reals;
+                let [active, flags, nact, tcol] = &mut self.w_idx;
+                let [z, z0, d, v, lam, lam_star, dir, l, dl, sp, th, tval] = &mut self.w_reals;
                 let mut work = $k::Work {
                     active,
                     flags,
                     nact,
+                    tcol,
                     z,
                     z0,
                     d,
@@ -150,6 +150,8 @@ macro_rules! baked_engine {
                     l,
                     dl,
                     sp,
+                    th,
+                    tval,
                 };
                 f(&data, &mut work)
             }

@@ -110,48 +110,41 @@ pub const DIM_NTHETA: usize = 5;
 pub const DIM_MAX_ITER: usize = 6;
 /// Position of npr (number of distinct rows up to sign, "primary rows") in [`Data::dims`].
 pub const DIM_NPR: usize = 7;
-/// Position of the number of θ columns that enter d(θ) in [`Data::dims`].
-pub const DIM_NDCOL: usize = 8;
-/// Position of the number of θ columns that enter z0(θ) in [`Data::dims`].
-pub const DIM_NZCOL: usize = 9;
+/// Position of ncol, the number of stored columns of the θ maps ([`Data::cols`]), in
+/// [`Data::dims`].
+pub const DIM_NCOL: usize = 8;
 /// Position of the Gram flag in [`Data::dims`]: 1 when [`Data::gram`] holds P Pᵀ.
-pub const DIM_GRAM: usize = 10;
+pub const DIM_GRAM: usize = 9;
 /// Position of the number of stored entries of P (Σ `prim_len`) in [`Data::dims`].
-pub const DIM_PRIM_NNZ: usize = 11;
+pub const DIM_PRIM_NNZ: usize = 10;
 /// Length of [`Data::dims`].
-pub const DIMS_LEN: usize = 12;
+pub const DIMS_LEN: usize = 11;
 
 /// Updates of a kept factor after which the warm start refactors from scratch, so that
 /// rounding in the up- and downdates cannot accumulate over a long closed loop.
 pub const REFRESH_UPDATES: usize = 64;
 
 /// Names of the index fields of [`Data`], in declaration order (they come first).
-pub const DATA_INDEX_FIELDS: [&str; 7] = [
-    "dims",
-    "row_map",
-    "col_cnt",
-    "prim_len",
-    "d_cols",
-    "z_cols",
-    "shift_map",
-];
+pub const DATA_INDEX_FIELDS: [&str; 6] =
+    ["dims", "row_map", "col_cnt", "prim_len", "cols", "shift_map"];
 /// Names of the real fields of [`Data`], in declaration order (after the index fields).
 pub const DATA_REAL_FIELDS: [&str; 11] = [
     "z0_c", "z0_m", "d_c", "d_m", "d_prim", "gram", "t_mat", "u_min", "u_max", "du_min",
     "du_max",
 ];
 /// Names of the index fields of [`Work`], in declaration order (they come first).
-pub const WORK_INDEX_FIELDS: [&str; 3] = ["active", "flags", "nact"];
+pub const WORK_INDEX_FIELDS: [&str; 4] = ["active", "flags", "nact", "tcol"];
 /// Names of the real fields of [`Work`], in declaration order (after the index fields).
-pub const WORK_REAL_FIELDS: [&str; 10] =
-    ["z", "z0", "d", "v", "lam", "lam_star", "dir", "l", "dl", "sp"];
+pub const WORK_REAL_FIELDS: [&str; 12] = [
+    "z", "z0", "d", "v", "lam", "lam_star", "dir", "l", "dl", "sp", "th", "tval",
+];
 
 /// The offline (baked) data of one controller. With `nrow = neq + nc`, rows `0..neq`
 /// are the equality rows and `neq..nrow` the inequality rows. Row j of D is
 /// `±P_p` for the primary row `p = row_map[j] / 2` (minus when `row_map[j]` is odd),
 /// and d_j(θ) = d_c_j ± (d_m θ)_p alike: the two sides of a bound share one row.
 pub struct Data<'a> {
-    /// `[n, m, nz, neq, nc, nθ, max_iter, npr, ndcol, nzcol, gram, prim_nnz]` (see the
+    /// `[n, m, nz, neq, nc, nθ, max_iter, npr, ncol, gram, prim_nnz]` (see the
     /// `DIM_*` constants).
     pub dims: &'a [usize],
     /// Per row (nrow): `2 p + s`, p its primary row, s = 1 when the row is `-P_p`.
@@ -161,10 +154,12 @@ pub struct Data<'a> {
     pub col_cnt: &'a [usize],
     /// Per primary row (npr): its entries at columns `>= prim_len[p]` are zero.
     pub prim_len: &'a [usize],
-    /// The θ indices (ndcol, increasing) whose column of d_m is not all zero.
-    pub d_cols: &'a [usize],
-    /// The θ indices (nzcol, increasing) whose column of z0_m is not all zero.
-    pub z_cols: &'a [usize],
+    /// The stored columns of both θ maps (2 ncol): column q multiplies θ̃_q = θ_a - θ_b
+    /// with `a = cols[2q]`, `b = cols[2q + 1]` (θ_nθ = 0: b = nθ for a plain θ entry).
+    /// The baker uses differences for the reference window, whose stages are often
+    /// equal (see `mpc_codegen::bake`), and leaves out the columns that are zero in
+    /// both maps; online only the columns with θ̃_q != 0 are multiplied.
+    pub cols: &'a [usize],
     /// Per row (nrow): `2 t + keep` for the stage-shifted warm start. A row of the
     /// working set passes its place to row t, the same constraint one prediction stage
     /// earlier (t = nrow: none, as at stage 0; t < the row itself otherwise), and stays
@@ -173,12 +168,12 @@ pub struct Data<'a> {
     pub shift_map: &'a [usize],
     /// Constant part of the unconstrained minimiser z0(θ) = -H⁻¹(f0 + Fθ) (nz).
     pub z0_c: &'a [Real],
-    /// Parametric part of z0(θ) on the columns `z_cols`, column-major (nzcol × nz).
+    /// Parametric part of z0 on the columns `cols`, column-major (ncol × nz).
     pub z0_m: &'a [Real],
     /// Constant part of the least-distance rhs d(θ) (nrow), rows scaled like D.
     pub d_c: &'a [Real],
-    /// Parametric part of d(θ) per primary row on the columns `d_cols`, column-major
-    /// (ndcol × npr).
+    /// Parametric part of d per primary row on the columns `cols`, column-major
+    /// (ncol × npr).
     pub d_m: &'a [Real],
     /// The primary rows P of D = [G_eq; G] T (each of unit length or zero), column-major
     /// (nz × npr).
@@ -208,6 +203,8 @@ pub struct Work<'a> {
     /// `active` hold, the up/downdates since it was last built from scratch, and 1 once
     /// the baked indices of `Data` were checked (3).
     pub nact: &'a mut [usize],
+    /// Scratch (ncol): the columns q with θ̃_q != 0.
+    pub tcol: &'a mut [usize],
     /// The solution z of the last solve (nz; `step` computes the first m entries only
     /// and leaves the others 0); zeros after an error.
     pub z: &'a mut [Real],
@@ -229,6 +226,10 @@ pub struct Work<'a> {
     pub dl: &'a mut [Real],
     /// Scratch per primary row (npr): (d_m θ)_p, then P_p v.
     pub sp: &'a mut [Real],
+    /// Scratch (nθ + 1): θ = (x, u_prev, r) in one array, then θ_nθ = 0.
+    pub th: &'a mut [Real],
+    /// Scratch (ncol): the values θ̃_q of the columns in `tcol`.
+    pub tval: &'a mut [Real],
 }
 
 /// The validated dimensions.
@@ -332,8 +333,7 @@ fn validate(data: &Data, work: &mut Work) -> Option<Dm> {
     let ntheta = ati(data.dims, DIM_NTHETA);
     let max_iter = ati(data.dims, DIM_MAX_ITER);
     let npr = ati(data.dims, DIM_NPR);
-    let ndcol = ati(data.dims, DIM_NDCOL);
-    let nzcol = ati(data.dims, DIM_NZCOL);
+    let ncol = ati(data.dims, DIM_NCOL);
     let gram = ati(data.dims, DIM_GRAM);
     let prim_nnz = ati(data.dims, DIM_PRIM_NNZ);
     let nrow = neq.checked_add(nc)?;
@@ -344,13 +344,12 @@ fn validate(data: &Data, work: &mut Work) -> Option<Dm> {
         && data.row_map.len() == nrow
         && data.col_cnt.len() == nz
         && data.prim_len.len() == npr
-        && data.d_cols.len() == ndcol
-        && data.z_cols.len() == nzcol
+        && len_is(data.cols.len(), ncol, 2)
         && data.shift_map.len() == nrow
         && data.z0_c.len() == nz
-        && len_is(data.z0_m.len(), nzcol, nz)
+        && len_is(data.z0_m.len(), ncol, nz)
         && data.d_c.len() == nrow
-        && len_is(data.d_m.len(), ndcol, npr)
+        && len_is(data.d_m.len(), ncol, npr)
         && len_is(data.d_prim.len(), nz, npr)
         && gram <= 1
         && (if gram == 1 {
@@ -366,6 +365,9 @@ fn validate(data: &Data, work: &mut Work) -> Option<Dm> {
         && work.active.len() == nz
         && work.flags.len() == nrow
         && work.nact.len() == 3
+        && work.tcol.len() == ncol
+        && Some(work.th.len()) == ntheta.checked_add(1)
+        && work.tval.len() == ncol
         && work.z.len() == nz
         && work.z0.len() == nz
         && work.d.len() == nrow
@@ -383,8 +385,7 @@ fn validate(data: &Data, work: &mut Work) -> Option<Dm> {
         let indices_ok = data.row_map.iter().all(|r| r / 2 < npr)
             && data.col_cnt.iter().all(|c| *c <= npr)
             && data.prim_len.iter().all(|c| *c <= nz)
-            && data.d_cols.iter().all(|c| *c < ntheta)
-            && data.z_cols.iter().all(|c| *c < ntheta)
+            && col_pairs_ok(data.cols, ntheta)
             && data
                 .shift_map
                 .iter()
@@ -409,50 +410,81 @@ fn validate(data: &Data, work: &mut Work) -> Option<Dm> {
     })
 }
 
-/// The first `nout` entries of `z0 = z0_c + z0_m θ` (the constant first, then the θ columns in order).
-/// θ_i with θ = (x, u_prev, r).
-#[inline(always)]
-fn theta_at(th: (&[Real], &[Real], &[Real]), i: usize) -> Real {
-    let (x, up, r) = th;
-    if i < x.len() {
-        at(x, i)
-    } else if i - x.len() < up.len() {
-        at(up, i - x.len())
-    } else {
-        at(r, i - x.len() - up.len())
-    }
+/// True when every column pair names a θ entry (a < nθ) and θ_b (b <= nθ).
+fn col_pairs_ok(cols: &[usize], ntheta: usize) -> bool {
+    cols.chunks(2).all(|c| match c {
+        [a, b] => *a < ntheta && *b <= ntheta,
+        _ => false,
+    })
 }
 
-fn affine_z0(data: &Data, work: &mut Work, dm: Dm, th: (&[Real], &[Real], &[Real]), nout: usize) {
+/// θ = (x, u_prev, r) into `th`, then `th[nθ] = 0`; true when every |θ_i| is at most
+/// THETA_MAX (false for a NaN too).
+fn copy_theta(work: &mut Work, th: (&[Real], &[Real], &[Real])) -> bool {
+    let (x, up, r) = th;
+    let parts = x.iter().chain(up.iter()).chain(r.iter());
+    let mut in_range = true;
+    for (o, t) in work.th.iter_mut().zip(parts.chain([0.0 as Real].iter())) {
+        *o = *t;
+        in_range &= absr(*t) <= THETA_MAX;
+    }
+    in_range
+}
+
+/// The columns with θ̃_q = θ_a - θ_b != 0 (θ in `th`) into `tcol`, `tval`: along a
+/// closed loop with a piecewise-constant reference most window differences are exactly
+/// 0, and a column that multiplies 0 adds nothing to either map. Returns their number.
+fn gather_cols(data: &Data, work: &mut Work) -> usize {
+    let mut cnt = 0usize;
+    for (q, pair) in data.cols.chunks(2).enumerate() {
+        let (a, b) = match pair {
+            [a, b] => (*a, *b),
+            _ => (0, 0),
+        };
+        let t = at(work.th, a) - at(work.th, b);
+        if t != 0.0 {
+            puti(work.tcol, cnt, q);
+            put(work.tval, cnt, t);
+            cnt += 1;
+        }
+    }
+    cnt
+}
+
+/// The first `nout` entries of `z0 = z0_c + z0_m θ̃` over the `cnt` gathered columns
+/// (the constant first, then the columns in order).
+fn affine_z0(data: &Data, work: &mut Work, dm: Dm, cnt: usize, nout: usize) {
     let nz = dm.nz;
     for (o, c) in work.z0.iter_mut().zip(data.z0_c.iter()).take(nout) {
         *o = *c;
     }
-    for (q, col) in data.z_cols.iter().enumerate() {
-        let t = theta_at(th, *col);
-        let mc = seg(data.z0_m, q * nz, nout);
+    for g in 0..cnt {
+        let t = at(work.tval, g);
+        let mc = seg(data.z0_m, ati(work.tcol, g) * nz, nout);
         for (o, a) in work.z0.iter_mut().zip(mc.iter()) {
             *o += a * t;
         }
     }
 }
 
-/// `d = d_c ± (d_m θ)_p` per row, the primary products accumulated in `sp`: four
-/// columns per pass over `sp` (each entry still sums the columns in order).
-fn affine_d(data: &Data, work: &mut Work, dm: Dm, th: (&[Real], &[Real], &[Real])) {
+/// `sp = d_m θ̃` per primary row over the `cnt` gathered columns, four per pass over
+/// `sp` (two, then one, for the rest); each entry still sums its columns in order.
+fn affine_d(data: &Data, work: &mut Work, dm: Dm, cnt: usize) {
     let npr = dm.npr;
-    let ncol = data.d_cols.len();
     fill(work.sp, 0.0);
-    let mut q = 0usize;
-    while q + 4 <= ncol {
-        let t0 = theta_at(th, ati(data.d_cols, q));
-        let t1 = theta_at(th, ati(data.d_cols, q + 1));
-        let t2 = theta_at(th, ati(data.d_cols, q + 2));
-        let t3 = theta_at(th, ati(data.d_cols, q + 3));
-        let m0 = seg(data.d_m, q * npr, npr);
-        let m1 = seg(data.d_m, (q + 1) * npr, npr);
-        let m2 = seg(data.d_m, (q + 2) * npr, npr);
-        let m3 = seg(data.d_m, (q + 3) * npr, npr);
+    let col = |c: usize| seg(data.d_m, c * npr, npr);
+    let mut g = 0usize;
+    while g + 4 <= cnt {
+        let (t0, t1, t2, t3) = (
+            at(work.tval, g),
+            at(work.tval, g + 1),
+            at(work.tval, g + 2),
+            at(work.tval, g + 3),
+        );
+        let m0 = col(ati(work.tcol, g));
+        let m1 = col(ati(work.tcol, g + 1));
+        let m2 = col(ati(work.tcol, g + 2));
+        let m3 = col(ati(work.tcol, g + 3));
         for ((((o, a), b), c), e) in work
             .sp
             .iter_mut()
@@ -463,20 +495,74 @@ fn affine_d(data: &Data, work: &mut Work, dm: Dm, th: (&[Real], &[Real], &[Real]
         {
             *o = (((*o + a * t0) + b * t1) + c * t2) + e * t3;
         }
-        q += 4;
+        g += 4;
     }
-    while q < ncol {
-        let t = theta_at(th, ati(data.d_cols, q));
-        let mc = seg(data.d_m, q * npr, npr);
-        for (o, a) in work.sp.iter_mut().zip(mc.iter()) {
-            *o += a * t;
+    if g + 2 <= cnt {
+        let (t0, t1) = (at(work.tval, g), at(work.tval, g + 1));
+        let m0 = col(ati(work.tcol, g));
+        let m1 = col(ati(work.tcol, g + 1));
+        for ((o, a), b) in work.sp.iter_mut().zip(m0.iter()).zip(m1.iter()) {
+            *o = (*o + a * t0) + b * t1;
         }
-        q += 1;
+        g += 2;
     }
+    if g < cnt {
+        let t0 = at(work.tval, g);
+        let m0 = col(ati(work.tcol, g));
+        for (o, a) in work.sp.iter_mut().zip(m0.iter()) {
+            *o += a * t0;
+        }
+    }
+}
+
+/// `d_j = d_c_j ± sp_p` for every row j (p = its primary).
+fn expand_d(data: &Data, work: &mut Work) {
     for ((o, c), rm) in work.d.iter_mut().zip(data.d_c.iter()).zip(data.row_map.iter()) {
         let t = at(work.sp, rm / 2);
         *o = if rm % 2 == 1 { *c - t } else { *c + t };
     }
+}
+
+/// The warm start from an empty working set (no equality rows, `nact[0] = 0`), fused
+/// with the expansion of d: `d` is formed, and when no row is flagged and none is
+/// violated (with v = 0 row j's violation is -d_j) the solve is over: z = z0, one
+/// iteration, exactly what `iterate` computes on this set. Returns false (d formed)
+/// otherwise, and the general path takes over.
+fn empty_set_solve(data: &Data, work: &mut Work, nout: usize) -> bool {
+    let mut flagged = false;
+    let mut dmin: Real = 0.0;
+    for (((o, c), rm), f) in work
+        .d
+        .iter_mut()
+        .zip(data.d_c.iter())
+        .zip(data.row_map.iter())
+        .zip(work.flags.iter())
+    {
+        let t = at(work.sp, rm / 2);
+        let dj = if rm % 2 == 1 { *c - t } else { *c + t };
+        *o = dj;
+        flagged |= *f != 0;
+        dmin = if dj < dmin { dj } else { dmin };
+    }
+    if flagged {
+        return false;
+    }
+    // A row with d_j >= 0 is not violated; only when some d_j < 0, the test of
+    // `iterate` with v = 0 row by row (`worst` does not matter here).
+    if dmin < 0.0 && work.d.iter().any(|dj| -*dj > EPS_FEAS * (1.0 + absr(*dj))) {
+        return false;
+    }
+    // A factor refresh of an empty set is no work; `build_working_set` would reset the
+    // count, as here.
+    if ati(work.nact, 1) >= REFRESH_UPDATES {
+        puti(work.nact, 1, 0);
+    }
+    let mut finite = true;
+    for (i, (zi, z0i)) in work.z.iter_mut().zip(work.z0.iter()).enumerate() {
+        *zi = if i < nout { *z0i } else { 0.0 };
+        finite &= zi.is_finite();
+    }
+    finite
 }
 
 /// `D_a · D_b` for rows a and b: the primary rows' dot product over their common
@@ -896,29 +982,27 @@ fn solve_parts(
     cold: bool,
     nout: usize,
 ) -> (i32, u32) {
-    // One pass over θ: a NaN or an infinity is NON_FINITE; a finite entry beyond
-    // THETA_MAX is outside the range in which the affine maps cannot overflow.
-    let mut out_of_range = false;
-    let mut non_finite = false;
-    for part in [th.0, th.1, th.2] {
-        for t in part.iter() {
-            // (A NaN fails the comparison too.)
-            let in_range = absr(*t) <= THETA_MAX;
-            if !in_range {
-                out_of_range = true;
-                if !t.is_finite() {
-                    non_finite = true;
-                }
-            }
-        }
-    }
-    if out_of_range {
+    // θ is copied and tested in one pass: a NaN or an infinity is NON_FINITE; a finite
+    // entry beyond THETA_MAX is outside the range in which the affine maps cannot
+    // overflow. Which of the two only when the test fails.
+    if !copy_theta(work, th) {
+        let non_finite = [th.0, th.1, th.2]
+            .iter()
+            .any(|part| part.iter().any(|t| !t.is_finite()));
         fill(work.z, 0.0);
         let st = if non_finite { STATUS_NON_FINITE } else { STATUS_SOLVER_ERROR };
         return (st, 0);
     }
-    affine_z0(data, work, dm, th, nout);
-    affine_d(data, work, dm, th);
+    let cnt = gather_cols(data, work);
+    affine_z0(data, work, dm, cnt, nout);
+    affine_d(data, work, dm, cnt);
+    if !cold && dm.neq == 0 && dm.nrow > 0 && ati(work.nact, 0) == 0 {
+        if empty_set_solve(data, work, nout) {
+            return (STATUS_SOLVED, 1);
+        }
+    } else {
+        expand_d(data, work);
+    }
     fill(work.v, 0.0);
     if dm.nrow == 0 {
         if primal_z(data, work, dm, nout) {
