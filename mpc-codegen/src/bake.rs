@@ -600,6 +600,20 @@ fn encode_pairs(cols: &[usize], pairs: &[(usize, usize)]) -> Vec<usize> {
         .collect()
 }
 
+/// The kernel's `d_lo` (see `Data::d_lo`): per primary row p, the smallest `d_c_j` over
+/// the rows j = +P_p and over the rows j = -P_p, and where there is none a stand-in, the
+/// f32 kernel's THETA_MAX (1e15, finite in either scalar), that can only make the kernel
+/// take its general path, never hide a row.
+fn smallest_rhs(row_map: &[usize], d_c: &DVector<f64>, npr: usize) -> Vec<f64> {
+    let mut lo = vec![f64::from(crate::kernel::f32k::THETA_MAX); 2 * npr];
+    for (&rm, &c) in row_map.iter().zip(d_c.iter()) {
+        if let Some(v) = lo.get_mut(rm) {
+            *v = v.min(c);
+        }
+    }
+    lo
+}
+
 /// Primary rows up to which the Gram matrix P Pᵀ is baked (npr² reals: 128 KB in f64
 /// at the limit). Above it the kernel forms P v from P itself, which then costs about as
 /// much as from the Gram matrix at a working set of a few dozen rows anyway.
@@ -762,6 +776,11 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
             "d_c",
             "constant part of the least-distance rhs d (neq + nc), unit-row scaled",
             d_c.iter().copied().collect(),
+        ),
+        arr(
+            "d_lo",
+            "per primary row: the smallest d_c over its + rows, then over its - rows (1e15 where none)",
+            smallest_rhs(&st.row_map, &d_c, npr),
         ),
         arr(
             "d_m",

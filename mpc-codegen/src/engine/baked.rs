@@ -31,7 +31,7 @@ macro_rules! baked_engine {
         #[derive(Debug, Clone)]
         pub struct $name {
             idx: [Vec<usize>; 6],
-            reals: [Vec<$real>; 11],
+            reals: [Vec<$real>; 12],
             w_idx: [Vec<usize>; 4],
             w_reals: [Vec<$real>; 12],
             cold: bool,
@@ -111,7 +111,7 @@ macro_rules! baked_engine {
             }
 
             fn run<T>(&mut self, f: impl FnOnce(&$k::Data, &mut $k::Work) -> T) -> T {
-                let [z0_c, z0_m, d_c, d_m, d_prim, gram, t_mat, u_min, u_max, du_min, du_max] =
+                let [z0_c, z0_m, d_c, d_lo, d_m, d_prim, gram, t_mat, u_min, u_max, du_min, du_max] =
                     &self.reals;
                 let [dims, row_map, col_cnt, prim_len, cols, shift_map] = &self.idx;
                 let data = $k::Data {
@@ -124,6 +124,7 @@ macro_rules! baked_engine {
                     z0_c,
                     z0_m,
                     d_c,
+                    d_lo,
                     d_m,
                     d_prim,
                     gram,

@@ -128,9 +128,9 @@ pub const REFRESH_UPDATES: usize = 64;
 pub const DATA_INDEX_FIELDS: [&str; 6] =
     ["dims", "row_map", "col_cnt", "prim_len", "cols", "shift_map"];
 /// Names of the real fields of [`Data`], in declaration order (after the index fields).
-pub const DATA_REAL_FIELDS: [&str; 11] = [
-    "z0_c", "z0_m", "d_c", "d_m", "d_prim", "gram", "t_mat", "u_min", "u_max", "du_min",
-    "du_max",
+pub const DATA_REAL_FIELDS: [&str; 12] = [
+    "z0_c", "z0_m", "d_c", "d_lo", "d_m", "d_prim", "gram", "t_mat", "u_min", "u_max",
+    "du_min", "du_max",
 ];
 /// Names of the index fields of [`Work`], in declaration order (they come first).
 pub const WORK_INDEX_FIELDS: [&str; 4] = ["active", "flags", "nact", "tcol"];
@@ -172,6 +172,11 @@ pub struct Data<'a> {
     pub z0_m: &'a [Real],
     /// Constant part of the least-distance rhs d(θ) (nrow), rows scaled like D.
     pub d_c: &'a [Real],
+    /// Per primary row p (2 npr): at `2p` the smallest `d_c_j` over the rows j = +P_p,
+    /// at `2p + 1` over the rows j = -P_p; 1e15 where there is no such row. Rounded
+    /// addition is monotone, so `min_j fl(d_c_j ± s) = fl(d_lo ± s)`: the smallest d_j of
+    /// the rows of p without forming them.
+    pub d_lo: &'a [Real],
     /// Parametric part of d per primary row on the columns `cols`, column-major
     /// (ncol × npr).
     pub d_m: &'a [Real],
@@ -349,6 +354,7 @@ fn validate(data: &Data, work: &mut Work) -> Option<Dm> {
         && data.z0_c.len() == nz
         && len_is(data.z0_m.len(), ncol, nz)
         && data.d_c.len() == nrow
+        && len_is(data.d_lo.len(), npr, 2)
         && len_is(data.d_m.len(), ncol, npr)
         && len_is(data.d_prim.len(), nz, npr)
         && gram <= 1
@@ -523,34 +529,30 @@ fn expand_d(data: &Data, work: &mut Work) {
     }
 }
 
-/// The warm start from an empty working set (no equality rows, `nact[0] = 0`), fused
-/// with the expansion of d: `d` is formed, and when no row is flagged and none is
-/// violated (with v = 0 row j's violation is -d_j) the solve is over: z = z0, one
-/// iteration, exactly what `iterate` computes on this set. Returns false (d formed)
-/// otherwise, and the general path takes over.
+/// The warm start from an empty working set (no equality rows, `nact[0] = 0`): with
+/// v = 0 row j's violation is -d_j, so when no d_j is negative (the smallest per
+/// primary row from `d_lo`, in one pass over `sp` without forming d) the solve is
+/// over: z = z0, one iteration, exactly what `iterate` computes on this set. When some
+/// d_j < 0, d is formed and the rows are tested as `iterate` tests them. Returns false
+/// otherwise, with d formed, and the general path takes over. `flags` is not read:
+/// the routine leaves no row flagged with `nact[0] = 0`, and when no row is violated
+/// z0 is the optimum whatever a warm start would say.
 fn empty_set_solve(data: &Data, work: &mut Work, nout: usize) -> bool {
-    let mut flagged = false;
     let mut dmin: Real = 0.0;
-    for (((o, c), rm), f) in work
-        .d
-        .iter_mut()
-        .zip(data.d_c.iter())
-        .zip(data.row_map.iter())
-        .zip(work.flags.iter())
-    {
-        let t = at(work.sp, rm / 2);
-        let dj = if rm % 2 == 1 { *c - t } else { *c + t };
-        *o = dj;
-        flagged |= *f != 0;
-        dmin = if dj < dmin { dj } else { dmin };
+    for (s, lo) in work.sp.iter().zip(data.d_lo.chunks(2)) {
+        if let [plus, minus] = lo {
+            let a = *plus + *s;
+            let b = *minus - *s;
+            dmin = if a < dmin { a } else { dmin };
+            dmin = if b < dmin { b } else { dmin };
+        }
     }
-    if flagged {
-        return false;
-    }
-    // A row with d_j >= 0 is not violated; only when some d_j < 0, the test of
-    // `iterate` with v = 0 row by row (`worst` does not matter here).
-    if dmin < 0.0 && work.d.iter().any(|dj| -*dj > EPS_FEAS * (1.0 + absr(*dj))) {
-        return false;
+    if dmin < 0.0 {
+        expand_d(data, work);
+        // (The test of `iterate` with v = 0; `worst` does not matter here.)
+        if work.d.iter().any(|dj| -*dj > EPS_FEAS * (1.0 + absr(*dj))) {
+            return false;
+        }
     }
     // A factor refresh of an empty set is no work; `build_working_set` would reset the
     // count, as here.
@@ -561,6 +563,9 @@ fn empty_set_solve(data: &Data, work: &mut Work, nout: usize) -> bool {
     for (i, (zi, z0i)) in work.z.iter_mut().zip(work.z0.iter()).enumerate() {
         *zi = if i < nout { *z0i } else { 0.0 };
         finite &= zi.is_finite();
+    }
+    if !finite {
+        expand_d(data, work);
     }
     finite
 }
