@@ -538,16 +538,14 @@ fn expand_d(data: &Data, work: &mut Work) {
 /// the routine leaves no row flagged with `nact[0] = 0`, and when no row is violated
 /// z0 is the optimum whatever a warm start would say.
 fn empty_set_solve(data: &Data, work: &mut Work, nout: usize) -> bool {
-    let mut dmin: Real = 0.0;
+    // (An OR of comparisons, not a running minimum: no chain of dependent selects.)
+    let mut negative = false;
     for (s, lo) in work.sp.iter().zip(data.d_lo.chunks(2)) {
         if let [plus, minus] = lo {
-            let a = *plus + *s;
-            let b = *minus - *s;
-            dmin = if a < dmin { a } else { dmin };
-            dmin = if b < dmin { b } else { dmin };
+            negative |= (*plus + *s < 0.0) | (*minus - *s < 0.0);
         }
     }
-    if dmin < 0.0 {
+    if negative {
         expand_d(data, work);
         // (The test of `iterate` with v = 0; `worst` does not matter here.)
         if work.d.iter().any(|dj| -*dj > EPS_FEAS * (1.0 + absr(*dj))) {
