@@ -1036,6 +1036,59 @@ mod tests {
     }
 
     #[test]
+    fn window_changes_keep_the_maps() {
+        // The maps stored on θ̃ (r(0), then r(j) - r(j-1)) unpack to the QP's maps on θ,
+        // every change column pairs a window entry with the same entry one stage
+        // earlier, and a window whose stages are equal makes every change exactly 0.
+        let mut rng = Rng::new(21);
+        let mut pb = random_problem(&mut rng, 3, 2, 2, 6, true, true, true);
+        pb.constraints.u = Some(bounds(&[-1.0, -1.0], &[1.0, 1.0]));
+        pb.constraints.y = Some(bounds(&[-4.0, -4.0], &[4.0, 4.0]));
+        let q = qp::build(&pb).expect("qp");
+        let b = bake(&q, &pb).expect("bake");
+        let (nt, nxu, p) = (b.dims.ntheta, b.dims.nx + b.dims.nu, b.dims.ny);
+        let direct = -q.h.clone().cholesky().expect("H > 0").solve(&q.f);
+        let scale = 1.0 + direct.abs().max();
+        assert!((b.z0_m_matrix() - &direct).abs().max() <= 1e-12 * scale);
+        // d_m on θ, row by row: (E - G z0_m) / |row of G T|.
+        let t_mat = DMatrix::from_row_slice(b.dims.nz, b.dims.nz, b.real("t_mat").expect("t"));
+        let d_m = b.d_m_matrix();
+        for i in 0..q.n_ineq() {
+            let nrm = (q.g.row(i) * &t_mat).norm();
+            let row = (q.e.row(i) - q.g.row(i) * &direct) / nrm;
+            let err = (d_m.row(q.n_eq() + i) - &row).abs().max();
+            assert!(err <= 1e-11 * (1.0 + row.abs().max()), "row {i}: {err:e}");
+        }
+        let cols = b.index("cols").expect("cols");
+        let mut changes = 0;
+        for pair in cols.chunks(2) {
+            let (a, c) = (pair[0], pair[1]);
+            assert!(a < nt && c <= nt);
+            if c < nt {
+                changes += 1;
+                assert!(a >= nxu + p && a - c == p, "pair ({a}, {c})");
+            }
+        }
+        assert!(changes > 0, "a previewed window stores its changes");
+        let mut window = rng.vector(p, 2.0);
+        for _ in 0..pb.horizon {
+            window = window.clone().insert_rows(window.len(), p, 0.0);
+            let k = window.len() - p;
+            for i in 0..p {
+                window[k + i] = window[i];
+            }
+        }
+        let theta = q.theta(
+            &rng.vector(b.dims.nx, 1.0),
+            &rng.vector(b.dims.nu, 1.0),
+            &window,
+        );
+        for pair in cols.chunks(2).filter(|c| c[1] < nt) {
+            assert_eq!(theta[pair[0]] - theta[pair[1]], 0.0);
+        }
+    }
+
+    #[test]
     fn least_distance_form_is_exact() {
         // D v <= d with v = L'(z - z0) is the same set as G z <= w + E theta.
         let mut pb = double_integrator(5);
