@@ -32,15 +32,22 @@
 // stage) gives a row of D that is zero past those columns: `prim_len` records where
 // each row ends, and the products skip the zeros. Rows that are the same up to sign
 // (the two sides of every box bound) share one baked "primary" row of D and of d_m
-// (`row_map`), so each is stored and multiplied once. θ columns that do not enter a
-// map at all are left out of it (`d_cols`, `z_cols`). When the baker stored the Gram
+// (`row_map`), so each is stored and multiplied once. The two θ maps are stored on
+// θ̃, in which the reference window is r(0) and its stage-to-stage changes
+// r(j) - r(j-1) (`cols`: each column multiplies a difference θ_a - θ_b); columns that
+// are zero in both maps are left out, and online the columns whose θ̃ is exactly 0 are
+// skipped, which along a piecewise-constant reference is every change but the steps.
+// When the baker stored the Gram
 // matrix P Pᵀ of the primary rows (`gram`, for up to a few hundred primaries), the
 // working-set products D_a·D_b are looked up, and P v = -Σ λ_p (±P P_pᵀ) is summed over
 // the k working-set columns of it whenever k·npr is below the nonzeros of P
 // (`prim_nnz`). Online: the two affine maps
 // (column by column, so that each sum keeps its order and the loops vectorise), the
 // dual active-set iterations on D, and z = z0 + T v (`step` needs only the first m
-// entries of z, and T lower triangular makes that an m × m product).
+// entries of z, and T lower triangular makes that an m × m product). A warm start from
+// an empty working set (the common step: no constraint active) is settled from the
+// rhs map alone: when no d_j is negative (`d_lo`: the smallest d_c per primary and
+// sign) z0 is the optimum, and d is not even formed.
 //
 // Dual iterations (as DAQP, Arnström, Bemporad & Axehill 2022). The working set A holds
 // every equality row (free multipliers) and some inequality rows; λ >= 0 on the latter.
@@ -428,12 +435,16 @@ fn col_pairs_ok(cols: &[usize], ntheta: usize) -> bool {
 /// THETA_MAX (false for a NaN too).
 fn copy_theta(work: &mut Work, th: (&[Real], &[Real], &[Real])) -> bool {
     let (x, up, r) = th;
-    let parts = x.iter().chain(up.iter()).chain(r.iter());
     let mut in_range = true;
-    for (o, t) in work.th.iter_mut().zip(parts.chain([0.0 as Real].iter())) {
-        *o = *t;
-        in_range &= absr(*t) <= THETA_MAX;
+    let mut from = 0usize;
+    for part in [x, up, r] {
+        for (o, t) in work.th.iter_mut().skip(from).zip(part.iter()) {
+            *o = *t;
+            in_range &= absr(*t) <= THETA_MAX;
+        }
+        from += part.len();
     }
+    put(work.th, from, 0.0);
     in_range
 }
 
@@ -442,7 +453,7 @@ fn copy_theta(work: &mut Work, th: (&[Real], &[Real], &[Real])) -> bool {
 /// 0, and a column that multiplies 0 adds nothing to either map. Returns their number.
 fn gather_cols(data: &Data, work: &mut Work) -> usize {
     let mut cnt = 0usize;
-    for (q, pair) in data.cols.chunks(2).enumerate() {
+    for (q, pair) in data.cols.chunks_exact(2).enumerate() {
         let (a, b) = match pair {
             [a, b] => (*a, *b),
             _ => (0, 0),
