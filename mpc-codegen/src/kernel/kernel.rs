@@ -542,16 +542,17 @@ fn expand_d(data: &Data, work: &mut Work) {
 
 /// The warm start from an empty working set (no equality rows, `nact[0] = 0`): with
 /// v = 0 row j's violation is -d_j, so when no d_j is negative (the smallest per
-/// primary row from `d_lo`, in one pass over `sp` without forming d) the solve is
-/// over: z = z0, one iteration, exactly what `iterate` computes on this set. When some
-/// d_j < 0, d is formed and the rows are tested as `iterate` tests them. Returns false
-/// otherwise, with d formed, and the general path takes over. `flags` is not read:
-/// the routine leaves no row flagged with `nact[0] = 0`, and when no row is violated
-/// z0 is the optimum whatever a warm start would say.
-fn empty_set_solve(data: &Data, work: &mut Work, nout: usize) -> bool {
+/// primary row from `d_lo`, in one pass over `sp` without forming d) v = 0 is optimal
+/// and the caller finishes as `iterate` does on this set (one iteration, z = z0 by
+/// `z_of_z0`). When some d_j < 0, d is formed and the rows are tested as `iterate`
+/// tests them. Returns false when a row is violated, with d formed, and the general
+/// path takes over. `flags` is not read: the routine leaves no row flagged with
+/// `nact[0] = 0`, and when no row is violated z0 is the optimum whatever a warm start
+/// would say.
+fn empty_set_optimal(data: &Data, work: &mut Work) -> bool {
     // (An OR of comparisons, not a running minimum: no chain of dependent selects.)
     let mut negative = false;
-    for (s, lo) in work.sp.iter().zip(data.d_lo.chunks(2)) {
+    for (s, lo) in work.sp.iter().zip(data.d_lo.chunks_exact(2)) {
         if let [plus, minus] = lo {
             negative |= (*plus + *s < 0.0) | (*minus - *s < 0.0);
         }
@@ -568,15 +569,7 @@ fn empty_set_solve(data: &Data, work: &mut Work, nout: usize) -> bool {
     if ati(work.nact, 1) >= REFRESH_UPDATES {
         puti(work.nact, 1, 0);
     }
-    let mut finite = true;
-    for (i, (zi, z0i)) in work.z.iter_mut().zip(work.z0.iter()).enumerate() {
-        *zi = if i < nout { *z0i } else { 0.0 };
-        finite &= zi.is_finite();
-    }
-    if !finite {
-        expand_d(data, work);
-    }
-    finite
+    true
 }
 
 /// `D_a · D_b` for rows a and b: the primary rows' dot product over their common
@@ -865,6 +858,21 @@ fn primal_z(data: &Data, work: &mut Work, dm: Dm, nout: usize) -> bool {
     }
 }
 
+/// [`primal_z`] at v = 0, where T v vanishes: z = z0 on the first `nout` entries, the
+/// rest of z zero; false when z is not finite (z is then zeroed). Without the zero
+/// fill of v and the products by it, which are a tenth of an empty-set step.
+fn z_of_z0(work: &mut Work, nout: usize) -> bool {
+    let mut finite = true;
+    for (i, (zi, z0i)) in work.z.iter_mut().zip(work.z0.iter()).enumerate() {
+        *zi = if i < nout { *z0i } else { 0.0 };
+        finite &= zi.is_finite();
+    }
+    if !finite {
+        fill(work.z, 0.0);
+    }
+    finite
+}
+
 /// The stage-shifted warm start: between two steps of a closed loop the prediction
 /// moves one stage on, so the constraint that was active at stage s is, if the
 /// prediction held, active at stage s - 1 now. Every inequality row of the kept working
@@ -1011,8 +1019,12 @@ fn solve_parts(
     affine_z0(data, work, dm, cnt, nout);
     affine_d(data, work, dm, cnt);
     if !cold && dm.neq == 0 && dm.nrow > 0 && ati(work.nact, 0) == 0 {
-        if empty_set_solve(data, work, nout) {
-            return (STATUS_SOLVED, 1);
+        if empty_set_optimal(data, work) {
+            // v = 0 is optimal: the end of `iterate`'s first iteration on this set.
+            if z_of_z0(work, nout) {
+                return (STATUS_SOLVED, 1);
+            }
+            return (STATUS_SOLVER_ERROR, 1);
         }
     } else {
         expand_d(data, work);
