@@ -778,6 +778,9 @@ mod tests {
             p_is_dare: false,
             k_lqr: m(-2.0),
             ssto_map: DMatrix::from_column_slice(2, 1, &[1.0, 1.0]),
+            ssto_full: DMatrix::from_column_slice(2, 2, &[0.0, -10.0, 1.0, 1.0]),
+            estimator: None,
+            measured: None,
             horizon: 10,
             constraints: Constraints {
                 u: Some(Bounds {
@@ -806,6 +809,9 @@ mod tests {
                 steps: 50,
                 plant_a: m(0.9),
                 plant_b: m(0.1),
+                input_disturbance: None,
+                output_disturbance: None,
+                measured: None,
             },
             codegen: Codegen {
                 scalar: Scalar::F64,

@@ -124,6 +124,110 @@ impl Trajectory {
     }
 }
 
+/// Which disturbance model the estimator augments the state with (SPEC §5).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DisturbanceModel {
+    /// `Bd = 0`, `Cd = I` (nd = p): a constant offset on every measured output.
+    Output,
+    /// `Bd = B`, `Cd = 0` (nd = m): a constant load on every input.
+    Input,
+    /// No disturbance state (nd = 0): a plain state estimator.
+    None,
+    /// `Bd`, `Cd` given in the spec.
+    Explicit,
+}
+
+/// The steady-state Kalman filter of SPEC §5 on the augmented model `z = [x; d]`:
+///
+/// ```text
+/// Aa = [[A, Bd], [0, I]],  Ba = [B; 0],  Bva = [Bv; 0],  Ca = [C, Cd]
+/// z⁻(0) = [x0; 0],  z⁻(k) = Aa z(k-1) + Ba u(k-1) + Bva v(k-1)
+/// z(k)  = z⁻(k) + L (y(k) - Ca z⁻(k) - Dv v(k))
+/// ```
+///
+/// Validated: D = 0, Qn ≥ 0, Rn > 0, (Ca, Aa) detectable, and `pp` the stabilising
+/// solution of the filter DARE, so `Aa - L Ca Aa` is stable.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Estimator {
+    /// The disturbance model the spec asked for.
+    pub model: DisturbanceModel,
+    /// Bd (n × nd), discrete time.
+    pub bd: DMatrix<f64>,
+    /// Cd (p × nd).
+    pub cd: DMatrix<f64>,
+    /// Process-noise covariance of [x; d] ((n + nd) × (n + nd)), symmetric ≥ 0.
+    pub qn: DMatrix<f64>,
+    /// Measurement-noise covariance (p × p), symmetric > 0.
+    pub rn: DMatrix<f64>,
+    /// The prediction of x before y(0) is seen (n); d's is 0.
+    pub x0: DVector<f64>,
+    /// The stabilising solution Pp of the filter DARE ((n + nd) × (n + nd)).
+    pub pp: DMatrix<f64>,
+    /// The filter gain L = Pp Ca' (Ca Pp Ca' + Rn)⁻¹ ((n + nd) × p).
+    pub l: DMatrix<f64>,
+}
+
+impl Estimator {
+    /// Number of disturbance states nd.
+    pub fn nd(&self) -> usize {
+        self.bd.ncols()
+    }
+
+    /// The augmented state matrix `Aa = [[A, Bd], [0, I]]` for the model's A.
+    pub fn aa(&self, a: &DMatrix<f64>) -> DMatrix<f64> {
+        let (n, nd) = (a.nrows(), self.nd());
+        let mut aa = DMatrix::identity(n + nd, n + nd);
+        aa.view_mut((0, 0), (n, n)).copy_from(a);
+        aa.view_mut((0, n), (n, nd)).copy_from(&self.bd);
+        aa
+    }
+
+    /// The augmented output matrix `Ca = [C, Cd]` for the model's C.
+    pub fn ca(&self, c: &DMatrix<f64>) -> DMatrix<f64> {
+        let (p, n, nd) = (c.nrows(), c.ncols(), self.nd());
+        let mut ca = DMatrix::zeros(p, n + nd);
+        ca.view_mut((0, 0), (p, n)).copy_from(c);
+        ca.view_mut((0, n), (p, nd)).copy_from(&self.cd);
+        ca
+    }
+}
+
+/// Measured disturbances v(k) fed forward (SPEC §5 `measured_disturbance`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Measured {
+    /// Bv (n × nv), discrete time.
+    pub bv: DMatrix<f64>,
+    /// Dv (p × nv).
+    pub dv: DMatrix<f64>,
+}
+
+impl Measured {
+    /// Number of measured disturbances nv.
+    pub fn nv(&self) -> usize {
+        self.bv.ncols()
+    }
+}
+
+/// An unmeasured step disturbance of the simulated plant (SPEC §5
+/// `simulation.disturbance`): zero before step `at`, `value` from it on.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepDisturbance {
+    /// The first step at which the disturbance acts.
+    pub at: u64,
+    /// Its value (m values on the input, p on the output).
+    pub value: DVector<f64>,
+}
+
+impl StepDisturbance {
+    /// The disturbance at step k (zeros of `len` without one).
+    pub fn at_step(step: &Option<StepDisturbance>, k: u64, len: usize) -> DVector<f64> {
+        match step {
+            Some(s) if k >= s.at && s.value.len() == len => s.value.clone(),
+            _ => DVector::zeros(len),
+        }
+    }
+}
+
 /// The closed loop that `simulate` and `verify` run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Simulation {
@@ -137,6 +241,13 @@ pub struct Simulation {
     pub plant_a: DMatrix<f64>,
     /// Plant B (discrete time).
     pub plant_b: DMatrix<f64>,
+    /// Unmeasured step disturbance added to the plant's input (m values).
+    pub input_disturbance: Option<StepDisturbance>,
+    /// Unmeasured step disturbance added to the measured output (p values).
+    pub output_disturbance: Option<StepDisturbance>,
+    /// The measured disturbance signal v(k) (points of length nv, the reference rules of
+    /// SPEC §2; `preview` is unused). Zeros without it.
+    pub measured: Option<Trajectory>,
 }
 
 /// Code-generation options.
@@ -182,12 +293,20 @@ pub struct Problem {
     /// where `[[I - A, -B], [C, D]]` is square and invertible, else the
     /// minimum-norm least-squares (pseudo-inverse) solution of SPEC §2.
     pub ssto_map: DMatrix<f64>,
+    /// The full steady-state map: `[xs; us] = ssto_full · [e; r]` ((n + m) × (n + p))
+    /// for `[[I - A, -B], [C, D]] [xs; us] = [e; r]`, by the rule of SPEC §2; its last p
+    /// columns are `ssto_map`. With SPEC §5, `e = Bv v + Bd d̂` and `r - Dv v - Cd d̂`.
+    pub ssto_full: DMatrix<f64>,
     /// Prediction horizon N ≥ 1.
     pub horizon: usize,
     /// Constraint groups.
     pub constraints: Constraints,
     /// Reference trajectory; `None` means r = 0.
     pub trajectory: Option<Trajectory>,
+    /// The output-feedback estimator (SPEC §5); `None`: the controller is given x(k).
+    pub estimator: Option<Estimator>,
+    /// Measured disturbances fed forward (SPEC §5); `None`: nv = 0.
+    pub measured: Option<Measured>,
     /// The closed loop to simulate.
     pub simulation: Simulation,
     /// Code-generation options.
@@ -206,6 +325,49 @@ impl Problem {
     /// Number of outputs p.
     pub fn ny(&self) -> usize {
         self.c.nrows()
+    }
+    /// Number of disturbance states nd (0 without an estimator).
+    pub fn nd(&self) -> usize {
+        self.estimator.as_ref().map_or(0, Estimator::nd)
+    }
+    /// Number of measured disturbances nv (0 without them).
+    pub fn nv(&self) -> usize {
+        self.measured.as_ref().map_or(0, Measured::nv)
+    }
+    /// Bd (n × nd; n × 0 without an estimator).
+    pub fn bd(&self) -> DMatrix<f64> {
+        match &self.estimator {
+            Some(e) => e.bd.clone(),
+            None => DMatrix::zeros(self.nx(), 0),
+        }
+    }
+    /// Cd (p × nd; p × 0 without an estimator).
+    pub fn cd(&self) -> DMatrix<f64> {
+        match &self.estimator {
+            Some(e) => e.cd.clone(),
+            None => DMatrix::zeros(self.ny(), 0),
+        }
+    }
+    /// Bv (n × nv; n × 0 without measured disturbances).
+    pub fn bv(&self) -> DMatrix<f64> {
+        match &self.measured {
+            Some(v) => v.bv.clone(),
+            None => DMatrix::zeros(self.nx(), 0),
+        }
+    }
+    /// Dv (p × nv; p × 0 without measured disturbances).
+    pub fn dv(&self) -> DMatrix<f64> {
+        match &self.measured {
+            Some(v) => v.dv.clone(),
+            None => DMatrix::zeros(self.ny(), 0),
+        }
+    }
+    /// The measured disturbance v(k) of the simulated loop (zeros without a signal).
+    pub fn measured_at(&self, k: u64) -> DVector<f64> {
+        match &self.simulation.measured {
+            Some(t) if self.nv() > 0 => t.at(k),
+            _ => DVector::zeros(self.nv()),
+        }
     }
     /// Whether the controller uses the reference over the whole horizon.
     pub fn preview(&self) -> bool {

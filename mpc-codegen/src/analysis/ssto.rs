@@ -9,6 +9,11 @@ use super::linalg::{all_finite, count_above, rank_threshold, solve_lu, svd};
 pub struct Ssto {
     /// `[xs; us] = map · r`, (n + m) × p.
     pub map: DMatrix<f64>,
+    /// `[xs; us] = full · [e; r]` for `T [xs; us] = [e; r]`, (n + m) × (n + p), by the
+    /// same rule (SPEC §5 moves the steady state with `e = Bv v + Bd d̂`). Its last p
+    /// columns equal `map` up to rounding (`map` is computed on its own, so that specs
+    /// without §5 keep their exact bits).
+    pub full: DMatrix<f64>,
     /// Numerical rank of `T = [[I - A, -B], [C, D]]` (threshold
     /// `max(rows, cols) · ε · σ_max`).
     pub rank: usize,
@@ -52,6 +57,7 @@ pub fn ssto(a: &DMatrix<f64>, b: &DMatrix<f64>, c: &DMatrix<f64>, d: &DMatrix<f6
 
     let failed = Ssto {
         map: DMatrix::from_element(cols, p, f64::NAN),
+        full: DMatrix::from_element(cols, rows, f64::NAN),
         rank: 0,
         rows,
         cols,
@@ -61,6 +67,7 @@ pub fn ssto(a: &DMatrix<f64>, b: &DMatrix<f64>, c: &DMatrix<f64>, d: &DMatrix<f6
     if rows == 0 || cols == 0 {
         return Ssto {
             map: DMatrix::zeros(cols, p),
+            full: DMatrix::zeros(cols, rows),
             rank: 0,
             rows,
             cols,
@@ -86,9 +93,14 @@ pub fn ssto(a: &DMatrix<f64>, b: &DMatrix<f64>, c: &DMatrix<f64>, d: &DMatrix<f6
         f64::INFINITY
     };
     let exact = rows == cols && rank == rows;
-    if exact && let Some(map) = solve_lu(&t, &rhs) {
+    let eye = DMatrix::identity(rows, rows);
+    if exact
+        && let Some(map) = solve_lu(&t, &rhs)
+        && let Some(full) = solve_lu(&t, &eye)
+    {
         return Ssto {
             map,
+            full,
             rank,
             rows,
             cols,
@@ -104,8 +116,15 @@ pub fn ssto(a: &DMatrix<f64>, b: &DMatrix<f64>, c: &DMatrix<f64>, d: &DMatrix<f6
         scaled.row_mut(i).scale_mut(inv);
     }
     let map = svd.v.columns(0, rank) * scaled;
+    let mut scaled_full = svd.u.columns(0, rank).transpose();
+    for i in 0..rank {
+        let inv = 1.0 / sv[i];
+        scaled_full.row_mut(i).scale_mut(inv);
+    }
+    let full = svd.v.columns(0, rank) * scaled_full;
     Ssto {
         map,
+        full,
         rank,
         rows,
         cols,

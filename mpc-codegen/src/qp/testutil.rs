@@ -89,6 +89,23 @@ pub(crate) fn ssto(
     pinv * rhs
 }
 
+/// The full steady-state map `T^+` ((n + m) × (n + p)) of [`ssto`].
+pub(crate) fn ssto_full(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    c: &DMatrix<f64>,
+    d: &DMatrix<f64>,
+) -> DMatrix<f64> {
+    let (n, m, p) = (a.nrows(), b.ncols(), c.nrows());
+    let mut t = DMatrix::zeros(n + p, n + m);
+    t.view_mut((0, 0), (n, n))
+        .copy_from(&(DMatrix::identity(n, n) - a));
+    t.view_mut((0, n), (n, m)).copy_from(&(-b));
+    t.view_mut((n, 0), (p, n)).copy_from(c);
+    t.view_mut((n, n), (p, m)).copy_from(d);
+    t.pseudo_inverse(1e-12).expect("pinv")
+}
+
 pub(crate) fn bounds(min: &[f64], max: &[f64]) -> Bounds {
     Bounds {
         min: DVector::from_column_slice(min),
@@ -111,6 +128,7 @@ pub(crate) fn make_problem(
     let p = dare(&a, &b, &q, &r);
     let k = lqr_gain(&a, &b, &r, &p);
     let map = ssto(&a, &b, &c, &d);
+    let full = ssto_full(&a, &b, &c, &d);
     let n = a.nrows();
     let m = b.ncols();
     Problem {
@@ -123,6 +141,9 @@ pub(crate) fn make_problem(
             steps: 50,
             plant_a: a.clone(),
             plant_b: b.clone(),
+            input_disturbance: None,
+            output_disturbance: None,
+            measured: None,
         },
         a,
         b,
@@ -135,6 +156,9 @@ pub(crate) fn make_problem(
         p_is_dare: true,
         k_lqr: k,
         ssto_map: map,
+        ssto_full: full,
+        estimator: None,
+        measured: None,
         horizon,
         constraints: Constraints {
             u: None,
