@@ -20,6 +20,21 @@
 //! candidate. The final rows keep their shift, so in the QP they move with the target
 //! `(xs_N, us_N)` of θ.
 //!
+//! **Targets that move online (SPEC §5).** With a disturbance model or measured
+//! disturbances the target moves with d̂(k) and v(k), so no finite list of candidates
+//! covers it. The set is then the maximal admissible set of the *extended* system
+//! `(e, w)`, `e+ = A_K e`, `w+ = w`, with `w = (d, v, r)` the held target parameter:
+//! every base row reads `m_i' e + s_i' w <= b_i` (the shift `sx_i' xs + su_i' us +
+//! so_i' yo` written in w, yo = Dv v + Cd d̂ the output offset), and w is kept in the
+//! steady-state admissible set tightened by [`TARGET_CONTRACTION`] about an interior
+//! point w_c (the Chebyshev-like centre maximising the smallest relative slack):
+//! `s_i' w <= b_i - (1 - λ)(b_i - s_i' w_c)`. Redundancy and t* are decided by LPs in
+//! the joint space (e, w), so for *every* held target in that tightened set the slice
+//! `{e : (e, w) ∈ O}` is exactly its maximal admissible set (Gilbert & Tan's finite
+//! determination needs the strict tightening). Targets in the outer band
+//! (1 − λ of the admissible range) keep the rows, which stay admissible but are not
+//! guaranteed invariant there.
+//!
 //! **Limitation.** For a target that is not a candidate (e.g. an interpolated ramp
 //! value, or any θ-dependent target outside the trajectory points) redundancy and t*
 //! were decided for other right-hand sides: the set used is then the finite
@@ -29,7 +44,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use super::QpError;
-use super::lp::lp_max;
+use super::lp::{lp_argmax, lp_max};
 use crate::problem::Problem;
 
 /// Cap on the determination index t*; beyond it [`QpError::InvariantSetNotFinite`].
@@ -43,6 +58,12 @@ pub const REDUNDANCY_TOL: f64 = 1e-9;
 /// `ADMISSIBLE_MARGIN · (1 + |b_i|)`.
 pub const ADMISSIBLE_MARGIN: f64 = 1e-9;
 
+/// λ of the extended construction (targets that move online, SPEC §5): the held target
+/// is kept in the admissible steady states contracted by λ about an interior point.
+/// 0.99 keeps 99 % of every constraint's range for the target while making the set
+/// finitely determined (λ = 1 would not be).
+pub const TARGET_CONTRACTION: f64 = 0.99;
+
 /// The invariant terminal set `{ e : rows e <= rhs - shift_x xs - shift_u us }`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct InvariantSet {
@@ -54,14 +75,19 @@ pub struct InvariantSet {
     pub shift_x: DMatrix<f64>,
     /// Target shift on us (nr × m).
     pub shift_u: DMatrix<f64>,
+    /// Shift on the output offset yo = Dv v + Cd d̂ (nr × p; zero without SPEC §5).
+    pub shift_o: DMatrix<f64>,
     /// Determination index t*: the set is the constraints on `A_K^t e`, t = 0..t*.
     pub index: usize,
     /// For each row, the base constraint it comes from and its power t.
     pub origin: Vec<(usize, usize)>,
     /// Number of base rows (constraints at t = 0, after de-duplication).
     pub base_rows: usize,
-    /// Number of candidate targets redundancy was decided for.
+    /// Number of candidate targets redundancy was decided for (0 for the extended
+    /// construction, which decides it for every target in the contracted set).
     pub candidates: usize,
+    /// True when the set was built on the extended system (e, w) (SPEC §5 targets).
+    pub extended: bool,
 }
 
 impl InvariantSet {
@@ -99,61 +125,92 @@ struct BaseRow {
     normal: DVector<f64>,
     sx: DVector<f64>,
     su: DVector<f64>,
+    so: DVector<f64>,
     b: f64,
 }
 
 fn base_rows(problem: &Problem) -> Vec<BaseRow> {
     let n = problem.nx();
     let m = problem.nu();
+    let p = problem.ny();
     let k = &problem.k_lqr;
     let ak = &problem.a + &problem.b * k;
     let cons = &problem.constraints;
     let mut out: Vec<BaseRow> = Vec::new();
     let zm = DVector::zeros(m);
-    let mut push = |normal: DVector<f64>, sx: DVector<f64>, su: DVector<f64>, b: f64| {
+    let zp = DVector::zeros(p);
+    let mut push = |normal: DVector<f64>,
+                    sx: DVector<f64>,
+                    su: DVector<f64>,
+                    so: DVector<f64>,
+                    b: f64| {
         if !b.is_finite() {
             return;
         }
-        let row = BaseRow { normal, sx, su, b };
+        let row = BaseRow {
+            normal,
+            sx,
+            su,
+            so,
+            b,
+        };
         if !out.contains(&row) {
             out.push(row);
         }
     };
-    // Upper and lower bound rows of `mat e` with shift (sxm xs + sum us).
+    // Upper and lower bound rows of `mat e` with shift (sxm xs + sum us + som yo).
     let mut bounds_rows = |mat: &DMatrix<f64>,
                            sxm: &DMatrix<f64>,
                            sum: &DMatrix<f64>,
+                           som: &DMatrix<f64>,
                            min: &DVector<f64>,
                            max: &DVector<f64>| {
         for i in 0..mat.nrows().min(min.len()).min(max.len()) {
             let nrm = mat.row(i).transpose();
             let sx = sxm.row(i).transpose();
             let su = sum.row(i).transpose();
-            push(nrm.clone(), sx.clone(), su.clone(), max[i]);
-            push(-nrm, -sx, -su, -min[i]);
+            let so = som.row(i).transpose();
+            push(nrm.clone(), sx.clone(), su.clone(), so.clone(), max[i]);
+            push(-nrm, -sx, -su, -so, -min[i]);
         }
     };
     let zero_nm = DMatrix::zeros(m, n);
     let zero_mm = DMatrix::zeros(m, m);
+    let zero_mp = DMatrix::zeros(m, p);
     if let Some(ub) = &cons.u {
-        bounds_rows(k, &zero_nm, &DMatrix::identity(m, m), &ub.min, &ub.max);
+        bounds_rows(
+            k,
+            &zero_nm,
+            &DMatrix::identity(m, m),
+            &zero_mp,
+            &ub.min,
+            &ub.max,
+        );
     }
     if let Some(db) = &cons.du {
         let kd = k * (&ak - DMatrix::identity(n, n));
-        bounds_rows(&kd, &zero_nm, &zero_mm, &db.min, &db.max);
+        bounds_rows(&kd, &zero_nm, &zero_mm, &zero_mp, &db.min, &db.max);
     }
     if let Some(xb) = &cons.x {
         let id = DMatrix::identity(n, n);
-        bounds_rows(&id, &id, &DMatrix::zeros(n, m), &xb.min, &xb.max);
+        bounds_rows(
+            &id,
+            &id,
+            &DMatrix::zeros(n, m),
+            &DMatrix::zeros(n, p),
+            &xb.min,
+            &xb.max,
+        );
     }
     if let Some(yb) = &cons.y {
         let ck = &problem.c + &problem.d * k;
-        bounds_rows(&ck, &problem.c, &problem.d, &yb.min, &yb.max);
-        let pdim = problem.ny();
+        let eye = DMatrix::identity(p, p);
+        bounds_rows(&ck, &problem.c, &problem.d, &eye, &yb.min, &yb.max);
         bounds_rows(
             &problem.c,
             &problem.c,
-            &DMatrix::zeros(pdim, m),
+            &DMatrix::zeros(p, m),
+            &eye,
             &yb.min,
             &yb.max,
         );
@@ -161,10 +218,30 @@ fn base_rows(problem: &Problem) -> Vec<BaseRow> {
     if let Some(poly) = &cons.x_poly {
         for i in 0..poly.p.nrows().min(poly.q.len()) {
             let nrm = poly.p.row(i).transpose();
-            push(nrm.clone(), nrm, zm.clone(), poly.q[i]);
+            push(nrm.clone(), nrm, zm.clone(), zp.clone(), poly.q[i]);
         }
     }
     out
+}
+
+/// The maps of the held target parameter `w = (d, v, r)` (nd + nv + p) of SPEC §5 to
+/// the target and the output offset: `xs = mx w`, `us = mu w`, `yo = mo w`.
+pub(crate) fn target_maps(problem: &Problem) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>) {
+    let (n, m, p) = (problem.nx(), problem.nu(), problem.ny());
+    let (nd, nv) = (problem.nd(), problem.nv());
+    let nw = nd + nv + p;
+    // T [xs; us] = [Bd d + Bv v; r - Cd d - Dv v].
+    let mut rhs = DMatrix::zeros(n + p, nw);
+    rhs.view_mut((0, 0), (n, nd)).copy_from(&problem.bd());
+    rhs.view_mut((0, nd), (n, nv)).copy_from(&problem.bv());
+    rhs.view_mut((n, 0), (p, nd)).copy_from(&(-problem.cd()));
+    rhs.view_mut((n, nd), (p, nv)).copy_from(&(-problem.dv()));
+    rhs.view_mut((n, nd + nv), (p, p)).fill_with_identity();
+    let t = &problem.ssto_full * rhs;
+    let mut mo = DMatrix::zeros(p, nw);
+    mo.view_mut((0, 0), (p, nd)).copy_from(&problem.cd());
+    mo.view_mut((0, nd), (p, nv)).copy_from(&problem.dv());
+    (t.rows(0, n).into_owned(), t.rows(n, m).into_owned(), mo)
 }
 
 /// Builds the invariant terminal set of the problem (see the module documentation).
@@ -183,11 +260,16 @@ pub fn invariant_set(problem: &Problem) -> Result<InvariantSet, QpError> {
             rhs: DVector::zeros(0),
             shift_x: DMatrix::zeros(0, n),
             shift_u: DMatrix::zeros(0, m),
+            shift_o: DMatrix::zeros(0, problem.ny()),
             index: 0,
             origin: Vec::new(),
             base_rows: 0,
             candidates: 0,
+            extended: false,
         });
+    }
+    if problem.nd() + problem.nv() > 0 {
+        return extended_set(problem, &base);
     }
 
     // Candidate targets: r = 0 and the trajectory points, strictly admissible only.
@@ -259,29 +341,170 @@ pub fn invariant_set(problem: &Problem) -> Result<InvariantSet, QpError> {
         }
     }
 
+    Ok(assemble(problem, &base, &kept, index, cand_rhs.len(), false))
+}
+
+/// The set from the kept rows `(normal, base index, power)`.
+fn assemble(
+    problem: &Problem,
+    base: &[BaseRow],
+    kept: &[(DVector<f64>, usize, usize)],
+    index: usize,
+    candidates: usize,
+    extended: bool,
+) -> InvariantSet {
+    let (n, m, p) = (problem.nx(), problem.nu(), problem.ny());
     let nr = kept.len();
     let mut rows = DMatrix::zeros(nr, n);
     let mut rhs = DVector::zeros(nr);
     let mut shift_x = DMatrix::zeros(nr, n);
     let mut shift_u = DMatrix::zeros(nr, m);
+    let mut shift_o = DMatrix::zeros(nr, p);
     let mut origin = Vec::with_capacity(nr);
     for (r, (normal, bi, t)) in kept.iter().enumerate() {
         rows.row_mut(r).copy_from(&normal.transpose());
         rhs[r] = base[*bi].b;
         shift_x.row_mut(r).copy_from(&base[*bi].sx.transpose());
         shift_u.row_mut(r).copy_from(&base[*bi].su.transpose());
+        shift_o.row_mut(r).copy_from(&base[*bi].so.transpose());
         origin.push((*bi, *t));
     }
-    Ok(InvariantSet {
+    InvariantSet {
         rows,
         rhs,
         shift_x,
         shift_u,
+        shift_o,
         index,
         origin,
         base_rows: base.len(),
-        candidates: cand_rhs.len(),
-    })
+        candidates,
+        extended,
+    }
+}
+
+/// The extended construction (see the module documentation): rows and the held target
+/// parameter w decided jointly, w in the admissible steady states contracted by
+/// [`TARGET_CONTRACTION`].
+fn extended_set(problem: &Problem, base: &[BaseRow]) -> Result<InvariantSet, QpError> {
+    let n = problem.nx();
+    let (mx, mu, mo) = target_maps(problem);
+    let nw = mx.ncols();
+    // s_i (the shift of base row i written in w).
+    let shifts: Vec<DVector<f64>> = base
+        .iter()
+        .map(|br| mx.tr_mul(&br.sx) + mu.tr_mul(&br.su) + mo.tr_mul(&br.so))
+        .collect();
+    // An interior target: maximise the smallest relative slack t (capped at 1).
+    let nb = base.len();
+    let mut a = DMatrix::zeros(nb + 1, nw + 1);
+    let mut b = DVector::zeros(nb + 1);
+    for (i, br) in base.iter().enumerate() {
+        a.view_mut((i, 0), (1, nw)).copy_from(&shifts[i].transpose());
+        a[(i, nw)] = 1.0 + br.b.abs();
+        b[i] = br.b;
+    }
+    a[(nb, nw)] = 1.0;
+    b[nb] = 1.0;
+    let mut c = DVector::zeros(nw + 1);
+    c[nw] = 1.0;
+    let (slack, arg) = lp_argmax(&c, &a, &b).map_err(QpError::Lp)?;
+    if slack <= ADMISSIBLE_MARGIN {
+        return Err(QpError::InvariantSetNoAdmissibleTarget);
+    }
+    let wc = arg.rows(0, nw).into_owned();
+    // The contracted target set: s_i' w <= b_i - (1 - λ)(b_i - s_i' w_c).
+    let w_rows: Vec<(DVector<f64>, f64)> = base
+        .iter()
+        .zip(shifts.iter())
+        .filter(|(_, s)| s.iter().any(|v| *v != 0.0))
+        .map(|(br, s)| {
+            let bt = br.b - (1.0 - TARGET_CONTRACTION) * (br.b - s.dot(&wc));
+            (s.clone(), bt)
+        })
+        .collect();
+    let joint = |normal: &DVector<f64>, i: usize| {
+        let mut r = DVector::zeros(n + nw);
+        r.rows_mut(0, n).copy_from(normal);
+        r.rows_mut(n, nw).copy_from(&shifts[i]);
+        r
+    };
+    let ak = &problem.a + &problem.b * &problem.k_lqr;
+    let mut kept: Vec<(DVector<f64>, usize, usize)> = Vec::new();
+    let mut cur: Vec<DVector<f64>> = base.iter().map(|br| br.normal.clone()).collect();
+    let mut index = None;
+    for t in 0..=MAX_INVARIANT_INDEX + 1 {
+        let mut any_new = false;
+        for (i, row) in cur.iter().enumerate() {
+            let others: Vec<(DVector<f64>, f64)> = kept
+                .iter()
+                .map(|(r, bi, _)| (joint(r, *bi), base[*bi].b))
+                .collect();
+            if !redundant_joint(&joint(row, i), base[i].b, &others, &w_rows) {
+                kept.push((row.clone(), i, t));
+                any_new = true;
+            }
+        }
+        if t > 0 && !any_new {
+            index = Some(t - 1);
+            break;
+        }
+        cur = cur.iter().map(|r| ak.tr_mul(r)).collect();
+    }
+    let Some(index) = index else {
+        return Err(QpError::InvariantSetNotFinite {
+            limit: MAX_INVARIANT_INDEX,
+        });
+    };
+    let mut i = 0;
+    while i < kept.len() {
+        let others: Vec<(DVector<f64>, f64)> = kept
+            .iter()
+            .enumerate()
+            .filter(|(j, _)| *j != i)
+            .map(|(_, (r, bi, _))| (joint(r, *bi), base[*bi].b))
+            .collect();
+        let (row, bi) = (&kept[i].0, kept[i].1);
+        if redundant_joint(&joint(row, bi), base[bi].b, &others, &w_rows) {
+            kept.remove(i);
+        } else {
+            i += 1;
+        }
+    }
+    Ok(assemble(problem, base, &kept, index, 0, true))
+}
+
+/// True when `row' (e, w) <= b` is implied by `others` and the target rows. An LP
+/// failure (unbounded or inaccurate) counts as non-redundant (the row is kept).
+fn redundant_joint(
+    row: &DVector<f64>,
+    b: f64,
+    others: &[(DVector<f64>, f64)],
+    w_rows: &[(DVector<f64>, f64)],
+) -> bool {
+    if row.iter().all(|v| *v == 0.0) {
+        return b >= 0.0;
+    }
+    let dim = row.len();
+    let nw = w_rows.first().map_or(0, |(s, _)| s.len());
+    let nr = others.len() + w_rows.len() + 1;
+    let mut a = DMatrix::zeros(nr, dim);
+    let mut rhs = DVector::zeros(nr);
+    for (k, (r, ob)) in others.iter().enumerate() {
+        a.row_mut(k).copy_from(&r.transpose());
+        rhs[k] = *ob;
+    }
+    for (k, (s, bt)) in w_rows.iter().enumerate() {
+        let kk = others.len() + k;
+        a.view_mut((kk, dim - nw), (1, nw)).copy_from(&s.transpose());
+        rhs[kk] = *bt;
+    }
+    a.row_mut(nr - 1).copy_from(&row.transpose());
+    rhs[nr - 1] = b + 1.0;
+    match lp_max(row, &a, &rhs) {
+        Ok(v) => v <= b + REDUNDANCY_TOL * (1.0 + b.abs()),
+        Err(_) => false,
+    }
 }
 
 /// True when `row' e <= rhs_c[base]` is implied by `others` for every candidate rhs.
@@ -379,6 +602,59 @@ mod tests {
             invariant_set(&pb),
             Err(QpError::InvariantSetNoAdmissibleTarget)
         );
+    }
+
+    /// The extended set (SPEC §5 targets): for random held (d, v, r) in the contracted
+    /// target set, every sampled e inside the slice is admissible (u, x, y with the
+    /// output offset) and A_K e stays inside: the slice is invariant for that target.
+    #[test]
+    fn extended_set_is_invariant_for_every_held_target() {
+        let mut pb = double_integrator(5);
+        pb.constraints.u = Some(bounds(&[-1.0], &[1.0]));
+        pb.constraints.x = Some(bounds(&[-5.0, -2.0], &[5.0, 2.0]));
+        pb.constraints.y = Some(bounds(&[-3.0], &[3.0]));
+        let mut rng = Rng::new(5);
+        add_disturbances(&mut pb, &mut rng, 1, 1);
+        // An input disturbance model: Bd = B, Cd = 0 (nd = 1 = p, detectable).
+        if let Some(e) = pb.estimator.as_mut() {
+            e.bd = pb.b.clone();
+            e.cd = DMatrix::zeros(1, 1);
+        }
+        let set = invariant_set(&pb).expect("set");
+        assert!(set.extended && !set.is_empty());
+        let (mx, mu, mo) = target_maps(&pb);
+        let ak = &pb.a + &pb.b * &pb.k_lqr;
+        let (mut tested, mut inside) = (0, 0);
+        for _ in 0..200 {
+            let w = rng.vector(3, 2.0);
+            let (xs, us, yo) = (&mx * &w, &mu * &w, &mo * &w);
+            let rhs = &set.rhs - &set.shift_x * &xs - &set.shift_u * &us - &set.shift_o * &yo;
+            // Only targets strictly inside (0.9 of every range) are claimed.
+            let ok_target = us[0].abs() <= 0.9
+                && xs[0].abs() <= 4.5
+                && xs[1].abs() <= 1.8
+                && (pb.c.row(0).dot(&xs.transpose()) + yo[0]).abs() <= 2.7;
+            if !ok_target {
+                continue;
+            }
+            tested += 1;
+            for _ in 0..40 {
+                let e = rng.vector(2, 2.0);
+                if (&set.rows * &e - &rhs).max() > 0.0 {
+                    continue;
+                }
+                inside += 1;
+                let x = &xs + &e;
+                let u = &us + &pb.k_lqr * &e;
+                assert!(u[0].abs() <= 1.0 + 1e-9, "u {u}");
+                assert!(x[0].abs() <= 5.0 + 1e-9 && x[1].abs() <= 2.0 + 1e-9);
+                let y = (&pb.c * &x)[0] + yo[0];
+                assert!(y.abs() <= 3.0 + 1e-9, "y {y}");
+                let next = &ak * &e;
+                assert!((&set.rows * &next - &rhs).max() <= 1e-8, "not invariant");
+            }
+        }
+        assert!(tested > 10 && inside > 50, "{tested} targets, {inside} points");
     }
 
     #[test]

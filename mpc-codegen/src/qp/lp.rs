@@ -34,6 +34,15 @@ pub(crate) fn dense_to_csc(a: &DMatrix<f64>, upper_only: bool) -> CscMatrix<f64>
 /// Maximises `c'e` subject to `A e <= b`; returns the attained value. The caller makes
 /// sure the LP is bounded and feasible; anything else is an error.
 pub(crate) fn lp_max(c: &DVector<f64>, a: &DMatrix<f64>, b: &DVector<f64>) -> Result<f64, String> {
+    lp_argmax(c, a, b).map(|(v, _)| v)
+}
+
+/// [`lp_max`] with the maximiser.
+pub(crate) fn lp_argmax(
+    c: &DVector<f64>,
+    a: &DMatrix<f64>,
+    b: &DVector<f64>,
+) -> Result<(f64, DVector<f64>), String> {
     let n = c.len();
     let p = CscMatrix::zeros((n, n));
     let q: Vec<f64> = c.iter().map(|v| -v).collect();
@@ -55,7 +64,7 @@ pub(crate) fn lp_max(c: &DVector<f64>, a: &DMatrix<f64>, b: &DVector<f64>) -> Re
         // Reduced-accuracy answers are refused: the caller then keeps the row.
         SolverStatus::Solved => {
             let x = DVector::from_column_slice(&solver.solution.x);
-            Ok(c.dot(&x))
+            Ok((c.dot(&x), x))
         }
         s => Err(format!("{s:?}")),
     }

@@ -8,8 +8,14 @@
 //!        G_eq z  = w_eq + E_eq θ     (equality rows: only the terminal equality)
 //! ```
 //!
-//! with the parameter `θ = (x(k) [n], u(k-1) [m], r(k), ..., r(k+N) [p (N+1)])`, always
-//! this layout (with `preview: false` the columns of r(k+1..k+N) are simply zero), and
+//! with the parameter `θ = (x(k) [n], d̂(k) [nd], v(k) [nv], u(k-1) [m], r(k), ...,
+//! r(k+N) [p (N+1)])`, always this layout (with `preview: false` the columns of
+//! r(k+1..k+N) are simply zero; nd = nv = 0 without SPEC §5, so θ is then
+//! `(x, u(k-1), r)`). The first `n + nd + nv` entries are the "state part" of θ that
+//! the engines fill: x (or the estimate x̂), the disturbance estimate d̂ and the
+//! measured disturbance v, both held over the horizon. They enter the prediction
+//! `x_{j+1} = A x_j + B u_j + Bd d̂ + Bv v`, every predicted output (an offset
+//! `Cd d̂ + Dv v`) and the targets of SPEC §5; no back end knows what they mean. And
 //! the decision `z = (u_0, ..., u_{N-1} [m N], s [nslack])`, `s` the slacks of the soft
 //! rows. The model is condensed: `x_j = A^j x(k) + Σ_{i<j} A^{j-1-i} B u_i`.
 //!
@@ -269,6 +275,10 @@ pub struct ParametricQp {
     pub m: usize,
     /// Number of outputs p.
     pub p: usize,
+    /// Number of disturbance states nd in θ (0 without an estimator's disturbance model).
+    pub nd: usize,
+    /// Number of measured disturbances nv in θ.
+    pub nv: usize,
     /// Horizon N.
     pub horizon: usize,
     /// Number of decision variables `m N + nslack`.
@@ -277,7 +287,7 @@ pub struct ParametricQp {
     pub nu_vars: usize,
     /// Number of slack variables (the last entries of z).
     pub nslack: usize,
-    /// Parameter length `n + m + p (N + 1)`.
+    /// Parameter length `n + nd + nv + m + p (N + 1)`.
     pub ntheta: usize,
     /// Hessian (nz × nz), symmetric positive definite.
     pub h: DMatrix<f64>,
@@ -339,8 +349,14 @@ impl ParametricQp {
         self.n_ineq() == 0 && self.n_eq() == 0
     }
 
-    /// Stacks θ = (x, u_prev, window). Wrong lengths give a θ of the wrong length
-    /// (which the engines reject), never a panic.
+    /// Length of the state part of θ, `n + nd + nv`: where u(k-1) starts.
+    pub fn n_state(&self) -> usize {
+        self.n + self.nd + self.nv
+    }
+
+    /// Stacks θ = (state part, u_prev, window), the state part being `(x, d̂, v)`
+    /// (just x without SPEC §5). Wrong lengths give a θ of the wrong length (which the
+    /// engines reject), never a panic.
     pub fn theta(
         &self,
         x: &DVector<f64>,
@@ -602,39 +618,139 @@ pub fn build(problem: &Problem) -> Result<ParametricQp, QpError> {
     }
 }
 
+/// The θ selections of one problem: the targets of every stage, u(k-1) and, with
+/// SPEC §5, the constant offsets of the prediction and of the outputs.
+struct Selectors {
+    n: usize,
+    m: usize,
+    p: usize,
+    ntheta: usize,
+    n_state: usize,
+    preview: bool,
+    /// `[xs; us] = T⁺ [e; r]`, as the SPEC §2 map on r alone without SPEC §5 (so that
+    /// such specs keep their exact bits).
+    mx: DMatrix<f64>,
+    mu: DMatrix<f64>,
+    /// With SPEC §5: the offset columns of the targets, `[xs; us] += off θ` for
+    /// `e = Bd d̂ + Bv v` and `r -= Cd d̂ + Dv v`.
+    target_offset: Option<DMatrix<f64>>,
+    /// With SPEC §5: `Bd d̂ + Bv v` as n × nθ (added to every predicted step).
+    offset_x: Option<DMatrix<f64>>,
+    /// With SPEC §5: `Cd d̂ + Dv v` as p × nθ (added to every predicted output).
+    offset_y: Option<DMatrix<f64>>,
+    /// u(k-1) from θ (m × nθ).
+    uprev: DMatrix<f64>,
+}
+
+impl Selectors {
+    fn new(problem: &Problem, ntheta: usize) -> Self {
+        let (n, m, p) = (problem.nx(), problem.nu(), problem.ny());
+        let (nd, nv) = (problem.nd(), problem.nv());
+        let n_state = n + nd + nv;
+        let mut uprev = DMatrix::zeros(m, ntheta);
+        for i in 0..m {
+            uprev[(i, n_state + i)] = 1.0;
+        }
+        let (mut target_offset, mut offset_x, mut offset_y) = (None, None, None);
+        let (mx, mu);
+        if nd + nv > 0 {
+            let mut ox = DMatrix::zeros(n, ntheta);
+            ox.view_mut((0, n), (n, nd)).copy_from(&problem.bd());
+            ox.view_mut((0, n + nd), (n, nv)).copy_from(&problem.bv());
+            let mut oy = DMatrix::zeros(p, ntheta);
+            oy.view_mut((0, n), (p, nd)).copy_from(&problem.cd());
+            oy.view_mut((0, n + nd), (p, nv)).copy_from(&problem.dv());
+            let full = &problem.ssto_full;
+            let (fe, fr) = (full.columns(0, n), full.columns(n, p));
+            target_offset = Some(fe * &ox - fr * &oy);
+            offset_x = Some(ox);
+            offset_y = Some(oy);
+            mx = fr.rows(0, n).into_owned();
+            mu = fr.rows(n, m).into_owned();
+        } else {
+            mx = problem.ssto_map.rows(0, n).into_owned();
+            mu = problem.ssto_map.rows(n, m).into_owned();
+        }
+        Selectors {
+            n,
+            m,
+            p,
+            ntheta,
+            n_state,
+            preview: problem.preview(),
+            mx,
+            mu,
+            target_offset,
+            offset_x,
+            offset_y,
+            uprev,
+        }
+    }
+
+    /// r(k+j) (r(k) without preview) from θ, p × nθ.
+    fn r(&self, j: usize) -> DMatrix<f64> {
+        let mut s = DMatrix::zeros(self.p, self.ntheta);
+        let blk = if self.preview { j } else { 0 };
+        for i in 0..self.p {
+            s[(i, self.n_state + self.m + self.p * blk + i)] = 1.0;
+        }
+        s
+    }
+
+    /// xs of stage j from θ, n × nθ.
+    fn xs(&self, j: usize) -> DMatrix<f64> {
+        let t = &self.mx * self.r(j);
+        match &self.target_offset {
+            Some(off) => t + off.rows(0, self.n),
+            None => t,
+        }
+    }
+
+    /// us of stage j from θ, m × nθ.
+    fn us(&self, j: usize) -> DMatrix<f64> {
+        let t = &self.mu * self.r(j);
+        match &self.target_offset {
+            Some(off) => t + off.rows(self.n, self.m),
+            None => t,
+        }
+    }
+
+    /// A predicted output's θ part `mm` plus the SPEC §5 output offset.
+    fn with_y_offset(&self, mm: DMatrix<f64>) -> DMatrix<f64> {
+        match &self.offset_y {
+            Some(oy) => mm + oy,
+            None => mm,
+        }
+    }
+}
+
 /// [`build`] in the plain (`prestabilise = false`) or the pre-stabilised basis.
 pub fn build_with(problem: &Problem, prestabilise: bool) -> Result<ParametricQp, QpError> {
     let n = problem.nx();
     let m = problem.nu();
     let p = problem.ny();
+    let (nd, nv) = (problem.nd(), problem.nv());
     let big_n = problem.horizon;
     let nu = m * big_n;
-    let ntheta = n + m + p * (big_n + 1);
-    let preview = problem.preview();
+    let n_state = n + nd + nv;
+    let ntheta = n_state + m + p * (big_n + 1);
 
     let a = &problem.a;
     let b = &problem.b;
-    let mx = problem.ssto_map.rows(0, n).into_owned();
-    let mu = problem.ssto_map.rows(n, m).into_owned();
-
-    // Selection of r(k+j) (or r(k) without preview) from θ.
-    let rsel = |j: usize| {
-        let mut s = DMatrix::zeros(p, ntheta);
-        let blk = if preview { j } else { 0 };
-        for i in 0..p {
-            s[(i, n + m + p * blk + i)] = 1.0;
-        }
-        s
-    };
-    let xs_sel = |j: usize| &mx * rsel(j);
-    let us_sel = |j: usize| &mu * rsel(j);
-    let mut uprev_sel = DMatrix::zeros(m, ntheta);
-    for i in 0..m {
-        uprev_sel[(i, n + i)] = 1.0;
-    }
+    let sel = Selectors::new(problem, ntheta);
+    let xs_sel = |j: usize| sel.xs(j);
+    let us_sel = |j: usize| sel.us(j);
+    let uprev_sel = sel.uprev.clone();
 
     // Condensed prediction x_j = px[j] θ + gx[j] z, inputs u_j = su[j] z + pu[j] θ.
-    let pred = prestab::predict(a, b, prestabilise.then_some(&problem.k_lqr), big_n, ntheta);
+    let pred = prestab::predict(
+        a,
+        b,
+        prestabilise.then_some(&problem.k_lqr),
+        big_n,
+        ntheta,
+        sel.offset_x.as_ref(),
+    );
     let (px, gx) = (&pred.px, &pred.gx);
     let su = |j: usize| pred.su[j].clone();
     let pu = |j: usize| pred.pu[j].clone();
@@ -738,6 +854,7 @@ pub fn build_with(problem: &Problem, prestabilise: bool) -> Result<ParametricQp,
             } else {
                 (&problem.c * &gx[j], &problem.c * &px[j])
             };
+            let mm = sel.with_y_offset(mm);
             push_bounds(
                 &mut rows,
                 &l,
@@ -778,7 +895,11 @@ pub fn build_with(problem: &Problem, prestabilise: bool) -> Result<ParametricQp,
             let set = invariant_set(problem)?;
             let hm = &set.rows;
             let l = hm * &gx[big_n];
-            let mm = hm * &en_m + &set.shift_x * xs_sel(big_n) + &set.shift_u * us_sel(big_n);
+            let mut mm =
+                hm * &en_m + &set.shift_x * xs_sel(big_n) + &set.shift_u * us_sel(big_n);
+            if let Some(oy) = &sel.offset_y {
+                mm += &set.shift_o * oy;
+            }
             push_upper(&mut rows, &l, &mm, &set.rhs, None, |i| RowKind::TermInv {
                 i,
             });
@@ -863,6 +984,8 @@ pub fn build_with(problem: &Problem, prestabilise: bool) -> Result<ParametricQp,
         n,
         m,
         p,
+        nd,
+        nv,
         horizon: big_n,
         nz,
         nu_vars: nu,
@@ -901,18 +1024,31 @@ pub fn stage_cost_bruteforce(
     let n = problem.nx();
     let m = problem.nu();
     let p = problem.ny();
+    let (nd, nv) = (problem.nd(), problem.nv());
+    let ns = n + nd + nv;
     let big_n = problem.horizon;
-    if theta.len() != n + m + p * (big_n + 1) || u_sequence.len() < m * big_n {
+    if theta.len() != ns + m + p * (big_n + 1) || u_sequence.len() < m * big_n {
         return f64::NAN;
     }
+    let d = theta.rows(n, nd).into_owned();
+    let v = theta.rows(n + nd, nv).into_owned();
+    let x_offset = problem.bd() * &d + problem.bv() * &v;
+    let y_offset = problem.cd() * &d + problem.dv() * &v;
     let target = |j: usize| {
         let blk = if problem.preview() { j } else { 0 };
-        let r = theta.rows(n + m + p * blk, p).into_owned();
-        let t = &problem.ssto_map * r;
+        let r = theta.rows(ns + m + p * blk, p).into_owned();
+        let t = if nd + nv == 0 {
+            &problem.ssto_map * r
+        } else {
+            let mut rhs = DVector::zeros(n + p);
+            rhs.rows_mut(0, n).copy_from(&x_offset);
+            rhs.rows_mut(n, p).copy_from(&(r - &y_offset));
+            &problem.ssto_full * rhs
+        };
         (t.rows(0, n).into_owned(), t.rows(n, m).into_owned())
     };
     let mut x = theta.rows(0, n).into_owned();
-    let mut u_last = theta.rows(n, m).into_owned();
+    let mut u_last = theta.rows(ns, m).into_owned();
     let mut cost = 0.0;
     for j in 0..big_n {
         let (xs, us) = target(j);
@@ -922,7 +1058,7 @@ pub fn stage_cost_bruteforce(
         let du = &u - &u_last;
         cost +=
             ex.dot(&(&problem.q * &ex)) + eu.dot(&(&problem.r * &eu)) + du.dot(&(&problem.s * &du));
-        x = &problem.a * x + &problem.b * &u;
+        x = &problem.a * x + &problem.b * &u + &x_offset;
         u_last = u;
     }
     let (xs, _) = target(big_n);
@@ -958,6 +1094,64 @@ mod tests {
                     (brute - cond).abs() <= 1e-9 * (1.0 + brute.abs()),
                     "seed {seed}: {brute} vs {cond}"
                 );
+            }
+        }
+    }
+
+    /// With SPEC §5's d̂ and v in θ: the condensed cost is the stage-by-stage cost of
+    /// the model with the offsets held, and every output row is `C x_j + D u_j + Cd d̂
+    /// + Dv v` against its bound.
+    #[test]
+    fn disturbances_enter_prediction_targets_and_outputs() {
+        let mut rng = Rng::new(17);
+        for seed in 0..10 {
+            let (n, m, p) = (1 + seed % 3, 1 + seed % 2, 1 + (seed / 2) % 2);
+            let horizon = 2 + seed % 3;
+            let mut pb = random_problem(&mut rng, n, m, p, horizon, true, true, seed % 2 == 0);
+            add_disturbances(&mut pb, &mut rng, 1 + seed % 2, seed % 3);
+            pb.constraints.y = Some(bounds(&vec![-2.0; p], &vec![2.0; p]));
+            let qp = build(&pb).expect("build");
+            let (nd, nv) = (pb.nd(), pb.nv());
+            assert_eq!((qp.nd, qp.nv), (nd, nv));
+            assert_eq!(qp.ntheta, n + nd + nv + m + p * (horizon + 1));
+            for _ in 0..5 {
+                let theta = rng.vector(qp.ntheta, 2.0);
+                let z = rng.vector(qp.nz, 2.0);
+                let u = qp.inputs(&z, &theta);
+                let brute = stage_cost_bruteforce(&pb, &theta, &u);
+                let cond = qp.objective(&z, &theta);
+                assert!(
+                    (brute - cond).abs() <= 1e-9 * (1.0 + brute.abs()),
+                    "seed {seed}: {brute} vs {cond}"
+                );
+                // Simulate the outputs and compare with the y rows.
+                let d = theta.rows(n, nd).into_owned();
+                let v = theta.rows(n + nd, nv).into_owned();
+                let mut x = theta.rows(0, n).into_owned();
+                let rhs = qp.rhs(&theta);
+                let gz = &qp.g * &z;
+                for j in 0..=horizon {
+                    let y = if j < horizon {
+                        &pb.c * &x + &pb.d * u.rows(j * m, m) + pb.cd() * &d + pb.dv() * &v
+                    } else {
+                        &pb.c * &x + pb.cd() * &d + pb.dv() * &v
+                    };
+                    for (r, kind) in qp.rows.iter().enumerate() {
+                        if let RowKind::YMax { stage, i } = kind
+                            && *stage == j
+                        {
+                            let got = gz[r] - rhs[r];
+                            let want = y[*i] - 2.0;
+                            assert!((got - want).abs() <= 1e-9, "y row {kind}");
+                        }
+                    }
+                    if j < horizon {
+                        x = &pb.a * &x
+                            + &pb.b * u.rows(j * m, m)
+                            + pb.bd() * &d
+                            + pb.bv() * &v;
+                    }
+                }
             }
         }
     }

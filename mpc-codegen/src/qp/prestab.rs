@@ -72,13 +72,16 @@ pub(crate) struct Prediction {
 
 /// The condensed prediction of `x_{j+1} = A x_j + B u_j`, `x_0` = θ's first n entries,
 /// over `nu = m N` decision variables; with `k = Some(K)` pre-stabilised
-/// (`u_j = K x_j + z_j` for j >= 1), else plain (`u_j = z_j`).
+/// (`u_j = K x_j + z_j` for j >= 1), else plain (`u_j = z_j`). `offset` (n × nθ) is a
+/// constant input of every step (SPEC §5: `Bd d̂ + Bv v`): `x_{j+1} = A x_j + B u_j +
+/// offset θ`.
 pub(crate) fn predict(
     a: &DMatrix<f64>,
     b: &DMatrix<f64>,
     k: Option<&DMatrix<f64>>,
     horizon: usize,
     ntheta: usize,
+    offset: Option<&DMatrix<f64>>,
 ) -> Prediction {
     let n = a.nrows();
     let m = b.ncols();
@@ -105,7 +108,10 @@ pub(crate) fn predict(
             Some(k) if j >= 1 => (k * &pred.gx[j] + unit(j), k * &pred.px[j]),
             _ => (unit(j), DMatrix::zeros(m, ntheta)),
         };
-        let pn = a * &pred.px[j] + b * &pu;
+        let mut pn = a * &pred.px[j] + b * &pu;
+        if let Some(off) = offset {
+            pn += off;
+        }
         let gn = a * &pred.gx[j] + b * &su;
         pred.px.push(pn);
         pred.gx.push(gn);

@@ -242,3 +242,29 @@ pub(crate) fn random_problem(
     }
     pb
 }
+
+/// Adds random SPEC §5 disturbance matrices: an explicit model (Bd n × nd, Cd p × nd)
+/// and measured disturbances (Bv n × nv, Dv p × nv). The filter fields are placeholders
+/// (the QP does not read them).
+pub(crate) fn add_disturbances(pb: &mut Problem, rng: &mut Rng, nd: usize, nv: usize) {
+    use crate::problem::{DisturbanceModel, Estimator, Measured};
+    let (n, p) = (pb.nx(), pb.ny());
+    if nd > 0 {
+        pb.estimator = Some(Estimator {
+            model: DisturbanceModel::Explicit,
+            bd: rng.matrix(n, nd, 1.0),
+            cd: rng.matrix(p, nd, 1.0),
+            qn: DMatrix::identity(n + nd, n + nd),
+            rn: DMatrix::identity(p, p),
+            x0: DVector::zeros(n),
+            pp: DMatrix::identity(n + nd, n + nd),
+            l: DMatrix::zeros(n + nd, p),
+        });
+    }
+    if nv > 0 {
+        pb.measured = Some(Measured {
+            bv: rng.matrix(n, nv, 1.0),
+            dv: rng.matrix(p, nv, 0.5),
+        });
+    }
+}
