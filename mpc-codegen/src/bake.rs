@@ -90,6 +90,12 @@ pub enum BakeError {
 pub struct Dims {
     /// Number of states n.
     pub nx: usize,
+    /// Number of disturbance states nd in θ (SPEC §5; 0 without).
+    pub nd: usize,
+    /// Number of measured disturbances nv in θ (SPEC §5; 0 without).
+    pub nv: usize,
+    /// Length of the state part of θ, n + nd + nv (the kernel's `DIM_N`).
+    pub n_state: usize,
     /// Number of inputs m.
     pub nu: usize,
     /// Number of outputs p.
@@ -104,7 +110,7 @@ pub struct Dims {
     pub neq: usize,
     /// neq + nc: the rows of D.
     pub nrow: usize,
-    /// Parameter length n + m + p (N + 1).
+    /// Parameter length n + nd + nv + m + p (N + 1).
     pub ntheta: usize,
     /// Reference window length p (N + 1).
     pub window: usize,
@@ -174,6 +180,80 @@ pub struct Baked {
     /// pre-stabilised, else 1: the change of basis u = Kx + v carries that
     /// conditioning in the constraint rows (see [`PRESTAB_PLAIN_LIMIT`]).
     pub basis_condition: f64,
+    /// The state estimator (SPEC §5 `estimator`), when the spec has one.
+    pub filter: Option<BakedFilter>,
+}
+
+/// The baked Kalman filter of a controller with an estimator: the data of
+/// `kernel::estimator` (`EstData`, `EstWork`), in declaration order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BakedFilter {
+    /// `edims` = [n, nd, nv, m, p].
+    pub edims: Vec<usize>,
+    /// The real fields of `EstData` after `edims`.
+    pub reals: Vec<BakedArray>,
+    /// The real fields of `EstWork`.
+    pub work_reals: Vec<WorkArray>,
+    /// The index fields of `EstWork`.
+    pub work_indices: Vec<WorkArray>,
+}
+
+impl BakedFilter {
+    /// The real array with this name.
+    pub fn real(&self, name: &str) -> Option<&[f64]> {
+        self.reals
+            .iter()
+            .find(|a| a.name == name)
+            .map(|a| a.values.as_slice())
+    }
+}
+
+/// The filter of `problem`'s estimator (see `kernel/estimator.rs`), or `None`.
+/// Errors when a baked value is not finite or beyond the kernel's THETA_MAX.
+pub fn bake_filter(problem: &Problem) -> Result<Option<BakedFilter>, BakeError> {
+    let Some(est) = &problem.estimator else {
+        return Ok(None);
+    };
+    let (n, nd, nv, m, p) = (
+        problem.nx(),
+        problem.nd(),
+        problem.nv(),
+        problem.nu(),
+        problem.ny(),
+    );
+    let aa = est.aa(&problem.a);
+    let top = aa.rows(0, n).into_owned();
+    let mut z0 = vec![0.0; n + nd];
+    for (o, v) in z0.iter_mut().zip(est.x0.iter()) {
+        *o = *v;
+    }
+    let arr = |name, doc, values: Vec<f64>| BakedArray { name, doc, values };
+    let reals = vec![
+        arr("est_a", "[A, Bd]: the top n rows of the augmented A (n x (n + nd), row-major)", row_major(&top)),
+        arr("est_b", "B (n x m, row-major)", row_major(&problem.b)),
+        arr("est_bv", "Bv (n x nv, row-major)", row_major(&problem.bv())),
+        arr("est_c", "[C, Cd] (p x (n + nd), row-major)", row_major(&est.ca(&problem.c))),
+        arr("est_dv", "Dv (p x nv, row-major)", row_major(&problem.dv())),
+        arr("est_l", "the Kalman gain L ((n + nd) x p, row-major)", row_major(&est.l)),
+        arr("est_z0", "[estimator.x0; 0]: the estimate before the first step (n + nd)", z0),
+    ];
+    for a in &reals {
+        if a.values.iter().any(|v| !v.is_finite() || v.abs() > f64k::THETA_MAX) {
+            return Err(BakeError::NonFinite(a.name));
+        }
+    }
+    let w = |name, len, doc| WorkArray { name, len, doc };
+    Ok(Some(BakedFilter {
+        edims: vec![n, nd, nv, m, p],
+        reals,
+        work_reals: vec![
+            w("zhat", n + nd, "the estimate z(k) = [x^(k); d^(k)]"),
+            w("zpred", n + nd, "the filter's prediction and update being formed"),
+            w("innov", p, "the filter's innovation"),
+            w("v_last", nv, "v of the last step (the filter's next prediction)"),
+        ],
+        work_indices: vec![w("started", 1, "1 once the filter has taken a step")],
+    }))
 }
 
 impl Baked {
@@ -635,7 +715,7 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
         && qp.w_eq.len() == neq
         && qp.e_eq.shape() == (neq, nt)
         && qp.m <= nz
-        && qp.n + qp.m <= nt
+        && qp.n_state() + qp.m <= nt
         && [&qp.u_min, &qp.u_max, &qp.du_min, &qp.du_max]
             .iter()
             .all(|b| b.len() == qp.m);
@@ -698,7 +778,7 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
     }
     let eq_condition = orthonormal_equalities(&mut d_rows, &mut d_c, &mut d_m, neq);
     // The maps on θ̃ (the reference window as r(0) and its stage-to-stage changes).
-    let pairs = window_pairs(qp.n + qp.m, qp.p, nt);
+    let pairs = window_pairs(qp.n_state() + qp.m, qp.p, nt);
     let d_m = window_tail_sums(&d_m, &pairs);
     let z0_m = window_tail_sums(&z0_m, &pairs);
     let st = structure(&d_rows, &d_m, &z0_m);
@@ -706,6 +786,9 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
     let max_iter = problem.codegen.max_iter;
     let dims = Dims {
         nx: qp.n,
+        nd: qp.nd,
+        nv: qp.nv,
+        n_state: qp.n_state(),
         nu: qp.m,
         ny: qp.p,
         horizon: qp.horizon,
@@ -714,10 +797,10 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
         neq,
         nrow,
         ntheta: nt,
-        window: nt - qp.n - qp.m,
+        window: nt - qp.n_state() - qp.m,
     };
     let mut kdims = vec![0usize; f64k::DIMS_LEN];
-    kdims[f64k::DIM_N] = qp.n;
+    kdims[f64k::DIM_N] = qp.n_state();
     kdims[f64k::DIM_M] = qp.m;
     kdims[f64k::DIM_NZ] = nz;
     kdims[f64k::DIM_NEQ] = neq;
@@ -920,6 +1003,7 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
         h_condition,
         eq_condition,
         basis_condition: qp.u_map.as_ref().map_or(1.0, |m| m.cond_plain),
+        filter: bake_filter(problem)?,
     })
 }
 
@@ -1046,7 +1130,7 @@ mod tests {
         pb.constraints.y = Some(bounds(&[-4.0, -4.0], &[4.0, 4.0]));
         let q = qp::build(&pb).expect("qp");
         let b = bake(&q, &pb).expect("bake");
-        let (nt, nxu, p) = (b.dims.ntheta, b.dims.nx + b.dims.nu, b.dims.ny);
+        let (nt, nxu, p) = (b.dims.ntheta, b.dims.n_state + b.dims.nu, b.dims.ny);
         let direct = -q.h.clone().cholesky().expect("H > 0").solve(&q.f);
         let scale = 1.0 + direct.abs().max();
         assert!((b.z0_m_matrix() - &direct).abs().max() <= 1e-12 * scale);

@@ -838,6 +838,8 @@ mod tests {
                     u: DVector::from_element(1, u),
                     y: DVector::from_element(1, x),
                     r: DVector::from_element(1, r),
+                    v: DVector::zeros(0),
+                    estimate: None,
                     status: match k {
                         7 => 1,
                         33 => -2,

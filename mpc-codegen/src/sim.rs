@@ -2,46 +2,82 @@
 
 use std::io::Write;
 
-use nalgebra::DVector;
+use nalgebra::{DMatrix, DVector};
 
-use crate::problem::Problem;
+use crate::problem::{Problem, StepDisturbance};
 use crate::trace::{Trace, TraceRow};
 
 /// One controller step: anything that maps (x(k), u(k-1), r(k..k+N)) to an input.
 pub trait StepEngine {
-    /// Returns (u(k), status, iterations) for the state `x`, the last applied input
-    /// `u_prev` and the stacked reference window (length p (N + 1)). The status follows
-    /// SPEC §4: 0 solved, > 0 usable not optimal, < 0 error.
+    /// Returns (u(k), status, iterations) for the state `x` (with an estimator, SPEC
+    /// §5: the measured output y(k) instead), the last applied input `u_prev` and the
+    /// stacked reference window (length p (N + 1)). The status follows SPEC §4: 0
+    /// solved, > 0 usable not optimal, < 0 error.
     fn step(
         &mut self,
         x: &DVector<f64>,
         u_prev: &DVector<f64>,
         window: &DVector<f64>,
     ) -> (DVector<f64>, i32, u32);
+
+    /// Gives the measured disturbance v(k) before the step (SPEC §5 `set_measured`);
+    /// engines without measured disturbances ignore it.
+    fn set_measured(&mut self, _v: &DVector<f64>) {}
+
+    /// The estimate `[x̂(k); d̂(k)]` after the last step, for engines that run an
+    /// estimator (SPEC §5 `estimate`).
+    fn estimate(&self) -> Option<DVector<f64>> {
+        None
+    }
 }
 
 /// Status recorded when an engine returns an input of the wrong length; the previous
 /// input is applied instead.
 pub const STATUS_BAD_ENGINE_OUTPUT: i32 = -4;
 
-/// Runs `steps` steps of the closed loop: x(0) = `simulation.x0`, u(-1) =
-/// `simulation.u_prev`; at each k the engine sees x(k), u(k-1) and
-/// `reference_window(k)`, the row records x(k), u(k), y(k) = C x(k) + D u(k), r(k),
-/// t = k dt (dt = 1 without one), and the plant moves x(k+1) = A_p x(k) + B_p u(k).
+/// Runs `steps` steps of the closed loop of SPEC §3 and §5: the plant starts at
+/// x_p(0) = `simulation.x0`, u(-1) = `simulation.u_prev`. At each k: v(k) comes from
+/// `simulation.measured` and is given to the engine (`set_measured`) when there are
+/// measured disturbances; the engine sees x_p(k) — or, with an estimator, the measured
+/// output y(k) = C x_p(k) + Dv v(k) + w_y(k) (D = 0 then) — with u(k-1) and
+/// `reference_window(k)`; the row records x_p(k), u(k), y(k) = C x_p(k) + D u(k) +
+/// Dv v(k) + w_y(k), r(k), v(k), the engine's estimate and t = k dt (dt = 1 without
+/// one); the plant moves x_p(k+1) = A_p x_p(k) + B_p (u(k) + w_u(k)) + Bv v(k).
+///
+/// Terms that a spec does not have are not added at all (not added as zeros), so a
+/// spec without SPEC §5 keys gives exactly the bits it always did.
 pub fn simulate(problem: &Problem, steps: usize, engine: &mut dyn StepEngine) -> Trace {
     let m = problem.nu();
     let dt = problem.dt.unwrap_or(1.0);
-    let mut x = problem.simulation.x0.clone();
-    let mut u_prev = problem.simulation.u_prev.clone();
+    let sim = &problem.simulation;
+    let loop_terms = LoopTerms::new(problem);
+    let mut x = sim.x0.clone();
+    let mut u_prev = sim.u_prev.clone();
     let mut rows = Vec::with_capacity(steps);
     for k in 0..steps as u64 {
         let window = problem.reference_window(k);
-        let (mut u, mut status, iterations) = engine.step(&x, &u_prev, &window);
+        let v = problem.measured_at(k);
+        if loop_terms.nv > 0 {
+            engine.set_measured(&v);
+        }
+        let w_y = StepDisturbance::at_step(&sim.output_disturbance, k, problem.ny());
+        let (mut u, mut status, iterations) = if loop_terms.estimator {
+            // D = 0 with an estimator: y(k) is known before u(k).
+            let y = loop_terms.output(problem, &x, None, &v, &w_y);
+            engine.step(&y, &u_prev, &window)
+        } else {
+            engine.step(&x, &u_prev, &window)
+        };
         if u.len() != m {
             u = u_prev.clone();
             status = STATUS_BAD_ENGINE_OUTPUT;
         }
-        let y = &problem.c * &x + &problem.d * &u;
+        let y = loop_terms.output(problem, &x, Some(&u), &v, &w_y);
+        let estimate = if loop_terms.estimator {
+            engine.estimate()
+        } else {
+            None
+        };
         rows.push(TraceRow {
             k,
             t: k as f64 * dt,
@@ -49,42 +85,135 @@ pub fn simulate(problem: &Problem, steps: usize, engine: &mut dyn StepEngine) ->
             u: u.clone(),
             y,
             r: problem.reference_at(k),
+            v: v.clone(),
+            estimate,
             status,
             iterations,
         });
-        x = &problem.simulation.plant_a * &x + &problem.simulation.plant_b * &u;
+        let w_u = StepDisturbance::at_step(&sim.input_disturbance, k, m);
+        x = loop_terms.plant(problem, &x, &u, &w_u, &v);
         u_prev = u;
     }
     Trace { rows }
 }
 
-/// Writes the trace as CSV with the header
-/// `k,t,x0..x{n-1},u0..u{m-1},y0..y{p-1},r0..r{p-1},status,iterations`.
-///
-/// Floats use Rust's `{}` Display for f64: the shortest digits that parse back to the
-/// same bits, never in exponent form (1e-7 prints as `0.0000001`, negative zero as
-/// `-0`, non-finite values as `NaN`, `inf`, `-inf`).
-pub fn write_csv(problem: &Problem, trace: &Trace, w: &mut impl Write) -> std::io::Result<()> {
+/// Which SPEC §5 terms the loop of a problem has.
+struct LoopTerms {
+    estimator: bool,
+    nv: usize,
+    output_disturbance: bool,
+    input_disturbance: bool,
+    bv: DMatrix<f64>,
+    dv: DMatrix<f64>,
+}
+
+impl LoopTerms {
+    fn new(problem: &Problem) -> Self {
+        LoopTerms {
+            estimator: problem.estimator.is_some(),
+            nv: problem.nv(),
+            output_disturbance: problem.simulation.output_disturbance.is_some(),
+            input_disturbance: problem.simulation.input_disturbance.is_some(),
+            bv: problem.bv(),
+            dv: problem.dv(),
+        }
+    }
+
+    /// y = C x (+ D u when `u` is given) (+ Dv v) (+ w_y).
+    fn output(
+        &self,
+        problem: &Problem,
+        x: &DVector<f64>,
+        u: Option<&DVector<f64>>,
+        v: &DVector<f64>,
+        w_y: &DVector<f64>,
+    ) -> DVector<f64> {
+        let mut y = match u {
+            Some(u) => &problem.c * x + &problem.d * u,
+            None => &problem.c * x,
+        };
+        if self.nv > 0 {
+            y += &self.dv * v;
+        }
+        if self.output_disturbance {
+            y += w_y;
+        }
+        y
+    }
+
+    /// x_p+ = A_p x + B_p (u (+ w_u)) (+ Bv v).
+    fn plant(
+        &self,
+        problem: &Problem,
+        x: &DVector<f64>,
+        u: &DVector<f64>,
+        w_u: &DVector<f64>,
+        v: &DVector<f64>,
+    ) -> DVector<f64> {
+        let sim = &problem.simulation;
+        let mut next = if self.input_disturbance {
+            &sim.plant_a * x + &sim.plant_b * (u + w_u)
+        } else {
+            &sim.plant_a * x + &sim.plant_b * u
+        };
+        if self.nv > 0 {
+            next += &self.bv * v;
+        }
+        next
+    }
+}
+
+/// The CSV header of SPEC §3 and §5:
+/// `k,t,x..,u..,y..,r..[,v..][,xhat..,dhat..],status,iterations`.
+pub fn csv_header(problem: &Problem) -> Vec<String> {
     let (n, m, p) = (problem.nx(), problem.nu(), problem.ny());
     let mut header = vec!["k".to_string(), "t".to_string()];
     header.extend((0..n).map(|i| format!("x{i}")));
     header.extend((0..m).map(|i| format!("u{i}")));
     header.extend((0..p).map(|i| format!("y{i}")));
     header.extend((0..p).map(|i| format!("r{i}")));
+    header.extend((0..problem.nv()).map(|i| format!("v{i}")));
+    if problem.estimator.is_some() {
+        header.extend((0..n).map(|i| format!("xhat{i}")));
+        header.extend((0..problem.nd()).map(|i| format!("dhat{i}")));
+    }
     header.push("status".into());
     header.push("iterations".into());
-    writeln!(w, "{}", header.join(","))?;
+    header
+}
+
+/// Writes the trace as CSV with the header of [`csv_header`] (SPEC §3, §5): after the
+/// r columns `v0..` with measured disturbances, then `xhat0..,dhat0..` with an
+/// estimator (an engine that reported no estimate gives NaN there).
+///
+/// Floats use Rust's `{}` Display for f64: the shortest digits that parse back to the
+/// same bits, never in exponent form (1e-7 prints as `0.0000001`, negative zero as
+/// `-0`, non-finite values as `NaN`, `inf`, `-inf`).
+pub fn write_csv(problem: &Problem, trace: &Trace, w: &mut impl Write) -> std::io::Result<()> {
+    writeln!(w, "{}", csv_header(problem).join(","))?;
+    let n_est = if problem.estimator.is_some() {
+        problem.nx() + problem.nd()
+    } else {
+        0
+    };
+    let nan = DVector::from_element(n_est, f64::NAN);
     for row in &trace.rows {
         let mut line = String::new();
         line.push_str(&row.k.to_string());
         line.push(',');
         line.push_str(&row.t.to_string());
+        let est = match &row.estimate {
+            Some(e) if e.len() == n_est => e,
+            _ => &nan,
+        };
         for v in row
             .x
             .iter()
             .chain(row.u.iter())
             .chain(row.y.iter())
             .chain(row.r.iter())
+            .chain(row.v.iter())
+            .chain(est.iter())
         {
             line.push(',');
             line.push_str(&v.to_string());
@@ -103,7 +232,6 @@ mod tests {
     use super::*;
     use crate::engine::ReferenceEngine;
     use crate::qp::testutil::*;
-    use nalgebra::DMatrix;
 
     /// A fixed linear law, to test the loop itself.
     struct Gain(f64);

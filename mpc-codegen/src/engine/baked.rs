@@ -13,6 +13,7 @@ use crate::kernel::{f32k, f64k};
 use crate::problem::Problem;
 use crate::qp::ParametricQp;
 use crate::sim::StepEngine;
+use super::frontend::{Frontend, FrontendF32};
 
 /// The outcome of one [`BakedEngine::solve`].
 #[derive(Debug, Clone, PartialEq)]
@@ -26,7 +27,7 @@ pub struct BakedSolution {
 }
 
 macro_rules! baked_engine {
-    ($(#[$doc:meta])* $name:ident, $real:ty, $k:ident, $ill:expr) => {
+    ($(#[$doc:meta])* $name:ident, $real:ty, $k:ident, $front:ident, $ill:expr) => {
         $(#[$doc])*
         #[derive(Debug, Clone)]
         pub struct $name {
@@ -39,6 +40,8 @@ macro_rules! baked_engine {
             /// cond(H) above the scalar's threshold: "solved" is reported as
             /// [`crate::bake::status::ILL_CONDITIONED`].
             ill: bool,
+            /// The measurement side (SPEC §5): the filter and v, or x passed through.
+            frontend: $front,
         }
 
         impl $name {
@@ -78,6 +81,7 @@ macro_rules! baked_engine {
                         || baked.h_condition > $ill
                         || baked.basis_condition.is_nan()
                         || baked.basis_condition > crate::bake::PRESTAB_PLAIN_LIMIT,
+                    frontend: $front::new(baked.filter.as_ref(), baked.dims.nv),
                 }
             }
 
@@ -98,11 +102,12 @@ macro_rules! baked_engine {
                 }
             }
 
-            /// Forgets the warm start.
+            /// Forgets the warm start (and puts the estimator, if any, back to its start).
             pub fn reset(&mut self) {
                 for a in self.w_idx.iter_mut() {
                     a.iter_mut().for_each(|v| *v = 0);
                 }
+                self.frontend.reset();
             }
 
             /// The number of rows in the current working set.
@@ -187,7 +192,8 @@ macro_rules! baked_engine {
                 window: &DVector<f64>,
             ) -> (DVector<f64>, i32, u32) {
                 let conv = |v: &DVector<f64>| -> Vec<$real> { v.iter().map(|a| *a as $real).collect() };
-                let (x, up, r) = (conv(x), conv(u_prev), conv(window));
+                let (meas, up, r) = (conv(x), conv(u_prev), conv(window));
+                let x = self.frontend.state_part(&meas, &up);
                 let mut u = vec![0.0 as $real; self.nu];
                 let cold = self.cold;
                 let (s, i) = self.run(|data, work| $k::step(data, work, &x, &up, &r, &mut u, cold));
@@ -198,6 +204,17 @@ macro_rules! baked_engine {
                 };
                 (DVector::from_iterator(u.len(), u.iter().map(|v| *v as f64)), s, i)
             }
+
+            fn set_measured(&mut self, v: &DVector<f64>) {
+                let v: Vec<$real> = v.iter().map(|a| *a as $real).collect();
+                self.frontend.set_measured(&v);
+            }
+
+            fn estimate(&self) -> Option<DVector<f64>> {
+                self.frontend
+                    .estimate()
+                    .map(|z| DVector::from_iterator(z.len(), z.iter().map(|v| f64::from(*v))))
+            }
         }
     };
 }
@@ -207,6 +224,7 @@ baked_engine!(
     BakedEngine,
     f64,
     f64k,
+    Frontend,
     crate::bake::ILL_CONDITIONED_F64
 );
 baked_engine!(
@@ -215,6 +233,7 @@ baked_engine!(
     BakedEngineF32,
     f32,
     f32k,
+    FrontendF32,
     crate::bake::ILL_CONDITIONED_F32
 );
 

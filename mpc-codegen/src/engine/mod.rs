@@ -10,6 +10,7 @@ pub mod baked;
 pub mod compiled;
 pub mod compiled_c;
 pub mod external;
+pub mod frontend;
 pub mod reference;
 
 pub use reference::{ReferenceEngine, Solution};

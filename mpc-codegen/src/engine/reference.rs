@@ -37,6 +37,7 @@ use crate::problem::Problem;
 use crate::qp::lp::dense_to_csc;
 use crate::qp::{self, ParametricQp, QpError};
 use crate::sim::StepEngine;
+use super::frontend::Frontend;
 
 /// Clarabel's absolute duality-gap tolerance (`tol_gap_abs`). 1e-12, not 1e-10: where
 /// the polish fails (a near-degenerate active set), Clarabel's own point is the answer,
@@ -92,6 +93,8 @@ pub struct Solution {
 /// Clarabel-based reference engine over one [`ParametricQp`].
 pub struct ReferenceEngine {
     qp: ParametricQp,
+    /// The measurement side (SPEC §5): the filter and v, or x passed through.
+    frontend: Frontend,
     chol: Cholesky<f64, Dyn>,
     p_csc: CscMatrix<f64>,
     a_csc: CscMatrix<f64>,
@@ -130,8 +133,10 @@ impl ReferenceEngine {
         if qp.n_ineq() > 0 {
             cones.push(NonnegativeConeT(qp.n_ineq()));
         }
+        let frontend = Frontend::passthrough(qp.nv);
         Ok(ReferenceEngine {
             qp,
+            frontend,
             chol,
             p_csc,
             a_csc,
@@ -140,8 +145,14 @@ impl ReferenceEngine {
     }
 
     /// Builds the QP of the problem and an engine for it.
+    /// With an estimator (SPEC §5) the engine runs the controller's Kalman filter (the
+    /// generated controllers' own routine, in f64) and `step` takes y(k).
     pub fn from_problem(problem: &Problem) -> Result<Self, QpError> {
-        Self::new(qp::build(problem)?)
+        let mut engine = Self::new(qp::build(problem)?)?;
+        let filter = crate::bake::bake_filter(problem)
+            .map_err(|e| QpError::Estimator(e.to_string()))?;
+        engine.frontend = Frontend::new(filter.as_ref(), problem.nv());
+        Ok(engine)
     }
 
     /// The QP this engine solves.
@@ -430,7 +441,7 @@ impl ReferenceEngine {
 
     /// u(k-1) from θ where available, with non-finite entries replaced by 0.
     fn u_prev_of(&self, theta: &DVector<f64>) -> DVector<f64> {
-        let (n, m) = (self.qp.n, self.qp.m);
+        let (n, m) = (self.qp.n_state(), self.qp.m);
         DVector::from_fn(m, |i, _| {
             let v = if theta.len() >= n + m {
                 theta[n + i]
@@ -516,9 +527,21 @@ impl StepEngine for ReferenceEngine {
         u_prev: &DVector<f64>,
         window: &DVector<f64>,
     ) -> (DVector<f64>, i32, u32) {
-        let theta = self.qp.theta(x, u_prev, window);
+        let meas: Vec<f64> = x.iter().copied().collect();
+        let up: Vec<f64> = u_prev.iter().copied().collect();
+        let state = DVector::from_vec(self.frontend.state_part(&meas, &up));
+        let theta = self.qp.theta(&state, u_prev, window);
         let s = self.solve(&theta);
         (s.u, s.status, s.iterations)
+    }
+
+    fn set_measured(&mut self, v: &DVector<f64>) {
+        let v: Vec<f64> = v.iter().copied().collect();
+        self.frontend.set_measured(&v);
+    }
+
+    fn estimate(&self) -> Option<DVector<f64>> {
+        self.frontend.estimate().map(DVector::from_vec)
     }
 }
 

@@ -16,6 +16,10 @@
 /// `EPS_ZERO`, `EPS_FEAS` and `THETA_MAX` are defined).
 pub const KERNEL_SOURCE: &str = include_str!("kernel.rs");
 
+/// The state estimator's source text (SPEC §5), emitted verbatim into controllers with
+/// an `estimator` (after `type Real` is defined).
+pub const ESTIMATOR_SOURCE: &str = include_str!("estimator.rs");
+
 /// The kernel in f64.
 #[deny(
     clippy::indexing_slicing,
@@ -45,6 +49,7 @@ pub mod f64k {
     /// baked value): products stay below 1e200 and sums over any nθ below 1e300.
     pub const THETA_MAX: Real = 1e100;
     include!("kernel.rs");
+    include!("estimator.rs");
 }
 
 /// The kernel in f32.
@@ -71,4 +76,5 @@ pub mod f32k {
     /// nθ <= 1e4 below 1e34 (f32 overflows at 3.4e38).
     pub const THETA_MAX: Real = 1e15;
     include!("kernel.rs");
+    include!("estimator.rs");
 }

@@ -261,6 +261,9 @@ pub enum QpError {
     /// The equality rows are linearly dependent, so the requested map is not unique.
     #[error("the terminal equality rows are linearly dependent (x_N cannot reach every target)")]
     SingularEquality,
+    /// The estimator's data cannot be baked (a value not finite or too large).
+    #[error("the estimator cannot be baked: {0}")]
+    Estimator(String),
     /// An auxiliary LP (redundancy removal) failed.
     #[error("linear program failed: {0}")]
     Lp(String),
