@@ -1,6 +1,7 @@
 //! Control-theory analysis: discretisation, rank and PBH tests, definiteness,
 //! the discrete algebraic Riccati equation, LQR and receding-horizon gains, and
-//! the steady-state target map of SPEC §2.
+//! the steady-state target map of SPEC §2, and the steady-state Kalman filter of
+//! SPEC §5.
 //!
 //! Everything works on dense `f64` nalgebra matrices and never panics on finite
 //! input (nor on non-finite input, which gives conservative answers or errors).
@@ -8,6 +9,7 @@
 
 mod dare;
 mod gains;
+mod kalman;
 mod linalg;
 mod rank;
 mod ssto;
@@ -18,6 +20,7 @@ pub use nalgebra::{Complex, DMatrix, DVector};
 
 pub use dare::{DareError, DareSolution, dare, lqr_gain};
 pub use gains::horizon_gain;
+pub use kalman::{KalmanError, KalmanFilter, kalman};
 pub use linalg::{
     Definiteness, Svd, check_pd, check_psd, eigenvalues, lstsq, numerical_rank, psd_sqrt,
     rank_threshold, singular_values, spectral_radius, svd,
@@ -28,7 +31,7 @@ pub use rank::{
 };
 pub use ssto::{Ssto, ssto};
 pub use tol::*;
-pub use zoh::{expm, zoh};
+pub use zoh::{expm, zoh, zoh_blocks};
 
 #[cfg(test)]
 mod tests {

@@ -116,9 +116,74 @@ pub fn zoh(a: &DMatrix<f64>, b: &DMatrix<f64>, dt: f64) -> (DMatrix<f64>, DMatri
     )
 }
 
+/// Zero-order hold of `x' = A x + B_1 u_1 + ... + B_k u_k`: one [`zoh`] of A with the
+/// stacked input matrix `[B_1 ... B_k]`, split back into the discrete-time blocks
+/// (SPEC §5: the model's B, Bv and Bd are discretised together).
+///
+/// A single block gives exactly `zoh(a, b, dt)`, bit for bit. Never panics: a block
+/// whose row count differs from A's makes every result NaN (see [`zoh`]).
+pub fn zoh_blocks(
+    a: &DMatrix<f64>,
+    blocks: &[&DMatrix<f64>],
+    dt: f64,
+) -> (DMatrix<f64>, Vec<DMatrix<f64>>) {
+    if let [b] = blocks {
+        let (ad, bd) = zoh(a, b, dt);
+        return (ad, vec![bd]);
+    }
+    let n = a.nrows();
+    let total: usize = blocks.iter().map(|b| b.ncols()).sum();
+    if blocks.iter().any(|b| b.nrows() != n) {
+        return (
+            DMatrix::from_element(n, a.ncols(), f64::NAN),
+            blocks
+                .iter()
+                .map(|b| DMatrix::from_element(b.nrows(), b.ncols(), f64::NAN))
+                .collect(),
+        );
+    }
+    let mut stacked = DMatrix::zeros(n, total);
+    let mut col = 0;
+    for b in blocks {
+        stacked.view_mut((0, col), (n, b.ncols())).copy_from(b);
+        col += b.ncols();
+    }
+    let (ad, bd) = zoh(a, &stacked, dt);
+    let mut out = Vec::with_capacity(blocks.len());
+    let mut col = 0;
+    for b in blocks {
+        out.push(bd.view((0, col), (bd.nrows(), b.ncols())).into_owned());
+        col += b.ncols();
+    }
+    (ad, out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn zoh_blocks_one_block_is_zoh_and_blocks_match_separate_holds() {
+        let a = DMatrix::from_row_slice(2, 2, &[-0.3, 1.0, -2.0, -0.1]);
+        let b = DMatrix::from_row_slice(2, 1, &[0.0, 1.0]);
+        let bv = DMatrix::from_row_slice(2, 2, &[1.0, 0.5, -0.2, 0.0]);
+        let (ad1, bd1) = zoh(&a, &b, 0.2);
+        let (ad, blocks) = zoh_blocks(&a, &[&b], 0.2);
+        assert_eq!(ad, ad1);
+        assert_eq!(blocks[0], bd1);
+        // Each block of the stacked hold is the hold of that block alone (up to rounding).
+        let (ad2, blocks) = zoh_blocks(&a, &[&b, &bv], 0.2);
+        let (_, bvd) = zoh(&a, &bv, 0.2);
+        assert!((&ad2 - &ad1).norm() < 1e-14);
+        assert!((&blocks[0] - &bd1).norm() < 1e-14);
+        assert!((&blocks[1] - &bvd).norm() < 1e-14);
+        assert_eq!(blocks[1].shape(), (2, 2));
+        // Wrong rows: NaN, no panic.
+        let bad = DMatrix::from_element(3, 1, 1.0);
+        let (ad3, blocks) = zoh_blocks(&a, &[&b, &bad], 0.2);
+        assert!(ad3.iter().all(|v| v.is_nan()));
+        assert_eq!(blocks[1].shape(), (3, 1));
+    }
 
     #[test]
     fn pade13_coefficients_follow_the_recurrence() {
