@@ -27,6 +27,8 @@ const HEADER_TEMPLATE: &str = include_str!("../../templates/controller.h.tera");
 const SOURCE_TEMPLATE: &str = include_str!("../../templates/controller.c.tera");
 /// The QP routine in C, with the placeholder prefixes `mpck_` and `MPCK_`.
 pub const KERNEL_C_SOURCE: &str = include_str!("../../templates/kernel.c.in");
+/// The state estimator in C (SPEC §5), with the same placeholder prefixes.
+pub const ESTIMATOR_C_SOURCE: &str = include_str!("../../templates/estimator.c.in");
 
 /// Values per line in the emitted arrays.
 const PER_LINE: usize = 4;
@@ -145,6 +147,69 @@ fn render(name: &'static str, template: &str, ctx: &tera::Context) -> Result<Str
     t.autoescape_on(Vec::<&'static str>::new());
     t.add_raw_template(name, template).map_err(err)?;
     t.render(name, ctx).map_err(err)
+}
+
+/// The SPEC §5 measurement side's arrays and workspace fields (the filter's data,
+/// its state, v and the QP's state part `xs`); returns whether the controller has a
+/// measurement side at all. C has no empty arrays: a field of length 0 (no measured
+/// disturbance) is declared with one unused element.
+fn frontend_arrays(
+    problem: &Problem,
+    baked: &Baked,
+    arrays: &mut Vec<CArray>,
+    work: &mut Vec<CWork>,
+) -> Result<bool, EmitError> {
+    let name = problem.name.as_str();
+    let d = &baked.dims;
+    let active = baked.filter.is_some() || d.nd + d.nv > 0;
+    if !active {
+        return Ok(false);
+    }
+    let real = format!("{name}_real");
+    let zero = format!("({name}_real)0");
+    if let Some(f) = &baked.filter {
+        for a in &f.reals {
+            let values = if a.values.is_empty() {
+                vec![0.0]
+            } else {
+                a.values.clone()
+            };
+            arrays.push(real_array(name, a.name, a.doc, &values, problem, false)?);
+        }
+        for w in &f.work_reals {
+            work.push(CWork {
+                ctype: real.clone(),
+                field: w.name,
+                len: w.len.max(1),
+                doc: w.doc,
+                zero: zero.clone(),
+            });
+        }
+        for w in &f.work_indices {
+            work.push(CWork {
+                ctype: "int".into(),
+                field: w.name,
+                len: w.len.max(1),
+                doc: w.doc,
+                zero: "0".into(),
+            });
+        }
+    }
+    work.push(CWork {
+        ctype: real.clone(),
+        field: "v",
+        len: d.nv.max(1),
+        doc: "the measured disturbance v(k), set by _set_measured",
+        zero: zero.clone(),
+    });
+    work.push(CWork {
+        ctype: real,
+        field: "xs",
+        len: d.n_state,
+        doc: "the QP parameter's state part (x^, d^, v) of the current step",
+        zero,
+    });
+    Ok(true)
 }
 
 /// Emit the controller of `problem` as C: `(<name>.h, <name>.c)`.
@@ -303,6 +368,7 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<(String, String), EmitEr
             return Err(EmitError::Layout("a workspace array is empty".into()));
         }
     }
+    let frontend = frontend_arrays(problem, baked, &mut arrays, &mut work)?;
 
     let (eps_zero, eps_feas, theta_max, mach_eps) = match scalar {
         Scalar::F64 => (
@@ -318,9 +384,16 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<(String, String), EmitEr
             format!("{}f", float_text_f32(f64::from(f32::EPSILON))),
         ),
     };
-    let kernel_text = KERNEL_C_SOURCE
-        .replace("mpck_", &format!("{name}_"))
-        .replace("MPCK_", &format!("{upper}_"));
+    let prefixed = |text: &str| {
+        text.replace("mpck_", &format!("{name}_"))
+            .replace("MPCK_", &format!("{upper}_"))
+    };
+    let kernel_text = prefixed(KERNEL_C_SOURCE);
+    let estimator_text = if baked.filter.is_some() {
+        prefixed(ESTIMATOR_C_SOURCE)
+    } else {
+        String::new()
+    };
 
     let mut ctx = tera::Context::new();
     ctx.insert("marker", MARKER);
@@ -365,6 +438,12 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<(String, String), EmitEr
     ctx.insert("arrays", &arrays);
     ctx.insert("work", &work);
     ctx.insert("kernel", &kernel_text);
+    ctx.insert("estimator", &estimator_text);
+    ctx.insert("nd", &d.nd);
+    ctx.insert("nv", &d.nv);
+    ctx.insert("ns", &d.n_state);
+    ctx.insert("has_est", &baked.filter.is_some());
+    ctx.insert("frontend", &frontend);
 
     let header = render("controller.h", HEADER_TEMPLATE, &ctx)?;
     let source = render("controller.c", SOURCE_TEMPLATE, &ctx)?;

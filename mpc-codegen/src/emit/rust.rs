@@ -258,6 +258,16 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
     );
 
     let prelude = module_prelude(&doc_top, &real_ty, [nx, nu, ny, horizon, window]);
+    let fe = frontend_parts(problem, baked)?;
+    let FrontendParts {
+        consts: fe_consts,
+        statics: fe_statics,
+        fields: fe_fields,
+        init: fe_init,
+        methods: fe_methods,
+        ..
+    } = fe;
+    let (meas_arg, prepare, xq, step_doc) = step_shape(fe.active, fe.takes_y);
     let items = quote! {
         #prelude
         /// QP decision variables.
@@ -283,10 +293,12 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
         pub const STATUS_NON_FINITE: i32 = -2;
         /// Status: numerical breakdown of the QP routine.
         pub const STATUS_SOLVER_ERROR: i32 = -3;
+        #fe_consts
 
         #model
 
         #(#statics)*
+        #fe_statics
 
         /// u(-1) at start-up (`simulation.u_prev`).
         const U_PREV0: [Real; #nu_l] = #u_prev0;
@@ -296,6 +308,7 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
         #[derive(Clone)]
         pub struct Controller {
             #(#ws_decl,)*
+            #(#fe_fields,)*
             /// u(k-1), the input applied at the previous step.
             u_prev: [Real; #nu_l],
             /// QP iterations of the last step.
@@ -313,6 +326,7 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
             pub const fn new() -> Self {
                 Controller {
                     #(#ws_init,)*
+                    #(#fe_init,)*
                     u_prev: U_PREV0,
                     iterations: 0,
                 }
@@ -334,14 +348,16 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
                 self.iterations
             }
 
-            /// One MPC step: the input u(k) for the state `x` and the reference window
-            /// `r`, and the status (see the module documentation).
-            pub fn step(&mut self, x: &[Real; NX], r: &[Real; WINDOW]) -> ([Real; NU], i32) {
+            #fe_methods
+
+            #step_doc
+            pub fn step(&mut self, #meas_arg, r: &[Real; WINDOW]) -> ([Real; NU], i32) {
+                #prepare
                 let data = kernel::Data { #(#data_fields,)* };
                 let u_prev = self.u_prev;
                 let mut work = kernel::Work { #(#work_fields,)* };
                 let mut u = [0.0; NU];
-                let (status, iterations) = kernel::step(&data, &mut work, x, &u_prev, r, &mut u, false);
+                let (status, iterations) = kernel::step(&data, &mut work, #xq, &u_prev, r, &mut u, false);
                 let status = if ILL_CONDITIONED && status == STATUS_SOLVED {
                     STATUS_ILL_CONDITIONED
                 } else {
@@ -356,6 +372,7 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
         #reference
     };
     let mut out = unparse(name, items)?;
+    out.push_str(&estimator_module(baked));
     out.push_str(
         "\n/// The QP routine: a dual active-set method on the least-distance form of the\n\
          /// parametric QP (see the comment at its top). Identical in every controller.\n\
@@ -385,6 +402,50 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
     }
     out.push_str("}\n");
     Ok(out)
+}
+
+/// The step's signature and preamble: `(argument, preamble, the state part the QP
+/// reads, doc)`. Without a measurement side the step takes x(k) and passes it on.
+fn step_shape(active: bool, takes_y: bool) -> (TokenStream, TokenStream, TokenStream, TokenStream) {
+    if !active {
+        return (
+            quote!(x: &[Real; NX]),
+            quote!(),
+            quote!(x),
+            quote! {
+                /// One MPC step: the input u(k) for the state `x` and the reference window
+                /// `r`, and the status (see the module documentation).
+            },
+        );
+    }
+    let prepare = quote! {
+        self.state_part(meas);
+        let xs = self.xs;
+    };
+    if takes_y {
+        (
+            quote!(meas: &[Real; NY]),
+            prepare,
+            quote!(&xs),
+            quote! {
+                /// One MPC step: the estimator's update for the measured output y(k)
+                /// (`meas`, NY values) with the v(k) of `set_measured`, then the input
+                /// u(k) for the estimate and the reference window `r`, and the status
+                /// (see the module documentation).
+            },
+        )
+    } else {
+        (
+            quote!(meas: &[Real; NX]),
+            prepare,
+            quote!(&xs),
+            quote! {
+                /// One MPC step: the input u(k) for the state x(k) (`meas`) with the v(k)
+                /// of `set_measured` and the reference window `r`, and the status (see the
+                /// module documentation).
+            },
+        )
+    }
 }
 
 /// The head both module kinds share: the module doc and lints, `Real` and the
@@ -454,6 +515,24 @@ fn emit_gain_law(
         env!("CARGO_PKG_VERSION"),
     );
     let prelude = module_prelude(&doc_top, &real_ty, [nx, nu, ny, horizon, window]);
+    let fe = frontend_parts(problem, baked)?;
+    let FrontendParts {
+        consts: fe_consts,
+        statics: fe_statics,
+        fields: fe_fields,
+        init: fe_init,
+        methods: fe_methods,
+        ..
+    } = fe;
+    let (meas_arg, prepare, xq, _) = step_shape(fe.active, fe.takes_y);
+    let gl_prep = if fe.active {
+        quote! {
+            #prepare
+            let x: &[Real] = #xq;
+        }
+    } else {
+        quote!()
+    };
     let items = quote! {
         #prelude
         /// Length of θ = (x, u(k-1), window).
@@ -462,8 +541,10 @@ fn emit_gain_law(
         pub const STATUS_SOLVED: i32 = 0;
         /// Status: x, r or u(k-1) is not finite.
         pub const STATUS_NON_FINITE: i32 = -2;
+        #fe_consts
 
         #model
+        #fe_statics
         /// K of u = K θ + k, row-major NU × NTHETA.
         static GAIN: [Real; #kl] = #k_arr;
         /// k of u = K θ + k.
@@ -471,9 +552,10 @@ fn emit_gain_law(
         /// u(-1) at start-up (`simulation.u_prev`).
         const U_PREV0: [Real; #nu_l] = #u_prev0;
 
-        /// The controller: u(k-1) is its only state.
+        /// The controller: u(k-1) (and the measurement side, if any) is its only state.
         #[derive(Clone)]
         pub struct Controller {
+            #(#fe_fields,)*
             /// u(k-1), the input applied at the previous step.
             u_prev: [Real; #nu_l],
         }
@@ -487,7 +569,7 @@ fn emit_gain_law(
         impl Controller {
             /// A controller with u(-1) = `simulation.u_prev`.
             pub const fn new() -> Self {
-                Controller { u_prev: U_PREV0 }
+                Controller { #(#fe_init,)* u_prev: U_PREV0 }
             }
 
             /// Overrides u(k-1).
@@ -505,8 +587,11 @@ fn emit_gain_law(
                 0
             }
 
+            #fe_methods
+
             /// One MPC step: u(k) = K θ + k and the status.
-            pub fn step(&mut self, x: &[Real; NX], r: &[Real; WINDOW]) -> ([Real; NU], i32) {
+            pub fn step(&mut self, #meas_arg, r: &[Real; WINDOW]) -> ([Real; NU], i32) {
+                #gl_prep
                 let mut u = [0.0; NU];
                 let finite = x.iter().chain(self.u_prev.iter()).chain(r.iter()).all(|v| v.is_finite());
                 if !finite {
@@ -530,7 +615,200 @@ fn emit_gain_law(
 
         #reference
     };
-    unparse(name, items)
+    let mut out = unparse(name, items)?;
+    out.push_str(&estimator_module(baked));
+    Ok(out)
+}
+
+/// What the SPEC §5 measurement side adds to a controller module: the constants ND,
+/// NV, HAS_ESTIMATOR (every controller has them), and with an estimator or measured
+/// disturbances the filter's statics, the workspace fields, `state_part` (which turns
+/// y(k) — or x(k) and v(k) — into the QP's state part `xs`), `set_measured` and
+/// `estimate`.
+struct FrontendParts {
+    /// ND, NV, HAS_ESTIMATOR (and NS with a measurement side).
+    consts: TokenStream,
+    /// The filter's statics.
+    statics: TokenStream,
+    /// Workspace field declarations.
+    fields: Vec<TokenStream>,
+    /// Their initialisers in `new`.
+    init: Vec<TokenStream>,
+    /// The methods.
+    methods: TokenStream,
+    /// Whether the controller has a measurement side at all (nd + nv > 0 or an
+    /// estimator): `step` then fills `xs` first.
+    active: bool,
+    /// Whether `step` takes y(k) (an estimator) instead of x(k).
+    takes_y: bool,
+}
+
+fn frontend_parts(problem: &Problem, baked: &Baked) -> Result<FrontendParts, EmitError> {
+    let scalar = problem.codegen.scalar;
+    let d = &baked.dims;
+    let (nd_l, nv_l, ns_l) = (usize_lit(d.nd), usize_lit(d.nv), usize_lit(d.n_state));
+    let filter = baked.filter.as_ref();
+    let has_est = filter.is_some();
+    let has_est_l = if has_est { quote!(true) } else { quote!(false) };
+    let active = has_est || d.nd + d.nv > 0;
+    let mut consts = quote! {
+        /// Number of disturbance states the estimator tracks (0 without one).
+        pub const ND: usize = #nd_l;
+        /// Number of measured disturbances fed forward (0 without them).
+        pub const NV: usize = #nv_l;
+        /// Whether the controller estimates its state from the measured output (then
+        /// `step` takes y(k) instead of x(k)).
+        pub const HAS_ESTIMATOR: bool = #has_est_l;
+    };
+    if !active {
+        return Ok(FrontendParts {
+            consts,
+            statics: quote!(),
+            fields: Vec::new(),
+            init: Vec::new(),
+            methods: quote!(),
+            active,
+            takes_y: false,
+        });
+    }
+    consts.extend(quote! {
+        /// Length of the QP parameter's state part (x̂, d̂, v): NX + ND + NV.
+        pub const NS: usize = #ns_l;
+    });
+    let mut fields = vec![
+        quote!(#[doc = " The measured disturbance v(k) (`set_measured`)."] v: [Real; NV]),
+        quote!(#[doc = " The QP parameter's state part (x̂, d̂, v) of the current step."] xs: [Real; NS]),
+    ];
+    let mut init = vec![quote!(v: [0.0; NV]), quote!(xs: [0.0; NS])];
+    let mut statics = quote!();
+    let mut methods = quote! {
+        /// Gives the measured disturbance v(k) for the next step (zeros after `new`);
+        /// the step keeps it for the estimator's next prediction.
+        pub fn set_measured(&mut self, v: &[Real; NV]) {
+            self.v = *v;
+        }
+    };
+    if let Some(f) = filter {
+        let edims = f.edims.iter().map(|&v| usize_lit(v));
+        let edims_len = usize_lit(f.edims.len());
+        statics.extend(quote! {
+            /// The estimator's dimensions [NX, ND, NV, NU, NY].
+            static EDIMS: [usize; #edims_len] = [#(#edims),*];
+        });
+        let mut data_fields = vec![quote!(edims: &EDIMS)];
+        for a in &f.reals {
+            let id = format_ident!("{}", a.name.to_uppercase());
+            let field = format_ident!("{}", a.name);
+            let len = usize_lit(a.values.len());
+            let vals = real_array(a.name, &a.values, scalar, false)?;
+            let doc = format!(" {}", a.doc);
+            // z0 seeds the workspace in the const `new`, so it is a const.
+            if a.name == "est_z0" {
+                statics.extend(quote!(#[doc = #doc] const #id: [Real; #len] = #vals;));
+            } else {
+                statics.extend(quote!(#[doc = #doc] static #id: [Real; #len] = #vals;));
+            }
+            data_fields.push(quote!(#field: &#id));
+        }
+        let mut work_fields = Vec::new();
+        for (w, is_index) in f
+            .work_reals
+            .iter()
+            .map(|w| (w, false))
+            .chain(f.work_indices.iter().map(|w| (w, true)))
+        {
+            let field = format_ident!("{}", w.name);
+            let len = usize_lit(w.len);
+            let doc = format!(" {}", w.doc);
+            if is_index {
+                fields.push(quote!(#[doc = #doc] #field: [usize; #len]));
+                init.push(quote!(#field: [0; #len]));
+            } else {
+                fields.push(quote!(#[doc = #doc] #field: [Real; #len]));
+                if w.name == "zhat" {
+                    init.push(quote!(#field: EST_Z0));
+                } else {
+                    init.push(quote!(#field: [0.0; #len]));
+                }
+            }
+            work_fields.push(quote!(#field: &mut self.#field));
+        }
+        methods.extend(quote! {
+            /// The current estimate: x̂(k) and d̂(k) after a step, [estimator.x0; 0]
+            /// before the first.
+            pub fn estimate(&self) -> ([Real; NX], [Real; ND]) {
+                let mut xhat = [0.0; NX];
+                let mut dhat = [0.0; ND];
+                for (o, s) in xhat.iter_mut().zip(self.zhat.iter()) {
+                    *o = *s;
+                }
+                for (o, s) in dhat.iter_mut().zip(self.zhat.iter().skip(NX)) {
+                    *o = *s;
+                }
+                (xhat, dhat)
+            }
+
+            /// The filter step for y(k) and the QP's state part [x̂; d̂; v] into `xs`
+            /// (NaN when the filter refused a non-finite y, v or u(k-1): the QP then
+            /// reports a non-finite input and the estimate stays as it was).
+            fn state_part(&mut self, y: &[Real; NY]) {
+                let data = estimator::EstData { #(#data_fields,)* };
+                let u_prev = self.u_prev;
+                let v = self.v;
+                let mut work = estimator::EstWork { #(#work_fields,)* };
+                if estimator::est_update(&data, &mut work, y, &u_prev, &v) {
+                    estimator::est_state_part(&work, &v, &mut self.xs);
+                } else {
+                    for o in self.xs.iter_mut() {
+                        *o = Real::NAN;
+                    }
+                }
+            }
+        });
+    } else {
+        methods.extend(quote! {
+            /// The QP's state part [x; v] into `xs`.
+            fn state_part(&mut self, x: &[Real; NX]) {
+                for (o, s) in self.xs.iter_mut().zip(x.iter().chain(self.v.iter())) {
+                    *o = *s;
+                }
+            }
+        });
+    }
+    Ok(FrontendParts {
+        consts,
+        statics,
+        fields,
+        init,
+        methods,
+        active,
+        takes_y: has_est,
+    })
+}
+
+/// The estimator submodule of a controller with an estimator (the generator's
+/// `kernel::estimator` source, verbatim), or nothing.
+fn estimator_module(baked: &Baked) -> String {
+    if baked.filter.is_none() {
+        return String::new();
+    }
+    let mut out = String::from(
+        "\n/// The state estimator: the steady-state Kalman filter of the augmented model\n\
+         /// (see the comment at its top). Identical in every controller with an estimator.\n\
+         #[allow(dead_code)]\n\
+         pub mod estimator {\n    /// The scalar type.\n    pub type Real = super::Real;\n\n",
+    );
+    for line in kernel::ESTIMATOR_SOURCE.lines() {
+        if line.is_empty() {
+            out.push('\n');
+        } else {
+            out.push_str("    ");
+            out.push_str(line);
+            out.push('\n');
+        }
+    }
+    out.push_str("}\n");
+    out
 }
 
 /// The model statics of every controller (the discrete-time A, B, C, D, row-major).

@@ -7,7 +7,7 @@
 
 use std::process::Command;
 
-use super::external::{BuildDir, ExternalEngine, ExternalError, run_build};
+use super::external::{BuildDir, ExternalEngine, ExternalError, Layout, run_build};
 use crate::problem::{Problem, Scalar};
 
 /// A compiled engine and the folder that holds its build (removed on drop).
@@ -24,6 +24,23 @@ fn rust_driver(problem: &Problem) -> String {
         Scalar::F64 => "f64",
         Scalar::F32 => "f32",
     };
+    let set_measured = if problem.nv() > 0 {
+        format!(
+            "let mut vm = [0.0 as {real}; NV];\n        \
+             for (d, s) in vm.iter_mut().zip(&v[MEAS..MEAS + NV]) {{ *d = *s as {real}; }}\n        \
+             c.set_measured(&vm);"
+        )
+    } else {
+        String::new()
+    };
+    let estimate = if problem.estimator.is_some() {
+        "let (xh, dh) = c.estimate();\n        \
+         for e in xh.iter().chain(dh.iter()) {\n            \
+         let _ = write!(out, \" {:016x}\", (*e as f64).to_bits());\n        }"
+            .to_string()
+    } else {
+        String::new()
+    };
     format!(
         r#"// Closed-loop driver of mpc-gen's rust engine: reads requests, answers steps.
 #[path = "{name}.rs"]
@@ -35,28 +52,31 @@ fn bits(s: &str) -> f64 {{
 }}
 
 fn main() {{
-    use {name}::{{NX, NU, WINDOW}};
+    use {name}::{{NX, NU, NV, WINDOW}};
+    const MEAS: usize = if {name}::HAS_ESTIMATOR {{ {name}::NY }} else {{ NX }};
     let stdin = std::io::stdin();
     let mut out = std::io::BufWriter::new(std::io::stdout().lock());
     let mut c = {name}::Controller::new();
     for line in stdin.lock().lines() {{
         let Ok(line) = line else {{ break }};
         let v: Vec<f64> = line.split_whitespace().map(bits).collect();
-        if v.len() != NX + NU + WINDOW {{
+        if v.len() != MEAS + NV + NU + WINDOW {{
             break;
         }}
-        let mut x = [0.0 as {real}; NX];
+        let mut x = [0.0 as {real}; MEAS];
         let mut up = [0.0 as {real}; NU];
         let mut r = [0.0 as {real}; WINDOW];
-        for (d, s) in x.iter_mut().zip(&v[..NX]) {{ *d = *s as {real}; }}
-        for (d, s) in up.iter_mut().zip(&v[NX..NX + NU]) {{ *d = *s as {real}; }}
-        for (d, s) in r.iter_mut().zip(&v[NX + NU..]) {{ *d = *s as {real}; }}
+        for (d, s) in x.iter_mut().zip(&v[..MEAS]) {{ *d = *s as {real}; }}
+        {set_measured}
+        for (d, s) in up.iter_mut().zip(&v[MEAS + NV..MEAS + NV + NU]) {{ *d = *s as {real}; }}
+        for (d, s) in r.iter_mut().zip(&v[MEAS + NV + NU..]) {{ *d = *s as {real}; }}
         c.set_u_prev(&up);
         let (u, status) = c.step(&x, &r);
         let _ = write!(out, "{{}} {{}}", status, c.last_iterations());
         for ui in u {{
             let _ = write!(out, " {{:016x}}", (ui as f64).to_bits());
         }}
+        {estimate}
         let _ = writeln!(out);
         let _ = out.flush();
     }}
@@ -83,7 +103,7 @@ pub fn start_rust(problem: &Problem, source: &str) -> Result<CompiledEngine, Ext
         .arg(&main)
         .current_dir(&dir.path);
     run_build(cmd, &rustc)?;
-    let engine = ExternalEngine::start(&exe, problem.nu())?;
+    let engine = ExternalEngine::start(&exe, Layout::of(problem))?;
     Ok(CompiledEngine { engine, _dir: dir })
 }
 

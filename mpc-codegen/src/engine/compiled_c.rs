@@ -2,16 +2,18 @@
 //! C compiler (`$CC`, default `cc`) and run as an [`ExternalEngine`].
 //!
 //! The driver speaks the line protocol of [`super::external`]: per request it reads
-//! NX + NU + WINDOW hexadecimal f64 bit patterns (x, u(k-1), the reference window),
+//! MEAS + NV + NU + WINDOW hexadecimal f64 bit patterns (x — or y with an estimator —,
+//! v, u(k-1), the reference window), gives v to `<name>_set_measured` when NV > 0,
 //! converts them to `<name>_real`, writes u(k-1) into the workspace field
 //! `<name>_workspace::u_prev` (the controller's own record of the last applied input,
 //! which `<name>_step` reads and then overwrites with the input it returns), calls
-//! `<name>_step` and answers `status iterations u...` (u widened to double, as bit
-//! patterns). The closed loop itself stays in [`crate::sim`].
+//! `<name>_step` and answers `status iterations u... [xhat... dhat...]` (widened to
+//! double, as bit patterns; the estimate with an estimator). The closed loop itself
+//! stays in [`crate::sim`].
 
 use std::process::Command;
 
-use super::external::{BuildDir, ExternalEngine, ExternalError, run_build};
+use super::external::{BuildDir, ExternalEngine, ExternalError, Layout, run_build};
 use crate::problem::Problem;
 
 /// The default flags of [`start_c`]: strict ISO C99, optimised.
@@ -29,7 +31,12 @@ pub fn c_driver(name: &str) -> String {
 
 #include "{name}.h"
 
-#define COUNT ({upper}_NX + {upper}_NU + {upper}_WINDOW)
+#if {upper}_HAS_ESTIMATOR
+#define MEAS {upper}_NY
+#else
+#define MEAS {upper}_NX
+#endif
+#define COUNT (MEAS + {upper}_NV + {upper}_NU + {upper}_WINDOW)
 
 static double from_bits(unsigned long long b)
 {{
@@ -48,8 +55,14 @@ static unsigned long long to_bits(double v)
 int main(void)
 {{
     static {name}_workspace ws;
-    static {name}_real x[{upper}_NX], r[{upper}_WINDOW], u[{upper}_NU];
+    static {name}_real x[MEAS], r[{upper}_WINDOW], u[{upper}_NU];
     static double req[COUNT];
+#if {upper}_NV > 0
+    static {name}_real v[{upper}_NV];
+#endif
+#if {upper}_HAS_ESTIMATOR
+    static {name}_real xhat[{upper}_NX], dhat[{upper}_ND + 1];
+#endif
     int i, st;
     if (sizeof(double) != sizeof(unsigned long long)) {{
         return 2;
@@ -63,21 +76,36 @@ int main(void)
             }}
             req[i] = from_bits(b);
         }}
-        for (i = 0; i < {upper}_NX; ++i) {{
+        for (i = 0; i < MEAS; ++i) {{
             x[i] = ({name}_real)req[i];
         }}
+#if {upper}_NV > 0
+        for (i = 0; i < {upper}_NV; ++i) {{
+            v[i] = ({name}_real)req[MEAS + i];
+        }}
+        {name}_set_measured(&ws, v);
+#endif
         /* u(k-1) lives in the workspace: the request's value overrides it. */
         for (i = 0; i < {upper}_NU; ++i) {{
-            ws.u_prev[i] = ({name}_real)req[{upper}_NX + i];
+            ws.u_prev[i] = ({name}_real)req[MEAS + {upper}_NV + i];
         }}
         for (i = 0; i < {upper}_WINDOW; ++i) {{
-            r[i] = ({name}_real)req[{upper}_NX + {upper}_NU + i];
+            r[i] = ({name}_real)req[MEAS + {upper}_NV + {upper}_NU + i];
         }}
         st = {name}_step(&ws, x, r, u);
         printf("%d %d", st, ws.iterations);
         for (i = 0; i < {upper}_NU; ++i) {{
             printf(" %016llx", to_bits((double)u[i]));
         }}
+#if {upper}_HAS_ESTIMATOR
+        {name}_estimate(&ws, xhat, dhat);
+        for (i = 0; i < {upper}_NX; ++i) {{
+            printf(" %016llx", to_bits((double)xhat[i]));
+        }}
+        for (i = 0; i < {upper}_ND; ++i) {{
+            printf(" %016llx", to_bits((double)dhat[i]));
+        }}
+#endif
         printf("\n");
         fflush(stdout);
     }}
@@ -123,6 +151,6 @@ pub fn start_c_with(
         .arg(&src)
         .current_dir(&dir.path);
     run_build(cmd, cc)?;
-    let engine = ExternalEngine::start(&exe, problem.nu())?;
+    let engine = ExternalEngine::start(&exe, Layout::of(problem))?;
     Ok(CompiledEngine { engine, _dir: dir })
 }

@@ -1,9 +1,11 @@
 //! Engines that run generated code: the emitted Rust or C, compiled with the
 //! system's compiler into a small driver process that answers one step per line.
 //!
-//! The protocol is plain text, one request per line: the state x, u(k-1) and the
-//! reference window as the hexadecimal bit patterns of f64 values; the answer is
-//! `status iterations u...` with u again as bit patterns. Bits, not decimals, so
+//! The protocol is plain text, one request per line: the state x (with an estimator,
+//! SPEC §5: the measured output y), the measured disturbance v (when there is one),
+//! u(k-1) and the reference window as the hexadecimal bit patterns of f64 values; the
+//! answer is `status iterations u... [xhat... dhat...]` with the numbers again as bit
+//! patterns (the estimate with an estimator). Bits, not decimals, so
 //! that nothing is lost between the processes. The closed loop itself stays in
 //! [`crate::sim::simulate`], so every engine runs exactly the same loop.
 
@@ -17,12 +19,42 @@ use crate::sim::StepEngine;
 /// Status reported when the driver process fails to answer.
 pub const STATUS_DRIVER_FAILED: i32 = -5;
 
+/// What a driver reads and answers besides x, u(k-1) and the window.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Layout {
+    /// Number of inputs in the answer.
+    pub nu: usize,
+    /// Number of measured disturbances sent with each request.
+    pub nv: usize,
+    /// Length of the estimate in the answer (n + nd with an estimator, else 0).
+    pub n_est: usize,
+}
+
+impl Layout {
+    /// The layout of `problem`'s controller.
+    pub fn of(problem: &crate::problem::Problem) -> Self {
+        Layout {
+            nu: problem.nu(),
+            nv: problem.nv(),
+            n_est: if problem.estimator.is_some() {
+                problem.nx() + problem.nd()
+            } else {
+                0
+            },
+        }
+    }
+}
+
 /// A running driver process.
 pub struct ExternalEngine {
     child: Child,
     stdin: ChildStdin,
     stdout: BufReader<ChildStdout>,
-    nu: usize,
+    layout: Layout,
+    /// v(k) for the next request.
+    v: DVector<f64>,
+    /// The estimate of the last answer.
+    est: Option<DVector<f64>>,
     failed: Option<String>,
 }
 
@@ -51,8 +83,8 @@ pub enum ExternalError {
 }
 
 impl ExternalEngine {
-    /// Start the driver executable `exe` for a controller with `nu` inputs.
-    pub fn start(exe: &Path, nu: usize) -> Result<Self, ExternalError> {
+    /// Start the driver executable `exe` for a controller of this layout.
+    pub fn start(exe: &Path, layout: Layout) -> Result<Self, ExternalError> {
         let mut child = Command::new(exe)
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
@@ -74,7 +106,9 @@ impl ExternalEngine {
             child,
             stdin,
             stdout: BufReader::new(stdout),
-            nu,
+            layout,
+            v: DVector::zeros(layout.nv),
+            est: None,
             failed: None,
         })
     }
@@ -93,6 +127,7 @@ impl ExternalEngine {
         let mut line = String::new();
         for (i, v) in x
             .iter()
+            .chain(self.v.iter())
             .chain(u_prev.iter())
             .chain(window.iter())
             .enumerate()
@@ -120,13 +155,20 @@ impl ExternalEngine {
             .next()
             .and_then(|s| s.parse().ok())
             .ok_or("no iteration count")?;
-        let mut u = DVector::zeros(self.nu);
-        for i in 0..self.nu {
-            let bits = parts
-                .next()
-                .and_then(|s| u64::from_str_radix(s, 16).ok())
-                .ok_or("too few inputs in the answer")?;
-            u[i] = f64::from_bits(bits);
+        let mut read = |len: usize| -> Result<DVector<f64>, String> {
+            let mut out = DVector::zeros(len);
+            for i in 0..len {
+                let bits = parts
+                    .next()
+                    .and_then(|s| u64::from_str_radix(s, 16).ok())
+                    .ok_or("too few numbers in the answer")?;
+                out[i] = f64::from_bits(bits);
+            }
+            Ok(out)
+        };
+        let u = read(self.layout.nu)?;
+        if self.layout.n_est > 0 {
+            self.est = Some(read(self.layout.n_est)?);
         }
         Ok((u, status, iterations))
     }
@@ -146,6 +188,16 @@ impl StepEngine for ExternalEngine {
             }
         }
         (u_prev.clone(), STATUS_DRIVER_FAILED, 0)
+    }
+
+    fn set_measured(&mut self, v: &DVector<f64>) {
+        if v.len() == self.layout.nv {
+            self.v = v.clone();
+        }
+    }
+
+    fn estimate(&self) -> Option<DVector<f64>> {
+        self.est.clone()
     }
 }
 
