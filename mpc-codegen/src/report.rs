@@ -4,7 +4,7 @@ use nalgebra::{Complex, DMatrix, DVector};
 use serde_json::{Map, Value, json};
 use std::fmt::Write as _;
 
-use crate::problem::{Problem, Terminal};
+use crate::problem::{DisturbanceModel, Problem, Terminal};
 use crate::qp::ParametricQp;
 use crate::spec::Analysis;
 use crate::spec::validate::fmt_complex;
@@ -133,11 +133,102 @@ pub fn json(problem: &Problem, an: &Analysis, qp: &ParametricQp) -> Value {
                 .collect(),
         ),
     );
+    if let Some(v) = feedback_json(problem, an) {
+        o.insert("estimator".into(), v);
+    }
+    if let Some(md) = &problem.measured {
+        o.insert(
+            "measured_disturbance".into(),
+            json!({
+                "nv": md.nv(),
+                "Bv": jmat(&md.bv),
+                "Dv": jmat(&md.dv),
+            }),
+        );
+    }
     o.insert(
         "warnings".into(),
         Value::Array(an.warnings.iter().map(|w| json!(w.to_string())).collect()),
     );
     Value::Object(o)
+}
+
+/// The name of a disturbance model in the report.
+fn model_name(model: DisturbanceModel) -> &'static str {
+    match model {
+        DisturbanceModel::Output => "output",
+        DisturbanceModel::Input => "input",
+        DisturbanceModel::None => "none",
+        DisturbanceModel::Explicit => "explicit",
+    }
+}
+
+/// The `estimator` object of `check --json` (SPEC §5); `None` without an estimator.
+fn feedback_json(problem: &Problem, an: &Analysis) -> Option<Value> {
+    let (est, ea) = (problem.estimator.as_ref()?, an.estimator.as_ref()?);
+    Some(json!({
+        "model": model_name(ea.model),
+        "nd": ea.nd,
+        "Bd": jmat(&est.bd),
+        "Cd": jmat(&est.cd),
+        "Qn": jmat(&est.qn),
+        "Rn": jmat(&est.rn),
+        "x0": jvec(&est.x0),
+        "L": jmat(&ea.l),
+        "Pp": jmat(&ea.pp),
+        "eig_estimator": jeig(&ea.eig_estimator),
+        "spectral_radius": jnum(ea.spectral_radius()),
+        "augmented_detectable": ea.augmented_detectable,
+        "offset_free": ea.offset_free,
+        "riccati_residual": jnum(ea.residual),
+        "riccati_method": ea.method,
+    }))
+}
+
+/// The estimator section of the `check` report (SPEC §5); nothing without one.
+fn feedback_text(o: &mut String, problem: &Problem, an: &Analysis) {
+    let (Some(est), Some(ea)) = (&problem.estimator, &an.estimator) else {
+        return;
+    };
+    let (n, p) = (problem.nx(), problem.ny());
+    let nd = ea.nd;
+    let _ = writeln!(
+        o,
+        "\nestimator    steady-state Kalman filter (filter form) on z = [x; d]: {} disturbance model, nd = {nd}, {} state(s) in all",
+        model_name(ea.model),
+        n + nd
+    );
+    let _ = writeln!(
+        o,
+        "  augmented pair (Ca, Aa) detectable  {}  (rank [[A - I, Bd], [C, Cd]] = n + nd = {})",
+        yes(ea.augmented_detectable),
+        n + nd
+    );
+    let _ = writeln!(
+        o,
+        "  offset-free                         {}  ({})",
+        yes(ea.offset_free),
+        if ea.offset_free {
+            format!("nd = p = {p}: no offset on any output for constant disturbances")
+        } else {
+            format!("nd = {nd} < p = {p}: zero offset is not guaranteed on every output")
+        }
+    );
+    let _ = writeln!(
+        o,
+        "  eigenvalues of Aa - L Ca Aa  {}; largest |λ| = {:.6}",
+        eig_str(&ea.eig_estimator),
+        ea.spectral_radius()
+    );
+    let _ = writeln!(
+        o,
+        "  Riccati residual {:.2e} relative ({}); x0 = {}",
+        ea.residual,
+        ea.method,
+        vec_str(&est.x0)
+    );
+    let _ = writeln!(o, "L, filter gain (z = z⁻ + L (y - Ca z⁻ - Dv v))");
+    write_matrix(o, "  ", &ea.l);
 }
 
 fn yes(b: bool) -> &'static str {
@@ -259,6 +350,19 @@ pub fn text(problem: &Problem, an: &Analysis, qp: &ParametricQp, source: &str) -
             let _ = writeln!(o, "trajectory   none (regulation to r = 0)");
         }
     }
+    if let Some(md) = &problem.measured {
+        let _ = writeln!(
+            o,
+            "measured     nv = {} measured disturbance(s) fed forward (Bv {n}×{nv}, Dv {p}×{nv}){}",
+            md.nv(),
+            if problem.simulation.measured.is_some() {
+                "; simulated signal from simulation.measured"
+            } else {
+                "; simulated as v = 0"
+            },
+            nv = md.nv()
+        );
+    }
     let _ = writeln!(o, "\nstructure (|λ| >= 1 counts as not stable)");
     let _ = writeln!(
         o,
@@ -323,6 +427,7 @@ pub fn text(problem: &Problem, an: &Analysis, qp: &ParametricQp, source: &str) -
         );
         write_matrix(&mut o, "  ", &an.k_n_uprev);
     }
+    feedback_text(&mut o, problem, an);
     let s = &an.ssto;
     let _ = writeln!(
         o,
@@ -371,7 +476,7 @@ pub fn text(problem: &Problem, an: &Analysis, qp: &ParametricQp, source: &str) -
     );
     let _ = writeln!(
         o,
-        "  z: {} variables ({} inputs{}), θ: {} parameters (x, u(k-1), r(k..k+N))",
+        "  z: {} variables ({} inputs{}), θ: {} parameters (x, {}u(k-1), r(k..k+N))",
         qp.nz,
         qp.nu_vars,
         if qp.nslack > 0 {
@@ -379,7 +484,13 @@ pub fn text(problem: &Problem, an: &Analysis, qp: &ParametricQp, source: &str) -
         } else {
             String::new()
         },
-        qp.ntheta
+        qp.ntheta,
+        match (qp.nd > 0, qp.nv > 0) {
+            (true, true) => "d, v, ",
+            (true, false) => "d, ",
+            (false, true) => "v, ",
+            (false, false) => "",
+        }
     );
     let _ = writeln!(
         o,

@@ -12,7 +12,8 @@ use std::collections::BTreeMap;
 use super::error::{Loc, SpecError, Warning};
 use super::yaml::{Node, Value};
 use crate::problem::{
-    Bounds, Codegen, Constraints, Interpolate, Polyhedron, Scalar, Soft, Terminal, Trajectory,
+    Bounds, Codegen, Constraints, DisturbanceModel, Interpolate, Polyhedron, Scalar, Soft,
+    StepDisturbance, Terminal, Trajectory,
 };
 
 /// Most states n. Dense condensed matrices grow as (nN)²; beyond this a dense
@@ -38,6 +39,8 @@ pub const MAX_STEP_INDEX: u64 = 1 << 40;
 pub const MAX_POLY_ROWS: usize = 10_000;
 /// Largest `codegen.max_iter`.
 pub const MAX_QP_ITER: u64 = 100_000;
+/// Most measured disturbances nv (SPEC §5): as many as inputs, which they resemble.
+pub const MAX_MEASURED: usize = MAX_INPUTS;
 
 /// Keywords of C (C99/C11/C23) and Rust (2015–2024, reserved included), and names that
 /// would shadow crates or the C entry point; none may be a controller name.
@@ -183,10 +186,75 @@ pub struct RawSpec {
     pub plant_b: Option<DMatrix<f64>>,
     /// Codegen options.
     pub codegen: Codegen,
+    /// The estimator of SPEC §5 as written; `None`: the controller is given x(k).
+    pub estimator: Option<RawEstimator>,
+    /// The measured disturbances of SPEC §5 as written (Bv continuous-time when the
+    /// model is); `None`: nv = 0.
+    pub measured: Option<RawMeasured>,
+    /// `simulation.disturbance.input` (m values).
+    pub input_disturbance: Option<StepDisturbance>,
+    /// `simulation.disturbance.output` (p values).
+    pub output_disturbance: Option<StepDisturbance>,
+    /// `simulation.measured`: the signal v(k), points of length nv (`preview` unused).
+    pub measured_signal: Option<Trajectory>,
     /// Where each key path was written, for later errors.
     pub locs: BTreeMap<String, Loc>,
     /// Warnings found while reading.
     pub warnings: Vec<Warning>,
+}
+
+/// The disturbance model of `estimator.disturbance` as written.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RawDisturbance {
+    /// `output`: Bd = 0, Cd = I (nd = p).
+    Output,
+    /// `input`: Bd = B (discretised), Cd = 0 (nd = m).
+    Input,
+    /// `none`: nd = 0.
+    None,
+    /// `{Bd, Cd}`: Bd (n × nd, continuous-time when the model is) and Cd (p × nd).
+    Explicit {
+        /// Bd as written.
+        bd: DMatrix<f64>,
+        /// Cd as written.
+        cd: DMatrix<f64>,
+    },
+}
+
+impl RawDisturbance {
+    /// The model's kind.
+    pub fn model(&self) -> DisturbanceModel {
+        match self {
+            RawDisturbance::Output => DisturbanceModel::Output,
+            RawDisturbance::Input => DisturbanceModel::Input,
+            RawDisturbance::None => DisturbanceModel::None,
+            RawDisturbance::Explicit { .. } => DisturbanceModel::Explicit,
+        }
+    }
+}
+
+/// The `estimator` key of SPEC §5 after the schema stage (shapes checked).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RawEstimator {
+    /// The disturbance model.
+    pub disturbance: RawDisturbance,
+    /// Number of disturbance states nd.
+    pub nd: usize,
+    /// Qn ((n + nd) × (n + nd)), identity by default.
+    pub qn: DMatrix<f64>,
+    /// Rn (p × p), identity by default.
+    pub rn: DMatrix<f64>,
+    /// The prediction of x before y(0) is seen (n), zeros by default.
+    pub x0: DVector<f64>,
+}
+
+/// The `measured_disturbance` key of SPEC §5 after the schema stage.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RawMeasured {
+    /// Bv as written (n × nv).
+    pub bv: DMatrix<f64>,
+    /// Dv (p × nv), zero by default.
+    pub dv: DMatrix<f64>,
 }
 
 impl RawSpec {
@@ -223,6 +291,8 @@ const TOP_KEYS: &[&str] = &[
     "trajectory",
     "simulation",
     "codegen",
+    "estimator",
+    "measured_disturbance",
 ];
 
 /// Edit distance (Levenshtein) between two short strings.
@@ -858,8 +928,18 @@ pub fn read(root: &Node) -> R<RawSpec> {
         },
     };
     let trajectory = match traj {
-        Some(tn) if !matches!(tn.value, Value::Null) => Some(read_trajectory(&mut rd, tn, p)?),
+        Some(tn) if !matches!(tn.value, Value::Null) => {
+            Some(read_signal(&mut rd, tn, &REFERENCE, p)?)
+        }
         _ => None,
+    };
+    let estimator = match top.get("estimator") {
+        Some(en) => Some(read_estimator(&mut rd, en, n, m, p)?),
+        None => None,
+    };
+    let measured = match top.get("measured_disturbance") {
+        Some(vn) => Some(read_measured(&mut rd, vn, n, p, sub(sim, "measured"))?),
+        None => None,
     };
 
     // simulation
@@ -868,8 +948,51 @@ pub fn read(root: &Node) -> R<RawSpec> {
     let mut steps = 100usize;
     let mut plant_a = None;
     let mut plant_b = None;
+    let mut input_disturbance = None;
+    let mut output_disturbance = None;
+    let mut measured_signal = None;
     if let Some(sn) = sim {
-        let sm = rd.mapping(sn, "simulation", &["x0", "u_prev", "steps", "plant"])?;
+        let sm = rd.mapping(
+            sn,
+            "simulation",
+            &["x0", "u_prev", "steps", "plant", "disturbance", "measured"],
+        )?;
+        if let Some(dn) = sm.get("disturbance") {
+            let dm = rd.mapping(dn, "simulation.disturbance", &["input", "output"])?;
+            if let Some(v) = dm.get("input") {
+                input_disturbance = Some(read_step(
+                    &mut rd,
+                    v,
+                    "simulation.disturbance.input",
+                    m,
+                    "m",
+                    "inputs",
+                )?);
+            }
+            if let Some(v) = dm.get("output") {
+                output_disturbance = Some(read_step(
+                    &mut rd,
+                    v,
+                    "simulation.disturbance.output",
+                    p,
+                    "p",
+                    "outputs",
+                )?);
+            }
+        }
+        if let Some(v) = sm.get("measured")
+            && !matches!(v.value, Value::Null)
+        {
+            let Some(md) = &measured else {
+                return err(
+                    "simulation.measured",
+                    v,
+                    "a measured disturbance signal without its matrix: the spec has no `measured_disturbance`",
+                    "add measured_disturbance: {B: [[..]]} (Bv, n×nv: how v enters the state), or remove simulation.measured",
+                );
+            };
+            measured_signal = Some(read_signal(&mut rd, v, &MEASURED, md.bv.ncols())?);
+        }
         if let Some(v) = sm.get("x0") {
             x0 = rd.vector(v, "simulation.x0", n, false)?;
         }
@@ -950,6 +1073,11 @@ pub fn read(root: &Node) -> R<RawSpec> {
         plant_a,
         plant_b,
         codegen,
+        estimator,
+        measured,
+        input_disturbance,
+        output_disturbance,
+        measured_signal,
         locs: rd.locs,
         warnings: rd.warnings,
     })
@@ -1280,32 +1408,80 @@ fn read_constraints(
     Ok(out)
 }
 
-fn read_trajectory(rd: &mut Reader, node: &Node, p: usize) -> R<Trajectory> {
-    let tm = rd.mapping(
-        node,
-        "trajectory",
-        &["points", "hold", "times", "interpolate", "preview"],
-    )?;
+/// What a signal read by the reference rules of SPEC §2 is called in messages: the
+/// reference `trajectory` and the measured disturbance `simulation.measured` share
+/// [`read_signal`].
+struct SignalKind {
+    /// Key path of the signal.
+    path: &'static str,
+    /// "a trajectory".
+    a_signal: &'static str,
+    /// "the trajectory".
+    the_signal: &'static str,
+    /// The dimension's name: "p" or "nv".
+    dim: &'static str,
+    /// One point: "setpoint".
+    point: &'static str,
+    /// Hint when there are no points.
+    empty_hint: &'static str,
+    /// Whether the `preview` key exists.
+    preview: bool,
+}
+
+/// The reference trajectory of SPEC §2.
+const REFERENCE: SignalKind = SignalKind {
+    path: "trajectory",
+    a_signal: "a trajectory",
+    the_signal: "the trajectory",
+    dim: "p",
+    point: "setpoint",
+    empty_hint: "give at least one setpoint, or remove trajectory for regulation to zero",
+    preview: true,
+};
+
+/// The measured disturbance signal v(k) of SPEC §5.
+const MEASURED: SignalKind = SignalKind {
+    path: "simulation.measured",
+    a_signal: "a measured disturbance signal",
+    the_signal: "the measured disturbance signal",
+    dim: "nv",
+    point: "value",
+    empty_hint: "give at least one value of v, or remove simulation.measured for v = 0",
+    preview: false,
+};
+
+/// A signal by the reference rules of SPEC §2: `points` (each of `len` numbers),
+/// `hold` or `times`, `interpolate`, and `preview` where `kind` has it.
+fn read_signal(rd: &mut Reader, node: &Node, kind: &SignalKind, len: usize) -> R<Trajectory> {
+    let path = kind.path;
+    let (dim, point) = (kind.dim, kind.point);
+    let keys: &[&str] = if kind.preview {
+        &["points", "hold", "times", "interpolate", "preview"]
+    } else {
+        &["points", "hold", "times", "interpolate"]
+    };
+    let tm = rd.mapping(node, path, keys)?;
+    let points_path = join(path, "points");
     let Some(pn) = tm.get("points") else {
         return err(
-            "trajectory.points",
+            &points_path,
             node,
-            "a trajectory needs `points`",
-            format!("add points: [[..], ..], each a list of p = {p} setpoints"),
+            format!("{} needs `points`", kind.a_signal),
+            format!("add points: [[..], ..], each a list of {dim} = {len} {point}s"),
         );
     };
-    let items = rd.list(pn, "trajectory.points", "a list of setpoints")?;
+    let items = rd.list(pn, &points_path, &format!("a list of {point}s"))?;
     if items.is_empty() {
         return err(
-            "trajectory.points",
+            &points_path,
             pn,
-            "the trajectory has no points",
-            "give at least one setpoint, or remove trajectory for regulation to zero",
+            format!("{} has no points", kind.the_signal),
+            kind.empty_hint,
         );
     }
     if items.len() > MAX_TRAJECTORY_POINTS {
         return err(
-            "trajectory.points",
+            &points_path,
             pn,
             format!(
                 "{} points is more than the limit of {MAX_TRAJECTORY_POINTS}",
@@ -1316,37 +1492,38 @@ fn read_trajectory(rd: &mut Reader, node: &Node, p: usize) -> R<Trajectory> {
     }
     let mut points = Vec::with_capacity(items.len());
     for (i, it) in items.iter().enumerate() {
-        let path = index("trajectory.points", i);
-        if p == 1 && it.as_f64().is_some() {
-            points.push(rd.vector(it, &path, 1, false)?);
+        let ipath = index(&points_path, i);
+        if len == 1 && it.as_f64().is_some() {
+            points.push(rd.vector(it, &ipath, 1, false)?);
         } else if let Value::Seq(_) = it.value {
-            points.push(rd.vector(it, &path, p, false)?);
+            points.push(rd.vector(it, &ipath, len, false)?);
         } else {
             return err(
-                &path,
+                &ipath,
                 it,
                 format!(
-                    "a setpoint is a list of p = {p} numbers, found {}",
+                    "a {point} is a list of {dim} = {len} numbers, found {}",
                     describe(it)
                 ),
-                format!("write e.g. [{}]", vec!["0.0"; p].join(", ")),
+                format!("write e.g. [{}]", vec!["0.0"; len].join(", ")),
             );
         }
     }
+    let times_path = join(path, "times");
     let starts: Vec<u64> = match (tm.get("hold"), tm.get("times")) {
         (Some(h), Some(_)) => {
             return err(
-                "trajectory.times",
+                &times_path,
                 h,
                 "give either hold or times, not both",
                 "remove one of them",
             );
         }
         (_, Some(tn)) => {
-            let titems = rd.list(tn, "trajectory.times", "a list of start steps")?;
+            let titems = rd.list(tn, &times_path, "a list of start steps")?;
             if titems.len() != points.len() {
                 return err(
-                    "trajectory.times",
+                    &times_path,
                     tn,
                     format!(
                         "has {} entries but there are {} points",
@@ -1358,11 +1535,11 @@ fn read_trajectory(rd: &mut Reader, node: &Node, p: usize) -> R<Trajectory> {
             }
             let mut out = Vec::with_capacity(titems.len());
             for (i, t) in titems.iter().enumerate() {
-                let path = index("trajectory.times", i);
-                let v = rd.integer(t, &path, 0, MAX_STEP_INDEX)?;
+                let tpath = index(&times_path, i);
+                let v = rd.integer(t, &tpath, 0, MAX_STEP_INDEX)?;
                 if i == 0 && v != 0 {
                     return err(
-                        &path,
+                        &tpath,
                         t,
                         format!("the first point starts at step {v}, but it must start at 0"),
                         "make times[0] = 0",
@@ -1372,7 +1549,7 @@ fn read_trajectory(rd: &mut Reader, node: &Node, p: usize) -> R<Trajectory> {
                     && v <= prev
                 {
                     return err(
-                        &path,
+                        &tpath,
                         t,
                         format!("step {v} does not come after the previous start {prev}"),
                         "make times strictly increasing",
@@ -1386,7 +1563,7 @@ fn read_trajectory(rd: &mut Reader, node: &Node, p: usize) -> R<Trajectory> {
             let hold = match h {
                 Some(h) => rd.integer(
                     h,
-                    "trajectory.hold",
+                    &join(path, "hold"),
                     1,
                     MAX_STEP_INDEX / MAX_TRAJECTORY_POINTS as u64,
                 )?,
@@ -1395,16 +1572,17 @@ fn read_trajectory(rd: &mut Reader, node: &Node, p: usize) -> R<Trajectory> {
             (0..points.len() as u64).map(|i| i * hold).collect()
         }
     };
+    let interp_path = join(path, "interpolate");
     let interpolate = match tm.get("interpolate") {
         None => Interpolate::Step,
         Some(v) => {
-            rd.note("trajectory.interpolate", v);
+            rd.note(&interp_path, v);
             match v.as_str() {
                 Some("step") => Interpolate::Step,
                 Some("linear") => Interpolate::Linear,
                 _ => {
                     return err(
-                        "trajectory.interpolate",
+                        &interp_path,
                         v,
                         format!("unknown interpolation {}", describe(v)),
                         "write step or linear",
@@ -1413,9 +1591,10 @@ fn read_trajectory(rd: &mut Reader, node: &Node, p: usize) -> R<Trajectory> {
             }
         }
     };
+    // A signal without the key is not previewed (v(k) is held over the horizon).
     let preview = match tm.get("preview") {
-        Some(v) => rd.boolean(v, "trajectory.preview")?,
-        None => true,
+        Some(v) => rd.boolean(v, &join(path, "preview"))?,
+        None => kind.preview,
     };
     Ok(Trajectory {
         points,
@@ -1423,6 +1602,257 @@ fn read_trajectory(rd: &mut Reader, node: &Node, p: usize) -> R<Trajectory> {
         interpolate,
         preview,
     })
+}
+
+/// A step disturbance `{at, value}` of `simulation.disturbance` (`len` values).
+fn read_step(
+    rd: &mut Reader,
+    node: &Node,
+    path: &str,
+    len: usize,
+    dim: &str,
+    what: &str,
+) -> R<StepDisturbance> {
+    let mp = rd.mapping(node, path, &["at", "value"])?;
+    let (Some(at), Some(value)) = (mp.get("at"), mp.get("value")) else {
+        let missing = if mp.contains_key("at") { "value" } else { "at" };
+        return err(
+            &join(path, missing),
+            node,
+            format!("a step disturbance needs both `at` and `value`; `{missing}` is missing"),
+            format!(
+                "write {{at: <first step, an integer >= 0>, value: [..]}} with {dim} = {len} values (one per {what})"
+            ),
+        );
+    };
+    let at = rd.integer(at, &join(path, "at"), 0, MAX_STEP_INDEX)?;
+    let value = rd.vector(value, &join(path, "value"), len, false)?;
+    Ok(StepDisturbance { at, value })
+}
+
+/// The `estimator` key of SPEC §5.
+fn read_estimator(rd: &mut Reader, node: &Node, n: usize, m: usize, p: usize) -> R<RawEstimator> {
+    if matches!(node.value, Value::Null) {
+        return err(
+            "estimator",
+            node,
+            "estimator is empty",
+            "write `estimator: {}` for the defaults (an output disturbance model, Qn = I, Rn = I), or remove the key",
+        );
+    }
+    let em = rd.mapping(node, "estimator", &["disturbance", "Qn", "Rn", "x0"])?;
+    let disturbance = match em.get("disturbance") {
+        None => RawDisturbance::Output,
+        Some(v) => read_disturbance(rd, v, n, p)?,
+    };
+    let nd = match &disturbance {
+        RawDisturbance::Output => p,
+        RawDisturbance::Input => m,
+        RawDisturbance::None => 0,
+        RawDisturbance::Explicit { bd, .. } => bd.ncols(),
+    };
+    let na = n + nd;
+    let qn = match em.get("Qn") {
+        Some(v) => rd.matrix(
+            v,
+            "estimator.Qn",
+            na,
+            na,
+            &format!("Qn is the covariance of [x; d]: n + nd = {n} + {nd} = {na}"),
+        )?,
+        None => DMatrix::identity(na, na),
+    };
+    let rn = match em.get("Rn") {
+        Some(v) => rd.matrix(
+            v,
+            "estimator.Rn",
+            p,
+            p,
+            &format!("Rn is p×p: p = {p} outputs, as C has"),
+        )?,
+        None => DMatrix::identity(p, p),
+    };
+    let x0 = match em.get("x0") {
+        Some(v) => rd.vector(v, "estimator.x0", n, false)?,
+        None => DVector::zeros(n),
+    };
+    Ok(RawEstimator {
+        disturbance,
+        nd,
+        qn,
+        rn,
+        x0,
+    })
+}
+
+/// `estimator.disturbance`: output | input | none | {Bd, Cd}.
+fn read_disturbance(rd: &mut Reader, node: &Node, n: usize, p: usize) -> R<RawDisturbance> {
+    const PATH: &str = "estimator.disturbance";
+    const NAMES: &[&str] = &["output", "input", "none"];
+    rd.note(PATH, node);
+    match &node.value {
+        Value::Str(s) if s == "output" => Ok(RawDisturbance::Output),
+        Value::Str(s) if s == "input" => Ok(RawDisturbance::Input),
+        Value::Str(s) if s == "none" => Ok(RawDisturbance::None),
+        Value::Map(_) => {
+            let dm = rd.mapping(node, PATH, &["Bd", "Cd"])?;
+            let (Some(bn), Some(cn)) = (dm.get("Bd"), dm.get("Cd")) else {
+                let missing = if dm.contains_key("Bd") { "Cd" } else { "Bd" };
+                return err(
+                    &join(PATH, missing),
+                    node,
+                    format!(
+                        "an explicit disturbance model needs both Bd and Cd; `{missing}` is missing"
+                    ),
+                    format!(
+                        "write {{Bd: [[..]], Cd: [[..]]}}: Bd is n×nd ({n} rows), Cd is p×nd ({p} rows)"
+                    ),
+                );
+            };
+            let bare = |v: &Node| matches!(v.value, Value::Int(_) | Value::Float(_));
+            let nd = explicit_shape(Some(bn))
+                .map(|s| s.1)
+                .or(explicit_shape(Some(cn)).map(|s| s.1))
+                .or(bare(bn).then_some(n))
+                .or(bare(cn).then_some(p))
+                .ok_or_else(|| {
+                    SpecError::new(
+                        join(PATH, "Bd"),
+                        bn.loc,
+                        "cannot tell the number of disturbance states nd from Bd and Cd",
+                        "write Bd as a list of rows, e.g. Bd: [[1.0], [0.0]] for one disturbance on the first state",
+                    )
+                })?;
+            if nd == 0 {
+                return err(
+                    &join(PATH, "Bd"),
+                    bn,
+                    "Bd and Cd have no columns: the model has no disturbance states",
+                    "write `disturbance: none` for a plain state estimator",
+                );
+            }
+            if nd > p {
+                return err(
+                    &join(PATH, "Bd"),
+                    bn,
+                    format!(
+                        "the model has nd = {nd} disturbance states but only p = {p} output(s): the augmented pair (Ca, Aa) is then never detectable, since rank [[A - I, Bd], [C, Cd]] = n + nd needs nd <= p"
+                    ),
+                    format!("use at most {p} disturbance column(s) in Bd and Cd"),
+                );
+            }
+            let bd = rd.matrix(
+                bn,
+                &join(PATH, "Bd"),
+                n,
+                nd,
+                &format!("Bd is n×nd: n = {n} rows as A has, nd = {nd} columns"),
+            )?;
+            let cd = rd.matrix(
+                cn,
+                &join(PATH, "Cd"),
+                p,
+                nd,
+                &format!("Cd is p×nd: p = {p} rows as C has, nd = {nd} columns as Bd has"),
+            )?;
+            Ok(RawDisturbance::Explicit { bd, cd })
+        }
+        _ => {
+            let named = match node.as_str().and_then(|s| suggest(s, NAMES)) {
+                Some(s) => format!("did you mean `{s}`? "),
+                None => String::new(),
+            };
+            err(
+                PATH,
+                node,
+                format!("unknown disturbance model {}", describe(node)),
+                format!("{named}write output, input, none or {{Bd: [[..]], Cd: [[..]]}}"),
+            )
+        }
+    }
+}
+
+/// The `measured_disturbance` key of SPEC §5; `signal` is `simulation.measured`, whose
+/// points may tell nv.
+fn read_measured(
+    rd: &mut Reader,
+    node: &Node,
+    n: usize,
+    p: usize,
+    signal: Option<&Node>,
+) -> R<RawMeasured> {
+    const PATH: &str = "measured_disturbance";
+    let mm = rd.mapping(node, PATH, &["B", "D"])?;
+    let Some(bn) = mm.get("B") else {
+        return err(
+            "measured_disturbance.B",
+            node,
+            "measured disturbances need `B` (Bv, n×nv: how v enters the state)",
+            format!("add B: [[..]] with n = {n} rows, one column per measured disturbance"),
+        );
+    };
+    let dn = mm.get("D");
+    let bare = |v: &Node| matches!(v.value, Value::Int(_) | Value::Float(_));
+    let signal_first = signal
+        .and_then(|s| sub(Some(&s), "points"))
+        .and_then(|pts| match &pts.value {
+            Value::Seq(v) => v.first().and_then(|f| match &f.value {
+                Value::Seq(x) => Some(x.len()),
+                Value::Int(_) | Value::Float(_) => Some(1),
+                _ => None,
+            }),
+            _ => None,
+        });
+    let nv = explicit_shape(Some(bn))
+        .map(|s| s.1)
+        .or(explicit_shape(dn).map(|s| s.1))
+        .or(bare(bn).then_some(n))
+        .or(dn.filter(|d| bare(d)).map(|_| p))
+        .or(signal_first)
+        .ok_or_else(|| {
+            SpecError::new(
+                "measured_disturbance.B",
+                bn.loc,
+                "cannot tell the number of measured disturbances nv from the spec",
+                "write B as a list of rows, e.g. B: [[0.0], [1.0]] for one disturbance on the second state",
+            )
+        })?;
+    if nv == 0 {
+        return err(
+            "measured_disturbance.B",
+            bn,
+            "B has no columns: there are no measured disturbances",
+            "give B one column per measured disturbance, or remove measured_disturbance",
+        );
+    }
+    if nv > MAX_MEASURED {
+        return err(
+            "measured_disturbance.B",
+            bn,
+            format!("{nv} measured disturbances is more than the limit of {MAX_MEASURED}"),
+            "feed forward fewer signals (combine them into fewer columns of B)",
+        );
+    }
+    let bv = rd.matrix(
+        bn,
+        "measured_disturbance.B",
+        n,
+        nv,
+        &format!("measured_disturbance.B is n×nv: n = {n} rows as A has, nv = {nv} columns"),
+    )?;
+    let dv = match dn {
+        Some(d) => rd.matrix(
+            d,
+            "measured_disturbance.D",
+            p,
+            nv,
+            &format!(
+                "measured_disturbance.D is p×nv: p = {p} rows as C has, nv = {nv} columns as B has"
+            ),
+        )?,
+        None => DMatrix::zeros(p, nv),
+    };
+    Ok(RawMeasured { bv, dv })
 }
 
 #[cfg(test)]

@@ -6,13 +6,18 @@
 //! but accepted: controllability and observability ranks, detectability of (C, A),
 //! least-squares steady-state targets, an initial state outside its constraints, a
 //! setpoint whose target violates the input or state bounds.
+//!
+//! SPEC §5 adds the estimator and the measured disturbances: Bv and an explicit Bd are
+//! discretised with the model; rejected are D ≠ 0 with an estimator, Qn not symmetric
+//! ≥ 0, Rn not symmetric > 0, an augmented pair (Ca, Aa) that is not detectable and a
+//! filter Riccati equation without a stabilising solution; `check` warns when nd < p.
 
 use nalgebra::{Complex, DMatrix, DVector};
 
 use super::error::{SpecError, Warning};
-use super::schema::RawSpec;
-use crate::analysis::{self, Definiteness, PbhReport, RankReport, Ssto};
-use crate::problem::{Problem, Simulation};
+use super::schema::{RawDisturbance, RawEstimator, RawSpec};
+use crate::analysis::{self, Definiteness, KalmanError, PbhReport, RankReport, Ssto};
+use crate::problem::{DisturbanceModel, Estimator, Measured, Problem, Simulation};
 
 /// Relative tolerance for "a target violates a bound": a target this close to the
 /// bound (relative to max(1, |bound|)) counts as inside, so that a setpoint exactly
@@ -35,6 +40,40 @@ pub struct Target {
     pub us: DVector<f64>,
     /// Relative residual ‖T [xs; us] − [0; r]‖ / max(1, ‖r‖): 0 when reachable exactly.
     pub residual: f64,
+}
+
+/// What the theory says about the estimator of SPEC §5 (`check` reports it).
+#[derive(Debug, Clone)]
+pub struct EstimatorAnalysis {
+    /// The disturbance model in use.
+    pub model: DisturbanceModel,
+    /// Number of disturbance states nd.
+    pub nd: usize,
+    /// The filter gain L ((n + nd) × p).
+    pub l: DMatrix<f64>,
+    /// The stabilising solution Pp of the filter Riccati equation.
+    pub pp: DMatrix<f64>,
+    /// Eigenvalues of Aa - L Ca Aa, the estimation error's dynamics.
+    pub eig_estimator: Vec<Complex<f64>>,
+    /// Whether (Ca, Aa) is detectable (true for every accepted spec).
+    pub augmented_detectable: bool,
+    /// nd = p: with constant disturbances the closed loop settles without offset on
+    /// every output (where the targets are exact).
+    pub offset_free: bool,
+    /// Relative residual of Pp in the filter Riccati equation.
+    pub residual: f64,
+    /// The method that solved it.
+    pub method: &'static str,
+}
+
+impl EstimatorAnalysis {
+    /// The largest modulus of the estimator's eigenvalues.
+    pub fn spectral_radius(&self) -> f64 {
+        self.eig_estimator
+            .iter()
+            .map(|l| l.norm())
+            .fold(0.0, f64::max)
+    }
 }
 
 /// What the theory says about a spec; what `mpc-gen check` reports.
@@ -68,6 +107,8 @@ pub struct Analysis {
     pub ssto: Ssto,
     /// The target of each trajectory point (of r = 0 without a trajectory).
     pub targets: Vec<Target>,
+    /// The estimator (SPEC §5); `None` without one.
+    pub estimator: Option<EstimatorAnalysis>,
     /// Warnings: legal but worth a look.
     pub warnings: Vec<Warning>,
 }
@@ -124,11 +165,19 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
 
     // Discretise (zero-order hold) when the model is continuous.
     let dt = raw.dt;
-    let (a, b) = match (raw.continuous, dt) {
-        (true, Some(dt)) => analysis::zoh(&raw.a, &raw.b, dt),
-        _ => (raw.a.clone(), raw.b.clone()),
-    };
-    if !a.iter().chain(b.iter()).all(|v| v.is_finite()) {
+    let Discrete {
+        a,
+        b,
+        bv,
+        bd: bd_explicit,
+    } = discretise(&raw);
+    let extra = bv.iter().chain(bd_explicit.iter());
+    if !a
+        .iter()
+        .chain(b.iter())
+        .chain(extra.flat_map(|m| m.iter()))
+        .all(|v| v.is_finite())
+    {
         return Err(SpecError::new(
             "A",
             raw.loc("A"),
@@ -373,6 +422,22 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
         }
     }
 
+    // SPEC §5: the estimator and the measured disturbances.
+    let (estimator, estimator_analysis) = match &raw.estimator {
+        Some(re) => {
+            let (e, ea) = build_estimator(&raw, re, &a, &b, bd_explicit, &mut warnings)?;
+            (Some(e), Some(ea))
+        }
+        None => (None, None),
+    };
+    let measured = match (&raw.measured, bv) {
+        (Some(rm), Some(bv)) => Some(Measured {
+            bv,
+            dv: rm.dv.clone(),
+        }),
+        _ => None,
+    };
+
     let problem = Problem {
         name: raw.name.clone(),
         dt,
@@ -392,17 +457,17 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
         horizon: raw.horizon,
         constraints: raw.constraints.clone(),
         trajectory: raw.trajectory.clone(),
-        estimator: None,
-        measured: None,
+        estimator,
+        measured,
         simulation: Simulation {
             x0: raw.x0.clone(),
             u_prev: raw.u_prev.clone(),
             steps: raw.steps,
             plant_a,
             plant_b,
-            input_disturbance: None,
-            output_disturbance: None,
-            measured: None,
+            input_disturbance: raw.input_disturbance.clone(),
+            output_disturbance: raw.output_disturbance.clone(),
+            measured: raw.measured_signal.clone(),
         },
         codegen: raw.codegen,
     };
@@ -421,7 +486,291 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
         k_n_uprev,
         ssto,
         targets,
+        estimator: estimator_analysis,
         warnings,
     };
     Ok((problem, analysis))
+}
+
+/// The discrete-time model matrices that the spec's `continuous` flag affects.
+struct Discrete {
+    /// A (n × n).
+    a: DMatrix<f64>,
+    /// B (n × m).
+    b: DMatrix<f64>,
+    /// Bv of `measured_disturbance` (n × nv).
+    bv: Option<DMatrix<f64>>,
+    /// An explicit Bd of `estimator.disturbance` (n × nd).
+    bd: Option<DMatrix<f64>>,
+}
+
+/// The discrete-time model: A, B, Bv from `measured_disturbance` and Bd from an
+/// explicit `estimator.disturbance`. With `continuous: true` one zero-order hold of A
+/// with `[B Bv Bd]` (SPEC §5); without Bv and an explicit Bd that is exactly the hold
+/// of (A, B) alone, bit for bit.
+fn discretise(raw: &RawSpec) -> Discrete {
+    let bv = raw.measured.as_ref().map(|m| &m.bv);
+    let bd = match raw.estimator.as_ref().map(|e| &e.disturbance) {
+        Some(RawDisturbance::Explicit { bd, .. }) => Some(bd),
+        _ => None,
+    };
+    let dt = match (raw.continuous, raw.dt) {
+        (true, Some(dt)) => dt,
+        _ => {
+            return Discrete {
+                a: raw.a.clone(),
+                b: raw.b.clone(),
+                bv: bv.cloned(),
+                bd: bd.cloned(),
+            };
+        }
+    };
+    let mut blocks = vec![&raw.b];
+    blocks.extend(bv);
+    blocks.extend(bd);
+    let (a, held) = analysis::zoh_blocks(&raw.a, &blocks, dt);
+    let nan = |m: &DMatrix<f64>| DMatrix::from_element(m.nrows(), m.ncols(), f64::NAN);
+    let mut held = held.into_iter();
+    let b = held.next().unwrap_or_else(|| nan(&raw.b));
+    let bv = bv.map(|m| held.next().unwrap_or_else(|| nan(m)));
+    let bd = bd.map(|m| held.next().unwrap_or_else(|| nan(m)));
+    Discrete { a, b, bv, bd }
+}
+
+/// The name of a disturbance model in messages.
+fn model_name(model: DisturbanceModel) -> &'static str {
+    match model {
+        DisturbanceModel::Output => "output",
+        DisturbanceModel::Input => "input",
+        DisturbanceModel::None => "none",
+        DisturbanceModel::Explicit => "explicit {Bd, Cd}",
+    }
+}
+
+/// The estimator of SPEC §5: D = 0, Qn ≥ 0, Rn > 0, Bd and Cd of the disturbance model,
+/// (Ca, Aa) detectable, the steady-state Kalman filter; warns when nd < p.
+fn build_estimator(
+    raw: &RawSpec,
+    re: &RawEstimator,
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    bd_explicit: Option<DMatrix<f64>>,
+    warnings: &mut Vec<Warning>,
+) -> Result<(Estimator, EstimatorAnalysis), SpecError> {
+    let (n, m, p) = (a.nrows(), b.ncols(), raw.c.nrows());
+    let disc = if raw.continuous {
+        " (of the zero-order-hold discretisation)"
+    } else {
+        ""
+    };
+    if let Some(((i, j), v)) = (0..raw.d.nrows())
+        .flat_map(|i| (0..raw.d.ncols()).map(move |j| (i, j)))
+        .map(|ij| (ij, raw.d[ij]))
+        .find(|(_, v)| *v != 0.0)
+    {
+        return Err(SpecError::new(
+            "D",
+            raw.loc("D"),
+            format!(
+                "an estimator needs D = 0, but D[{i}][{j}] = {v}: the input would feed through to the measured output y(k), which the estimator reads before u(k) is chosen"
+            ),
+            "set D to zero (or remove it), or remove `estimator` to give the controller the state",
+        ));
+    }
+    if let Some(e) = definiteness_error(
+        raw,
+        "estimator.Qn",
+        analysis::check_psd(&re.qn),
+        "positive semidefinite",
+    ) {
+        return Err(e);
+    }
+    if let Some(e) = definiteness_error(
+        raw,
+        "estimator.Rn",
+        analysis::check_pd(&re.rn),
+        "positive definite",
+    ) {
+        return Err(e);
+    }
+    let model = re.disturbance.model();
+    let (bd, cd) = match &re.disturbance {
+        RawDisturbance::Output => (DMatrix::zeros(n, p), DMatrix::identity(p, p)),
+        RawDisturbance::Input => (b.clone(), DMatrix::zeros(p, m)),
+        RawDisturbance::None => (DMatrix::zeros(n, 0), DMatrix::zeros(p, 0)),
+        RawDisturbance::Explicit { bd, cd } => {
+            (bd_explicit.unwrap_or_else(|| bd.clone()), cd.clone())
+        }
+    };
+    let nd = bd.ncols();
+    let mut est = Estimator {
+        model,
+        bd,
+        cd,
+        qn: re.qn.clone(),
+        rn: re.rn.clone(),
+        x0: re.x0.clone(),
+        pp: DMatrix::zeros(n + nd, n + nd),
+        l: DMatrix::zeros(n + nd, p),
+    };
+    let aa = est.aa(a);
+    let ca = est.ca(&raw.c);
+    let filter = analysis::kalman(&aa, &ca, &est.qn, &est.rn)
+        .map_err(|e| kalman_error(raw, &est, a, e, disc))?;
+    est.pp = filter.pp.clone();
+    est.l = filter.l.clone();
+    if nd < p {
+        warnings.push(Warning {
+            path: "estimator.disturbance".into(),
+            loc: raw.loc("estimator.disturbance"),
+            message: format!(
+                "the {} disturbance model has nd = {nd} disturbance state(s) for p = {p} output(s): zero offset is then not guaranteed on every output",
+                model_name(model)
+            ),
+        });
+    }
+    let ea = EstimatorAnalysis {
+        model,
+        nd,
+        l: filter.l,
+        pp: filter.pp,
+        eig_estimator: filter.eig_estimator,
+        augmented_detectable: filter.augmented_detectable,
+        offset_free: nd == p,
+        residual: filter.residual,
+        method: filter.method,
+    };
+    Ok((est, ea))
+}
+
+/// The spec error of a failed Kalman filter: which key, what fails, what to change.
+fn kalman_error(
+    raw: &RawSpec,
+    est: &Estimator,
+    a: &DMatrix<f64>,
+    e: KalmanError,
+    disc: &str,
+) -> SpecError {
+    let (n, nd, p) = (a.nrows(), est.nd(), raw.c.nrows());
+    let model = model_name(est.model);
+    match e {
+        KalmanError::NotDetectable { failing } => {
+            let plain = analysis::detectable(&raw.c, a);
+            if !plain.ok {
+                return SpecError::new(
+                    "C",
+                    raw.loc("C"),
+                    format!(
+                        "an estimator needs (C, A){disc} detectable, but the mode(s) λ = {} with |λ| >= 1 cannot be seen in y",
+                        fmt_modes(&plain.failing)
+                    ),
+                    "measure those modes (add rows to C), or remove `estimator` to give the controller the state",
+                );
+            }
+            // [[A - I, Bd], [C, Cd]]
+            let mut t = DMatrix::zeros(n + p, n + nd);
+            t.view_mut((0, 0), (n, n))
+                .copy_from(&(a - DMatrix::identity(n, n)));
+            t.view_mut((0, n), (n, nd)).copy_from(&est.bd);
+            t.view_mut((n, 0), (p, n)).copy_from(&raw.c);
+            t.view_mut((n, n), (p, nd)).copy_from(&est.cd);
+            let rank = analysis::numerical_rank(&t);
+            let why = match est.model {
+                DisturbanceModel::Output => {
+                    " (an output disturbance cannot be told apart from a mode of A at λ = 1, e.g. an integrating plant)"
+                }
+                DisturbanceModel::Input => {
+                    " (an input disturbance cannot be told apart from the state when the plant has a zero at 1, e.g. it differentiates its input)"
+                }
+                _ => "",
+            };
+            let hint = match est.model {
+                DisturbanceModel::Output => {
+                    "write `disturbance: input` (a constant load on the inputs, which an integrating plant can tell apart), or give an explicit {Bd, Cd}".to_owned()
+                }
+                DisturbanceModel::Input => {
+                    "write `disturbance: output`, or give an explicit {Bd, Cd}".to_owned()
+                }
+                _ => format!(
+                    "choose Bd and Cd so that [[A - I, Bd], [C, Cd]] has full column rank n + nd = {}",
+                    n + nd
+                ),
+            };
+            SpecError::new(
+                "estimator.disturbance",
+                raw.loc("estimator.disturbance"),
+                format!(
+                    "the augmented pair (Ca, Aa) of the {model} disturbance model{disc} is not detectable: the mode(s) λ = {} cannot be seen in y. With (C, A) detectable this needs rank [[A - I, Bd], [C, Cd]] = n + nd = {} (so nd <= p = {p}), but the rank is {rank}{why}",
+                    fmt_modes(&failing),
+                    n + nd
+                ),
+                hint,
+            )
+        }
+        KalmanError::NoiseFree { modes } => {
+            let silent: Vec<usize> = (0..nd)
+                .filter(|&i| est.qn.row(n + i).iter().all(|&v| v == 0.0))
+                .collect();
+            let (detail, hint) = if silent.is_empty() {
+                (
+                    String::new(),
+                    "give those modes process noise in Qn (e.g. a positive diagonal)".to_owned(),
+                )
+            } else {
+                let names: Vec<String> = silent.iter().map(|i| format!("d{i}")).collect();
+                let entries: Vec<String> = silent
+                    .iter()
+                    .map(|i| format!("Qn[{}][{}]", n + i, n + i))
+                    .collect();
+                (
+                    format!(
+                        " (Qn has no noise on the disturbance state(s) {}: {} = 0)",
+                        names.join(", "),
+                        entries.join(", ")
+                    ),
+                    format!(
+                        "give every disturbance state a positive Qn entry: {}",
+                        suggest_qn(&est.qn, n, &silent)
+                    ),
+                )
+            };
+            SpecError::new(
+                "estimator.Qn",
+                raw.loc("estimator.Qn"),
+                format!(
+                    "the Kalman filter's Riccati equation has no stabilising solution: the mode(s) λ = {} of the augmented model lie on the unit circle and get no process noise from Qn{detail}, so the filter would never correct them",
+                    fmt_modes(&modes)
+                ),
+                hint,
+            )
+        }
+        other => SpecError::new(
+            "estimator",
+            raw.loc("estimator"),
+            format!("the steady-state Kalman filter could not be computed: {other}"),
+            "check the scaling of A, C, Qn and Rn (entries spanning many orders of magnitude)",
+        ),
+    }
+}
+
+/// A concrete Qn with positive noise on the `silent` disturbance states (a diagonal Qn
+/// with its zeros at those states replaced by 1.0e-3), or which entries to raise.
+fn suggest_qn(qn: &DMatrix<f64>, n: usize, silent: &[usize]) -> String {
+    let diagonal = (0..qn.nrows()).all(|i| (0..qn.ncols()).all(|j| i == j || qn[(i, j)] == 0.0));
+    if diagonal && qn.nrows() <= 12 {
+        let mut d: Vec<f64> = qn.diagonal().iter().copied().collect();
+        for &i in silent {
+            if let Some(v) = d.get_mut(n + i) {
+                *v = 1e-3;
+            }
+        }
+        let items: Vec<String> = d.iter().map(|v| format!("{v:?}")).collect();
+        format!("e.g. Qn: {{diag: [{}]}}", items.join(", "))
+    } else {
+        let entries: Vec<String> = silent
+            .iter()
+            .map(|i| format!("Qn[{}][{}]", n + i, n + i))
+            .collect();
+        format!("make {} positive (e.g. 1.0e-3)", entries.join(", "))
+    }
 }
