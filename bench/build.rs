@@ -139,11 +139,13 @@ fn main() {
     );
     // Controller names in spec order, for the dispatch functions below.
     let mut names: Vec<String> = Vec::with_capacity(specs.len());
+    let mut nvs: Vec<usize> = Vec::with_capacity(specs.len());
     for spec in &specs {
         println!("cargo:rerun-if-changed={}", spec.display());
         let compiled = mpc_codegen::pipeline::compile_file(spec).expect("example compiles");
         let name = compiled.problem.name.clone();
         names.push(name.clone());
+        nvs.push(compiled.problem.nv());
         let files = emit::generate(
             &compiled,
             Langs {
@@ -175,10 +177,16 @@ fn main() {
         )
         .expect("write");
         let helper = out.join(format!("{name}_bench.c"));
+        // The bench's step: the measurement (x, or y with an estimator) followed by v
+        // (measured disturbances, given to _set_measured first).
+        let upper = name.to_uppercase();
         std::fs::write(
             &helper,
             format!(
-                "{dense}#include \"{name}.h\"\nsize_t {name}_ws_size(void) {{ return sizeof({name}_workspace); }}\n"
+                "{dense}#include \"{name}.h\"\nsize_t {name}_ws_size(void) {{ return sizeof({name}_workspace); }}\n\
+                 #if {upper}_HAS_ESTIMATOR\n#define MEAS {upper}_NY\n#else\n#define MEAS {upper}_NX\n#endif\n\
+                 int {name}_bench_step({name}_workspace *ws, const double *xv, const double *r, double *u)\n{{\n\
+                 #if {upper}_NV > 0\n    {name}_set_measured(ws, xv + MEAS);\n#endif\n    return {name}_step(ws, xv, r, u);\n}}\n"
             ),
         )
         .expect("write");
@@ -200,19 +208,24 @@ fn main() {
             .compile(&format!("mpcb_{name}"));
         writeln!(sizes, "    (\"{name}\", {t}, {d}, {bss}),").expect("write");
         writeln!(list, "    (\"{name}\", \"{}\"),", spec.display()).expect("write");
-        let nx = qp.n;
+        // The step's first argument: the measurement (x, or y with an estimator) then v.
+        let nx = if compiled.problem.estimator.is_some() {
+            qp.p
+        } else {
+            qp.n
+        } + qp.nv;
         let nu = qp.m;
-        let win = qp.ntheta - qp.n - qp.m;
+        let win = qp.ntheta - qp.n_state() - qp.m;
         write!(
             rs,
             "include!(concat!(env!(\"OUT_DIR\"), \"/{name}_mod.rs\"));\n\
              /// The C controller `{name}` (bindings).\npub mod {name}_c {{\n    \
              unsafe extern \"C\" {{\n        \
              pub fn {name}_init(ws: *mut u8);\n        \
-             pub fn {name}_step(ws: *mut u8, x: *const f64, r: *const f64, u: *mut f64) -> i32;\n        \
+             #[link_name = \"{name}_bench_step\"]\n        pub fn {name}_step(ws: *mut u8, x: *const f64, r: *const f64, u: *mut f64) -> i32;\n        \
              pub fn {name}_ws_size() -> usize;\n        \
              pub fn {name}_dense_pass(theta: *const f64, z: *const f64, out: *mut f64) -> f64;\n    }}\n    \
-             /// NX, NU, window, nz, nc, constrained.\n    pub const DIMS: (usize, usize, usize, usize, usize, bool) = ({nx}, {nu}, {win}, {nz}, {nc}, {constrained});\n}}\n"
+             /// the measurement and v, NU, window, nz, nc, constrained.\n    pub const DIMS: (usize, usize, usize, usize, usize, bool) = ({nx}, {nu}, {win}, {nz}, {nc}, {constrained});\n}}\n"
         )
         .expect("write");
     }
@@ -228,13 +241,20 @@ fn main() {
     }
     rs += "        _ => None,\n    }\n}\n";
     rs += "/// A Rust controller step `(x, r, u, reset) -> status` and its size in bytes.\npub fn rust_controller(name: &str) -> Option<(Box<dyn FnMut(&[f64], &[f64], &mut [f64], bool) -> i32>, usize)> {\n    match name {\n";
-    for n in &names {
+    for (n, nv) in names.iter().zip(nvs.iter()) {
+        let set_v = if *nv > 0 {
+            format!("let mut va = [0.0; {n}::NV]; va.copy_from_slice(&x[MEAS..]); c.set_measured(&va);")
+        } else {
+            String::new()
+        };
         write!(
             rs,
             "        \"{n}\" => {{\n            let mut c = {n}::Controller::new();\n            \
              let f = move |x: &[f64], r: &[f64], u: &mut [f64], reset: bool| -> i32 {{\n                \
              if reset {{ c = {n}::Controller::new(); }}\n                \
-             let mut xa = [0.0; {n}::NX]; xa.copy_from_slice(x);\n                \
+             const MEAS: usize = if {n}::HAS_ESTIMATOR {{ {n}::NY }} else {{ {n}::NX }};\n                \
+             let mut xa = [0.0; MEAS]; xa.copy_from_slice(&x[..MEAS]);\n                \
+             {set_v}\n                \
              let mut ra = [0.0; {n}::WINDOW]; ra.copy_from_slice(r);\n                \
              let (uu, s) = c.step(&xa, &ra);\n                u.copy_from_slice(&uu);\n                s\n            }};\n            \
              Some((Box::new(f), core::mem::size_of::<{n}::Controller>()))\n        }}\n"

@@ -455,8 +455,20 @@ fn cases() -> Vec<Case> {
             let mut worst = 0;
             for row in &trace.rows {
                 let w = pb.reference_window(row.k);
-                thetas.push(compiled.qp.theta(&row.x, &u_prev, &w));
-                xs.push(row.x.iter().copied().collect());
+                // θ's state part: x (or the estimate) then v; the controllers' step takes
+                // the measurement (x, or y with an estimator) then v.
+                let (state, meas): (Vec<f64>, Vec<f64>) = match &row.estimate {
+                    Some(e) => (
+                        e.iter().chain(row.v.iter()).copied().collect(),
+                        row.y.iter().chain(row.v.iter()).copied().collect(),
+                    ),
+                    None => {
+                        let s: Vec<f64> = row.x.iter().chain(row.v.iter()).copied().collect();
+                        (s.clone(), s)
+                    }
+                };
+                thetas.push(compiled.qp.theta(&nalgebra::DVector::from_vec(state), &u_prev, &w));
+                xs.push(meas);
                 windows.push(w.iter().copied().collect());
                 u_prev = row.u.clone();
                 worst = worst.max(row.iterations);

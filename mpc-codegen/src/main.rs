@@ -236,6 +236,14 @@ impl StepEngine for Progress<'_> {
         }
         out
     }
+
+    fn set_measured(&mut self, v: &nalgebra::DVector<f64>) {
+        self.inner.set_measured(v);
+    }
+
+    fn estimate(&self) -> Option<nalgebra::DVector<f64>> {
+        self.inner.estimate()
+    }
 }
 
 /// Write `bytes` to `path` through a temporary file in the same folder, renamed into
@@ -288,7 +296,7 @@ fn simulate(
     let mut compiled_engine;
     let inner: &mut dyn StepEngine = match engine {
         Engine::Reference => {
-            reference = match ReferenceEngine::new(compiled.qp.clone()) {
+            reference = match ReferenceEngine::controller(compiled.qp.clone(), &compiled.problem) {
                 Ok(r) => r,
                 Err(e) => {
                     eprintln!("error: {}: {e}", path.display());
@@ -393,7 +401,7 @@ fn verify(path: &std::path::Path, samples: usize, seed: u64, engines: &[String])
     let problem = &compiled.problem;
     let steps = problem.simulation.steps;
     let tol = v::tolerance(&compiled);
-    let new_reference = || ReferenceEngine::new(compiled.qp.clone());
+    let new_reference = || ReferenceEngine::controller(compiled.qp.clone(), &compiled.problem);
     let mut reference = match new_reference() {
         Ok(r) => r,
         Err(e) => {

@@ -41,8 +41,12 @@ pub struct Violation {
 /// outputs from step 1 on, the stages the QP constrains; soft groups are skipped),
 /// with tolerance `tol` relative to max(1, |bound|). Steps with an error status are
 /// checked for the input bounds only (their fallback input need not respect moves).
+/// With an estimator (SPEC §5) the state and output bounds hold for the controller's
+/// prediction from its estimate, not for the plant it cannot see (and y then carries
+/// the output disturbance), so only the input and move bounds are checked.
 pub fn check_constraints(compiled: &Compiled, trace: &Trace, tol: f64) -> Vec<Violation> {
     let c = &compiled.problem.constraints;
+    let plant_seen = compiled.problem.estimator.is_none();
     let mut out = Vec::new();
     let mut u_prev = compiled.problem.simulation.u_prev.clone();
     let test =
@@ -83,6 +87,7 @@ pub fn check_constraints(compiled: &Compiled, trace: &Trace, tol: f64) -> Vec<Vi
                 }
             }
             if row.k >= 1
+                && plant_seen
                 && c.soft.x.is_none()
                 && let Some(b) = &c.x
             {
@@ -91,6 +96,7 @@ pub fn check_constraints(compiled: &Compiled, trace: &Trace, tol: f64) -> Vec<Vi
                 }
             }
             if row.k >= 1
+                && plant_seen
                 && c.soft.y.is_none()
                 && let Some(b) = &c.y
             {
@@ -138,31 +144,52 @@ impl Rng {
 /// One random test point: (x, u(k-1), window).
 pub type Sample = (DVector<f64>, DVector<f64>, DVector<f64>);
 
-/// `count` random states (seeded): x uniform in the state box where finite, else
-/// within ±2·max(1, |x0|, |targets|) per entry; u(k-1) uniform in the input bounds
-/// (±scale where unbounded); the reference window of a random step of the loop.
+/// `count` random states (seeded), in what the controller's step takes: x uniform in
+/// the state box where finite, else within ±2·max(1, |x0|, |targets|) per entry — or,
+/// with an estimator (SPEC §5), the measured output y uniform in the output box where
+/// finite, else within ±2·max(1, |setpoints|) —; u(k-1) uniform in the input bounds
+/// (±scale where unbounded); the reference window of a random step of the loop. With
+/// an estimator the samples are a sequence: each engine's filter steps through them.
 pub fn random_samples(compiled: &Compiled, count: usize, seed: u64) -> Vec<Sample> {
     let p = &compiled.problem;
     let (n, m) = (p.nx(), p.nu());
     let mut rng = Rng::new(seed);
-    let mut scale_x = vec![1.0f64; n];
-    for t in &compiled.analysis.targets {
-        for (s, v) in scale_x.iter_mut().zip(t.xs.iter()) {
-            *s = s.max(v.abs());
+    let with_y = p.estimator.is_some();
+    let nmeas = if with_y { p.ny() } else { n };
+    let mut scale = vec![1.0f64; nmeas];
+    if with_y {
+        for t in &compiled.analysis.targets {
+            for (s, v) in scale.iter_mut().zip(t.r.iter()) {
+                *s = s.max(v.abs());
+            }
+        }
+        for s in scale.iter_mut() {
+            *s *= 2.0;
+        }
+    } else {
+        for t in &compiled.analysis.targets {
+            for (s, v) in scale.iter_mut().zip(t.xs.iter()) {
+                *s = s.max(v.abs());
+            }
+        }
+        for (s, v) in scale.iter_mut().zip(p.simulation.x0.iter()) {
+            *s = 2.0 * s.max(v.abs());
         }
     }
-    for (s, v) in scale_x.iter_mut().zip(p.simulation.x0.iter()) {
-        *s = 2.0 * s.max(v.abs());
-    }
+    let boxed = if with_y {
+        p.constraints.y.as_ref()
+    } else {
+        p.constraints.x.as_ref()
+    };
     let steps = p.simulation.steps.max(1) as u64;
     let mut out = Vec::with_capacity(count);
     for _ in 0..count {
         let x = DVector::from_iterator(
-            n,
-            (0..n).map(|i| {
-                let (lo, hi) = match &p.constraints.x {
+            nmeas,
+            (0..nmeas).map(|i| {
+                let (lo, hi) = match boxed {
                     Some(b) if b.min[i].is_finite() && b.max[i].is_finite() => (b.min[i], b.max[i]),
-                    _ => (-scale_x[i], scale_x[i]),
+                    _ => (-scale[i], scale[i]),
                 };
                 rng.range(lo, hi)
             }),

@@ -349,7 +349,8 @@ fn c_closed_loops_match_the_baked_and_reference_engines() {
         }
         let mut baked = BakedEngine::new(&g.baked);
         let tb = simulate(&g.problem, steps, &mut baked);
-        let mut reference = ReferenceEngine::new(compiled.qp.clone()).expect("reference");
+        let mut reference =
+            ReferenceEngine::controller(compiled.qp.clone(), &compiled.problem).expect("reference");
         let tr = simulate(&g.problem, steps, &mut reference);
         let d_baked = trace_diff(&tc, &tb);
         let d_ref = trace_diff(&tc, &tr);

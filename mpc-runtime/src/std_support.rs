@@ -35,6 +35,18 @@ impl<C: Controller> StepEngine for Adapter<C> {
         let u = DVector::from_iterator(C::NU, u.iter().map(|v| v.to_f64()));
         (u, status, self.controller.last_iterations())
     }
+
+    fn set_measured(&mut self, v: &DVector<f64>) {
+        let v: Vec<C::Real> = v.iter().map(|&a| C::Real::from_f64(a)).collect();
+        self.controller.set_measured(&v);
+    }
+
+    fn estimate(&self) -> Option<DVector<f64>> {
+        let mut out = std::vec![C::Real::default(); C::NX + C::ND];
+        self.controller
+            .estimate(&mut out)
+            .then(|| DVector::from_iterator(out.len(), out.iter().map(|v| v.to_f64())))
+    }
 }
 
 /// Run the spec's closed loop (`simulation`) with a generated controller.
@@ -65,7 +77,7 @@ pub struct Report {
 pub fn verify<C: Controller>(spec: &Path, controller: C) -> Result<Report, String> {
     let compiled = pipeline::compile_file(spec).map_err(|e| e.to_string())?;
     let steps = compiled.problem.simulation.steps;
-    let mut reference = ReferenceEngine::new(compiled.qp.clone()).map_err(|e| e.to_string())?;
+    let mut reference = ReferenceEngine::controller(compiled.qp.clone(), &compiled.problem).map_err(|e| e.to_string())?;
     let want = sim::simulate(&compiled.problem, steps, &mut reference);
     let got = run_closed_loop(&compiled, controller, steps);
     let mut report = Report {

@@ -197,7 +197,7 @@ fn frontend_arrays(
     }
     work.push(CWork {
         ctype: real.clone(),
-        field: "v",
+        field: "v_meas",
         len: d.nv.max(1),
         doc: "the measured disturbance v(k), set by _set_measured",
         zero: zero.clone(),

@@ -676,16 +676,16 @@ fn frontend_parts(problem: &Problem, baked: &Baked) -> Result<FrontendParts, Emi
         pub const NS: usize = #ns_l;
     });
     let mut fields = vec![
-        quote!(#[doc = " The measured disturbance v(k) (`set_measured`)."] v: [Real; NV]),
+        quote!(#[doc = " The measured disturbance v(k) (`set_measured`)."] v_meas: [Real; NV]),
         quote!(#[doc = " The QP parameter's state part (x̂, d̂, v) of the current step."] xs: [Real; NS]),
     ];
-    let mut init = vec![quote!(v: [0.0; NV]), quote!(xs: [0.0; NS])];
+    let mut init = vec![quote!(v_meas: [0.0; NV]), quote!(xs: [0.0; NS])];
     let mut statics = quote!();
     let mut methods = quote! {
         /// Gives the measured disturbance v(k) for the next step (zeros after `new`);
         /// the step keeps it for the estimator's next prediction.
         pub fn set_measured(&mut self, v: &[Real; NV]) {
-            self.v = *v;
+            self.v_meas = *v;
         }
     };
     if let Some(f) = filter {
@@ -754,7 +754,7 @@ fn frontend_parts(problem: &Problem, baked: &Baked) -> Result<FrontendParts, Emi
             fn state_part(&mut self, y: &[Real; NY]) {
                 let data = estimator::EstData { #(#data_fields,)* };
                 let u_prev = self.u_prev;
-                let v = self.v;
+                let v = self.v_meas;
                 let mut work = estimator::EstWork { #(#work_fields,)* };
                 if estimator::est_update(&data, &mut work, y, &u_prev, &v) {
                     estimator::est_state_part(&work, &v, &mut self.xs);
@@ -769,7 +769,7 @@ fn frontend_parts(problem: &Problem, baked: &Baked) -> Result<FrontendParts, Emi
         methods.extend(quote! {
             /// The QP's state part [x; v] into `xs`.
             fn state_part(&mut self, x: &[Real; NX]) {
-                for (o, s) in self.xs.iter_mut().zip(x.iter().chain(self.v.iter())) {
+                for (o, s) in self.xs.iter_mut().zip(x.iter().chain(self.v_meas.iter())) {
                     *o = *s;
                 }
             }

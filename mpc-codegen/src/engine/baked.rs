@@ -90,6 +90,13 @@ macro_rules! baked_engine {
                 Ok(Self::new(&bake(qp, problem)?))
             }
 
+            /// The bare QP routine: `step` then takes the whole state part of θ (x, and
+            /// with SPEC §5 d̂ and v) instead of what the controller's step takes.
+            pub fn theta_level(mut self) -> Self {
+                self.frontend = $front::passthrough(0);
+                self
+            }
+
             /// Cold start every solve (`true`) or warm start from the last working set.
             pub fn set_cold(&mut self, cold: bool) {
                 self.cold = cold;
@@ -423,18 +430,25 @@ mod tests {
         random: usize,
         seed: u64,
     ) -> Stats {
+        // The bare QP routines (their step takes θ's whole state part), compared at the
+        // states of the reference controller's closed loop.
         let mut reference = ReferenceEngine::new(qp.clone()).expect("reference");
-        let mut baked = BakedEngine::from_qp(qp, pb).expect("bake");
-        let trace = simulate(pb, steps, &mut reference);
+        let mut baked = BakedEngine::from_qp(qp, pb).expect("bake").theta_level();
+        let mut controller = ReferenceEngine::controller(qp.clone(), pb).expect("reference");
+        let trace = simulate(pb, steps, &mut controller);
         let mut st = Stats::default();
         let mut u_prev = pb.simulation.u_prev.clone();
         for row in &trace.rows {
             let w = pb.reference_window(row.k);
+            let state: Vec<f64> = match &row.estimate {
+                Some(e) => e.iter().chain(row.v.iter()).copied().collect(),
+                None => row.x.iter().chain(row.v.iter()).copied().collect(),
+            };
             compare_at(
                 qp,
                 &mut reference,
                 &mut baked,
-                &row.x,
+                &DVector::from_vec(state),
                 &u_prev,
                 &w,
                 &mut st,
@@ -469,8 +483,16 @@ mod tests {
             })
             .collect();
         let steps_total = pb.simulation.steps.max(1) as u64;
+        let extra = pb.nd() + pb.nv();
         for t in 0..random {
             let x = DVector::from_fn(n, |i, _| 1.1 * rng.uniform(xscale[i]));
+            // θ's d̂ and v (SPEC §5) in ±1.
+            let x = if extra > 0 {
+                let more = DVector::from_fn(extra, |_, _| rng.uniform(1.0));
+                DVector::from_iterator(n + extra, x.iter().chain(more.iter()).copied())
+            } else {
+                x
+            };
             let u_prev = DVector::from_fn(pb.nu(), |i, _| {
                 let lo = qp.u_min[i].max(-3.0);
                 let hi = qp.u_max[i].min(3.0);

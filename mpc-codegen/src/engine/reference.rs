@@ -110,7 +110,8 @@ impl std::fmt::Debug for ReferenceEngine {
 }
 
 impl ReferenceEngine {
-    /// An engine for the given QP (fails only if H is not positive definite).
+    /// An engine for the given QP (fails only if H is not positive definite). Its
+    /// `step` takes the whole state part of θ (x, and with SPEC §5 d̂ and v).
     pub fn new(qp: ParametricQp) -> Result<Self, QpError> {
         let chol =
             qp.h.clone()
@@ -133,7 +134,8 @@ impl ReferenceEngine {
         if qp.n_ineq() > 0 {
             cones.push(NonnegativeConeT(qp.n_ineq()));
         }
-        let frontend = Frontend::passthrough(qp.nv);
+        // θ-level: `step`'s x is the whole state part of θ (see `controller`).
+        let frontend = Frontend::passthrough(0);
         Ok(ReferenceEngine {
             qp,
             frontend,
@@ -145,10 +147,19 @@ impl ReferenceEngine {
     }
 
     /// Builds the QP of the problem and an engine for it.
-    /// With an estimator (SPEC §5) the engine runs the controller's Kalman filter (the
-    /// generated controllers' own routine, in f64) and `step` takes y(k).
+    /// The engine is a controller of `problem` (see [`ReferenceEngine::controller`]).
     pub fn from_problem(problem: &Problem) -> Result<Self, QpError> {
-        let mut engine = Self::new(qp::build(problem)?)?;
+        Self::controller(qp::build(problem)?, problem)
+    }
+
+    /// An engine for the QP `qp` of `problem` that is a whole controller, as the
+    /// generated code is: `step` takes what the generated step takes — x(k), or with an
+    /// estimator (SPEC §5) y(k), for which it runs the controller's Kalman filter (the
+    /// generated controllers' own routine, in f64) — and `set_measured` gives v(k).
+    /// [`ReferenceEngine::new`] is the bare QP solver, whose `step` takes the whole
+    /// state part (x, d̂, v) of θ.
+    pub fn controller(qp: ParametricQp, problem: &Problem) -> Result<Self, QpError> {
+        let mut engine = Self::new(qp)?;
         let filter = crate::bake::bake_filter(problem)
             .map_err(|e| QpError::Estimator(e.to_string()))?;
         engine.frontend = Frontend::new(filter.as_ref(), problem.nv());
