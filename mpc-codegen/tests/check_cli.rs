@@ -166,3 +166,191 @@ fn check_json_on_every_example_matches_independent_gains() {
         assert!(rel(&knu, &knu_ref) < 1e-6, "{}: K_N_uprev", spec.display());
     }
 }
+
+/// The stabilising prediction covariance of the Kalman filter by the plain Riccati
+/// recursion `P <- Aa P Aa' - Aa P Ca' (Ca P Ca' + Rn)^-1 Ca P Aa' + Qn` from `P = Qn`,
+/// until the relative change is below 1e-14; and the filter gain
+/// `L = P Ca' (Ca P Ca' + Rn)^-1`.
+fn kalman_iteration(
+    aa: &DMatrix<f64>,
+    ca: &DMatrix<f64>,
+    qn: &DMatrix<f64>,
+    rn: &DMatrix<f64>,
+) -> (DMatrix<f64>, DMatrix<f64>) {
+    let mut pp = qn.clone();
+    let mut converged = false;
+    for _ in 0..200_000 {
+        let s = ca * &pp * ca.transpose() + rn;
+        let g = s
+            .lu()
+            .solve(&(ca * &pp * aa.transpose()))
+            .expect("S invertible");
+        let next = aa * &pp * aa.transpose() - aa * &pp * ca.transpose() * g + qn;
+        let next = (&next + next.transpose()) * 0.5;
+        let change = (&next - &pp).norm() / next.norm();
+        pp = next;
+        if change < 1e-14 {
+            converged = true;
+            break;
+        }
+    }
+    assert!(converged, "the Kalman iteration converges");
+    let s = ca * &pp * ca.transpose() + rn;
+    let l = &pp * ca.transpose() * s.try_inverse().expect("S invertible");
+    (pp, l)
+}
+
+/// `[[A, Bd], [0, I]]` and `[C, Cd]`.
+fn augmented(
+    a: &DMatrix<f64>,
+    bd: &DMatrix<f64>,
+    c: &DMatrix<f64>,
+    cd: &DMatrix<f64>,
+) -> (DMatrix<f64>, DMatrix<f64>) {
+    let (n, nd, p) = (a.nrows(), bd.ncols(), c.nrows());
+    let aa = DMatrix::from_fn(n + nd, n + nd, |i, j| match (i < n, j < n) {
+        (true, true) => a[(i, j)],
+        (true, false) => bd[(i, j - n)],
+        (false, true) => 0.0,
+        (false, false) => f64::from(u8::from(i == j)),
+    });
+    let ca = DMatrix::from_fn(
+        p,
+        n + nd,
+        |i, j| if j < n { c[(i, j)] } else { cd[(i, j - n)] },
+    );
+    (aa, ca)
+}
+
+/// `check --json` of spec text written to a temporary file.
+fn check_json(name: &str, text: &str) -> Value {
+    let exe = env!("CARGO_BIN_EXE_mpc-gen");
+    let dir = std::env::temp_dir().join(format!("mpc-gen-check-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let path = dir.join(format!("{name}.yaml"));
+    std::fs::write(&path, text).expect("spec written");
+    let out = Command::new(exe)
+        .args(["check", "--json"])
+        .arg(&path)
+        .output()
+        .expect("runs");
+    let text_out = Command::new(exe)
+        .arg("check")
+        .arg(&path)
+        .output()
+        .expect("runs");
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{name}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report = String::from_utf8_lossy(&text_out.stdout);
+    assert!(
+        report.contains("\nestimator "),
+        "{name}: text report has the estimator section"
+    );
+    assert!(report.contains("L, filter gain"), "{name}");
+    serde_json::from_slice(&out.stdout).expect("one JSON object on stdout")
+}
+
+#[test]
+fn check_json_estimator_matches_an_independent_kalman_iteration() {
+    // Two outputs with output disturbances (nd = p = 2), a full Rn and measured
+    // disturbances.
+    let spec_output = "name: est_output
+A: [[0.95, 0.1, 0.0], [0.0, 0.9, 0.2], [0.0, -0.1, 0.8]]
+B: [[0.0], [0.1], [0.5]]
+C: [[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+Q: {diag: [1.0, 0.1, 0.1]}
+R: 0.1
+N: 8
+estimator:
+  disturbance: output
+  Qn: {diag: [1.0e-3, 2.0e-3, 1.0e-3, 1.0e-2, 5.0e-3]}
+  Rn: [[1.0e-2, 2.0e-3], [2.0e-3, 2.0e-2]]
+measured_disturbance:
+  B: [[0.0], [0.3], [0.0]]
+";
+    // A continuous double integrator with an input disturbance: Bd is the discretised B.
+    let spec_input = "name: est_input
+dt: 0.1
+continuous: true
+A: [[0.0, 1.0], [0.0, 0.0]]
+B: [[0.0], [1.0]]
+C: [[1.0, 0.0]]
+Q: {diag: [1.0, 0.1]}
+R: 0.01
+N: 10
+estimator:
+  disturbance: input
+  Qn: 1.0e-3
+  Rn: 1.0e-2
+  x0: [0.5, 0.0]
+";
+    for (name, text, model) in [
+        ("est_output", spec_output, "output"),
+        ("est_input", spec_input, "input"),
+    ] {
+        let js = check_json(name, text);
+        let est = &js["estimator"];
+        assert!(est.is_object(), "{name}: estimator object");
+        let raw = mpc_codegen::spec::read_bytes(text.as_bytes()).expect("valid spec");
+        let re = raw.estimator.as_ref().expect("an estimator");
+        let (a, b, c) = (mat(&js, "A_d"), mat(&js, "B_d"), raw.c.clone());
+        let (n, m, p) = (a.nrows(), b.ncols(), c.nrows());
+        let (bd, cd) = match model {
+            "output" => (DMatrix::zeros(n, p), DMatrix::identity(p, p)),
+            _ => (b.clone(), DMatrix::zeros(p, m)),
+        };
+        let nd = bd.ncols();
+        assert_eq!(est["nd"].as_u64(), Some(nd as u64), "{name}: nd");
+        assert_eq!(est["model"].as_str(), Some(model), "{name}: model");
+        assert_eq!(est["augmented_detectable"], Value::Bool(true), "{name}");
+        assert_eq!(est["offset_free"], Value::Bool(nd == p), "{name}");
+        let (aa, ca) = augmented(&a, &bd, &c, &cd);
+        let (pp_ref, l_ref) = kalman_iteration(&aa, &ca, &re.qn, &re.rn);
+        let (pp, l) = (mat(est, "Pp"), mat(est, "L"));
+        assert_eq!(pp.shape(), (n + nd, n + nd), "{name}: Pp shape");
+        assert_eq!(l.shape(), (n + nd, p), "{name}: L shape");
+        assert!(
+            rel(&pp, &pp_ref) < 1e-9,
+            "{name}: Pp differs from the Kalman iteration by {:e}",
+            rel(&pp, &pp_ref)
+        );
+        assert!(
+            rel(&l, &l_ref) < 1e-9,
+            "{name}: L differs from the Kalman iteration by {:e}",
+            rel(&l, &l_ref)
+        );
+        // eig_estimator: the eigenvalues of Aa - L Ca Aa, as [re, im] pairs.
+        let eig = est["eig_estimator"].as_array().expect("a list of pairs");
+        assert_eq!(
+            eig.len(),
+            n + nd,
+            "{name}: one eigenvalue per augmented state"
+        );
+        let mut got: Vec<f64> = eig
+            .iter()
+            .map(|z| {
+                let (re, im) = (z[0].as_f64().expect("re"), z[1].as_f64().expect("im"));
+                re.hypot(im)
+            })
+            .collect();
+        let f = &aa - &l_ref * &ca * &aa;
+        let mut want: Vec<f64> = f.complex_eigenvalues().iter().map(|z| z.norm()).collect();
+        got.sort_by(f64::total_cmp);
+        want.sort_by(f64::total_cmp);
+        for (g, w) in got.iter().zip(&want) {
+            assert!((g - w).abs() < 1e-7, "{name}: |λ| {g} vs {w}");
+        }
+        assert!(got.iter().all(|&r| r < 1.0), "{name}: the filter is stable");
+        if name == "est_output" {
+            assert_eq!(js["measured_disturbance"]["nv"].as_u64(), Some(1));
+            assert_eq!(mat(&js["measured_disturbance"], "Bv").shape(), (3, 1));
+        } else {
+            assert!(js.get("measured_disturbance").is_none());
+        }
+    }
+}

@@ -616,7 +616,7 @@ fn build_estimator(
     let aa = est.aa(a);
     let ca = est.ca(&raw.c);
     let filter = analysis::kalman(&aa, &ca, &est.qn, &est.rn)
-        .map_err(|e| kalman_error(raw, &est, a, e, disc))?;
+        .map_err(|e| kalman_error(raw, &est, (a, b), e, disc))?;
     est.pp = filter.pp.clone();
     est.l = filter.l.clone();
     if nd < p {
@@ -643,11 +643,12 @@ fn build_estimator(
     Ok((est, ea))
 }
 
-/// The spec error of a failed Kalman filter: which key, what fails, what to change.
+/// The spec error of a failed Kalman filter: which key, what fails, what to change
+/// (`a`, `b` are the discrete-time model).
 fn kalman_error(
     raw: &RawSpec,
     est: &Estimator,
-    a: &DMatrix<f64>,
+    (a, b): (&DMatrix<f64>, &DMatrix<f64>),
     e: KalmanError,
     disc: &str,
 ) -> SpecError {
@@ -662,19 +663,20 @@ fn kalman_error(
                     raw.loc("C"),
                     format!(
                         "an estimator needs (C, A){disc} detectable, but the mode(s) λ = {} with |λ| >= 1 cannot be seen in y",
-                        fmt_modes(&plain.failing)
+                        fmt_modes(&distinct(&plain.failing))
                     ),
                     "measure those modes (add rows to C), or remove `estimator` to give the controller the state",
                 );
             }
-            // [[A - I, Bd], [C, Cd]]
-            let mut t = DMatrix::zeros(n + p, n + nd);
-            t.view_mut((0, 0), (n, n))
-                .copy_from(&(a - DMatrix::identity(n, n)));
-            t.view_mut((0, n), (n, nd)).copy_from(&est.bd);
-            t.view_mut((n, 0), (p, n)).copy_from(&raw.c);
-            t.view_mut((n, n), (p, nd)).copy_from(&est.cd);
-            let rank = analysis::numerical_rank(&t);
+            let rank = disturbance_rank(a, &est.bd, &raw.c, &est.cd);
+            // Would the other standard model pass the rank test?
+            let m = b.ncols();
+            let input_ok =
+                || m <= p && disturbance_rank(a, b, &raw.c, &DMatrix::zeros(p, m)) == n + m;
+            let output_ok = || {
+                disturbance_rank(a, &DMatrix::zeros(n, p), &raw.c, &DMatrix::identity(p, p))
+                    == n + p
+            };
             let why = match est.model {
                 DisturbanceModel::Output => {
                     " (an output disturbance cannot be told apart from a mode of A at λ = 1, e.g. an integrating plant)"
@@ -685,11 +687,11 @@ fn kalman_error(
                 _ => "",
             };
             let hint = match est.model {
-                DisturbanceModel::Output => {
+                DisturbanceModel::Output if input_ok() => {
                     "write `disturbance: input` (a constant load on the inputs, which an integrating plant can tell apart), or give an explicit {Bd, Cd}".to_owned()
                 }
-                DisturbanceModel::Input => {
-                    "write `disturbance: output`, or give an explicit {Bd, Cd}".to_owned()
+                DisturbanceModel::Input if output_ok() => {
+                    "write `disturbance: output` (a constant offset on the outputs), or give an explicit {Bd, Cd}".to_owned()
                 }
                 _ => format!(
                     "choose Bd and Cd so that [[A - I, Bd], [C, Cd]] has full column rank n + nd = {}",
@@ -701,7 +703,7 @@ fn kalman_error(
                 raw.loc("estimator.disturbance"),
                 format!(
                     "the augmented pair (Ca, Aa) of the {model} disturbance model{disc} is not detectable: the mode(s) λ = {} cannot be seen in y. With (C, A) detectable this needs rank [[A - I, Bd], [C, Cd]] = n + nd = {} (so nd <= p = {p}), but the rank is {rank}{why}",
-                    fmt_modes(&failing),
+                    fmt_modes(&distinct(&failing)),
                     n + nd
                 ),
                 hint,
@@ -739,7 +741,7 @@ fn kalman_error(
                 raw.loc("estimator.Qn"),
                 format!(
                     "the Kalman filter's Riccati equation has no stabilising solution: the mode(s) λ = {} of the augmented model lie on the unit circle and get no process noise from Qn{detail}, so the filter would never correct them",
-                    fmt_modes(&modes)
+                    fmt_modes(&distinct(&modes))
                 ),
                 hint,
             )
@@ -772,5 +774,185 @@ fn suggest_qn(qn: &DMatrix<f64>, n: usize, silent: &[usize]) -> String {
             .map(|i| format!("Qn[{}][{}]", n + i, n + i))
             .collect();
         format!("make {} positive (e.g. 1.0e-3)", entries.join(", "))
+    }
+}
+
+/// rank [[A - I, Bd], [C, Cd]], the rank test of an augmented disturbance model (the
+/// SPEC §2 rank threshold): n + nd iff the disturbance modes are observable.
+fn disturbance_rank(
+    a: &DMatrix<f64>,
+    bd: &DMatrix<f64>,
+    c: &DMatrix<f64>,
+    cd: &DMatrix<f64>,
+) -> usize {
+    let (n, nd, p) = (a.nrows(), bd.ncols(), c.nrows());
+    if bd.nrows() != n || cd.shape() != (p, nd) || c.ncols() != n {
+        return 0;
+    }
+    let mut t = DMatrix::zeros(n + p, n + nd);
+    t.view_mut((0, 0), (n, n))
+        .copy_from(&(a - DMatrix::identity(n, n)));
+    t.view_mut((0, n), (n, nd)).copy_from(bd);
+    t.view_mut((n, 0), (p, n)).copy_from(c);
+    t.view_mut((n, n), (p, nd)).copy_from(cd);
+    analysis::numerical_rank(&t)
+}
+
+/// Modes for messages, each listed once (repeated eigenvalues agree to about 1e-6
+/// relative after rounding; a Jordan block's copies scatter by ε^(1/k)).
+fn distinct(modes: &[Complex<f64>]) -> Vec<Complex<f64>> {
+    let mut out: Vec<Complex<f64>> = Vec::new();
+    for &z in modes {
+        if !out
+            .iter()
+            .any(|w| (w - z).norm() <= 1e-6 * w.norm().max(1.0))
+        {
+            out.push(z);
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::problem::Interpolate;
+
+    const PLANT: &str = "name: t
+A: [[0.9, 0.1], [0.0, 0.8]]
+B: [[0.0], [0.1]]
+C: [[1.0, 0.0]]
+Q: {diag: [1.0, 1.0]}
+R: 1.0
+N: 5
+";
+
+    fn load(text: &str) -> (Problem, Analysis) {
+        crate::spec::load_bytes(text.as_bytes()).expect("a valid spec")
+    }
+
+    #[test]
+    fn estimator_defaults() {
+        let (pb, an) = load(&format!("{PLANT}estimator: {{}}\n"));
+        let est = pb.estimator.as_ref().expect("an estimator");
+        assert_eq!(est.model, DisturbanceModel::Output);
+        assert_eq!((pb.nd(), pb.nv()), (1, 0));
+        assert_eq!(est.qn, DMatrix::identity(3, 3));
+        assert_eq!(est.rn, DMatrix::identity(1, 1));
+        assert_eq!(est.x0, DVector::zeros(2));
+        assert_eq!(est.cd, DMatrix::identity(1, 1));
+        assert_eq!(est.bd, DMatrix::zeros(2, 1));
+        let ea = an.estimator.as_ref().expect("analysed");
+        assert!(ea.offset_free && ea.augmented_detectable);
+        assert_eq!(ea.l, est.l);
+        assert!(ea.spectral_radius() < 1.0);
+        assert!(an.warnings.is_empty(), "{:?}", an.warnings);
+        // Without §5 keys nothing of it is there.
+        let (pb, an) = load(PLANT);
+        assert!(pb.estimator.is_none() && pb.measured.is_none() && an.estimator.is_none());
+        assert!(pb.simulation.measured.is_none());
+    }
+
+    #[test]
+    fn fewer_disturbances_than_outputs_warns_at_the_key() {
+        let (pb, an) = load(&format!("{PLANT}estimator:\n  disturbance: none\n"));
+        assert_eq!(pb.nd(), 0);
+        let w = an
+            .warnings
+            .iter()
+            .find(|w| w.path == "estimator.disturbance")
+            .expect("the nd < p warning");
+        assert!(
+            w.message
+                .contains("zero offset is then not guaranteed on every output")
+        );
+        assert_eq!(w.loc.map(|l| l.line), Some(9));
+        assert!(!an.estimator.as_ref().expect("analysed").offset_free);
+    }
+
+    #[test]
+    fn continuous_model_discretises_bv_and_bd_with_b() {
+        let cont = "name: t
+dt: 0.2
+continuous: true
+A: [[-0.3, 1.0], [-2.0, -0.1]]
+B: [[0.0], [1.0]]
+C: [[1.0, 0.0]]
+Q: {diag: [1.0, 1.0]}
+R: 1.0
+N: 5
+";
+        let (a_c, b_c) = (
+            DMatrix::from_row_slice(2, 2, &[-0.3, 1.0, -2.0, -0.1]),
+            DMatrix::from_row_slice(2, 1, &[0.0, 1.0]),
+        );
+        // Without §5 keys: exactly the hold of (A, B).
+        let (pb, _) = load(cont);
+        let (ad, bd) = analysis::zoh(&a_c, &b_c, 0.2);
+        assert_eq!((&pb.a, &pb.b), (&ad, &bd));
+        // An input disturbance uses the discretised B, bit for bit.
+        let (pb, _) = load(&format!("{cont}estimator: {{disturbance: input}}\n"));
+        assert_eq!((&pb.a, &pb.b), (&ad, &bd));
+        assert_eq!(pb.bd(), pb.b);
+        // Bv and an explicit Bd are held with the model.
+        let (pb, _) = load(&format!(
+            "{cont}estimator:\n  disturbance: {{Bd: [[1.0], [0.0]], Cd: [[0.0]]}}\nmeasured_disturbance:\n  B: [[0.5, 0.0], [0.0, 2.0]]\n  D: [[0.0, 0.1]]\n"
+        ));
+        let bv_c = DMatrix::from_row_slice(2, 2, &[0.5, 0.0, 0.0, 2.0]);
+        let bd_c = DMatrix::from_row_slice(2, 1, &[1.0, 0.0]);
+        let (_, bvd) = analysis::zoh(&a_c, &bv_c, 0.2);
+        let (_, bdd) = analysis::zoh(&a_c, &bd_c, 0.2);
+        assert!((&pb.a - &ad).norm() < 1e-14);
+        assert!((&pb.b - &bd).norm() < 1e-14);
+        assert!((pb.bv() - bvd).norm() < 1e-14);
+        assert!((pb.bd() - bdd).norm() < 1e-14);
+        assert_eq!(pb.dv(), DMatrix::from_row_slice(1, 2, &[0.0, 0.1]));
+        assert_eq!(pb.cd(), DMatrix::zeros(1, 1));
+        // The plant defaults to the (discretised) model.
+        assert_eq!(pb.simulation.plant_b, pb.b);
+    }
+
+    #[test]
+    fn simulation_disturbances_and_the_measured_signal() {
+        let (pb, _) = load(&format!(
+            "{PLANT}measured_disturbance:\n  B: [[0.0], [1.0]]\nsimulation:\n  disturbance:\n    input: {{at: 3, value: [0.5]}}\n    output: {{at: 0, value: 0.1}}\n  measured: {{points: [0.0, 2.0], times: [0, 4], interpolate: linear}}\n"
+        ));
+        let sim = &pb.simulation;
+        let wu = sim.input_disturbance.as_ref().expect("input step");
+        assert_eq!((wu.at, wu.value[0]), (3, 0.5));
+        assert_eq!(
+            sim.output_disturbance.as_ref().map(|w| w.value[0]),
+            Some(0.1)
+        );
+        let v = sim.measured.as_ref().expect("a signal");
+        assert_eq!(v.interpolate, Interpolate::Linear);
+        assert!(!v.preview);
+        assert_eq!(pb.measured_at(2)[0], 1.0);
+        assert_eq!(pb.measured_at(9)[0], 2.0);
+        assert_eq!(pb.dv(), DMatrix::zeros(1, 1));
+    }
+
+    #[test]
+    fn estimator_errors_name_their_keys() {
+        let cases = [
+            (
+                format!("{PLANT}estimator:\n  Qn: {{diag: [1.0, 1.0, 0.0]}}\n"),
+                "estimator.Qn",
+            ),
+            (
+                format!("{PLANT}estimator:\n  disturbance: input\n  Rn: -1.0\n"),
+                "estimator.Rn",
+            ),
+            (
+                PLANT.replace("A: [[0.9, 0.1], [0.0, 0.8]]", "A: [[1.0, 0.1], [0.0, 0.8]]")
+                    + "estimator: {}\n",
+                "estimator.disturbance",
+            ),
+        ];
+        for (text, key) in cases {
+            let e = crate::spec::load_bytes(text.as_bytes()).expect_err("rejected");
+            assert_eq!(e.path, key, "{e}");
+            assert!(e.loc.is_some(), "{e}");
+        }
     }
 }

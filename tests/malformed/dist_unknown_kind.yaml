@@ -1,0 +1,12 @@
+name: corpus
+A: [[0.9, 0.1], [0.0, 0.8]]
+B: [[0.0], [0.1]]
+C: [[1.0, 0.0]]
+Q: {diag: [1.0, 1.0]}
+R: 1.0
+N: 10
+simulation:
+  disturbance:
+    inptu: {at: 5, value: [1.0]}
+# expect: simulation.disturbance.inptu (line 10
+# expect: did you mean `input`

@@ -1,0 +1,14 @@
+name: corpus
+A: [[0.9, 0.1], [0.0, 0.8]]
+B: [[0.0], [0.1]]
+C: [[1.0, 0.0]]
+Q: {diag: [1.0, 1.0]}
+R: 1.0
+N: 10
+estimator:
+  disturbance:
+    Bd: [[1.0, 0.0], [0.0, 1.0]]
+    Cd: [[0.0, 0.0]]
+# expect: estimator.disturbance.Bd (line 10
+# expect: nd = 2
+# expect: nd <= p

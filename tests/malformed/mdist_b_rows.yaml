@@ -1,0 +1,12 @@
+name: corpus
+A: [[0.9, 0.1], [0.0, 0.8]]
+B: [[0.0], [0.1]]
+C: [[1.0, 0.0]]
+Q: {diag: [1.0, 1.0]}
+R: 1.0
+N: 10
+measured_disturbance:
+  B: [[0.0], [1.0], [2.0]]
+# expect: measured_disturbance.B (line 9
+# expect: has 3 rows
+# expect: n = 2 rows

@@ -1,0 +1,13 @@
+name: corpus
+A: [[0.9, 0.1], [0.0, 0.8]]
+B: [[0.0], [0.1]]
+C: [[1.0, 0.0]]
+Q: {diag: [1.0, 1.0]}
+R: 1.0
+N: 10
+measured_disturbance:
+  B: [[0.0], [1.0]]
+simulation:
+  measured: {points: [[0.0]], preview: true}
+# expect: simulation.measured.preview (line 11
+# expect: unknown key `preview`
