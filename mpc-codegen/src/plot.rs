@@ -1,19 +1,32 @@
-//! Closed-loop figures: outputs against their references, inputs as staircases.
+//! Closed-loop figures: outputs against their references, estimates against the
+//! plant, inputs and measured disturbances as staircases.
 //!
 //! [`plot`] draws a [`Trace`] the way a control engineer reads a closed loop:
 //!
 //! * one panel per output `y_i`, solid, against its reference `r_i` (dashed; a
 //!   staircase unless the trajectory ramps linearly), with finite output bounds
 //!   as thin horizontal lines;
+//! * with an estimator (SPEC §5), one panel per state the outputs read (a non-zero
+//!   column of C): the plant's `x_i` as a wide pale band, the estimate `xhat_i`
+//!   dashed over it in the same colour, with finite state bounds; then one panel
+//!   with every component of the disturbance estimate `dhat` (titled with the
+//!   disturbance model), over the step disturbance the plant was given when the
+//!   model describes it exactly (an input step for `disturbance: input`, an output
+//!   step for `output`);
+//! * with measured disturbances (SPEC §5), one panel with every component of `v`,
+//!   held over each step as the plant sees it;
 //! * one panel per input `u_i`, drawn as the zero-order hold it is (`u(k)` holds
 //!   from `t_k` to `t_{k+1}`), with finite input bounds;
 //! * steps whose controller status is not 0 marked with small triangles at the
 //!   foot of the input panels (orange: usable but not optimal, red: error);
 //! * time in seconds on the x axis when the problem has a sample time, else the
-//!   step index.
+//!   step index; the subtitle names the unmeasured disturbance steps of the loop.
 //!
-//! At most [`MAX_PANELS`] panels are stacked; signals beyond that share the last
-//! output or input panel, which says so in its title. The file type follows the
+//! Panels appear only for the data there is: a spec without SPEC §5 keys gets
+//! exactly the outputs and inputs, and an estimator whose estimate the trace lacks
+//! gets no estimate panels. At most [`MAX_PANELS`] panels are stacked; signals
+//! beyond that share the last output, state-estimate or input panel, which says so
+//! in its title. The file type follows the
 //! extension: `.svg` or `.png`. Text is laid out (and, in PNGs, rasterised) with
 //! the DejaVu Sans font compiled into the binary, so no system font is needed.
 //! Non-finite samples are left out as gaps; nothing in the trace can panic.
@@ -27,7 +40,9 @@ use plotters::prelude::*;
 use plotters::style::FontStyle;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
-use crate::problem::{Interpolate, Problem};
+use nalgebra::DVector;
+
+use crate::problem::{DisturbanceModel, Interpolate, Problem, StepDisturbance};
 use crate::trace::Trace;
 
 /// Most panels stacked in one figure; further signals share the last panel.
@@ -104,7 +119,8 @@ enum Format {
 /// extension is `.svg` and as PNG when it is `.png` (case-insensitive).
 ///
 /// The figure has a title with the problem name, one panel per output (output
-/// against reference, output bounds) and one per input (zero-order-hold
+/// against reference, output bounds), with SPEC §5 the estimates against the
+/// plant and the measured disturbances, and one panel per input (zero-order-hold
 /// staircase, input bounds, marks at steps with a non-zero status), stacked
 /// over a common time axis. See the [module docs](self) for the details.
 ///
@@ -155,16 +171,86 @@ fn register_font() -> bool {
 /// What one panel shows.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Kind {
+    /// Outputs y against their references.
     Output,
+    /// Plant states the outputs read against their estimates x̂ (SPEC §5).
+    Estimate,
+    /// The disturbance estimate d̂ (SPEC §5), every component in one panel.
+    Disturbance,
+    /// The measured disturbance v (SPEC §5), every component in one panel.
+    Measured,
+    /// Inputs u as zero-order-hold staircases.
     Input,
 }
 
+impl Kind {
+    /// The signal's symbol in titles, legends and axis labels (the CSV's names).
+    fn symbol(self) -> &'static str {
+        match self {
+            Kind::Output => "y",
+            Kind::Estimate => "x",
+            Kind::Disturbance => "dhat",
+            Kind::Measured => "v",
+            Kind::Input => "u",
+        }
+    }
+
+    /// The palette entry of the panel's first signal.
+    fn color_offset(self) -> usize {
+        match self {
+            Kind::Output | Kind::Estimate => 0,
+            Kind::Input => 1,
+            Kind::Disturbance => 2,
+            Kind::Measured => 4,
+        }
+    }
+}
+
 /// One stacked panel and the signal indices it carries.
+#[derive(Debug, Clone, PartialEq, Eq)]
 struct Panel {
     kind: Kind,
     signals: Vec<usize>,
     /// Some signals were folded into this panel because of [`MAX_PANELS`].
     shared: bool,
+}
+
+/// The signals a trace has data for, per panel kind: what [`layout`] stacks.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+struct Contents {
+    /// Number of outputs p.
+    outputs: usize,
+    /// The states the outputs read (a non-zero column of C), when the problem has an
+    /// estimator and the trace carries its estimate; else empty.
+    estimated: Vec<usize>,
+    /// Number of disturbance states nd, when the trace carries the estimate; else 0.
+    disturbances: usize,
+    /// Number of measured disturbances nv, when the trace carries v; else 0.
+    measured: usize,
+    /// Number of inputs m.
+    inputs: usize,
+}
+
+impl Contents {
+    fn of(problem: &Problem, trace: &Trace) -> Self {
+        let (n, nd, nv) = (problem.nx(), problem.nd(), problem.nv());
+        let has_estimate = problem.estimator.is_some()
+            && trace
+                .rows
+                .iter()
+                .any(|r| r.estimate.as_ref().is_some_and(|e| e.len() == n + nd));
+        let read = (0..problem.c.ncols())
+            .filter(|&j| problem.c.column(j).iter().any(|&c| c != 0.0))
+            .collect();
+        let has_v = nv > 0 && trace.rows.iter().any(|r| r.v.len() == nv);
+        Contents {
+            outputs: problem.ny(),
+            estimated: if has_estimate { read } else { Vec::new() },
+            disturbances: if has_estimate { nd } else { 0 },
+            measured: if has_v { nv } else { 0 },
+            inputs: problem.nu(),
+        }
+    }
 }
 
 /// Everything [`plot`] draws, prepared independently of the backend.
@@ -173,10 +259,11 @@ struct Figure<'a> {
     trace: &'a Trace,
     /// x coordinate of each row (seconds or step index), always finite.
     xs: Vec<f64>,
-    /// Where each row's hold interval ends, always finite and > xs[k].
+    /// Where each row's hold interval ends, always finite and > `xs[k]`.
     x_next: Vec<f64>,
     x_range: (f64, f64),
-    time_axis: bool,
+    /// The sample time, when the x axis is time.
+    dt: Option<f64>,
     panels: Vec<Panel>,
 }
 
@@ -215,8 +302,8 @@ impl<'a> Figure<'a> {
             xs,
             x_next,
             x_range,
-            time_axis: dt.is_some(),
-            panels: layout(problem.ny(), problem.nu()),
+            dt,
+            panels: layout(&Contents::of(problem, trace)),
         }
     }
 
@@ -235,25 +322,14 @@ impl<'a> Figure<'a> {
     ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
         root.fill(&WHITE)?;
         let (head, body) = root.split_vertically(TITLE_HEIGHT);
-        let faults = self.trace.rows.iter().filter(|r| r.status != 0).count();
         let title = format!("{}: closed loop", self.problem.name);
-        let steps = self.trace.rows.len();
-        let subtitle = format!(
-            "{steps} step{}, horizon N = {}{}",
-            if steps == 1 { "" } else { "s" },
-            self.problem.horizon,
-            match faults {
-                0 => String::from(", all steps solved"),
-                n => format!(", {n} step(s) with status != 0"),
-            }
-        );
         head.draw(&Text::new(
             title,
             (14, 8),
             (FAMILY, 22).into_font().color(&BLACK),
         ))?;
         head.draw(&Text::new(
-            subtitle,
+            self.subtitle(),
             (14, 34),
             (FAMILY, 14).into_font().color(&RGBColor(90, 90, 90)),
         ))?;
@@ -271,20 +347,98 @@ impl<'a> Figure<'a> {
         Ok(())
     }
 
-    /// The finite, clamped sample of signal `i` of `kind` at row `k`.
+    /// Steps, horizon, solver summary and the unmeasured disturbances of the loop.
+    fn subtitle(&self) -> String {
+        let faults = self.trace.rows.iter().filter(|r| r.status != 0).count();
+        let steps = self.trace.rows.len();
+        let mut subtitle = format!(
+            "{steps} step{}, horizon N = {}{}",
+            if steps == 1 { "" } else { "s" },
+            self.problem.horizon,
+            match faults {
+                0 => String::from(", all steps solved"),
+                n => format!(", {n} step(s) with status != 0"),
+            }
+        );
+        let sim = &self.problem.simulation;
+        for (what, step) in [
+            ("input", &sim.input_disturbance),
+            ("output", &sim.output_disturbance),
+        ] {
+            let Some(step) = step else { continue };
+            let value = match step.value.as_slice() {
+                [v] => tick(*v),
+                vs => {
+                    let vs: Vec<String> = vs.iter().map(|v| tick(*v)).collect();
+                    format!("[{}]", vs.join(", "))
+                }
+            };
+            let from = match self.dt {
+                Some(dt) => format!("t = {} s", tick(step.at as f64 * dt)),
+                None => format!("k = {}", step.at),
+            };
+            subtitle.push_str(&format!(
+                "; unmeasured {what} disturbance {value} from {from}"
+            ));
+        }
+        subtitle
+    }
+
+    /// The estimate `[x̂; d̂]` of row `k`, when it has the length n + nd.
+    fn estimate(&self, k: usize) -> Option<&DVector<f64>> {
+        let len = self.problem.nx() + self.problem.nd();
+        self.trace.rows[k]
+            .estimate
+            .as_ref()
+            .filter(|e| e.len() == len)
+    }
+
+    /// The finite, clamped sample of signal `i` of `kind` at row `k` (for an
+    /// estimate panel the plant's state).
     fn value(&self, kind: Kind, i: usize, k: usize) -> Option<f64> {
         let row = &self.trace.rows[k];
         let v = match kind {
-            Kind::Output => row.y.get(i),
-            Kind::Input => row.u.get(i),
+            Kind::Output => row.y.get(i).copied(),
+            Kind::Input => row.u.get(i).copied(),
+            Kind::Estimate => row.x.get(i).copied(),
+            Kind::Disturbance => self
+                .estimate(k)
+                .and_then(|e| e.get(self.problem.nx() + i))
+                .copied(),
+            Kind::Measured => row.v.get(i).copied(),
         };
-        v.copied().filter(|v| v.is_finite()).map(clamp)
+        v.filter(|v| v.is_finite()).map(clamp)
     }
 
-    /// The finite, clamped reference r_i(k).
-    fn reference(&self, i: usize, k: usize) -> Option<f64> {
-        let r = self.trace.rows[k].r.get(i).copied();
-        r.filter(|v| v.is_finite()).map(clamp)
+    /// The finite, clamped sample of the dashed line drawn with signal `i` of `kind`
+    /// at row `k`: the reference r_i, the estimate x̂_i, or the disturbance injected
+    /// into the plant that d̂_i estimates.
+    fn companion(&self, kind: Kind, i: usize, k: usize) -> Option<f64> {
+        let v = match kind {
+            Kind::Output => self.trace.rows[k].r.get(i).copied(),
+            Kind::Estimate => self.estimate(k).and_then(|e| e.get(i)).copied(),
+            Kind::Disturbance => self.injected().and_then(|(_, w)| {
+                let on = self.trace.rows[k].k >= w.at;
+                w.value.get(i).map(|&v| if on { v } else { 0.0 })
+            }),
+            Kind::Measured | Kind::Input => None,
+        };
+        v.filter(|v| v.is_finite()).map(clamp)
+    }
+
+    /// The step disturbance of the simulated plant that the disturbance state models
+    /// exactly (an input step for `disturbance: input`, an output step for `output`,
+    /// the other kind absent), with its symbol; `None` when there is no such step.
+    fn injected(&self) -> Option<(&'static str, &StepDisturbance)> {
+        let est = self.problem.estimator.as_ref()?;
+        let sim = &self.problem.simulation;
+        let (sym, step, other) = match est.model {
+            DisturbanceModel::Input => ("w_u", &sim.input_disturbance, &sim.output_disturbance),
+            DisturbanceModel::Output => ("w_y", &sim.output_disturbance, &sim.input_disturbance),
+            DisturbanceModel::None | DisturbanceModel::Explicit => return None,
+        };
+        let step = step.as_ref().filter(|s| s.value.len() == est.nd())?;
+        other.is_none().then_some((sym, step))
     }
 
     /// The finite bounds of signal `i` of `kind`, lower then upper.
@@ -292,6 +446,8 @@ impl<'a> Figure<'a> {
         let group = match kind {
             Kind::Output => self.problem.constraints.y.as_ref(),
             Kind::Input => self.problem.constraints.u.as_ref(),
+            Kind::Estimate => self.problem.constraints.x.as_ref(),
+            Kind::Disturbance | Kind::Measured => None,
         };
         let Some(b) = group else {
             return Vec::new();
@@ -345,18 +501,52 @@ impl<'a> Figure<'a> {
     }
 
     fn panel_title(&self, panel: &Panel) -> String {
-        let (what, sym) = match panel.kind {
-            Kind::Output => ("output", "y"),
-            Kind::Input => ("input", "u"),
-        };
-        match panel.signals.as_slice() {
-            [i] => format!("{what} {sym}{i}"),
-            [first, .., last] if panel.shared => {
+        let sym = panel.kind.symbol();
+        let shared = format!("(shared axes: more than {MAX_PANELS} panels)");
+        match (panel.kind, panel.signals.as_slice()) {
+            (Kind::Output | Kind::Input, signals) => {
+                let what = if panel.kind == Kind::Output {
+                    "output"
+                } else {
+                    "input"
+                };
+                match signals {
+                    [i] => format!("{what} {sym}{i}"),
+                    [first, .., last] if panel.shared => {
+                        format!("{what}s {sym}{first}..{sym}{last} {shared}")
+                    }
+                    _ => format!("{what}s"),
+                }
+            }
+            (Kind::Estimate, [i]) => format!("state x{i}: plant and estimate"),
+            (Kind::Estimate, signals) => {
+                format!("states {} and estimates {shared}", names(sym, signals))
+            }
+            (Kind::Disturbance, _) => {
+                let model = match self.problem.estimator.as_ref().map(|e| e.model) {
+                    Some(DisturbanceModel::Output) => "output model: d adds to y",
+                    Some(DisturbanceModel::Input) => "input model: d adds to u",
+                    _ => "the spec's Bd, Cd",
+                };
+                format!("disturbance estimate ({model})")
+            }
+            (Kind::Measured, [i]) => format!("measured disturbance v{i} (fed forward)"),
+            (Kind::Measured, signals) => {
                 format!(
-                    "{what}s {sym}{first}..{sym}{last} (shared axes: more than {MAX_PANELS} panels)"
+                    "measured disturbances {} (fed forward)",
+                    names(sym, signals)
                 )
             }
-            _ => format!("{what}s"),
+        }
+    }
+
+    /// The label of the panel's y axis.
+    fn y_desc(panel: &Panel) -> String {
+        let sym = panel.kind.symbol();
+        match (panel.kind, panel.signals.as_slice()) {
+            (Kind::Disturbance | Kind::Measured, [_, _, ..]) => String::from(sym),
+            (_, [i]) => format!("{sym}{i}"),
+            _ => String::from(sym),
         }
     }
 
@@ -370,15 +560,15 @@ impl<'a> Figure<'a> {
         for &i in &panel.signals {
             for k in 0..self.xs.len() {
                 self.value(panel.kind, i, k).map(&mut take);
-                if panel.kind == Kind::Output {
-                    self.reference(i, k).map(&mut take);
-                }
+                self.companion(panel.kind, i, k).map(&mut take);
             }
             self.bounds(panel.kind, i).into_iter().for_each(&mut take);
         }
         padded(lo, hi)
     }
 
+    /// One panel: axes and grid, bounds, the panel's signals, status marks when
+    /// `marks`, and the legend right of the plotting area.
     fn draw_panel<DB: DrawingBackend>(
         &self,
         area: &DrawingArea<DB, Shift>,
@@ -387,54 +577,10 @@ impl<'a> Figure<'a> {
         marks: bool,
     ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
         let (y_lo, y_hi) = self.y_range(panel);
-        let (x_lo, x_hi) = self.x_range;
-        let mut chart = ChartBuilder::on(area)
-            .caption(self.panel_title(panel), (FAMILY, 15))
-            .margin_top(4)
-            .margin_left(10)
-            .margin_right(LEGEND_WIDTH)
-            .margin_bottom(4)
-            .x_label_area_size(if bottom { 44 } else { 26 })
-            .y_label_area_size(76)
-            .build_cartesian_2d(x_lo..x_hi, y_lo..y_hi)?;
-
-        let x_desc = if self.time_axis { "time [s]" } else { "step k" };
-        let y_desc = match (panel.kind, panel.signals.as_slice()) {
-            (Kind::Output, [i]) => format!("y{i}"),
-            (Kind::Input, [i]) => format!("u{i}"),
-            (Kind::Output, _) => String::from("y"),
-            (Kind::Input, _) => String::from("u"),
-        };
-        self.draw_fault_bands(&mut chart, y_lo, y_hi)?;
-        let span = y_hi - y_lo;
-        let y_fmt = move |v: &f64| tick(snap_zero(*v, span));
-        let mut mesh = chart.configure_mesh();
-        mesh.y_desc(y_desc)
-            .x_labels(12)
-            .y_labels(6)
-            .light_line_style(RGBColor(240, 240, 240))
-            .bold_line_style(RGBColor(218, 218, 218))
-            .axis_style(RGBColor(90, 90, 90))
-            .axis_desc_style((FAMILY, 15))
-            .label_style((FAMILY, 13))
-            .y_label_formatter(&y_fmt)
-            .x_label_formatter(&|v| tick(*v));
-        if bottom {
-            mesh.x_desc(x_desc);
-        }
-        mesh.draw()?;
-
+        let mut chart = self.draw_axes(area, panel, bottom, (y_lo, y_hi))?;
         let mut legend = Vec::new();
         let bounds = self.draw_bounds(&mut chart, panel)?;
-        let single = panel.signals.len() == 1;
-        for (n, &i) in panel.signals.iter().enumerate() {
-            let offset = if panel.kind == Kind::Input { 1 } else { 0 };
-            let color = PALETTE[(n + offset) % PALETTE.len()];
-            match panel.kind {
-                Kind::Output => self.draw_output(&mut chart, i, color, single, &mut legend)?,
-                Kind::Input => self.draw_input(&mut chart, i, color, &mut legend)?,
-            }
-        }
+        self.draw_signals(&mut chart, panel, &mut legend)?;
         legend.extend(bounds);
         if marks {
             self.draw_status(&mut chart, y_lo, y_hi, &mut legend)?;
@@ -453,6 +599,74 @@ impl<'a> Figure<'a> {
         )
     }
 
+    /// The panel's chart: caption, fault bands, grid, ticks and axis labels (the
+    /// time axis label on the `bottom` panel only).
+    fn draw_axes<'b, DB: DrawingBackend>(
+        &self,
+        area: &'b DrawingArea<DB, Shift>,
+        panel: &Panel,
+        bottom: bool,
+        (y_lo, y_hi): (f64, f64),
+    ) -> Result<Chart<'b, DB>, DrawingAreaErrorKind<DB::ErrorType>> {
+        let (x_lo, x_hi) = self.x_range;
+        let mut chart = ChartBuilder::on(area)
+            .caption(self.panel_title(panel), (FAMILY, 15))
+            .margin_top(4)
+            .margin_left(10)
+            .margin_right(LEGEND_WIDTH)
+            .margin_bottom(4)
+            .x_label_area_size(if bottom { 44 } else { 26 })
+            .y_label_area_size(76)
+            .build_cartesian_2d(x_lo..x_hi, y_lo..y_hi)?;
+
+        let x_desc = if self.dt.is_some() {
+            "time [s]"
+        } else {
+            "step k"
+        };
+        self.draw_fault_bands(&mut chart, y_lo, y_hi)?;
+        let span = y_hi - y_lo;
+        let y_fmt = move |v: &f64| tick(snap_zero(*v, span));
+        let mut mesh = chart.configure_mesh();
+        mesh.y_desc(Self::y_desc(panel))
+            .x_labels(12)
+            .y_labels(6)
+            .light_line_style(RGBColor(240, 240, 240))
+            .bold_line_style(RGBColor(218, 218, 218))
+            .axis_style(RGBColor(90, 90, 90))
+            .axis_desc_style((FAMILY, 15))
+            .label_style((FAMILY, 13))
+            .y_label_formatter(&y_fmt)
+            .x_label_formatter(&|v| tick(*v));
+        if bottom {
+            mesh.x_desc(x_desc);
+        }
+        mesh.draw()?;
+        Ok(chart)
+    }
+
+    /// The panel's signals, each in its palette colour, with their legend entries.
+    fn draw_signals<DB: DrawingBackend>(
+        &self,
+        chart: &mut Chart<'_, DB>,
+        panel: &Panel,
+        legend: &mut Vec<Entry>,
+    ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+        let single = panel.signals.len() == 1;
+        for (n, &i) in panel.signals.iter().enumerate() {
+            let color = PALETTE[(n + panel.kind.color_offset()) % PALETTE.len()];
+            match panel.kind {
+                Kind::Output => self.draw_output(chart, i, color, single, legend)?,
+                Kind::Estimate => self.draw_estimate(chart, i, color, legend)?,
+                Kind::Disturbance => self.draw_disturbance(chart, i, color, single, legend)?,
+                Kind::Measured => self.draw_measured(chart, i, color, legend)?,
+                Kind::Input => self.draw_input(chart, i, color, legend)?,
+            }
+        }
+        Ok(())
+    }
+
+    /// Output y_i (solid, with dots while they are few) over its dashed reference.
     fn draw_output<DB: DrawingBackend>(
         &self,
         chart: &mut Chart<'_, DB>,
@@ -463,9 +677,9 @@ impl<'a> Figure<'a> {
     ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
         let ref_color = if single { REF_COLOR } else { color };
         let reference = if self.ramped_reference() {
-            self.line(|k| self.reference(i, k))
+            self.line(|k| self.companion(Kind::Output, i, k))
         } else {
-            self.staircase(|k| self.reference(i, k))
+            self.staircase(|k| self.companion(Kind::Output, i, k))
         };
         let ref_style = ref_color.stroke_width(2);
         chart.draw_series(
@@ -488,6 +702,82 @@ impl<'a> Figure<'a> {
         Ok(())
     }
 
+    /// The plant's state x_i as a wide pale band, the estimate x̂_i dashed over it
+    /// in the same colour: where they agree the dashes run inside the band.
+    fn draw_estimate<DB: DrawingBackend>(
+        &self,
+        chart: &mut Chart<'_, DB>,
+        i: usize,
+        color: RGBColor,
+        legend: &mut Vec<Entry>,
+    ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+        let plant = color.mix(0.35).stroke_width(6);
+        let plant_line = self.line(|k| self.value(Kind::Estimate, i, k));
+        chart.draw_series(plant_line.into_iter().map(|s| PathElement::new(s, plant)))?;
+        let estimate = color.stroke_width(2);
+        let estimate_line = self.line(|k| self.companion(Kind::Estimate, i, k));
+        chart.draw_series(
+            estimate_line
+                .into_iter()
+                .map(|s| DashedPathElement::new(s, 8, 5, estimate)),
+        )?;
+        legend.push(Entry::Line(format!("x{i} (plant)"), plant));
+        legend.push(Entry::Dashed(format!("xhat{i} (estimate)"), estimate));
+        Ok(())
+    }
+
+    /// The disturbance estimate d̂_i (solid), over the step the plant was given
+    /// (dashed) when the disturbance model describes it exactly.
+    fn draw_disturbance<DB: DrawingBackend>(
+        &self,
+        chart: &mut Chart<'_, DB>,
+        i: usize,
+        color: RGBColor,
+        single: bool,
+        legend: &mut Vec<Entry>,
+    ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+        let injected = self.injected().map(|(sym, _)| {
+            let style = if single { REF_COLOR } else { color }.stroke_width(2);
+            (format!("{sym}{i} (injected)"), style)
+        });
+        if let Some((_, style)) = &injected {
+            let step = self.staircase(|k| self.companion(Kind::Disturbance, i, k));
+            chart.draw_series(
+                step.into_iter()
+                    .map(|s| DashedPathElement::new(s, 8, 5, *style)),
+            )?;
+        }
+        let style = color.stroke_width(2);
+        let segments = self.line(|k| self.value(Kind::Disturbance, i, k));
+        chart.draw_series(segments.into_iter().map(|s| PathElement::new(s, style)))?;
+        let on = match self.problem.estimator.as_ref().map(|e| e.model) {
+            Some(DisturbanceModel::Output) => format!(" (on y{i})"),
+            Some(DisturbanceModel::Input) => format!(" (on u{i})"),
+            _ => String::new(),
+        };
+        legend.push(Entry::Line(format!("dhat{i}{on}"), style));
+        if let Some((label, style)) = injected {
+            legend.push(Entry::Dashed(label, style));
+        }
+        Ok(())
+    }
+
+    /// The measured disturbance v_i, held over each step as the plant sees it.
+    fn draw_measured<DB: DrawingBackend>(
+        &self,
+        chart: &mut Chart<'_, DB>,
+        i: usize,
+        color: RGBColor,
+        legend: &mut Vec<Entry>,
+    ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+        let style = color.stroke_width(2);
+        let segments = self.staircase(|k| self.value(Kind::Measured, i, k));
+        chart.draw_series(segments.into_iter().map(|s| PathElement::new(s, style)))?;
+        legend.push(Entry::Line(format!("v{i} (measured)"), style));
+        Ok(())
+    }
+
+    /// Input u_i as the zero-order hold it is.
     fn draw_input<DB: DrawingBackend>(
         &self,
         chart: &mut Chart<'_, DB>,
@@ -524,7 +814,7 @@ impl<'a> Figure<'a> {
                 .into_iter()
                 .map(|b| PathElement::new(vec![(x_lo, b), (x_hi, b)], style)),
         )?;
-        let sym = if panel.kind == Kind::Output { "y" } else { "u" };
+        let sym = panel.kind.symbol();
         let label = match panel.signals.as_slice() {
             [i] => format!("{sym}{i} bounds"),
             _ => format!("{sym} bounds"),
@@ -674,29 +964,87 @@ type Chart<'a, DB> = ChartContext<
     Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
 >;
 
-/// Assigns outputs and inputs to at most [`MAX_PANELS`] panels: one each while
-/// they fit, else the last output and/or input panel carries the rest.
-fn layout(ny: usize, nu: usize) -> Vec<Panel> {
-    let half = MAX_PANELS / 2;
-    let mut yp = ny.min(MAX_PANELS - nu.min(half));
-    let up = nu.min(MAX_PANELS - yp);
-    yp = yp.min(MAX_PANELS - up);
-    let group = |kind, n: usize, panels: usize| -> Vec<Panel> {
-        (0..panels)
-            .map(|p| {
-                let shared = p + 1 == panels && n > panels;
-                let signals = if shared { (p..n).collect() } else { vec![p] };
-                Panel {
-                    kind,
-                    signals,
-                    shared,
-                }
-            })
-            .collect()
-    };
-    let mut panels = group(Kind::Output, ny, yp);
-    panels.extend(group(Kind::Input, nu, up));
+/// The panels for `contents`, top to bottom: outputs, the states the outputs read
+/// with their estimates, the disturbance estimate, the measured disturbances, inputs.
+///
+/// At most [`MAX_PANELS`]: d̂ and v take one panel each (all their components), every
+/// other group with signals at least one; the rest goes to outputs and inputs in turn
+/// (outputs first), then to the state estimates. A group with more signals than
+/// panels carries the rest on its last panel. Without SPEC §5 signals this is one
+/// panel per output and input while they fit, else at least half the panels for the
+/// inputs they need and the rest for the outputs.
+fn layout(contents: &Contents) -> Vec<Panel> {
+    let singles = usize::from(contents.disturbances > 0) + usize::from(contents.measured > 0);
+    let wants = [contents.outputs, contents.estimated.len(), contents.inputs];
+    let mut got = wants.map(|w| w.min(1));
+    let mut left = MAX_PANELS.saturating_sub(singles + got.iter().sum::<usize>());
+    while left > 0 {
+        let before = left;
+        for g in [0, 2] {
+            if left > 0 && got[g] < wants[g] {
+                got[g] += 1;
+                left -= 1;
+            }
+        }
+        if left == before {
+            break;
+        }
+    }
+    got[1] += (wants[1] - got[1]).min(left);
+
+    let outputs: Vec<usize> = (0..contents.outputs).collect();
+    let inputs: Vec<usize> = (0..contents.inputs).collect();
+    let mut panels = group(Kind::Output, &outputs, got[0]);
+    panels.extend(group(Kind::Estimate, &contents.estimated, got[1]));
+    for (kind, n) in [
+        (Kind::Disturbance, contents.disturbances),
+        (Kind::Measured, contents.measured),
+    ] {
+        if n > 0 {
+            panels.push(Panel {
+                kind,
+                signals: (0..n).collect(),
+                shared: false,
+            });
+        }
+    }
+    panels.extend(group(Kind::Input, &inputs, got[2]));
     panels
+}
+
+/// `panels` panels of `kind` for the signals `ids` (panels <= ids.len()): one signal
+/// each, the last carrying the rest when there are more signals than panels.
+fn group(kind: Kind, ids: &[usize], panels: usize) -> Vec<Panel> {
+    (0..panels)
+        .map(|p| {
+            let shared = p + 1 == panels && ids.len() > panels;
+            let signals = if shared {
+                ids[p..].to_vec()
+            } else {
+                ids[p..=p].to_vec()
+            };
+            Panel {
+                kind,
+                signals,
+                shared,
+            }
+        })
+        .collect()
+}
+
+/// Signal names for a title: `x0..x3` for a run of indices, else `x0, x2, x5`.
+fn names(sym: &str, ids: &[usize]) -> String {
+    match ids {
+        [] => String::new(),
+        [i] => format!("{sym}{i}"),
+        [first, .., last] if *last == first + ids.len() - 1 => {
+            format!("{sym}{first}..{sym}{last}")
+        }
+        _ => {
+            let all: Vec<String> = ids.iter().map(|i| format!("{sym}{i}")).collect();
+            all.join(", ")
+        }
+    }
 }
 
 /// Clamps a finite value into [-CLAMP, CLAMP].
@@ -754,7 +1102,8 @@ fn tick(v: f64) -> String {
 mod tests {
     use super::*;
     use crate::problem::{
-        Bounds, Codegen, Constraints, Scalar, Simulation, Soft, Terminal, Trajectory,
+        Bounds, Codegen, Constraints, Estimator, Measured, Scalar, Simulation, Soft, Terminal,
+        Trajectory,
     };
     use crate::trace::TraceRow;
     use nalgebra::{DMatrix, DVector};
@@ -952,10 +1301,19 @@ mod tests {
         std::fs::remove_dir_all(dir).unwrap();
     }
 
+    /// The contents of a problem without SPEC §5 signals.
+    fn plain(outputs: usize, inputs: usize) -> Contents {
+        Contents {
+            outputs,
+            inputs,
+            ..Contents::default()
+        }
+    }
+
     #[test]
     fn many_signals_share_the_last_panels() {
-        assert_eq!(layout(1, 1).len(), 2);
-        let l = layout(12, 3);
+        assert_eq!(layout(&plain(1, 1)).len(), 2);
+        let l = layout(&plain(12, 3));
         assert_eq!(l.len(), MAX_PANELS);
         assert_eq!(l.iter().filter(|p| p.kind == Kind::Input).count(), 3);
         let out: usize = l
@@ -964,16 +1322,321 @@ mod tests {
             .map(|p| p.signals.len())
             .sum();
         assert_eq!(out, 12);
-        let l = layout(10, 10);
+        let l = layout(&plain(10, 10));
         assert_eq!(l.len(), MAX_PANELS);
         assert_eq!(l.iter().map(|p| p.signals.len()).sum::<usize>(), 20);
         assert!(l[3].shared && l[7].shared);
-        assert_eq!(layout(0, 3).len(), 3);
+        assert_eq!(layout(&plain(0, 3)).len(), 3);
 
         let (p, t) = many();
         let dir = temp_dir("many");
         let svg = plot_ok(&p, &t, &dir.join("many.svg"));
         assert!(String::from_utf8(svg).unwrap().contains("shared axes"));
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    /// The layout before SPEC §5 (outputs and inputs only), kept to pin the panel
+    /// list of a spec without §5 keys.
+    fn layout_before_section5(ny: usize, nu: usize) -> Vec<Panel> {
+        let half = MAX_PANELS / 2;
+        let mut yp = ny.min(MAX_PANELS - nu.min(half));
+        let up = nu.min(MAX_PANELS - yp);
+        yp = yp.min(MAX_PANELS - up);
+        let group = |kind, n: usize, panels: usize| -> Vec<Panel> {
+            (0..panels)
+                .map(|p| {
+                    let shared = p + 1 == panels && n > panels;
+                    let signals = if shared { (p..n).collect() } else { vec![p] };
+                    Panel {
+                        kind,
+                        signals,
+                        shared,
+                    }
+                })
+                .collect()
+        };
+        let mut panels = group(Kind::Output, ny, yp);
+        panels.extend(group(Kind::Input, nu, up));
+        panels
+    }
+
+    #[test]
+    fn layout_without_section5_is_unchanged() {
+        for ny in 0..=20 {
+            for nu in 0..=20 {
+                assert_eq!(
+                    layout(&plain(ny, nu)),
+                    layout_before_section5(ny, nu),
+                    "ny = {ny}, nu = {nu}"
+                );
+            }
+        }
+        // A problem and trace without SPEC §5 data give exactly those contents.
+        let p = problem(Some(0.1));
+        assert_eq!(Contents::of(&p, &trace(&p, 5)), plain(1, 1));
+    }
+
+    /// 64-bit FNV-1a, to pin figures without storing them.
+    fn fnv(bytes: &[u8]) -> u64 {
+        bytes.iter().fold(0xcbf2_9ce4_8422_2325_u64, |h, &b| {
+            (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+        })
+    }
+
+    /// The SVGs of specs without SPEC §5 keys are byte for byte the figures drawn
+    /// before §5 was added to the plot (hashes taken from that version). A deliberate
+    /// change of the figure updates these numbers.
+    #[test]
+    fn figures_without_section5_are_byte_identical() {
+        let dir = temp_dir("pinned");
+        let p = problem(Some(0.1));
+        let a = plot_ok(&p, &trace(&p, 50), &dir.join("a.svg"));
+        let q = problem(None);
+        let b = plot_ok(&q, &trace(&q, 40), &dir.join("b.svg"));
+        let (m, t) = many();
+        let c = plot_ok(&m, &t, &dir.join("c.svg"));
+        assert_eq!(
+            [fnv(&a), fnv(&b), fnv(&c)],
+            [
+                0x41c2_f5ff_2eac_5388,
+                0x0a3c_b6fd_bca0_bd11,
+                0xe44e_177e_e86d_6737
+            ]
+        );
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    /// `problem` with an estimator (`model`, with nd = 1 unless `None`) and, when
+    /// `measured`, one measured disturbance; C reads the only state.
+    fn section5(model: DisturbanceModel, measured: bool) -> Problem {
+        let mut p = problem(Some(0.1));
+        let nd = usize::from(model != DisturbanceModel::None);
+        let (bd, cd) = match model {
+            DisturbanceModel::Input => (p.b.clone(), DMatrix::zeros(1, nd)),
+            _ => (DMatrix::zeros(1, nd), DMatrix::identity(1, nd)),
+        };
+        p.estimator = Some(Estimator {
+            model,
+            bd,
+            cd,
+            qn: DMatrix::identity(1 + nd, 1 + nd),
+            rn: DMatrix::identity(1, 1),
+            x0: DVector::zeros(1),
+            pp: DMatrix::identity(1 + nd, 1 + nd),
+            l: DMatrix::from_element(1 + nd, 1, 0.5),
+        });
+        if measured {
+            p.measured = Some(Measured {
+                bv: DMatrix::from_element(1, 1, 0.05),
+                dv: DMatrix::zeros(1, 1),
+            });
+            p.simulation.measured = Some(Trajectory {
+                points: vec![
+                    DVector::from_element(1, 0.0),
+                    DVector::from_element(1, -1.0),
+                ],
+                starts: vec![0, 20],
+                interpolate: Interpolate::Step,
+                preview: false,
+            });
+        }
+        p
+    }
+
+    /// `trace` of `p` with an estimate that converges to the state and, with an
+    /// estimator model, an input step of 0.3 from step 25 that d̂ picks up; v from
+    /// `simulation.measured`.
+    fn section5_trace(p: &Problem, steps: u64) -> Trace {
+        let nd = p.nd();
+        let mut t = trace(p, steps);
+        for row in &mut t.rows {
+            let k = row.k as f64;
+            let mut e = DVector::zeros(1 + nd);
+            e[0] = row.x[0] * (1.0 - 0.8_f64.powf(k));
+            if nd > 0 && row.k >= 25 {
+                e[1] = 0.3 * (1.0 - 0.7_f64.powf(k - 25.0));
+            }
+            row.estimate = Some(e);
+            row.v = p.measured_at(row.k);
+        }
+        t
+    }
+
+    fn kinds(panels: &[Panel]) -> Vec<Kind> {
+        panels.iter().map(|p| p.kind).collect()
+    }
+
+    #[test]
+    fn panel_list_follows_the_section5_data() {
+        use Kind::*;
+        let p = section5(DisturbanceModel::Output, true);
+        let t = section5_trace(&p, 40);
+        let c = Contents::of(&p, &t);
+        assert_eq!(
+            c,
+            Contents {
+                outputs: 1,
+                estimated: vec![0],
+                disturbances: 1,
+                measured: 1,
+                inputs: 1,
+            }
+        );
+        assert_eq!(
+            kinds(&layout(&c)),
+            [Output, Estimate, Disturbance, Measured, Input]
+        );
+        // Estimator only, measured only, a plain state estimator (nd = 0).
+        let p = section5(DisturbanceModel::Input, false);
+        let l = layout(&Contents::of(&p, &section5_trace(&p, 40)));
+        assert_eq!(kinds(&l), [Output, Estimate, Disturbance, Input]);
+        let mut p = section5(DisturbanceModel::Input, true);
+        p.estimator = None;
+        let l = layout(&Contents::of(&p, &section5_trace(&p, 40)));
+        assert_eq!(kinds(&l), [Output, Measured, Input]);
+        let p = section5(DisturbanceModel::None, false);
+        let l = layout(&Contents::of(&p, &section5_trace(&p, 40)));
+        assert_eq!(kinds(&l), [Output, Estimate, Input]);
+        // No estimate in the trace (an engine that reports none): no estimate panels.
+        let p = section5(DisturbanceModel::Output, false);
+        assert_eq!(
+            kinds(&layout(&Contents::of(&p, &trace(&p, 40)))),
+            [Output, Input]
+        );
+        // Only the states C reads are compared with their estimates.
+        let mut p = section5(DisturbanceModel::Output, false);
+        p.a = DMatrix::identity(4, 4);
+        p.c = DMatrix::from_row_slice(1, 4, &[0.0, 2.0, 0.0, -1.0]);
+        let mut t = trace(&problem(Some(0.1)), 5);
+        for row in &mut t.rows {
+            row.estimate = Some(DVector::zeros(5));
+        }
+        let c = Contents::of(&p, &t);
+        assert_eq!(c.estimated, [1, 3]);
+        let l = layout(&c);
+        assert_eq!(kinds(&l), [Output, Estimate, Estimate, Disturbance, Input]);
+        assert_eq!(
+            (l[1].signals.clone(), l[2].signals.clone()),
+            (vec![1], vec![3])
+        );
+    }
+
+    #[test]
+    fn section5_layout_stays_within_the_panel_budget() {
+        use Kind::*;
+        let big = Contents {
+            outputs: 6,
+            estimated: vec![0, 2, 3, 5, 7, 8],
+            disturbances: 6,
+            measured: 3,
+            inputs: 5,
+        };
+        let l = layout(&big);
+        assert_eq!(l.len(), MAX_PANELS);
+        let count = |k| l.iter().filter(|p| p.kind == k).count();
+        let carried = |k| -> Vec<usize> {
+            l.iter()
+                .filter(|p| p.kind == k)
+                .flat_map(|p| p.signals.clone())
+                .collect()
+        };
+        assert_eq!(
+            [
+                count(Output),
+                count(Estimate),
+                count(Disturbance),
+                count(Measured),
+                count(Input)
+            ],
+            [3, 1, 1, 1, 2]
+        );
+        assert_eq!(carried(Output), (0..6).collect::<Vec<_>>());
+        assert_eq!(carried(Estimate), big.estimated);
+        assert_eq!(carried(Disturbance), (0..6).collect::<Vec<_>>());
+        assert_eq!(carried(Input), (0..5).collect::<Vec<_>>());
+        assert!(l[2].shared && l[3].shared && l[7].shared && !l[1].shared && !l[6].shared);
+        // Outputs and inputs are served before the state estimates.
+        let l = layout(&Contents {
+            outputs: 2,
+            estimated: vec![0, 1, 2, 3, 4],
+            disturbances: 2,
+            measured: 0,
+            inputs: 2,
+        });
+        assert_eq!(
+            kinds(&l),
+            [
+                Output,
+                Output,
+                Estimate,
+                Estimate,
+                Estimate,
+                Disturbance,
+                Input,
+                Input
+            ]
+        );
+        assert!(l[4].shared && l[4].signals == [2, 3, 4]);
+        assert_eq!(names("x", &[2, 3, 4]), "x2..x4");
+        assert_eq!(names("x", &[0, 2, 5]), "x0, x2, x5");
+    }
+
+    #[test]
+    fn svg_of_an_estimator_loop_has_the_new_panels() {
+        let dir = temp_dir("section5");
+        let mut p = section5(DisturbanceModel::Input, true);
+        p.simulation.input_disturbance = Some(StepDisturbance {
+            at: 25,
+            value: DVector::from_element(1, 0.3),
+        });
+        let t = section5_trace(&p, 50);
+        let svg = String::from_utf8(plot_ok(&p, &t, &dir.join("est.svg"))).unwrap();
+        for text in [
+            "output y0",
+            "r0 (reference)",
+            "state x0: plant and estimate",
+            "x0 (plant)",
+            "xhat0 (estimate)",
+            "disturbance estimate (input model: d adds to u)",
+            "dhat0 (on u0)",
+            "w_u0 (injected)",
+            "measured disturbance v0 (fed forward)",
+            "v0 (measured)",
+            "input u0",
+            "u0 bounds",
+            "unmeasured input disturbance 0.3 from t = 2.5 s",
+        ] {
+            assert!(svg.contains(text), "SVG lacks {text:?}");
+        }
+        // An output model without a matching step: no injected line.
+        let p = section5(DisturbanceModel::Output, false);
+        let svg = plot_ok(&p, &section5_trace(&p, 50), &dir.join("out.svg"));
+        let svg = String::from_utf8(svg).unwrap();
+        assert!(svg.contains("dhat0 (on y0)") && svg.contains("d adds to y"));
+        assert!(!svg.contains("injected") && !svg.contains("measured"));
+        plot_ok(&p, &section5_trace(&p, 50), &dir.join("out.png"));
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    #[test]
+    fn broken_estimates_leave_gaps_not_panics() {
+        let dir = temp_dir("section5-bad");
+        let p = section5(DisturbanceModel::Output, true);
+        let mut t = section5_trace(&p, 30);
+        for (k, row) in t.rows.iter_mut().enumerate() {
+            match k % 4 {
+                0 => row.estimate = None,
+                1 => row.estimate = Some(DVector::zeros(7)),
+                2 => row.v = DVector::from_element(1, f64::NAN),
+                _ => {
+                    if let Some(e) = row.estimate.as_mut() {
+                        e[1] = f64::INFINITY;
+                    }
+                }
+            }
+        }
+        plot_ok(&p, &t, &dir.join("bad.svg"));
+        plot_ok(&p, &t, &dir.join("bad.png"));
         std::fs::remove_dir_all(dir).unwrap();
     }
 
@@ -1038,5 +1701,11 @@ mod tests {
         plot(&q, &trace(&q, 50), &dir.join("steps.png")).unwrap();
         let (p, t) = many();
         plot(&p, &t, &dir.join("many.png")).unwrap();
+        let mut p = section5(DisturbanceModel::Input, true);
+        p.simulation.input_disturbance = Some(StepDisturbance {
+            at: 25,
+            value: DVector::from_element(1, 0.3),
+        });
+        plot(&p, &section5_trace(&p, 50), &dir.join("section5.png")).unwrap();
     }
 }
