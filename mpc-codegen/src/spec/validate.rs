@@ -710,8 +710,11 @@ fn kalman_error(
             )
         }
         KalmanError::NoiseFree { modes } => {
+            // Disturbance states whose row of Qn is zero, or negligible next to the
+            // largest entry (at the PBH test's relative threshold).
+            let floor = analysis::PBH_RTOL * est.qn.amax();
             let silent: Vec<usize> = (0..nd)
-                .filter(|&i| est.qn.row(n + i).iter().all(|&v| v == 0.0))
+                .filter(|&i| est.qn.row(n + i).iter().all(|&v| v.abs() <= floor))
                 .collect();
             let (detail, hint) = if silent.is_empty() {
                 (
@@ -722,11 +725,23 @@ fn kalman_error(
                 let names: Vec<String> = silent.iter().map(|i| format!("d{i}")).collect();
                 let entries: Vec<String> = silent
                     .iter()
-                    .map(|i| format!("Qn[{}][{}]", n + i, n + i))
+                    .map(|i| {
+                        let v = est.qn[(n + i, n + i)];
+                        if v == 0.0 {
+                            format!("Qn[{}][{}] = 0", n + i, n + i)
+                        } else {
+                            format!("Qn[{}][{}] = {v:e}", n + i, n + i)
+                        }
+                    })
                     .collect();
+                let amount = if silent.iter().all(|&i| est.qn[(n + i, n + i)] == 0.0) {
+                    "no"
+                } else {
+                    "next to no"
+                };
                 (
                     format!(
-                        " (Qn has no noise on the disturbance state(s) {}: {} = 0)",
+                        " (Qn has {amount} noise on the disturbance state(s) {}: {})",
                         names.join(", "),
                         entries.join(", ")
                     ),
@@ -749,7 +764,9 @@ fn kalman_error(
         other => SpecError::new(
             "estimator",
             raw.loc("estimator"),
-            format!("the steady-state Kalman filter could not be computed: {other}"),
+            format!(
+                "the steady-state Kalman filter could not be computed (its Riccati equation is the control DARE for (A, B, Q, R) = (Aa', Ca', Qn, Rn)): {other}"
+            ),
             "check the scaling of A, C, Qn and Rn (entries spanning many orders of magnitude)",
         ),
     }
