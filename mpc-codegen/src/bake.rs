@@ -229,16 +229,35 @@ pub fn bake_filter(problem: &Problem) -> Result<Option<BakedFilter>, BakeError> 
     }
     let arr = |name, doc, values: Vec<f64>| BakedArray { name, doc, values };
     let reals = vec![
-        arr("est_a", "[A, Bd]: the top n rows of the augmented A (n x (n + nd), row-major)", row_major(&top)),
+        arr(
+            "est_a",
+            "[A, Bd]: the top n rows of the augmented A (n x (n + nd), row-major)",
+            row_major(&top),
+        ),
         arr("est_b", "B (n x m, row-major)", row_major(&problem.b)),
         arr("est_bv", "Bv (n x nv, row-major)", row_major(&problem.bv())),
-        arr("est_c", "[C, Cd] (p x (n + nd), row-major)", row_major(&est.ca(&problem.c))),
+        arr(
+            "est_c",
+            "[C, Cd] (p x (n + nd), row-major)",
+            row_major(&est.ca(&problem.c)),
+        ),
         arr("est_dv", "Dv (p x nv, row-major)", row_major(&problem.dv())),
-        arr("est_l", "the Kalman gain L ((n + nd) x p, row-major)", row_major(&est.l)),
-        arr("est_z0", "[estimator.x0; 0]: the estimate before the first step (n + nd)", z0),
+        arr(
+            "est_l",
+            "the Kalman gain L ((n + nd) x p, row-major)",
+            row_major(&est.l),
+        ),
+        arr(
+            "est_z0",
+            "[estimator.x0; 0]: the estimate before the first step (n + nd)",
+            z0,
+        ),
     ];
     for a in &reals {
-        if a.values.iter().any(|v| !v.is_finite() || v.abs() > f64k::THETA_MAX) {
+        if a.values
+            .iter()
+            .any(|v| !v.is_finite() || v.abs() > f64k::THETA_MAX)
+        {
             return Err(BakeError::NonFinite(a.name));
         }
     }
@@ -248,9 +267,17 @@ pub fn bake_filter(problem: &Problem) -> Result<Option<BakedFilter>, BakeError> 
         reals,
         work_reals: vec![
             w("zhat", n + nd, "the estimate z(k) = [x^(k); d^(k)]"),
-            w("zpred", n + nd, "the filter's prediction and update being formed"),
+            w(
+                "zpred",
+                n + nd,
+                "the filter's prediction and update being formed",
+            ),
             w("innov", p, "the filter's innovation"),
-            w("v_last", nv, "v of the last step (the filter's next prediction)"),
+            w(
+                "v_last",
+                nv,
+                "v of the last step (the filter's next prediction)",
+            ),
         ],
         work_indices: vec![w("started", 1, "1 once the filter has taken a step")],
     }))

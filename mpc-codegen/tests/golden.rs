@@ -44,8 +44,11 @@ fn reference_closed_loops_match_golden_csv_and_respect_constraints() {
     for spec in examples() {
         let compiled = mpc_codegen::pipeline::compile_file(&spec).expect("example compiles");
         let problem = &compiled.problem;
-        let mut engine = mpc_codegen::engine::reference::ReferenceEngine::controller(compiled.qp.clone(), &compiled.problem)
-            .expect("engine");
+        let mut engine = mpc_codegen::engine::reference::ReferenceEngine::controller(
+            compiled.qp.clone(),
+            &compiled.problem,
+        )
+        .expect("engine");
         let trace = mpc_codegen::sim::simulate(problem, problem.simulation.steps, &mut engine);
         let mut csv = Vec::new();
         mpc_codegen::sim::write_csv(problem, &trace, &mut csv).expect("csv");

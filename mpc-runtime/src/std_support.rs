@@ -77,7 +77,8 @@ pub struct Report {
 pub fn verify<C: Controller>(spec: &Path, controller: C) -> Result<Report, String> {
     let compiled = pipeline::compile_file(spec).map_err(|e| e.to_string())?;
     let steps = compiled.problem.simulation.steps;
-    let mut reference = ReferenceEngine::controller(compiled.qp.clone(), &compiled.problem).map_err(|e| e.to_string())?;
+    let mut reference = ReferenceEngine::controller(compiled.qp.clone(), &compiled.problem)
+        .map_err(|e| e.to_string())?;
     let want = sim::simulate(&compiled.problem, steps, &mut reference);
     let got = run_closed_loop(&compiled, controller, steps);
     let mut report = Report {

@@ -3,8 +3,12 @@
 
 mpc_macros::mpc!("../examples/double_integrator.yaml");
 mpc_macros::mpc!("../examples/speed_tracking.yaml");
+mpc_macros::mpc!("../examples/servo_load.yaml");
+mpc_macros::mpc!("../examples/room_feedforward.yaml");
 mpc_runtime::impl_controller!(double_integrator);
 mpc_runtime::impl_controller!(speed_tracking);
+mpc_runtime::impl_controller!(servo_load, estimator);
+mpc_runtime::impl_controller!(room_feedforward, measured);
 
 use std::path::Path;
 
@@ -31,6 +35,47 @@ fn verifier_finds_the_generated_controllers_equal_to_the_reference() {
     .expect("verifies");
     assert!(r.max_input_diff < 1e-6, "{r:?}");
     assert!(r.violations.is_empty(), "{:?}", r.violations);
+}
+
+/// `mpc!` on SPEC §5 specs: an estimator (step on y, the estimate read back) and a
+/// measured disturbance (set_measured), run by the runtime's verifier in the spec's own
+/// closed loop (plant, load step, measured signal) beside the reference engine.
+#[test]
+fn macro_controllers_with_an_estimator_and_measured_disturbances_verify() {
+    use mpc_runtime::Controller;
+    assert!(servo_load::HAS_ESTIMATOR && servo_load::ND == 1 && servo_load::NV == 0);
+    assert!(!room_feedforward::HAS_ESTIMATOR && room_feedforward::NV == 1);
+    let r = mpc_runtime::std_support::verify(&spec("servo_load.yaml"), servo_load::Controller::new())
+        .expect("verifies");
+    assert!(r.max_input_diff < 1e-8, "{r:?}");
+    assert_eq!(r.status_mismatches, 0);
+    assert!(r.violations.is_empty(), "{:?}", r.violations);
+    let r = mpc_runtime::std_support::verify(
+        &spec("room_feedforward.yaml"),
+        room_feedforward::Controller::new(),
+    )
+    .expect("verifies");
+    assert!(r.max_input_diff < 1e-8, "{r:?}");
+    assert!(r.violations.is_empty(), "{:?}", r.violations);
+    // Through the trait: the step takes y (NY values), the estimate is [x^; d^] and
+    // starts at [estimator.x0; 0].
+    let mut c = servo_load::Controller::new();
+    let mut est = [1.0; servo_load::NX + servo_load::ND];
+    assert!(Controller::estimate(&c, &mut est));
+    assert!(est.iter().all(|v| *v == 0.0));
+    let mut u = [0.0; 1];
+    let y = [0.1];
+    let r0 = [0.0; servo_load::WINDOW];
+    assert_eq!(Controller::step(&mut c, &[0.0; 3], &r0, &mut u), mpc_runtime::STATUS_BAD_DIMENSION);
+    assert_eq!(Controller::step(&mut c, &y, &r0, &mut u), 0);
+    assert!(Controller::estimate(&c, &mut est));
+    assert!(est[0] > 0.0, "the filter moved x^0 towards y: {est:?}");
+    // A non-finite y leaves the estimate as it was and returns the non-finite status.
+    let before = est;
+    assert_eq!(Controller::step(&mut c, &[f64::NAN], &r0, &mut u), servo_load::STATUS_NON_FINITE);
+    assert!(Controller::estimate(&c, &mut est));
+    assert_eq!(est, before);
+    assert!(u[0].is_finite());
 }
 
 #[test]

@@ -8,12 +8,12 @@
 
 use nalgebra::DVector;
 
+use super::frontend::{Frontend, FrontendF32};
 use crate::bake::{BakeError, Baked, bake};
 use crate::kernel::{f32k, f64k};
 use crate::problem::Problem;
 use crate::qp::ParametricQp;
 use crate::sim::StepEngine;
-use super::frontend::{Frontend, FrontendF32};
 
 /// The outcome of one [`BakedEngine::solve`].
 #[derive(Debug, Clone, PartialEq)]

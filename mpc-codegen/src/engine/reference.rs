@@ -32,12 +32,12 @@ use clarabel::solver::{
 };
 use nalgebra::{Cholesky, DMatrix, DVector, Dyn};
 
+use super::frontend::Frontend;
 use super::status;
 use crate::problem::Problem;
 use crate::qp::lp::dense_to_csc;
 use crate::qp::{self, ParametricQp, QpError};
 use crate::sim::StepEngine;
-use super::frontend::Frontend;
 
 /// Clarabel's absolute duality-gap tolerance (`tol_gap_abs`). 1e-12, not 1e-10: where
 /// the polish fails (a near-degenerate active set), Clarabel's own point is the answer,
@@ -160,8 +160,8 @@ impl ReferenceEngine {
     /// state part (x, d̂, v) of θ.
     pub fn controller(qp: ParametricQp, problem: &Problem) -> Result<Self, QpError> {
         let mut engine = Self::new(qp)?;
-        let filter = crate::bake::bake_filter(problem)
-            .map_err(|e| QpError::Estimator(e.to_string()))?;
+        let filter =
+            crate::bake::bake_filter(problem).map_err(|e| QpError::Estimator(e.to_string()))?;
         engine.frontend = Frontend::new(filter.as_ref(), problem.nv());
         Ok(engine)
     }

@@ -139,25 +139,22 @@ fn base_rows(problem: &Problem) -> Vec<BaseRow> {
     let mut out: Vec<BaseRow> = Vec::new();
     let zm = DVector::zeros(m);
     let zp = DVector::zeros(p);
-    let mut push = |normal: DVector<f64>,
-                    sx: DVector<f64>,
-                    su: DVector<f64>,
-                    so: DVector<f64>,
-                    b: f64| {
-        if !b.is_finite() {
-            return;
-        }
-        let row = BaseRow {
-            normal,
-            sx,
-            su,
-            so,
-            b,
+    let mut push =
+        |normal: DVector<f64>, sx: DVector<f64>, su: DVector<f64>, so: DVector<f64>, b: f64| {
+            if !b.is_finite() {
+                return;
+            }
+            let row = BaseRow {
+                normal,
+                sx,
+                su,
+                so,
+                b,
+            };
+            if !out.contains(&row) {
+                out.push(row);
+            }
         };
-        if !out.contains(&row) {
-            out.push(row);
-        }
-    };
     // Upper and lower bound rows of `mat e` with shift (sxm xs + sum us + som yo).
     let mut bounds_rows = |mat: &DMatrix<f64>,
                            sxm: &DMatrix<f64>,
@@ -341,7 +338,14 @@ pub fn invariant_set(problem: &Problem) -> Result<InvariantSet, QpError> {
         }
     }
 
-    Ok(assemble(problem, &base, &kept, index, cand_rhs.len(), false))
+    Ok(assemble(
+        problem,
+        &base,
+        &kept,
+        index,
+        cand_rhs.len(),
+        false,
+    ))
 }
 
 /// The set from the kept rows `(normal, base index, power)`.
@@ -400,7 +404,8 @@ fn extended_set(problem: &Problem, base: &[BaseRow]) -> Result<InvariantSet, QpE
     let mut a = DMatrix::zeros(nb + 1, nw + 1);
     let mut b = DVector::zeros(nb + 1);
     for (i, br) in base.iter().enumerate() {
-        a.view_mut((i, 0), (1, nw)).copy_from(&shifts[i].transpose());
+        a.view_mut((i, 0), (1, nw))
+            .copy_from(&shifts[i].transpose());
         a[(i, nw)] = 1.0 + br.b.abs();
         b[i] = br.b;
     }
@@ -496,7 +501,8 @@ fn redundant_joint(
     }
     for (k, (s, bt)) in w_rows.iter().enumerate() {
         let kk = others.len() + k;
-        a.view_mut((kk, dim - nw), (1, nw)).copy_from(&s.transpose());
+        a.view_mut((kk, dim - nw), (1, nw))
+            .copy_from(&s.transpose());
         rhs[kk] = *bt;
     }
     a.row_mut(nr - 1).copy_from(&row.transpose());
@@ -654,7 +660,10 @@ mod tests {
                 assert!((&set.rows * &next - &rhs).max() <= 1e-8, "not invariant");
             }
         }
-        assert!(tested > 10 && inside > 50, "{tested} targets, {inside} points");
+        assert!(
+            tested > 10 && inside > 50,
+            "{tested} targets, {inside} points"
+        );
     }
 
     #[test]

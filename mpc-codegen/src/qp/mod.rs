@@ -898,8 +898,7 @@ pub fn build_with(problem: &Problem, prestabilise: bool) -> Result<ParametricQp,
             let set = invariant_set(problem)?;
             let hm = &set.rows;
             let l = hm * &gx[big_n];
-            let mut mm =
-                hm * &en_m + &set.shift_x * xs_sel(big_n) + &set.shift_u * us_sel(big_n);
+            let mut mm = hm * &en_m + &set.shift_x * xs_sel(big_n) + &set.shift_u * us_sel(big_n);
             if let Some(oy) = &sel.offset_y {
                 mm += &set.shift_o * oy;
             }
@@ -1149,10 +1148,7 @@ mod tests {
                         }
                     }
                     if j < horizon {
-                        x = &pb.a * &x
-                            + &pb.b * u.rows(j * m, m)
-                            + pb.bd() * &d
-                            + pb.bv() * &v;
+                        x = &pb.a * &x + &pb.b * u.rows(j * m, m) + pb.bd() * &d + pb.bv() * &v;
                     }
                 }
             }
