@@ -210,6 +210,56 @@ pub fn random_samples(compiled: &Compiled, count: usize, seed: u64) -> Vec<Sampl
     out
 }
 
+/// `count` random parameters θ of the QP (seeded), for the bare QP solvers: the
+/// samples of [`random_samples`] for a controller given x, and with SPEC §5 the whole
+/// state part (x in its box as there, d̂ uniform in ±max(1, |setpoints|), v uniform
+/// in ±max(1, |simulation.measured|)), then u(k-1) and the window as there.
+pub fn random_thetas(compiled: &Compiled, count: usize, seed: u64) -> Vec<DVector<f64>> {
+    let p = &compiled.problem;
+    let qp = &compiled.qp;
+    if p.estimator.is_none() && p.nv() == 0 {
+        return random_samples(compiled, count, seed)
+            .into_iter()
+            .map(|(x, u, w)| qp.theta(&x, &u, &w))
+            .collect();
+    }
+    // The state part drawn as for a controller given x, then d̂ and v.
+    let (n, nd, nv) = (p.nx(), p.nd(), p.nv());
+    let mut plain = compiled.clone();
+    plain.problem.estimator = None;
+    let mut rng = Rng::new(seed ^ 0x5eed_d15c);
+    let r_scale = compiled
+        .analysis
+        .targets
+        .iter()
+        .flat_map(|t| t.r.iter().map(|v| v.abs()))
+        .fold(1.0f64, f64::max);
+    let v_scale = p
+        .simulation
+        .measured
+        .as_ref()
+        .map_or(1.0, |t| {
+            t.points
+                .iter()
+                .flat_map(|q| q.iter().map(|v| v.abs()))
+                .fold(1.0f64, f64::max)
+        });
+    random_samples(&plain, count, seed)
+        .into_iter()
+        .map(|(x, u, w)| {
+            let mut state = DVector::zeros(n + nd + nv);
+            state.rows_mut(0, n).copy_from(&x.rows(0, n.min(x.len())));
+            for i in 0..nd {
+                state[n + i] = rng.range(-r_scale, r_scale);
+            }
+            for i in 0..nv {
+                state[n + nd + i] = rng.range(-v_scale, v_scale);
+            }
+            qp.theta(&state, &u, &w)
+        })
+        .collect()
+}
+
 /// The largest disagreement between two engines on the given samples:
 /// (largest relative input difference, status mismatches).
 pub fn compare_at(
