@@ -200,13 +200,13 @@ fn feedback_text(o: &mut String, problem: &Problem, an: &Analysis) {
     );
     let _ = writeln!(
         o,
-        "  augmented pair (Ca, Aa) detectable  {}  (rank [[A - I, Bd], [C, Cd]] = n + nd = {})",
+        "  augmented pair (Ca, Aa) detectable  {:3}  (rank [[A - I, Bd], [C, Cd]] = n + nd = {})",
         yes(ea.augmented_detectable),
         n + nd
     );
     let _ = writeln!(
         o,
-        "  offset-free                         {}  ({})",
+        "  offset-free                         {:3}  ({})",
         yes(ea.offset_free),
         if ea.offset_free {
             format!("nd = p = {p}: no offset on any output for constant disturbances")
