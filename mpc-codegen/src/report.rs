@@ -559,8 +559,8 @@ pub fn worst_iterations(
     let mut worst = 0u32;
     let trace = crate::sim::simulate(pb, pb.simulation.steps, &mut warm.clone());
     worst = worst.max(trace.rows.iter().map(|r| r.iterations).max().unwrap_or(0));
-    for (x, u, w) in crate::verify::random_samples(compiled, count, seed) {
-        let th = qp.theta(&x, &u, &w);
+    // The bare routine on random parameters (with SPEC §5, d̂ and v in θ too).
+    for th in crate::verify::random_thetas(compiled, count, seed) {
         worst = worst.max(warm.solve(&th).iterations);
         worst = worst.max(cold.solve(&th).iterations);
     }

@@ -43,8 +43,8 @@ fn verifier_finds_the_generated_controllers_equal_to_the_reference() {
 #[test]
 fn macro_controllers_with_an_estimator_and_measured_disturbances_verify() {
     use mpc_runtime::Controller;
-    assert!(servo_load::HAS_ESTIMATOR && servo_load::ND == 1 && servo_load::NV == 0);
-    assert!(!room_feedforward::HAS_ESTIMATOR && room_feedforward::NV == 1);
+    const _: () = assert!(servo_load::HAS_ESTIMATOR && servo_load::ND == 1 && servo_load::NV == 0);
+    const _: () = assert!(!room_feedforward::HAS_ESTIMATOR && room_feedforward::NV == 1);
     let r = mpc_runtime::std_support::verify(&spec("servo_load.yaml"), servo_load::Controller::new())
         .expect("verifies");
     assert!(r.max_input_diff < 1e-8, "{r:?}");

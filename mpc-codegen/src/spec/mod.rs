@@ -62,7 +62,7 @@ pub fn read_bytes(bytes: &[u8]) -> Result<schema::RawSpec, SpecError> {
 
 pub mod validate;
 
-pub use validate::{Analysis, Target};
+pub use validate::{Analysis, EstimatorAnalysis, Target};
 
 /// Read, check and analyse a spec file: the whole front end in one call.
 pub fn load(path: &std::path::Path) -> Result<(crate::problem::Problem, Analysis), SpecError> {
