@@ -19,10 +19,20 @@
 //! * for every `COMPILED_EVERY`-th problem, the emitted C and Rust, batched into ONE C
 //!   program and ONE Rust program, must answer bit-identically to the baked engine.
 //!
+//! SPEC §5: a share (`SECTION5_SHARE`) of the specs also get an estimator (output, input,
+//! explicit {Bd, Cd} or no disturbance model) and/or measured disturbances (Bv, Dv, a
+//! `simulation.measured` signal; `common::add_section5`), so θ carries d̂ and v. For
+//! those, the bare-QP comparisons above run at θ-level (the state part (x̂, d̂, v) of θ
+//! built from the controller's own estimate), the controller (`BakedEngine` at
+//! controller level: y and v in) must answer exactly what the routine answers at that
+//! θ, its estimate must follow the SPEC §5 filter replayed in the test to 1e-9, and the
+//! compiled C and Rust are given y and v and answer the estimate too (bit-identical).
+//!
 //! `cargo test --release --test differential` runs `CI_PROBLEMS` problems; the large
 //! run is `MPC_DIFF_COUNT=20000 cargo test --release --test differential -- --ignored
 //! --nocapture` (also `MPC_DIFF_SEED`, `MPC_DIFF_COMPILED_EVERY`, and `MPC_DIFF_DUMP=<dir>`
-//! to keep the specs of the problems that fail).
+//! to keep the specs of the problems that fail, `MPC_DIFF_S5_SHARE` for the share of
+//! SPEC §5 specs).
 
 mod common;
 
@@ -30,16 +40,17 @@ use std::fmt::Write as _;
 use std::io::Write as _;
 use std::process::{Command, Stdio};
 
-use common::{CI, FULL, Plant, Sizes, kkt_residual, random_spec, refined_optimum};
+use common::{CI, FULL, Plant, Sizes, add_section5, kkt_residual, random_spec, refined_optimum};
 use mpc_codegen::bake::bake;
 use mpc_codegen::emit::{self, Langs};
 use mpc_codegen::engine::baked::BakedEngine;
 use mpc_codegen::engine::compiled::have_tool;
 use mpc_codegen::engine::reference::ReferenceEngine;
 use mpc_codegen::pipeline::{self, Compiled};
+use mpc_codegen::problem::Problem;
 use mpc_codegen::sim::StepEngine;
 use mpc_codegen::verify::{Rng, random_samples};
-use nalgebra::DVector;
+use nalgebra::{DMatrix, DVector};
 
 /// Problems in the CI run.
 const CI_PROBLEMS: usize = 300;
@@ -61,6 +72,88 @@ const TOL_KKT_ILL: f64 = 1e-6;
 const COND_LIMIT: f64 = 1e8;
 /// Every how many problems the emitted C and Rust are compiled (CI run).
 const COMPILED_EVERY: usize = 25;
+/// The share of drawn specs that get SPEC §5 keys (an estimator and/or measured
+/// disturbances, `common::add_section5`).
+const SECTION5_SHARE: f64 = 0.35;
+/// [`SECTION5_SHARE`], or `MPC_DIFF_S5_SHARE` when set (0 gives exactly the specs of
+/// `common::random_spec`).
+fn section5_share() -> f64 {
+    std::env::var("MPC_DIFF_S5_SHARE")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(SECTION5_SHARE)
+}
+
+/// The controller's estimate against the SPEC §5 filter replayed in the test
+/// (relative to max(1, |z|∞)).
+const TOL_EST: f64 = 1e-9;
+
+/// The SPEC §5 steady-state Kalman filter, written here from the spec's formulas on
+/// the problem's matrices (Aa, Ba, Bva, Ca built here; L from the problem):
+/// z⁻(0) = [x0; 0], z⁻(k) = Aa z(k-1) + Ba u(k-1) + Bva v(k-1),
+/// z(k) = z⁻(k) + L (y(k) - Ca z⁻(k) - Dv v(k)).
+struct Filter {
+    aa: DMatrix<f64>,
+    ba: DMatrix<f64>,
+    bva: DMatrix<f64>,
+    ca: DMatrix<f64>,
+    dv: DMatrix<f64>,
+    l: DMatrix<f64>,
+    z: DVector<f64>,
+    v_last: DVector<f64>,
+    started: bool,
+}
+
+impl Filter {
+    /// The filter of `p`'s estimator (`None` without one).
+    fn new(p: &Problem) -> Option<Filter> {
+        let est = p.estimator.as_ref()?;
+        let (n, m, ny, nd, nv) = (p.nx(), p.nu(), p.ny(), est.bd.ncols(), p.nv());
+        let na = n + nd;
+        let mut aa = DMatrix::identity(na, na);
+        aa.view_mut((0, 0), (n, n)).copy_from(&p.a);
+        aa.view_mut((0, n), (n, nd)).copy_from(&est.bd);
+        let mut ba = DMatrix::zeros(na, m);
+        ba.view_mut((0, 0), (n, m)).copy_from(&p.b);
+        let mut bva = DMatrix::zeros(na, nv);
+        bva.view_mut((0, 0), (n, nv)).copy_from(&p.bv());
+        let mut ca = DMatrix::zeros(ny, na);
+        ca.view_mut((0, 0), (ny, n)).copy_from(&p.c);
+        ca.view_mut((0, n), (ny, nd)).copy_from(&est.cd);
+        let mut z = DVector::zeros(na);
+        z.rows_mut(0, n).copy_from(&est.x0);
+        Some(Filter {
+            aa,
+            ba,
+            bva,
+            ca,
+            dv: p.dv(),
+            l: est.l.clone(),
+            z,
+            v_last: DVector::zeros(nv),
+            started: false,
+        })
+    }
+
+    /// One step for y(k), the u(k-1) the controller is given and v(k): z(k).
+    fn update(
+        &mut self,
+        y: &DVector<f64>,
+        u_prev: &DVector<f64>,
+        v: &DVector<f64>,
+    ) -> DVector<f64> {
+        let pred = if self.started {
+            &self.aa * &self.z + &self.ba * u_prev + &self.bva * &self.v_last
+        } else {
+            self.z.clone()
+        };
+        let innov = y - &self.ca * &pred - &self.dv * v;
+        self.z = &pred + &self.l * innov;
+        self.v_last = v.clone();
+        self.started = true;
+        self.z.clone()
+    }
+}
 
 #[derive(Debug, Default)]
 struct Stats {
@@ -112,13 +205,32 @@ struct Stats {
     beyond_1e8_ours_exact: usize,
     beyond_1e8_ref_exact: usize,
     beyond_1e8_unrefined: usize,
+    /// SPEC §5: problems with an estimator and/or measured disturbances, of them with an
+    /// estimator and with measured disturbances, their points, and the largest distance
+    /// of a controller's estimate from the replayed filter.
+    s5_problems: usize,
+    s5_estimator: usize,
+    s5_measured: usize,
+    s5_points: usize,
+    s5_max_est_diff: f64,
+    s5_compiled: usize,
 }
 
-/// One compiled-subset problem: its files and the requests with the baked answers.
+/// What a controller is given at one point: x (or y with an estimator), v, u(k-1) and
+/// the reference window.
+type Request = (DVector<f64>, DVector<f64>, DVector<f64>, DVector<f64>);
+
+/// One compiled-subset problem: its files and the requests (what the controller is
+/// given: x or y, v, u(k-1), the window) with the baked controller's answers (status;
+/// u, then with an estimator x̂ and d̂).
 struct Batch {
     name: String,
+    /// SPEC §5: the step takes y (NY values) and the estimate is answered too.
+    has_estimator: bool,
+    /// SPEC §5: measured disturbances in each request.
+    nv: usize,
     files: Vec<emit::OutputFile>,
-    requests: Vec<(DVector<f64>, DVector<f64>, DVector<f64>)>,
+    requests: Vec<Request>,
     answers: Vec<(i32, Vec<f64>)>,
 }
 
@@ -148,6 +260,11 @@ fn run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes) -> (Stats, 
         st.drawn += 1;
         let name = format!("p{}", st.problems);
         let drawn = random_spec(&mut rng, &name, sizes);
+        // SPEC §5 on a share of them, from a generator of its own (the base specs stay
+        // the same sequence).
+        let mut rng5 =
+            Rng::new(seed.rotate_left(17) ^ (st.drawn as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        let drawn = add_section5(&mut rng5, drawn, section5_share());
         let compiled = match pipeline::compile_bytes(drawn.yaml.as_bytes()) {
             Ok(c) => c,
             Err(e) => {
@@ -201,7 +318,21 @@ fn run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes) -> (Stats, 
             st.failures.push(format!("{tag}: no reference engine"));
             continue;
         };
-        let mut warm = BakedEngine::new(&baked);
+        let p = &compiled.problem;
+        // SPEC §5: θ's state part is (x̂, d̂, v). The bare-QP engines work on θ (the
+        // θ-level baked engine takes the whole state part); `ctrl` is the controller
+        // the generated code is (it takes y with an estimator, and v), and `filter`
+        // the SPEC §5 Kalman filter replayed here, independently of the library.
+        let s5 = p.estimator.is_some() || p.nv() > 0;
+        if s5 {
+            st.s5_problems += 1;
+            st.s5_estimator += usize::from(p.estimator.is_some());
+            st.s5_measured += usize::from(p.nv() > 0);
+        }
+        let mut warm = BakedEngine::new(&baked).theta_level();
+        let mut ctrl = BakedEngine::new(&baked);
+        let mut filter = Filter::new(p);
+        let mut rng_v = Rng::new(seed ^ 0x0005_0005 ^ idx as u64);
         let mut cold = BakedEngine::new(&baked);
         cold.set_cold(true);
         // The warm engine's whole z: `warm.step` returns the first move only, and
@@ -212,16 +343,57 @@ fn run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes) -> (Stats, 
         let mut requests = Vec::new();
         let mut answers = Vec::new();
 
-        // The points: the reference closed loop, then random states.
-        let p = &compiled.problem;
+        // The points: the reference closed loop, then random states (with an
+        // estimator: random measurements, through which the filters step).
         let mut x = p.simulation.x0.clone();
         let mut u_prev = p.simulation.u_prev.clone();
         let randoms = random_samples(&compiled, RANDOM_STATES, seed ^ (idx as u64 + 1));
         for k in 0..LOOP_STEPS + randoms.len() {
-            let (xk, uk, wk) = if k < LOOP_STEPS {
-                (x.clone(), u_prev.clone(), p.reference_window(k as u64))
+            // What the controller is given: x(k), or y(k) with an estimator; v(k).
+            let (meas, uk, wk, v) = if k < LOOP_STEPS {
+                let v = p.measured_at(k as u64);
+                let meas = if p.estimator.is_some() {
+                    // D = 0 with an estimator.
+                    &p.c * &x + p.dv() * &v
+                } else {
+                    x.clone()
+                };
+                (meas, u_prev.clone(), p.reference_window(k as u64), v)
             } else {
-                randoms[k - LOOP_STEPS].clone()
+                let (meas, uk, wk) = randoms[k - LOOP_STEPS].clone();
+                let v = DVector::from_fn(p.nv(), |_, _| rng_v.range(-1.5, 1.5));
+                (meas, uk, wk, v)
+            };
+            // The state part of θ: the controller's own estimate (and v).
+            let (xk, ctrl_answer) = if s5 {
+                ctrl.set_measured(&v);
+                let (uc, sc, _) = ctrl.step(&meas, &uk, &wk);
+                let est = ctrl.estimate();
+                if let Some(f) = filter.as_mut() {
+                    let z = f.update(&meas, &uk, &v);
+                    let e = est.clone().unwrap_or_else(|| DVector::zeros(0));
+                    let d = if e.len() == z.len() {
+                        (&e - &z).amax() / z.amax().max(1.0)
+                    } else {
+                        f64::INFINITY
+                    };
+                    st.s5_max_est_diff = st.s5_max_est_diff.max(d);
+                    if d.is_nan() || d > TOL_EST {
+                        st.failures.push(format!(
+                            "{tag} point {k}: the controller's estimate is {d:.2e} from the replayed SPEC §5 filter\n{}",
+                            drawn.yaml
+                        ));
+                    }
+                }
+                let state_part: Vec<f64> = match &est {
+                    Some(e) => e.iter().chain(v.iter()).copied().collect(),
+                    None => meas.iter().chain(v.iter()).copied().collect(),
+                };
+                let mut answer: Vec<f64> = uc.iter().copied().collect();
+                answer.extend(est.iter().flat_map(|e| e.iter().copied()));
+                (DVector::from_vec(state_part), Some((sc, uc, answer)))
+            } else {
+                (meas.clone(), None)
             };
             let theta = compiled.qp.theta(&xk, &uk, &wk);
             let rs = reference.solve(&theta);
@@ -232,9 +404,27 @@ fn run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes) -> (Stats, 
             if ill {
                 st.ill_points += 1;
             }
+            // The controller is the θ-level routine on its own estimate, bit for bit.
+            let answer = match ctrl_answer {
+                Some((sc, uc, answer)) => {
+                    st.s5_points += 1;
+                    if sc != sb
+                        || uc
+                            .iter()
+                            .zip(ub.iter())
+                            .any(|(a, b)| a.to_bits() != b.to_bits())
+                    {
+                        st.failures.push(format!(
+                            "{tag} point {k}: the controller answers {sc} {uc} but the routine at its θ {sb} {ub}"
+                        ));
+                    }
+                    (sc, answer)
+                }
+                None => (sb, ub.iter().copied().collect()),
+            };
             if with_compiled {
-                requests.push((xk.clone(), uk.clone(), wk.clone()));
-                answers.push((sb, ub.iter().copied().collect()));
+                requests.push((meas.clone(), v.clone(), uk.clone(), wk.clone()));
+                answers.push(answer);
             }
             if !within_bounds(&compiled, &ub) {
                 st.failures.push(format!(
@@ -369,6 +559,9 @@ fn run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes) -> (Stats, 
                     ub.clone()
                 };
                 x = &p.simulation.plant_a * &x + &p.simulation.plant_b * &u_apply;
+                if p.nv() > 0 {
+                    x += p.bv() * &v;
+                }
                 u_prev = u_apply;
             }
         }
@@ -396,12 +589,17 @@ fn run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes) -> (Stats, 
                     c: true,
                 },
             ) {
-                Ok(files) => batches.push(Batch {
-                    name: p.name.clone(),
-                    files,
-                    requests,
-                    answers,
-                }),
+                Ok(files) => {
+                    st.s5_compiled += usize::from(s5);
+                    batches.push(Batch {
+                        name: p.name.clone(),
+                        has_estimator: p.estimator.is_some(),
+                        nv: p.nv(),
+                        files,
+                        requests,
+                        answers,
+                    })
+                }
                 Err(e) => st.failures.push(format!("{tag}: generate failed: {e}")),
             }
         }
@@ -416,9 +614,9 @@ fn hex(v: f64) -> String {
 fn request_text(batches: &[Batch]) -> String {
     let mut s = String::new();
     for (i, b) in batches.iter().enumerate() {
-        for (x, u, w) in &b.requests {
+        for (x, v, u, w) in &b.requests {
             let _ = write!(s, "{i}");
-            for v in x.iter().chain(u.iter()).chain(w.iter()) {
+            for v in x.iter().chain(v.iter()).chain(u.iter()).chain(w.iter()) {
                 let _ = write!(s, " {}", hex(*v));
             }
             s.push('\n');
@@ -442,18 +640,46 @@ fn c_batch_source(batches: &[Batch]) -> String {
     for b in batches {
         let n = &b.name;
         let up = n.to_uppercase();
+        // SPEC §5: y instead of x with an estimator; v before the step; the estimate
+        // after it.
+        let meas = if b.has_estimator { "NY" } else { "NX" };
+        let (v_decl, v_read) = if b.nv > 0 {
+            (
+                format!(" {n}_real vm[{up}_NV];"),
+                format!(
+                    "for (i = 0; i < {up}_NV; ++i) {{ if (rd(&v)) return 1; vm[i] = v; }}\n\
+                     {n}_set_measured(&ws_{n}, vm);\n"
+                ),
+            )
+        } else {
+            (String::new(), String::new())
+        };
+        let (e_decl, e_write) = if b.has_estimator {
+            (
+                format!(" {n}_real xh[{up}_NX], dh[{up}_ND + 1];"),
+                format!(
+                    "{n}_estimate(&ws_{n}, xh, dh);\n\
+                     for (i = 0; i < {up}_NX; ++i) wr(xh[i]);\n\
+                     for (i = 0; i < {up}_ND; ++i) wr(dh[i]);\n"
+                ),
+            )
+        } else {
+            (String::new(), String::new())
+        };
         let _ = write!(
             s,
             "static {n}_workspace ws_{n};\n\
              static int run_{n}(void) {{\n\
-             static int init = 0; {n}_real x[{up}_NX], r[{up}_WINDOW], u[{up}_NU]; double v; int i, st;\n\
+             static int init = 0; {n}_real x[{up}_{meas}], r[{up}_WINDOW], u[{up}_NU];{v_decl}{e_decl} double v; int i, st;\n\
              if (!init) {{ {n}_init(&ws_{n}); init = 1; }}\n\
-             for (i = 0; i < {up}_NX; ++i) {{ if (rd(&v)) return 1; x[i] = v; }}\n\
+             for (i = 0; i < {up}_{meas}; ++i) {{ if (rd(&v)) return 1; x[i] = v; }}\n\
+             {v_read}\
              for (i = 0; i < {up}_NU; ++i) {{ if (rd(&v)) return 1; ws_{n}.u_prev[i] = v; }}\n\
              for (i = 0; i < {up}_WINDOW; ++i) {{ if (rd(&v)) return 1; r[i] = v; }}\n\
              st = {n}_step(&ws_{n}, x, r, u);\n\
              printf(\"%d\", st);\n\
              for (i = 0; i < {up}_NU; ++i) wr(u[i]);\n\
+             {e_write}\
              printf(\"\\n\");\n\
              return 0;\n}}\n"
         );
@@ -492,17 +718,40 @@ fn rust_batch_source(batches: &[Batch]) -> String {
     );
     for (i, b) in batches.iter().enumerate() {
         let n = &b.name;
+        // SPEC §5: y instead of x with an estimator; v before the step; the estimate
+        // after it.
+        let meas = if b.has_estimator { "NY" } else { "NX" };
+        let v_read = if b.nv > 0 {
+            format!(
+                "let mut vm = [0.0; {n}::NV];\n\
+                 vm.copy_from_slice(&v[{n}::{meas}..{n}::{meas} + {n}::NV]);\n\
+                 c_{n}.set_measured(&vm);\n"
+            )
+        } else {
+            String::new()
+        };
+        let e_write = if b.has_estimator {
+            format!(
+                "let (xh, dh) = c_{n}.estimate();\n\
+                 for e in xh.iter().chain(dh.iter()) {{ let _ = write!(out, \" {{:016x}}\", e.to_bits()); }}\n"
+            )
+        } else {
+            String::new()
+        };
         let _ = write!(
             s,
             "{i} => {{\n\
-             let mut x = [0.0; {n}::NX]; let mut up = [0.0; {n}::NU]; let mut r = [0.0; {n}::WINDOW];\n\
-             x.copy_from_slice(&v[..{n}::NX]);\n\
-             up.copy_from_slice(&v[{n}::NX..{n}::NX + {n}::NU]);\n\
-             r.copy_from_slice(&v[{n}::NX + {n}::NU..]);\n\
+             const O: usize = {n}::{meas} + {n}::NV;\n\
+             let mut x = [0.0; {n}::{meas}]; let mut up = [0.0; {n}::NU]; let mut r = [0.0; {n}::WINDOW];\n\
+             x.copy_from_slice(&v[..{n}::{meas}]);\n\
+             {v_read}\
+             up.copy_from_slice(&v[O..O + {n}::NU]);\n\
+             r.copy_from_slice(&v[O + {n}::NU..]);\n\
              c_{n}.set_u_prev(&up);\n\
              let (u, st) = c_{n}.step(&x, &r);\n\
              let _ = write!(out, \"{{}}\", st);\n\
              for ui in u {{ let _ = write!(out, \" {{:016x}}\", ui.to_bits()); }}\n\
+             {e_write}\
              let _ = writeln!(out);\n\
              }}\n"
         );
@@ -639,8 +888,12 @@ fn report(st: &Stats, label: &str) {
         st.ill, st.ill_points, st.ill_solved, st.max_kkt_ill, st.ill_errors, st.max_cond
     );
     println!(
-        "  compiled (C and Rust batches): {} problems, {} points per language, {} mismatches",
-        st.compiled_problems, st.compiled_points, st.compiled_mismatch
+        "  SPEC §5: {} problems ({} with an estimator, {} with measured disturbances), {} points; controller estimate vs the replayed filter max {:.2e}",
+        st.s5_problems, st.s5_estimator, st.s5_measured, st.s5_points, st.s5_max_est_diff
+    );
+    println!(
+        "  compiled (C and Rust batches): {} problems ({} with SPEC §5), {} points per language, {} mismatches",
+        st.compiled_problems, st.s5_compiled, st.compiled_points, st.compiled_mismatch
     );
     println!(
         "  pre-stabilised QPs {}; above cond 1e8, answers reported solved with KKT residual > 1e-6: {}",

@@ -631,3 +631,120 @@ pub fn examples() -> Vec<PathBuf> {
     v.sort();
     v
 }
+
+/// The shape (rows, columns) of a matrix written by [`yaml_mat`] on the line `key: ...`
+/// of `yaml`.
+fn yaml_shape(yaml: &str, key: &str) -> Option<(usize, usize)> {
+    let line = yaml
+        .lines()
+        .find_map(|l| l.strip_prefix(key)?.strip_prefix(": "))?;
+    let inner = line.trim().strip_prefix("[[")?.strip_suffix("]]")?;
+    let rows: Vec<&str> = inner.split("], [").collect();
+    Some((rows.len(), rows[0].split(", ").count()))
+}
+
+/// SPEC §5 on top of a drawn spec: with probability `share`, the spec (seeded by
+/// `rng`, a generator of its own so that the base specs stay those of
+/// [`random_spec`]) gets an estimator — `disturbance: output`, `input`, an explicit
+/// `{Bd, Cd}` or `none`, random Qn, Rn and sometimes estimator.x0 — and/or measured
+/// disturbances (Bv, sometimes Dv) with a `simulation.measured` signal. The models are
+/// chosen so that the augmented pair is generically detectable: no output model on a
+/// plant with an integrator, the input model only with m <= p, nd <= p. Specs with
+/// D ≠ 0 get only measured disturbances (an estimator needs D = 0). The features gain
+/// `est=<model>`, `v` and `Dv`.
+pub fn add_section5(rng: &mut Rng, mut drawn: Drawn, share: f64) -> Drawn {
+    if rng.unit() >= share {
+        return drawn;
+    }
+    let (Some((n, _)), Some((_, m)), Some((p, _))) = (
+        yaml_shape(&drawn.yaml, "A"),
+        yaml_shape(&drawn.yaml, "B"),
+        yaml_shape(&drawn.yaml, "C"),
+    ) else {
+        return drawn;
+    };
+    let has_d = drawn.features.split(' ').any(|f| f == "D");
+    let integrator = drawn.features.split(' ').any(|f| f == "int");
+    let with_est = !has_d && rng.unit() < 0.75;
+    let with_v = !with_est || rng.unit() < 0.5;
+    let mut extra = String::new();
+    let mut features = Vec::new();
+    if with_est {
+        let mut models = vec!["explicit", "none"];
+        if !integrator {
+            models.extend(["output", "output"]);
+        }
+        if m <= p {
+            models.extend(["input", "input"]);
+        }
+        let model = models[((rng.unit() * models.len() as f64) as usize).min(models.len() - 1)];
+        features.push(format!("est={model}"));
+        let (text, nd) = match model {
+            "output" => ("output".to_string(), p),
+            "input" => ("input".to_string(), m),
+            "none" => ("none".to_string(), 0),
+            _ => {
+                let nd = 1 + ((rng.unit() * p as f64) as usize).min(p - 1);
+                let bd = mat(rng, n, nd, 0.5);
+                let cd = mat(rng, p, nd, 1.0);
+                (
+                    format!("{{Bd: {}, Cd: {}}}", yaml_mat(&bd), yaml_mat(&cd)),
+                    nd,
+                )
+            }
+        };
+        let qn: Vec<f64> = (0..n + nd)
+            .map(|_| 10f64.powf(rng.range(-3.0, 0.0)))
+            .collect();
+        let rn: Vec<f64> = (0..p).map(|_| 10f64.powf(rng.range(-3.0, 0.0))).collect();
+        let _ = writeln!(extra, "estimator:\n  disturbance: {text}");
+        let _ = writeln!(extra, "  Qn: {{diag: {}}}", yaml_vec(&qn));
+        let _ = writeln!(extra, "  Rn: {{diag: {}}}", yaml_vec(&rn));
+        if rng.unit() < 0.3 {
+            let x0: Vec<f64> = (0..n).map(|_| rng.range(-1.0, 1.0)).collect();
+            let _ = writeln!(extra, "  x0: {}", yaml_vec(&x0));
+        }
+    }
+    let mut signal = String::new();
+    if with_v {
+        features.push("v".into());
+        let nv = 1 + ((rng.unit() * 2.0) as usize).min(1);
+        let _ = writeln!(
+            extra,
+            "measured_disturbance:\n  B: {}",
+            yaml_mat(&mat(rng, n, nv, 0.5))
+        );
+        if rng.unit() < 0.5 {
+            features.push("Dv".into());
+            let _ = writeln!(extra, "  D: {}", yaml_mat(&mat(rng, p, nv, 0.3)));
+        }
+        let pts: Vec<String> = (0..3)
+            .map(|_| {
+                let v: Vec<f64> = (0..nv).map(|_| rng.range(-1.0, 1.0)).collect();
+                yaml_vec(&v)
+            })
+            .collect();
+        signal = format!(
+            ", measured: {{points: [{}], hold: {}}}",
+            pts.join(", "),
+            2 + (rng.unit() * 6.0) as usize
+        );
+    }
+    let mut yaml = String::new();
+    for line in drawn.yaml.lines() {
+        if let Some(rest) = line.strip_prefix("simulation: {")
+            && let Some(body) = rest.strip_suffix('}')
+        {
+            let _ = writeln!(yaml, "simulation: {{{body}{signal}}}");
+        } else {
+            let _ = writeln!(yaml, "{line}");
+        }
+    }
+    yaml.push_str(&extra);
+    drawn.yaml = yaml;
+    for f in features {
+        drawn.features.push(' ');
+        drawn.features.push_str(&f);
+    }
+    drawn
+}
