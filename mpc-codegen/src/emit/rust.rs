@@ -124,23 +124,16 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
     let mut ws_decl = Vec::new();
     let mut ws_init = Vec::new();
     let mut work_fields = Vec::new();
-    for (w, is_index) in baked
+    let kernel_work = baked
         .work_indices
         .iter()
         .map(|w| (w, true))
-        .chain(baked.work_reals.iter().map(|w| (w, false)))
-    {
-        let field = format_ident!("{}", w.name);
-        let len = usize_lit(w.len);
-        let doc = format!(" {}", w.doc);
-        if is_index {
-            ws_decl.push(quote!(#[doc = #doc] #field: [usize; #len]));
-            ws_init.push(quote!(#field: [0; #len]));
-        } else {
-            ws_decl.push(quote!(#[doc = #doc] #field: [Real; #len]));
-            ws_init.push(quote!(#field: [0.0; #len]));
-        }
-        work_fields.push(quote!(#field: &mut self.#field));
+        .chain(baked.work_reals.iter().map(|w| (w, false)));
+    for (w, is_index) in kernel_work {
+        let (decl, init, field) = work_field(w, is_index, None);
+        ws_decl.push(decl);
+        ws_init.push(init);
+        work_fields.push(field);
     }
     let u_prev0 = real_array("u_prev0", &baked.u_prev0, scalar, false)?;
     let model = model_statics(problem, scalar)?;
@@ -413,6 +406,29 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
     }
     out.push_str("}\n");
     Ok(out)
+}
+
+/// One workspace array of the `Controller`: its declaration, its initialiser in `new`
+/// (zeros unless `start` is given) and its field of the kernel's `Work` struct.
+fn work_field(
+    w: &crate::bake::WorkArray,
+    is_index: bool,
+    start: Option<TokenStream>,
+) -> (TokenStream, TokenStream, TokenStream) {
+    let field = format_ident!("{}", w.name);
+    let len = usize_lit(w.len);
+    let doc = format!(" {}", w.doc);
+    let (ty, zero) = if is_index {
+        (quote!(usize), quote!([0; #len]))
+    } else {
+        (quote!(Real), quote!([0.0; #len]))
+    };
+    let init = start.unwrap_or(zero);
+    (
+        quote!(#[doc = #doc] #field: [#ty; #len]),
+        quote!(#field: #init),
+        quote!(#field: &mut self.#field),
+    )
 }
 
 /// The step's signature and preamble: `(argument, preamble, the state part the QP
@@ -722,27 +738,18 @@ fn frontend_parts(problem: &Problem, baked: &Baked) -> Result<FrontendParts, Emi
             data_fields.push(quote!(#field: &#id));
         }
         let mut work_fields = Vec::new();
-        for (w, is_index) in f
+        let filter_work = f
             .work_reals
             .iter()
             .map(|w| (w, false))
-            .chain(f.work_indices.iter().map(|w| (w, true)))
-        {
-            let field = format_ident!("{}", w.name);
-            let len = usize_lit(w.len);
-            let doc = format!(" {}", w.doc);
-            if is_index {
-                fields.push(quote!(#[doc = #doc] #field: [usize; #len]));
-                init.push(quote!(#field: [0; #len]));
-            } else {
-                fields.push(quote!(#[doc = #doc] #field: [Real; #len]));
-                if w.name == "zhat" {
-                    init.push(quote!(#field: EST_Z0));
-                } else {
-                    init.push(quote!(#field: [0.0; #len]));
-                }
-            }
-            work_fields.push(quote!(#field: &mut self.#field));
+            .chain(f.work_indices.iter().map(|w| (w, true)));
+        for (w, is_index) in filter_work {
+            // The estimate starts at [x0; 0]; everything else at zero.
+            let start = (w.name == "zhat").then(|| quote!(EST_Z0));
+            let (decl, start, field) = work_field(w, is_index, start);
+            fields.push(decl);
+            init.push(start);
+            work_fields.push(field);
         }
         methods.extend(quote! {
             /// The current estimate: x̂(k) and d̂(k) after a step, [estimator.x0; 0]

@@ -295,17 +295,43 @@ pub fn invariant_set(problem: &Problem) -> Result<InvariantSet, QpError> {
         return Err(QpError::InvariantSetNoAdmissibleTarget);
     }
 
+    let kept_index = determine(problem, &base, |row, bi, kept: &[&KeptRow]| {
+        let others: Vec<(&DVector<f64>, usize)> = kept.iter().map(|(r, b, _)| (r, *b)).collect();
+        redundant_for_all(row, bi, &others, &cand_rhs)
+    })?;
+    let (kept, index) = kept_index;
+
+    Ok(assemble(
+        problem,
+        &base,
+        &kept,
+        index,
+        cand_rhs.len(),
+        false,
+    ))
+}
+
+/// A kept row of the set: its normal, the base row it comes from and the power t.
+type KeptRow = (DVector<f64>, usize, usize);
+
+/// Gilbert & Tan's determination on the rows `m_i' A_K^t` of the base rows: a row is
+/// kept unless `redundant(row, base index, the kept rows)` says the kept ones imply
+/// it; t* is the first t whose step t + 1 adds nothing. A final pass drops the rows
+/// that later ones made redundant. Returns the kept rows and t*.
+fn determine(
+    problem: &Problem,
+    base: &[BaseRow],
+    redundant: impl Fn(&DVector<f64>, usize, &[&KeptRow]) -> bool,
+) -> Result<(Vec<KeptRow>, usize), QpError> {
     let ak = &problem.a + &problem.b * &problem.k_lqr;
-    // kept: (normal, base index, t)
-    let mut kept: Vec<(DVector<f64>, usize, usize)> = Vec::new();
+    let mut kept: Vec<KeptRow> = Vec::new();
     let mut cur: Vec<DVector<f64>> = base.iter().map(|br| br.normal.clone()).collect();
     let mut index = None;
     for t in 0..=MAX_INVARIANT_INDEX + 1 {
         let mut any_new = false;
         for (i, row) in cur.iter().enumerate() {
-            let others: Vec<(&DVector<f64>, usize)> =
-                kept.iter().map(|(r, b, _)| (r, *b)).collect();
-            if !redundant_for_all(row, i, &others, &cand_rhs) {
+            let others: Vec<&KeptRow> = kept.iter().collect();
+            if !redundant(row, i, &others) {
                 kept.push((row.clone(), i, t));
                 any_new = true;
             }
@@ -321,31 +347,22 @@ pub fn invariant_set(problem: &Problem) -> Result<InvariantSet, QpError> {
             limit: MAX_INVARIANT_INDEX,
         });
     };
-
     // Final pass: drop rows made redundant by later ones.
     let mut i = 0;
     while i < kept.len() {
-        let others: Vec<(&DVector<f64>, usize)> = kept
+        let others: Vec<&KeptRow> = kept
             .iter()
             .enumerate()
             .filter(|(j, _)| *j != i)
-            .map(|(_, (r, b, _))| (r, *b))
+            .map(|(_, k)| k)
             .collect();
-        if redundant_for_all(&kept[i].0, kept[i].1, &others, &cand_rhs) {
+        if redundant(&kept[i].0, kept[i].1, &others) {
             kept.remove(i);
         } else {
             i += 1;
         }
     }
-
-    Ok(assemble(
-        problem,
-        &base,
-        &kept,
-        index,
-        cand_rhs.len(),
-        false,
-    ))
+    Ok((kept, index))
 }
 
 /// The set from the kept rows `(normal, base index, power)`.
@@ -434,48 +451,13 @@ fn extended_set(problem: &Problem, base: &[BaseRow]) -> Result<InvariantSet, QpE
         r.rows_mut(n, nw).copy_from(&shifts[i]);
         r
     };
-    let ak = &problem.a + &problem.b * &problem.k_lqr;
-    let mut kept: Vec<(DVector<f64>, usize, usize)> = Vec::new();
-    let mut cur: Vec<DVector<f64>> = base.iter().map(|br| br.normal.clone()).collect();
-    let mut index = None;
-    for t in 0..=MAX_INVARIANT_INDEX + 1 {
-        let mut any_new = false;
-        for (i, row) in cur.iter().enumerate() {
-            let others: Vec<(DVector<f64>, f64)> = kept
-                .iter()
-                .map(|(r, bi, _)| (joint(r, *bi), base[*bi].b))
-                .collect();
-            if !redundant_joint(&joint(row, i), base[i].b, &others, &w_rows) {
-                kept.push((row.clone(), i, t));
-                any_new = true;
-            }
-        }
-        if t > 0 && !any_new {
-            index = Some(t - 1);
-            break;
-        }
-        cur = cur.iter().map(|r| ak.tr_mul(r)).collect();
-    }
-    let Some(index) = index else {
-        return Err(QpError::InvariantSetNotFinite {
-            limit: MAX_INVARIANT_INDEX,
-        });
-    };
-    let mut i = 0;
-    while i < kept.len() {
+    let (kept, index) = determine(problem, base, |row, bi, kept: &[&KeptRow]| {
         let others: Vec<(DVector<f64>, f64)> = kept
             .iter()
-            .enumerate()
-            .filter(|(j, _)| *j != i)
-            .map(|(_, (r, bi, _))| (joint(r, *bi), base[*bi].b))
+            .map(|(r, b, _)| (joint(r, *b), base[*b].b))
             .collect();
-        let (row, bi) = (&kept[i].0, kept[i].1);
-        if redundant_joint(&joint(row, bi), base[bi].b, &others, &w_rows) {
-            kept.remove(i);
-        } else {
-            i += 1;
-        }
-    }
+        redundant_joint(&joint(row, bi), base[bi].b, &others, &w_rows)
+    })?;
     Ok(assemble(problem, base, &kept, index, 0, true))
 }
 

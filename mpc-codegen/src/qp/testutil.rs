@@ -68,28 +68,19 @@ pub(crate) fn lqr_gain(
     -s.lu().solve(&rhs).expect("R + B'PB invertible")
 }
 
-/// `[xs; us] = map r` from `[[I - A, -B], [C, D]]`, inverse or pseudo-inverse.
+/// `[xs; us] = map r` from `[[I - A, -B], [C, D]]`, inverse or pseudo-inverse: the
+/// last p columns of [`ssto_full`].
 pub(crate) fn ssto(
     a: &DMatrix<f64>,
     b: &DMatrix<f64>,
     c: &DMatrix<f64>,
     d: &DMatrix<f64>,
 ) -> DMatrix<f64> {
-    let (n, m, p) = (a.nrows(), b.ncols(), c.nrows());
-    let mut t = DMatrix::zeros(n + p, n + m);
-    t.view_mut((0, 0), (n, n))
-        .copy_from(&(DMatrix::identity(n, n) - a));
-    t.view_mut((0, n), (n, m)).copy_from(&(-b));
-    t.view_mut((n, 0), (p, n)).copy_from(c);
-    t.view_mut((n, n), (p, m)).copy_from(d);
-    let mut rhs = DMatrix::zeros(n + p, p);
-    rhs.view_mut((n, 0), (p, p))
-        .copy_from(&DMatrix::identity(p, p));
-    let pinv = t.pseudo_inverse(1e-12).expect("pinv");
-    pinv * rhs
+    let (n, p) = (a.nrows(), c.nrows());
+    ssto_full(a, b, c, d).columns(n, p).into_owned()
 }
 
-/// The full steady-state map `T^+` ((n + m) × (n + p)) of [`ssto`].
+/// The full steady-state map `T^+` ((n + m) × (n + p)), `T = [[I - A, -B], [C, D]]`.
 pub(crate) fn ssto_full(
     a: &DMatrix<f64>,
     b: &DMatrix<f64>,
