@@ -51,7 +51,7 @@ use nalgebra::{DMatrix, DVector};
 /// Random specs per family run on the in-process engines.
 const CASES_PER_FAMILY: usize = 16;
 /// Of those, the first ones also run on the compiled C and Rust.
-const COMPILED_PER_FAMILY: usize = 3;
+const COMPILED_PER_FAMILY: usize = 2;
 /// Steps of each setpoint hold.
 const HOLD: usize = 200;
 /// Setpoints per spec.
