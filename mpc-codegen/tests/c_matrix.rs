@@ -402,13 +402,29 @@ fn unhex(s: &str) -> f64 {
 
 /// Input block of `two_controllers.c` for one controller.
 fn loop_input(p: &Problem) -> String {
-    let mut s = format!("{}\n", p.simulation.steps);
-    let mut vals: Vec<f64> = p.simulation.x0.iter().copied().collect();
-    for i in 0..p.nx() {
-        vals.extend(p.simulation.plant_a.row(i).iter());
-    }
-    for i in 0..p.nx() {
-        vals.extend(p.simulation.plant_b.row(i).iter());
+    use mpc_codegen::problem::StepDisturbance;
+    let sim = &p.simulation;
+    let mut s = format!(
+        "{} {} {}\n",
+        sim.steps,
+        i32::from(sim.input_disturbance.is_some()),
+        i32::from(sim.output_disturbance.is_some())
+    );
+    let mut vals: Vec<f64> = sim.x0.iter().copied().collect();
+    let rows = |m: &nalgebra::DMatrix<f64>, vals: &mut Vec<f64>| {
+        for i in 0..m.nrows() {
+            vals.extend(m.row(i).iter());
+        }
+    };
+    rows(&sim.plant_a, &mut vals);
+    rows(&sim.plant_b, &mut vals);
+    rows(&p.c, &mut vals);
+    rows(&p.bv(), &mut vals);
+    rows(&p.dv(), &mut vals);
+    for k in 0..sim.steps as u64 {
+        vals.extend(p.measured_at(k).iter());
+        vals.extend(StepDisturbance::at_step(&sim.input_disturbance, k, p.nu()).iter());
+        vals.extend(StepDisturbance::at_step(&sim.output_disturbance, k, p.ny()).iter());
     }
     s.push_str(&vals.iter().map(|v| hex(*v)).collect::<Vec<_>>().join(" "));
     s.push('\n');

@@ -62,22 +62,32 @@ fn loop_fn(c: &Compiled) -> String {
         &format!("{name}_x0"),
         p.simulation.x0.iter().copied(),
     ));
+    s.push_str(&c_array(&format!("{name}_cy"), flat(&p.c).into_iter()));
+    // With an estimator the step reads y = C x (SPEC §5); measured disturbances stay 0.
+    let meas = if p.estimator.is_some() {
+        format!(
+            "for (i = 0; i < {up}_NY; ++i) {{ double acc = 0.0; for (j = 0; j < {n}; ++j) acc += {name}_cy[i * {n} + j] * xd[j]; y[i] = ({name}_real)acc; }}\n        (void){name}_step(&ws, y, r, u);"
+        )
+    } else {
+        format!("(void){name}_step(&ws, x, r, u);")
+    };
     let _ = write!(
         s,
         r#"
 static void run_{name}(unsigned long steps, double *out)
 {{
     {name}_workspace ws;
-    {name}_real x[{up}_NX], r[{up}_WINDOW], u[{up}_NU];
+    {name}_real x[{up}_NX], y[{up}_NY], r[{up}_WINDOW], u[{up}_NU];
     double xd[{n}], xn[{n}];
     unsigned long k;
     int i, j;
     {name}_init(&ws);
+    (void)y;
     for (i = 0; i < {n}; ++i) xd[i] = {name}_x0[i];
     for (k = 0; k < steps; ++k) {{
         for (i = 0; i < {n}; ++i) x[i] = ({name}_real)xd[i];
         {name}_reference(k, r);
-        (void){name}_step(&ws, x, r, u);
+        {meas}
         for (i = 0; i < {m}; ++i) out[k * {m} + (unsigned long)i] = (double)u[i];
         for (i = 0; i < {n}; ++i) {{
             double acc = 0.0;

@@ -4,9 +4,11 @@
  * interleaved, one step of each per sample, through the header API alone.
  *
  * Build with -DCA=<name> -DCA_UPPER=<NAME> -DCA_HEADER="\"<name>.h\"" and the same for
- * CB, plus both generated .c files. Input (stdin), for A then B: the step count (decimal),
- * then x0 (NX values), A_p (NX x NX, row-major) and B_p (NX x NU) as hexadecimal bit
- * patterns of doubles. Output, one line per controller and step:
+ * CB, plus both generated .c files. Input (stdin), for A then B: the step count and
+ * whether the plant has an input and an output disturbance step (decimal), then x0 (NX
+ * values), A_p (NX x NX, row-major), B_p (NX x NU), C (NY x NX), Bv (NX x NV), Dv
+ * (NY x NV) and per step v(k) (NV), w_u(k) (NU), w_y(k) (NY) as hexadecimal bit patterns
+ * of doubles: the closed loop of SPEC section 5 (y measured with an estimator). Output, one line per controller and step:
  *   A|B k status iterations x(k)... u(k)... r(k)...r(k+N)
  * with every real as the bit pattern of a double.
  */
@@ -15,6 +17,9 @@
 
 #include CA_HEADER
 #include CB_HEADER
+
+/* The longest closed loop the driver runs. */
+#define LOOP_MAX_STEPS 2048
 
 #define CAT_(a, b) a##b
 #define CAT(a, b) CAT_(a, b)
