@@ -234,16 +234,12 @@ pub fn random_thetas(compiled: &Compiled, count: usize, seed: u64) -> Vec<DVecto
         .iter()
         .flat_map(|t| t.r.iter().map(|v| v.abs()))
         .fold(1.0f64, f64::max);
-    let v_scale = p
-        .simulation
-        .measured
-        .as_ref()
-        .map_or(1.0, |t| {
-            t.points
-                .iter()
-                .flat_map(|q| q.iter().map(|v| v.abs()))
-                .fold(1.0f64, f64::max)
-        });
+    let v_scale = p.simulation.measured.as_ref().map_or(1.0, |t| {
+        t.points
+            .iter()
+            .flat_map(|q| q.iter().map(|v| v.abs()))
+            .fold(1.0f64, f64::max)
+    });
     random_samples(&plain, count, seed)
         .into_iter()
         .map(|(x, u, w)| {

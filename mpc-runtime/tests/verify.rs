@@ -45,8 +45,9 @@ fn macro_controllers_with_an_estimator_and_measured_disturbances_verify() {
     use mpc_runtime::Controller;
     const _: () = assert!(servo_load::HAS_ESTIMATOR && servo_load::ND == 1 && servo_load::NV == 0);
     const _: () = assert!(!room_feedforward::HAS_ESTIMATOR && room_feedforward::NV == 1);
-    let r = mpc_runtime::std_support::verify(&spec("servo_load.yaml"), servo_load::Controller::new())
-        .expect("verifies");
+    let r =
+        mpc_runtime::std_support::verify(&spec("servo_load.yaml"), servo_load::Controller::new())
+            .expect("verifies");
     assert!(r.max_input_diff < 1e-8, "{r:?}");
     assert_eq!(r.status_mismatches, 0);
     assert!(r.violations.is_empty(), "{:?}", r.violations);
@@ -66,13 +67,19 @@ fn macro_controllers_with_an_estimator_and_measured_disturbances_verify() {
     let mut u = [0.0; 1];
     let y = [0.1];
     let r0 = [0.0; servo_load::WINDOW];
-    assert_eq!(Controller::step(&mut c, &[0.0; 3], &r0, &mut u), mpc_runtime::STATUS_BAD_DIMENSION);
+    assert_eq!(
+        Controller::step(&mut c, &[0.0; 3], &r0, &mut u),
+        mpc_runtime::STATUS_BAD_DIMENSION
+    );
     assert_eq!(Controller::step(&mut c, &y, &r0, &mut u), 0);
     assert!(Controller::estimate(&c, &mut est));
     assert!(est[0] > 0.0, "the filter moved x^0 towards y: {est:?}");
     // A non-finite y leaves the estimate as it was and returns the non-finite status.
     let before = est;
-    assert_eq!(Controller::step(&mut c, &[f64::NAN], &r0, &mut u), servo_load::STATUS_NON_FINITE);
+    assert_eq!(
+        Controller::step(&mut c, &[f64::NAN], &r0, &mut u),
+        servo_load::STATUS_NON_FINITE
+    );
     assert!(Controller::estimate(&c, &mut est));
     assert_eq!(est, before);
     assert!(u[0].is_finite());
