@@ -20,7 +20,10 @@ if [ -f "$DEST/include/api.h" ] && [ -f "$DEST/src/daqp.c" ]; then
 else
     TMP=$(mktemp -d)
     trap 'rm -rf "$TMP"' EXIT
-    pip download "daqp==$VERSION" --no-binary :all: --no-deps --dest "$TMP" >&2
+    # --no-binary daqp, not :all:, so that the sdist's build requirements (setuptools,
+    # wheel, cython), which pip installs to read its metadata, come as wheels instead of
+    # being compiled from source (Cython alone takes minutes).
+    pip download "daqp==$VERSION" --no-binary daqp --no-deps --dest "$TMP" >&2
     [ -f "$TMP/$SDIST" ] || { echo "fetch_daqp.sh: pip did not produce $SDIST" >&2; exit 1; }
     GOT=$(sha256sum "$TMP/$SDIST" | cut -d' ' -f1)
     if [ "$GOT" != "$SHA256" ]; then

@@ -34,6 +34,15 @@
 //! iterations and any exit flag other than optimal. Without the feature those columns
 //! read —.
 //!
+//! After the main table, for every example with an estimator (SPEC §5), the estimator's
+//! cost: the C and Rust steps on y against the same generated code handed θ's state
+//! part (build.rs's twin `<name>_gx`: the same QP and kernel, the filter cut out), the
+//! filter alone, and the spec without `estimator` given x̂, all along the example's
+//! closed loop in interleaved passes (see `ESTIMATOR_NOTE`).
+//!
+//! `MPC_BENCH_EXAMPLES=a,b` restricts the examples (and criterion's benchmarks with
+//! them) to those named.
+//!
 //! Run: `cargo bench -p mpc-bench -- --warm-up-time 1 --measurement-time 3`, or with
 //! OSQP (needs `cmake`):
 //! `cargo bench -p mpc-bench --features osqp -- --warm-up-time 1 --measurement-time 3`,
@@ -436,22 +445,35 @@ mod daqp_qp {
 struct Case {
     name: String,
     compiled: Compiled,
+    /// The controllers' measurement argument per step: x (or y with an estimator), then v.
     xs: Vec<Vec<f64>>,
+    /// θ's state part per step: x (or the estimate [x̂; d̂]), then v.
+    states: Vec<Vec<f64>>,
     windows: Vec<Vec<f64>>,
     thetas: Vec<nalgebra::DVector<f64>>,
     loop_worst_iter: u32,
 }
 
+/// The examples to run: all, or those named in `MPC_BENCH_EXAMPLES` (comma-separated).
+fn selected(name: &str) -> bool {
+    match std::env::var("MPC_BENCH_EXAMPLES") {
+        Ok(list) if !list.trim().is_empty() => list.split(',').any(|n| n.trim() == name),
+        _ => true,
+    }
+}
+
 fn cases() -> Vec<Case> {
     mpc_bench::CONTROLLERS
         .iter()
+        .filter(|(name, _)| selected(name))
         .map(|(name, spec)| {
             let compiled = pipeline::compile_file(std::path::Path::new(spec)).expect("compiles");
             let pb = &compiled.problem;
             let mut eng = BakedEngine::from_qp(&compiled.qp, pb).expect("bakes");
             let trace = simulate(pb, pb.simulation.steps, &mut eng);
             let mut u_prev = pb.simulation.u_prev.clone();
-            let (mut xs, mut windows, mut thetas) = (Vec::new(), Vec::new(), Vec::new());
+            let (mut xs, mut states, mut windows, mut thetas) =
+                (Vec::new(), Vec::new(), Vec::new(), Vec::new());
             let mut worst = 0;
             for row in &trace.rows {
                 let w = pb.reference_window(row.k);
@@ -467,7 +489,12 @@ fn cases() -> Vec<Case> {
                         (s.clone(), s)
                     }
                 };
-                thetas.push(compiled.qp.theta(&nalgebra::DVector::from_vec(state), &u_prev, &w));
+                thetas.push(compiled.qp.theta(
+                    &nalgebra::DVector::from_vec(state.clone()),
+                    &u_prev,
+                    &w,
+                ));
+                states.push(state);
                 xs.push(meas);
                 windows.push(w.iter().copied().collect());
                 u_prev = row.u.clone();
@@ -477,6 +504,7 @@ fn cases() -> Vec<Case> {
                 name: (*name).to_owned(),
                 compiled,
                 xs,
+                states,
                 windows,
                 thetas,
                 loop_worst_iter: worst,
@@ -813,8 +841,193 @@ fn benches(cr: &mut Criterion) {
         );
         table += &daqp_notes;
     }
+    // The estimator's cost, in its own passes after the main table.
+    let with_est: Vec<&Case> = all
+        .iter()
+        .filter(|c| c.compiled.problem.estimator.is_some())
+        .collect();
+    if !with_est.is_empty() {
+        table += "\n### Estimator cost\n\n";
+        table += ESTIMATOR_HEADER;
+        for c in with_est {
+            estimator_row(c, overhead, &mut table);
+        }
+        table += ESTIMATOR_NOTE;
+    }
     println!("\n{table}");
     let _ = std::fs::write(out_dir.join("table.md"), &table);
+}
+
+const ESTIMATOR_HEADER: &str = "| problem | n / nd / p / nv | filter multiply-adds | C with estimator (y) | C given [x̂; d̂; v] | ratio (medians) | ratio (means) | C filter alone (median / mean) | Rust with estimator / given | Rust ratio (medians / means) | Rust filter alone (median / mean) | C without `estimator`, given x̂ | with / without | inputs equal (C, with / given) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+
+const ESTIMATOR_NOTE: &str = "\nMedians per step in µs (per-step samples, timer overhead subtracted), means per step from whole passes timed without a timer inside; every variant stepped along the example's closed loop in interleaved passes (one of each in turn, per-step then whole, for 1.5 s). *With estimator*: the controller as generated, stepping on y(k) (then v(k)). *Given [x̂; d̂; v]*: the same generated code with the step's one call of the filter cut out (build.rs, twin `<name>_gx`), handed θ's state part of the same loop: the same QP, the same θ, the same kernel and warm start, so the ratio is the filter's share alone. *Filter alone*: the twin's filter update and the copy of [x̂; d̂; v] (`<name>_gx_filter`). *Without `estimator`*: the spec with its `estimator` block removed (twin `<name>_noest`), given x̂(k) of the same loop (θ without d̂, its own u(k-1)). Filter multiply-adds: n(n+nd+m+nv) + p(n+nd+nv) + (n+nd)p (the prediction's top n rows [A Bd B Bv], the innovation's [C Cd Dv], the update's L).\n";
+
+/// One row of the estimator-cost table of an example with an estimator (see
+/// `ESTIMATOR_NOTE`): the C and Rust steps on y against the twins of build.rs at the
+/// states of the example's closed loop, timed in interleaved passes.
+fn estimator_row(c: &Case, overhead: f64, table: &mut String) {
+    let name = c.name.as_str();
+    let qp = &c.compiled.qp;
+    let (n, nd, nv, m, p) = (qp.n, qp.nd, qp.nv, qp.m, qp.p);
+    let steps = c.xs.len();
+    let gx = format!("{name}_gx");
+    let gf = format!("{gx}_filter");
+    let twins = (
+        mpc_bench::c_twin(&gx),
+        mpc_bench::c_twin(&gf),
+        mpc_bench::rust_twin(&gx),
+        mpc_bench::rust_twin(&gf),
+    );
+    let (Some(mut cg), Some(mut cf), Some(mut rg), Some(mut rf)) = twins else {
+        let _ = writeln!(
+            table,
+            "| {name} | no given-state twin (see the warnings of the bench's build) | | | | | | | | | | | | |"
+        );
+        return;
+    };
+    let (mut ce, _) = mpc_bench::c_controller(name).expect("C controller");
+    let (mut re, _) = mpc_bench::rust_controller(name).expect("Rust controller");
+    let mut cn = mpc_bench::c_twin(&format!("{name}_noest"));
+    // x̂ then v: the measurement of the spec without its estimator.
+    let noest_meas: Vec<Vec<f64>> = c
+        .states
+        .iter()
+        .map(|s| s[..n].iter().chain(s[n + nd..].iter()).copied().collect())
+        .collect();
+    // The step on y and the twin on θ's state part give the same inputs (bit for bit
+    // when the generated filter's estimate is the loop's).
+    let (mut ue, mut ug) = (vec![0.0; m], vec![0.0; m]);
+    ce.reset();
+    cg.reset();
+    let mut differ = 0usize;
+    for k in 0..steps {
+        let se = ce.step(&c.xs[k], &c.windows[k], &mut ue);
+        let sg = cg.step(&c.states[k], &c.windows[k], &mut ug);
+        if se != sg || ue.iter().zip(&ug).any(|(a, b)| a.to_bits() != b.to_bits()) {
+            differ += 1;
+        }
+    }
+    let mut bufs = vec![vec![0.0; m.max(1)]; 7];
+    let [b0, b1, b2, b3, b4, b5, b6] = &mut bufs[..] else {
+        unreachable!()
+    };
+    let mut variants: Vec<Box<dyn FnMut(usize, bool) + '_>> = vec![
+        Box::new(|k, reset| {
+            if reset {
+                ce.reset();
+            }
+            black_box(ce.step(&c.xs[k], &c.windows[k], b0));
+        }),
+        Box::new(|k, reset| {
+            if reset {
+                cg.reset();
+            }
+            black_box(cg.step(&c.states[k], &c.windows[k], b1));
+        }),
+        Box::new(|k, reset| {
+            if reset {
+                cf.reset();
+            }
+            black_box(cf.step(&c.xs[k], &c.windows[k], b2));
+        }),
+        Box::new(|k, reset| {
+            black_box(re(&c.xs[k], &c.windows[k], b3, reset));
+        }),
+        Box::new(|k, reset| {
+            black_box(rg(&c.states[k], &c.windows[k], b4, reset));
+        }),
+        Box::new(|k, reset| {
+            black_box(rf(&c.xs[k], &c.windows[k], b5, reset));
+        }),
+    ];
+    if let Some(cn) = cn.as_mut() {
+        variants.push(Box::new(|k, reset| {
+            if reset {
+                cn.reset();
+            }
+            black_box(cn.step(&noest_meas[k], &c.windows[k], b6));
+        }));
+    }
+    let res = interleaved(
+        steps,
+        Duration::from_millis(1500),
+        5,
+        overhead,
+        &mut variants,
+    );
+    drop(variants);
+    let fig: Vec<(f64, f64)> = res
+        .into_iter()
+        .map(|(per_step, means)| (stats(per_step).0, stats(means).0))
+        .collect();
+    let (ce_m, ce_a) = fig[0];
+    let (cg_m, cg_a) = fig[1];
+    let (cf_m, cf_a) = fig[2];
+    let ((re_m, re_a), (rg_m, rg_a), (rf_m, rf_a)) = (fig[3], fig[4], fig[5]);
+    let macs = n * (n + nd + m + nv) + p * (n + nd + nv) + (n + nd) * p;
+    let (noest, noest_ratio) = match fig.get(6) {
+        Some(&(cn_m, _)) => (us(cn_m), format!("{:.2}", ce_m / cn_m.max(1e-12))),
+        None => ("—".into(), "—".into()),
+    };
+    let _ = writeln!(
+        table,
+        "| {name} | {n} / {nd} / {p} / {nv} | {macs} | {} | {} | {:.3} | {:.3} | {} / {} | {} / {} | {:.3} / {:.3} | {} / {} | {noest} | {noest_ratio} | {} |",
+        us(ce_m),
+        us(cg_m),
+        ce_m / cg_m.max(1e-12),
+        ce_a / cg_a.max(1e-12),
+        us(cf_m),
+        us(cf_a),
+        us(re_m),
+        us(rg_m),
+        re_m / rg_m.max(1e-12),
+        re_a / rg_a.max(1e-12),
+        us(rf_m),
+        us(rf_a),
+        if differ == 0 {
+            format!("yes, all {steps} steps")
+        } else {
+            format!("no: {differ} of {steps} steps differ")
+        },
+    );
+}
+
+/// Per-step samples and per-pass means (seconds) of several `step(k, reset)` variants,
+/// measured in turns so that a slow spell of the machine falls on all of them: each
+/// round times one pass of every variant step by step (less the timer's `overhead`),
+/// then one whole pass of every variant with no timer inside, until `budget` has passed
+/// and at least `min_rounds` rounds are done.
+fn interleaved(
+    steps: usize,
+    budget: Duration,
+    min_rounds: usize,
+    overhead: f64,
+    variants: &mut [Box<dyn FnMut(usize, bool) + '_>],
+) -> Vec<(Vec<f64>, Vec<f64>)> {
+    let mut out: Vec<(Vec<f64>, Vec<f64>)> = variants.iter().map(|_| Default::default()).collect();
+    let start = Instant::now();
+    let mut rounds = 0;
+    while rounds < min_rounds || start.elapsed() < budget {
+        for (v, o) in variants.iter_mut().zip(out.iter_mut()) {
+            for k in 0..steps {
+                let t = Instant::now();
+                v(k, k == 0);
+                o.0.push((t.elapsed().as_secs_f64() - overhead).max(0.0));
+            }
+        }
+        for (v, o) in variants.iter_mut().zip(out.iter_mut()) {
+            let t = Instant::now();
+            for k in 0..steps {
+                v(k, k == 0);
+            }
+            o.1.push(t.elapsed().as_secs_f64() / steps.max(1) as f64);
+        }
+        rounds += 1;
+        if rounds >= 5000 {
+            break;
+        }
+    }
+    out
 }
 
 /// The OSQP cells of one row (median, p99, OSQP / C, max |u_OSQP - u_ref|) and a note
