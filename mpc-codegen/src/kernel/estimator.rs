@@ -85,10 +85,16 @@ fn e_finite(a: &[Real]) -> bool {
     a.iter().all(|v| v.is_finite())
 }
 
-/// True when every length is what `edims` says.
-fn est_dims_ok(data: &EstData, work: &EstWork, y: &[Real], u_prev: &[Real], v: &[Real]) -> bool {
+/// The sizes (n, nd, nv, m, p) of `edims` when every length is what they say.
+fn est_dims(
+    data: &EstData,
+    work: &EstWork,
+    y: &[Real],
+    u_prev: &[Real],
+    v: &[Real],
+) -> Option<(usize, usize, usize, usize, usize)> {
     if data.edims.len() != EDIMS_LEN {
-        return false;
+        return None;
     }
     let n = e_dim(data, EDIM_N);
     let nd = e_dim(data, EDIM_ND);
@@ -96,7 +102,7 @@ fn est_dims_ok(data: &EstData, work: &EstWork, y: &[Real], u_prev: &[Real], v: &
     let m = e_dim(data, EDIM_M);
     let p = e_dim(data, EDIM_P);
     let na = n + nd;
-    data.est_a.len() == n * na
+    let ok = data.est_a.len() == n * na
         && data.est_b.len() == n * m
         && data.est_bv.len() == n * nv
         && data.est_c.len() == p * na
@@ -110,7 +116,8 @@ fn est_dims_ok(data: &EstData, work: &EstWork, y: &[Real], u_prev: &[Real], v: &
         && !work.started.is_empty()
         && y.len() == p
         && u_prev.len() == m
-        && v.len() == nv
+        && v.len() == nv;
+    if ok { Some((n, nd, nv, m, p)) } else { None }
 }
 
 #[inline(always)]
@@ -138,18 +145,20 @@ pub fn est_init(data: &EstData, work: &mut EstWork) {
 /// measured disturbance v(k) (nv). Returns true when zhat now holds z(k). A length
 /// that does not fit, a non-finite y, u(k-1) or v, or an update that is not finite
 /// leaves the filter exactly as it was and returns false.
-pub fn est_update(data: &EstData, work: &mut EstWork, y: &[Real], u_prev: &[Real], v: &[Real]) -> bool {
-    if !est_dims_ok(data, work, y, u_prev, v) {
-        return false;
-    }
+pub fn est_update(
+    data: &EstData,
+    work: &mut EstWork,
+    y: &[Real],
+    u_prev: &[Real],
+    v: &[Real],
+) -> bool {
+    let (n, nd, nv, m, p) = match est_dims(data, work, y, u_prev, v) {
+        Some(d) => d,
+        None => return false,
+    };
     if !e_finite(y) || !e_finite(u_prev) || !e_finite(v) {
         return false;
     }
-    let n = e_dim(data, EDIM_N);
-    let nd = e_dim(data, EDIM_ND);
-    let nv = e_dim(data, EDIM_NV);
-    let m = e_dim(data, EDIM_M);
-    let p = e_dim(data, EDIM_P);
     let na = n + nd;
     let started = match work.started.first() {
         Some(s) => *s != 0,
@@ -212,6 +221,10 @@ pub fn est_update(data: &EstData, work: &mut EstWork, y: &[Real], u_prev: &[Real
 pub fn est_state_part(work: &EstWork, v: &[Real], out: &mut [Real]) {
     let na = work.zhat.len();
     for (i, o) in out.iter_mut().enumerate() {
-        *o = if i < na { e_at(work.zhat, i) } else { e_at(v, i - na) };
+        *o = if i < na {
+            e_at(work.zhat, i)
+        } else {
+            e_at(v, i - na)
+        };
     }
 }
