@@ -23,7 +23,7 @@ use std::process::{Command, Stdio};
 use mpc_codegen::bake::{Baked, bake};
 use mpc_codegen::emit::{self, c};
 use mpc_codegen::engine::baked::{BakedEngine, BakedEngineF32};
-use mpc_codegen::engine::compiled::have_tool;
+use mpc_codegen::engine::compiled::{has_c_library, have_tool, optional_tool};
 use mpc_codegen::engine::compiled_c;
 use mpc_codegen::engine::reference::ReferenceEngine;
 use mpc_codegen::pipeline::{self, Compiled};
@@ -160,10 +160,8 @@ fn run(cmd: &mut Command) -> Result<String, String> {
 fn c_compilers() -> Vec<&'static str> {
     assert!(have_tool("gcc"), "gcc is required for the C tests");
     let mut v = vec!["gcc"];
-    if have_tool("clang") {
+    if optional_tool(have_tool("clang"), "clang", "Debian: clang") {
         v.push("clang");
-    } else {
-        println!("skipping: clang not found");
     }
     v
 }
@@ -292,13 +290,8 @@ fn strict_builds(g: &Generated, dir: &Path, compilers: &[&str], gxx: bool) -> Ve
 #[test]
 fn emitted_c_builds_strictly_in_f64_and_f32() {
     let compilers = c_compilers();
-    let gxx = have_tool("g++");
-    if !gxx {
-        println!("skipping C++ builds: g++ not found");
-    }
-    if !have_tool("nm") {
-        println!("skipping the symbol checks: nm not found");
-    }
+    let gxx = optional_tool(have_tool("g++"), "g++", "the C++ builds; Debian: g++");
+    optional_tool(have_tool("nm"), "nm", "the symbol checks; Debian: binutils");
     let mut failures = Vec::new();
     for (label, compiled) in examples() {
         for scalar in [Scalar::F64, Scalar::F32] {
@@ -560,8 +553,21 @@ fn two_controllers_link_into_one_program() {
 
 #[test]
 fn f32_builds_for_cortex_m4f() {
-    if !have_tool("arm-none-eabi-gcc") {
-        println!("skipping: arm-none-eabi-gcc not found");
+    let m4f = [
+        "-mcpu=cortex-m4",
+        "-mthumb",
+        "-mfloat-abi=hard",
+        "-mfpu=fpv4-sp-d16",
+    ];
+    if !optional_tool(
+        have_tool("arm-none-eabi-gcc"),
+        "arm-none-eabi-gcc",
+        "Debian: gcc-arm-none-eabi",
+    ) || !optional_tool(
+        has_c_library("arm-none-eabi-gcc", &m4f),
+        "newlib for arm-none-eabi-gcc (no <math.h>)",
+        "Debian: libnewlib-arm-none-eabi",
+    ) {
         return;
     }
     let size = have_tool("arm-none-eabi-size");
@@ -572,15 +578,9 @@ fn f32_builds_for_cortex_m4f() {
         let src = write_pair(&dir.0, &g);
         let obj = dir.0.join("m4f.o");
         let r = run(Command::new("arm-none-eabi-gcc")
-            .args([
-                "-std=c99",
-                "-mcpu=cortex-m4",
-                "-mthumb",
-                "-mfloat-abi=hard",
-                "-mfpu=fpv4-sp-d16",
-                "-Os",
-                "-c",
-            ])
+            .arg("-std=c99")
+            .args(m4f)
+            .args(["-Os", "-c"])
             .args(STRICT)
             .arg("-Wdouble-promotion")
             .arg("-I")
@@ -679,8 +679,11 @@ fn unconstrained_problem_compiles_to_the_gain_law() {
 #[test]
 fn default_c_engine_runs() {
     // start_c as `simulate --engine c` uses it: $CC (default cc) -std=c99 -O2.
-    if !have_tool("cc") && std::env::var_os("CC").is_none() {
-        println!("skipping: cc not found");
+    if !optional_tool(
+        have_tool("cc") || std::env::var_os("CC").is_some(),
+        "cc",
+        "a C compiler",
+    ) {
         return;
     }
     let (_, compiled) = examples().into_iter().next().expect("an example");

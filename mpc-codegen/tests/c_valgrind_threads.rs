@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use mpc_codegen::emit::{self, Langs};
+use mpc_codegen::engine::compiled::optional_tool;
 use mpc_codegen::pipeline::{self, Compiled};
 
 mod common;
@@ -119,8 +120,9 @@ fn generate(c: &Compiled, dir: &Path) {
 
 #[test]
 fn emitted_c_runs_clean_under_valgrind_on_every_example() {
-    if !have("valgrind") || !have("cc") {
-        println!("skipping: valgrind or cc not found");
+    if !optional_tool(have("valgrind"), "valgrind", "Debian: valgrind")
+        || !optional_tool(have("cc"), "cc", "a C compiler")
+    {
         return;
     }
     let dir = tmp("valgrind");
@@ -181,8 +183,7 @@ fn emitted_c_runs_clean_under_valgrind_on_every_example() {
 
 #[test]
 fn two_controllers_on_four_threads_match_a_sequential_run() {
-    if !have("cc") {
-        println!("skipping: cc not found");
+    if !optional_tool(have("cc"), "cc", "a C compiler") {
         return;
     }
     let dir = tmp("threads");

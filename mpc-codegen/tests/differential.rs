@@ -44,7 +44,7 @@ use common::{CI, FULL, Plant, Sizes, add_section5, kkt_residual, random_spec, re
 use mpc_codegen::bake::bake;
 use mpc_codegen::emit::{self, Langs};
 use mpc_codegen::engine::baked::BakedEngine;
-use mpc_codegen::engine::compiled::have_tool;
+use mpc_codegen::engine::compiled::{have_tool, optional_tool};
 use mpc_codegen::engine::reference::ReferenceEngine;
 use mpc_codegen::pipeline::{self, Compiled};
 use mpc_codegen::problem::Problem;
@@ -940,8 +940,7 @@ fn full_run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes, label:
         } else {
             "rustc".into()
         };
-        if !have_tool(&tool) {
-            println!("skip: no {tool}");
+        if !optional_tool(have_tool(&tool), &tool, "the compiled engines of this test") {
             continue;
         }
         for chunk in batches.chunks(12) {

@@ -10,7 +10,7 @@
 
 use mpc_codegen::emit::{self, Langs};
 use mpc_codegen::engine::baked::BakedEngine;
-use mpc_codegen::engine::compiled::{CompiledEngine, have_tool, start_rust};
+use mpc_codegen::engine::compiled::{CompiledEngine, have_tool, optional_tool, start_rust};
 use mpc_codegen::engine::compiled_c::start_c;
 use mpc_codegen::pipeline::{self, Compiled};
 use mpc_codegen::sim::StepEngine;
@@ -75,18 +75,14 @@ fn engines(c: &Compiled) -> (Engines, ()) {
     };
     let baked = mpc_codegen::bake::bake(&c.qp, &c.problem).expect("bake");
     let mut list: Engines = vec![("baked", Box::new(BakedEngine::new(&baked)))];
-    if have_tool("rustc") {
+    if optional_tool(have_tool("rustc"), "rustc", "the Rust engine") {
         let e = start_rust(&c.problem, &text(".rs")).expect("rust engine");
         list.push(("rust", Box::new(Held(e))));
-    } else {
-        println!("skip: no rustc");
     }
     let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
-    if have_tool(&cc) {
+    if optional_tool(have_tool(&cc), &cc, "the C engine") {
         let e = start_c(&c.problem, &text(".h"), &text(".c")).expect("c engine");
         list.push(("c", Box::new(Held(e))));
-    } else {
-        println!("skip: no {cc}");
     }
     (list, ())
 }

@@ -38,7 +38,7 @@ use std::path::Path;
 use common::{yaml_mat, yaml_vec};
 use mpc_codegen::emit::{self, Langs};
 use mpc_codegen::engine::baked::BakedEngine;
-use mpc_codegen::engine::compiled::{CompiledEngine, have_tool, start_rust};
+use mpc_codegen::engine::compiled::{CompiledEngine, have_tool, optional_tool, start_rust};
 use mpc_codegen::engine::compiled_c::start_c;
 use mpc_codegen::engine::reference::ReferenceEngine;
 use mpc_codegen::pipeline::{self, Compiled};
@@ -574,15 +574,11 @@ fn estimates(trace: &Trace) -> Vec<DVector<f64>> {
 /// Whether the compiled engine of `tool` can run; a missing tool is a failure when
 /// `CI=true`.
 fn tool_ok(tool: &str) -> bool {
-    if have_tool(tool) {
-        return true;
-    }
-    assert!(
-        std::env::var("CI").as_deref() != Ok("true"),
-        "CI=true but {tool} is missing"
-    );
-    println!("skip: no {tool}, the compiled engines of this test do not run");
-    false
+    optional_tool(
+        have_tool(tool),
+        tool,
+        "the compiled engines of this test do not run",
+    )
 }
 
 fn cc_tool() -> String {

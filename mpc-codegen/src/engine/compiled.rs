@@ -114,3 +114,48 @@ pub fn have_tool(tool: &str) -> bool {
         .output()
         .is_ok_and(|o| o.status.success())
 }
+
+/// Whether the tests run under CI (`CI=true`), where a missing tool is a failure.
+pub fn under_ci() -> bool {
+    std::env::var("CI").is_ok_and(|v| v.eq_ignore_ascii_case("true") || v == "1")
+}
+
+/// For a test that needs an optional tool: `true` when `available`; otherwise it
+/// prints `skipping: <what> (<why>)` and returns `false`, except under `CI=true`,
+/// where `.ci/run` has installed every tool and a missing one is a failure (panic).
+pub fn optional_tool(available: bool, what: &str, why: &str) -> bool {
+    if available {
+        return true;
+    }
+    assert!(
+        !under_ci(),
+        "{what} is missing under CI=true ({why}); .ci/run installs it"
+    );
+    println!("skipping: {what} ({why})");
+    false
+}
+
+/// Whether `compiler` can compile a C file that includes `<math.h>` and `<stdint.h>`
+/// (a cross compiler without its C library cannot).
+pub fn has_c_library(compiler: &str, flags: &[&str]) -> bool {
+    let dir = std::env::temp_dir().join(format!("mpc-gen-libc-probe-{}", std::process::id()));
+    if std::fs::create_dir_all(&dir).is_err() {
+        return false;
+    }
+    let src = dir.join("probe.c");
+    let ok = std::fs::write(
+        &src,
+        "#include <math.h>\n#include <stdint.h>\nint probe(void) { return (int)INFINITY > 0; }\n",
+    )
+    .is_ok()
+        && Command::new(compiler)
+            .args(flags)
+            .arg("-c")
+            .arg(&src)
+            .arg("-o")
+            .arg(dir.join("probe.o"))
+            .output()
+            .is_ok_and(|o| o.status.success());
+    let _ = std::fs::remove_dir_all(&dir);
+    ok
+}
