@@ -138,7 +138,10 @@ pub fn optional_tool(available: bool, what: &str, why: &str) -> bool {
 /// Whether `compiler` can compile a C file that includes `<math.h>` and `<stdint.h>`
 /// (a cross compiler without its C library cannot).
 pub fn has_c_library(compiler: &str, flags: &[&str]) -> bool {
-    let dir = std::env::temp_dir().join(format!("mpc-gen-libc-probe-{}", std::process::id()));
+    static PROBES: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let probe = PROBES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let dir =
+        std::env::temp_dir().join(format!("mpc-gen-libc-probe-{}-{probe}", std::process::id()));
     if std::fs::create_dir_all(&dir).is_err() {
         return false;
     }
