@@ -1,0 +1,7 @@
+/* QEMU's mps2-an386 (a Cortex-M4F): 4 MB of code SRAM at 0x0, 4 MB of data SRAM at
+   0x20000000 (see examples/cortex_m/link.ld). Change both for a real part. */
+MEMORY
+{
+  FLASH : ORIGIN = 0x00000000, LENGTH = 4M
+  RAM : ORIGIN = 0x20000000, LENGTH = 4M
+}
