@@ -136,8 +136,9 @@ macro_rules! closed_loop {
                     let mut yi = cx;
                     if NV > 0 {
                         let mut dvv = 0.0f64;
-                        for j in 0..NV {
-                            dvv += $data::DV[i * NV + j] * $data::V[k][j];
+                        let row = &$data::DV[i * NV..(i + 1) * NV];
+                        for (dj, vj) in row.iter().zip($data::V[k].iter()) {
+                            dvv += dj * vj;
                         }
                         yi = cx + dvv;
                     }
@@ -188,8 +189,9 @@ macro_rules! closed_loop {
                 xp[i] = ax[i] + bu[i];
                 if NV > 0 {
                     let mut bvv = 0.0f64;
-                    for j in 0..NV {
-                        bvv += $data::BV[i * NV + j] * $data::V[k][j];
+                    let row = &$data::BV[i * NV..(i + 1) * NV];
+                    for (bj, vj) in row.iter().zip($data::V[k].iter()) {
+                        bvv += bj * vj;
                     }
                     xp[i] += bvv;
                 }
@@ -207,7 +209,14 @@ include!(concat!(env!("MPC_GEN_DIR"), "/controllers.rs"));
 fn main() -> ! {
     run_all();
     debug::exit(debug::EXIT_SUCCESS);
-    loop {}
+    halt()
+}
+
+/// After the exit call (which does not return under a debugger).
+fn halt() -> ! {
+    loop {
+        core::hint::spin_loop();
+    }
 }
 
 #[exception]
@@ -216,7 +225,7 @@ unsafe fn HardFault(_frame: &ExceptionFrame) -> ! {
     line.text("fault: HardFault");
     line.flush();
     debug::exit(debug::EXIT_FAILURE);
-    loop {}
+    halt()
 }
 
 #[panic_handler]
@@ -225,5 +234,5 @@ fn panic(_info: &PanicInfo) -> ! {
     line.text("panic");
     line.flush();
     debug::exit(debug::EXIT_FAILURE);
-    loop {}
+    halt()
 }
