@@ -54,8 +54,8 @@ enum Command {
     Simulate {
         /// The spec file (YAML).
         spec: PathBuf,
-        /// Number of steps (overrides simulation.steps).
-        #[arg(long)]
+        /// Number of steps (overrides simulation.steps; 1 to 1000000).
+        #[arg(long, value_parser = parse_steps)]
         steps: Option<usize>,
         /// The engine that computes the inputs.
         #[arg(long, value_enum, default_value = "reference")]
@@ -66,14 +66,18 @@ enum Command {
         /// Also draw the closed loop (FILE.svg or FILE.png).
         #[arg(long)]
         plot: Option<PathBuf>,
+        /// Overwrite an existing -o FILE that is not a CSV of mpc-gen simulate (never
+        /// the spec itself).
+        #[arg(long)]
+        force: bool,
     },
     /// Run every engine (reference, rust, c) on the closed loop and on random states
     /// and compare them; exit 0 only when they agree.
     Verify {
         /// The spec file (YAML).
         spec: PathBuf,
-        /// Number of random states.
-        #[arg(long, default_value_t = mpc_codegen::verify::RANDOM_STATES)]
+        /// Number of random states (0 to 1000000).
+        #[arg(long, default_value_t = mpc_codegen::verify::RANDOM_STATES, value_parser = parse_samples)]
         samples: usize,
         /// Seed of the random states.
         #[arg(long, default_value_t = 1)]
@@ -94,6 +98,28 @@ enum Engine {
     C,
 }
 
+/// `--steps`: a whole number within the limits of `simulation.steps`.
+fn parse_steps(s: &str) -> Result<usize, String> {
+    let max = mpc_codegen::spec::schema::MAX_SIM_STEPS;
+    match s.trim().parse::<u64>() {
+        Ok(k) if (1..=max as u64).contains(&k) => Ok(k as usize),
+        _ => Err(format!(
+            "write a whole number of steps from 1 to {max} (the limit of simulation.steps)"
+        )),
+    }
+}
+
+/// `--samples`: a whole number from 0 to [`mpc_codegen::verify::MAX_SAMPLES`].
+fn parse_samples(s: &str) -> Result<usize, String> {
+    let max = mpc_codegen::verify::MAX_SAMPLES;
+    match s.trim().parse::<u64>() {
+        Ok(k) if k <= max as u64 => Ok(k as usize),
+        _ => Err(format!(
+            "write a whole number of random states from 0 to {max}"
+        )),
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
@@ -104,7 +130,8 @@ fn main() -> ExitCode {
             engine,
             out,
             plot,
-        }) => simulate(&spec, steps, engine, out.as_deref(), plot.as_deref()),
+            force,
+        }) => simulate(&spec, steps, engine, out.as_deref(), plot.as_deref(), force),
         Some(Command::Verify {
             spec,
             samples,
@@ -189,7 +216,12 @@ fn generate(args: GenerateArgs) -> ExitCode {
             return ExitCode::from(1);
         }
     };
-    match emit::write_outputs(&out, &files, args.force) {
+    let inputs = [path.as_path()];
+    let options = emit::WriteOptions {
+        force: args.force,
+        inputs: &inputs,
+    };
+    match emit::write_outputs_with(&out, &files, options) {
         Ok(()) => {
             for f in &files {
                 eprintln!("wrote {}", out.join(&f.name).display());
@@ -246,24 +278,18 @@ impl StepEngine for Progress<'_> {
     }
 }
 
-/// Write `bytes` to `path` through a temporary file in the same folder, renamed into
-/// place only once everything is written: a failed run leaves `path` as it was.
-fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> std::io::Result<()> {
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
+/// Whether an existing `-o` file of `simulate` may be replaced without `--force`: it
+/// is empty, or its first line is the header of a CSV that `simulate` writes (`k,t,`).
+fn is_simulate_csv(path: &std::path::Path) -> bool {
+    use std::io::Read;
+    let Ok(f) = std::fs::File::open(path) else {
+        return false;
     };
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    std::fs::create_dir_all(&dir)?;
-    let tmp = dir.join(format!(".{name}.mpc-gen-{}.tmp", std::process::id()));
-    let result = std::fs::write(&tmp, bytes).and_then(|_| std::fs::rename(&tmp, path));
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
+    let mut head = Vec::new();
+    if f.take(512).read_to_end(&mut head).is_err() {
+        return false;
     }
-    result
+    head.is_empty() || head.starts_with(b"k,t,")
 }
 
 fn simulate(
@@ -272,10 +298,28 @@ fn simulate(
     engine: Engine,
     out: Option<&std::path::Path>,
     plot: Option<&std::path::Path>,
+    force: bool,
 ) -> ExitCode {
-    let compiled = match mpc_codegen::pipeline::compile_file(path) {
-        Ok(c) => c,
-        Err(e) => return fail(&e, path),
+    // Every output is checked before any work: the spec is never overwritten, a file
+    // that is not a CSV of ours only with --force.
+    let inputs = [path];
+    let csv_target = match out {
+        Some(o) => {
+            let rules = emit::FileRules {
+                force,
+                inputs: &inputs,
+                ours: is_simulate_csv,
+                what: "a CSV written by mpc-gen simulate",
+            };
+            match emit::check_file_target(o, &rules) {
+                Ok(t) => Some(t),
+                Err(e) => {
+                    eprintln!("error: -o: {e}");
+                    return ExitCode::from(2);
+                }
+            }
+        }
+        None => None,
     };
     if let Some(p) = plot {
         let ext = p
@@ -289,7 +333,25 @@ fn simulate(
             );
             return ExitCode::from(2);
         }
+        if emit::same_file(p, path) {
+            eprintln!(
+                "error: --plot {}: this is the spec being read; it is never overwritten",
+                p.display()
+            );
+            return ExitCode::from(2);
+        }
+        if out.is_some_and(|o| o == p || emit::same_file(o, p)) {
+            eprintln!(
+                "error: -o and --plot name the same file {}; give the plot its own name",
+                p.display()
+            );
+            return ExitCode::from(2);
+        }
     }
+    let compiled = match mpc_codegen::pipeline::compile_file(path) {
+        Ok(c) => c,
+        Err(e) => return fail(&e, path),
+    };
     let problem = &compiled.problem;
     let steps = steps.unwrap_or(problem.simulation.steps);
     let mut reference;
@@ -343,53 +405,118 @@ fn simulate(
         total: steps,
         show: steps >= 200 && std::io::stderr().is_terminal(),
     };
-    let trace = sim::simulate(problem, steps, &mut progress);
-    if trace
-        .rows
-        .iter()
-        .any(|r| r.status == mpc_codegen::engine::external::STATUS_DRIVER_FAILED)
-    {
-        eprintln!("error: the compiled controller stopped answering");
-        return ExitCode::from(2);
-    }
-    let mut csv = Vec::new();
-    if let Err(e) = sim::write_csv(problem, &trace, &mut csv) {
-        eprintln!("error: cannot format the CSV: {e}");
-        return ExitCode::from(2);
-    }
-    if let Some(p) = plot
-        && let Err(e) = p
-            .parent()
-            .filter(|d| !d.as_os_str().is_empty())
-            .map_or(Ok(()), std::fs::create_dir_all)
-            .map_err(|e| e.to_string())
-            .and_then(|()| mpc_codegen::plot::plot(problem, &trace, p).map_err(|e| e.to_string()))
-    {
-        eprintln!("error: {e}");
-        return ExitCode::from(2);
-    }
-    match out {
-        Some(o) => {
-            if let Err(e) = write_atomic(o, &csv) {
-                eprintln!("error: cannot write {}: {e}", o.display());
-                return ExitCode::from(2);
+    // The loop is streamed: each row is written as it is computed, so memory does not
+    // grow with the step count (only --plot keeps the rows, for the figure).
+    let mut bad = 0usize;
+    let mut run = |w: &mut dyn Write| -> Result<(), RunError> {
+        let mut kept = Vec::new();
+        let mut pipe_closed = false;
+        let mut written = sim::write_csv_header(problem, w);
+        for row in sim::ClosedLoop::new(problem, steps, &mut progress) {
+            if row.status == mpc_codegen::engine::external::STATUS_DRIVER_FAILED {
+                return Err(RunError::Driver);
+            }
+            if row.status != 0 {
+                bad += 1;
+            }
+            if written.is_ok() && !pipe_closed {
+                written = sim::write_csv_row(problem, &row, w);
+            }
+            match &written {
+                Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe && out.is_none() => {
+                    // Standard output was closed (`| head`): the rest goes unread.
+                    pipe_closed = true;
+                    written = Ok(());
+                    if plot.is_none() {
+                        break;
+                    }
+                }
+                Err(_) => break,
+                Ok(()) => {}
+            }
+            if plot.is_some() {
+                kept.push(row);
             }
         }
-        None => {
-            let mut stdout = std::io::stdout().lock();
-            if let Err(e) = stdout.write_all(&csv).and_then(|_| stdout.flush())
-                && e.kind() != std::io::ErrorKind::BrokenPipe
-            {
-                eprintln!("error: cannot write the CSV: {e}");
-                return ExitCode::from(2);
+        written.map_err(RunError::Io)?;
+        if !pipe_closed {
+            match w.flush() {
+                Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe && out.is_none() => {}
+                r => r.map_err(RunError::Io)?,
             }
         }
+        if let Some(p) = plot {
+            let trace = mpc_codegen::trace::Trace { rows: kept };
+            p.parent()
+                .filter(|d| !d.as_os_str().is_empty())
+                .map_or(Ok(()), std::fs::create_dir_all)
+                .map_err(|e| e.to_string())
+                .and_then(|()| {
+                    mpc_codegen::plot::plot(problem, &trace, p).map_err(|e| e.to_string())
+                })
+                .map_err(RunError::Plot)?;
+        }
+        Ok(())
+    };
+    let result = match (out, csv_target) {
+        (Some(o), Some(target)) => {
+            let mut inner = None;
+            let written = emit::write_file_streamed(o, target, |w| {
+                let r = run(w);
+                let failed = r.is_err();
+                inner = Some(r);
+                if failed {
+                    Err(std::io::Error::other("the run failed"))
+                } else {
+                    Ok(())
+                }
+            });
+            match (inner, written) {
+                (Some(Err(e)), _) => Err(e),
+                (_, Err(e)) => Err(RunError::Write(o.to_path_buf(), e)),
+                _ => Ok(()),
+            }
+        }
+        _ => {
+            let mut stdout = std::io::BufWriter::new(std::io::stdout().lock());
+            run(&mut stdout)
+        }
+    };
+    match result {
+        Ok(()) => {}
+        Err(RunError::Driver) => {
+            eprintln!("error: the compiled controller stopped answering");
+            return ExitCode::from(2);
+        }
+        Err(RunError::Io(e)) => {
+            eprintln!("error: cannot write the CSV: {e}");
+            return ExitCode::from(2);
+        }
+        Err(RunError::Write(o, e)) => {
+            eprintln!("error: cannot write {}: {e}", o.display());
+            return ExitCode::from(2);
+        }
+        Err(RunError::Plot(e)) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
     }
-    let bad = trace.rows.iter().filter(|r| r.status != 0).count();
     if bad > 0 {
         eprintln!("note: {bad} of {steps} steps did not solve to optimality (status != 0)");
     }
     ExitCode::SUCCESS
+}
+
+/// Why a `simulate` run failed.
+enum RunError {
+    /// The compiled controller stopped answering.
+    Driver,
+    /// Writing a row failed.
+    Io(std::io::Error),
+    /// Writing (or renaming) the -o file failed.
+    Write(PathBuf, std::io::Error),
+    /// The plot failed.
+    Plot(String),
 }
 
 fn verify(path: &std::path::Path, samples: usize, seed: u64, engines: &[String]) -> ExitCode {
@@ -410,12 +537,10 @@ fn verify(path: &std::path::Path, samples: usize, seed: u64, engines: &[String])
         }
     };
     let ref_trace = sim::simulate(problem, steps, &mut reference);
-    let points = v::random_samples(&compiled, samples, seed);
     let mut ok = true;
     println!(
         "verify {}: closed loop of {steps} steps and {} random states (seed {seed}); tolerance {tol:e} relative",
-        problem.name,
-        points.len()
+        problem.name, samples
     );
     let violations = v::check_constraints(&compiled, &ref_trace, v::CONSTRAINT_TOL);
     println!(
@@ -478,8 +603,11 @@ fn verify(path: &std::path::Path, samples: usize, seed: u64, engines: &[String])
                 continue;
             }
         };
-        let (d_pts, mism_pts) =
-            v::compare_at(&mut point_engine.engine, &mut fresh_reference, &points);
+        let (d_pts, mism_pts) = v::compare_at_iter(
+            &mut point_engine.engine,
+            &mut fresh_reference,
+            v::sample_iter(&compiled, samples, seed),
+        );
         let agree =
             d_loop <= tol && d_pts <= tol && mism_loop == 0 && mism_pts == 0 && viol.is_empty();
         println!(

@@ -46,10 +46,102 @@ pub fn compile_bytes(bytes: &[u8]) -> Result<Compiled, SpecError> {
     finish(problem, analysis)
 }
 
-/// Compile a spec file into the parametric QP.
+/// Compile a spec file into the parametric QP (read with [`read_spec_file`]).
 pub fn compile_file(path: &Path) -> Result<Compiled, SpecError> {
-    let (problem, analysis) = spec::load(path)?;
-    finish(problem, analysis)
+    compile_bytes(&read_spec_file(path)?)
+}
+
+/// Reads a spec file, at most [`spec::MAX_FILE_BYTES`] of it: only a regular file (or
+/// a link to one) is read. A device (`/dev/zero`), a FIFO, a socket or a folder is
+/// refused before it is opened, so nothing blocks waiting for a writer; the file is
+/// then checked again on the open handle and read through a reader that stops one
+/// byte past the limit, so a file that grows (or a special file swapped in) cannot
+/// make the read unbounded.
+pub fn read_spec_file(path: &Path) -> Result<Vec<u8>, SpecError> {
+    use std::io::Read;
+    let cannot = |e: std::io::Error| {
+        SpecError::new(
+            "",
+            None,
+            format!("cannot read {}: {e}", path.display()),
+            "check the path of the spec file",
+        )
+    };
+    let not_regular = |meta: &std::fs::Metadata| {
+        SpecError::new(
+            "",
+            None,
+            format!(
+                "{} is {}, not a regular file",
+                path.display(),
+                file_kind(meta)
+            ),
+            "give the path of a spec file (mpc-gen does not read specs from devices, pipes or folders)",
+        )
+    };
+    let too_big = |len: Option<u64>| {
+        SpecError::new(
+            "",
+            None,
+            match len {
+                Some(len) => format!(
+                    "the file is {len} bytes, more than the limit of {} bytes",
+                    spec::MAX_FILE_BYTES
+                ),
+                None => format!(
+                    "the file holds more than the limit of {} bytes",
+                    spec::MAX_FILE_BYTES
+                ),
+            },
+            "a spec is a small text file; check that this is the right file",
+        )
+    };
+    let limit = spec::MAX_FILE_BYTES as u64;
+    let meta = std::fs::metadata(path).map_err(cannot)?;
+    if !meta.is_file() {
+        return Err(not_regular(&meta));
+    }
+    if meta.len() > limit {
+        return Err(too_big(Some(meta.len())));
+    }
+    let file = std::fs::File::open(path).map_err(cannot)?;
+    let meta = file.metadata().map_err(cannot)?;
+    if !meta.is_file() {
+        return Err(not_regular(&meta));
+    }
+    let mut bytes = Vec::with_capacity(meta.len().min(limit) as usize);
+    file.take(limit + 1)
+        .read_to_end(&mut bytes)
+        .map_err(cannot)?;
+    if bytes.len() as u64 > limit {
+        return Err(too_big(None));
+    }
+    Ok(bytes)
+}
+
+/// What kind of file `meta` describes, for messages.
+fn file_kind(meta: &std::fs::Metadata) -> &'static str {
+    let t = meta.file_type();
+    if t.is_dir() {
+        return "a folder";
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        if t.is_char_device() {
+            return "a character device";
+        }
+        if t.is_block_device() {
+            return "a block device";
+        }
+        if t.is_fifo() {
+            return "a FIFO (named pipe)";
+        }
+        if t.is_socket() {
+            return "a socket";
+        }
+    }
+    "a special file"
 }
 
 /// cond(H) above which `check` warns that the routine loses digits, in f64 ...

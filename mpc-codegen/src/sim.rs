@@ -47,41 +47,78 @@ pub const STATUS_BAD_ENGINE_OUTPUT: i32 = -4;
 /// Terms that a spec does not have are not added at all (not added as zeros), so a
 /// spec without SPEC §5 keys gives exactly the bits it always did.
 pub fn simulate(problem: &Problem, steps: usize, engine: &mut dyn StepEngine) -> Trace {
-    let m = problem.nu();
-    let dt = problem.dt.unwrap_or(1.0);
-    let sim = &problem.simulation;
-    let loop_terms = LoopTerms::new(problem);
-    let mut x = sim.x0.clone();
-    let mut u_prev = sim.u_prev.clone();
-    let mut rows = Vec::with_capacity(steps);
-    for k in 0..steps as u64 {
+    Trace {
+        rows: ClosedLoop::new(problem, steps, engine).collect(),
+    }
+}
+
+/// The closed loop of [`simulate`] one step at a time: an iterator over the rows, so
+/// that a caller can stream them (the CSV of `mpc-gen simulate`) without holding the
+/// whole loop in memory.
+pub struct ClosedLoop<'a> {
+    problem: &'a Problem,
+    engine: &'a mut dyn StepEngine,
+    terms: LoopTerms,
+    x: DVector<f64>,
+    u_prev: DVector<f64>,
+    k: u64,
+    steps: u64,
+}
+
+impl<'a> ClosedLoop<'a> {
+    /// The loop of `steps` steps from `simulation.x0`, `simulation.u_prev`.
+    pub fn new(problem: &'a Problem, steps: usize, engine: &'a mut dyn StepEngine) -> Self {
+        ClosedLoop {
+            problem,
+            engine,
+            terms: LoopTerms::new(problem),
+            x: problem.simulation.x0.clone(),
+            u_prev: problem.simulation.u_prev.clone(),
+            k: 0,
+            steps: steps as u64,
+        }
+    }
+}
+
+impl Iterator for ClosedLoop<'_> {
+    type Item = TraceRow;
+
+    fn next(&mut self) -> Option<TraceRow> {
+        if self.k >= self.steps {
+            return None;
+        }
+        let (problem, k) = (self.problem, self.k);
+        let m = problem.nu();
+        let dt = problem.dt.unwrap_or(1.0);
+        let sim = &problem.simulation;
+        let loop_terms = &self.terms;
         let window = problem.reference_window(k);
         let v = problem.measured_at(k);
         if loop_terms.nv > 0 {
-            engine.set_measured(&v);
+            self.engine.set_measured(&v);
         }
         let w_y = StepDisturbance::at_step(&sim.output_disturbance, k, problem.ny());
         let (mut u, mut status, iterations) = if loop_terms.estimator {
             // D = 0 with an estimator: y(k) is known before u(k).
-            let y = loop_terms.output(problem, &x, None, &v, &w_y);
-            engine.step(&y, &u_prev, &window)
+            let y = loop_terms.output(problem, &self.x, None, &v, &w_y);
+            self.engine.step(&y, &self.u_prev, &window)
         } else {
-            engine.step(&x, &u_prev, &window)
+            self.engine.step(&self.x, &self.u_prev, &window)
         };
         if u.len() != m {
-            u = u_prev.clone();
+            u = self.u_prev.clone();
             status = STATUS_BAD_ENGINE_OUTPUT;
         }
-        let y = loop_terms.output(problem, &x, Some(&u), &v, &w_y);
+        let y = loop_terms.output(problem, &self.x, Some(&u), &v, &w_y);
         let estimate = if loop_terms.estimator {
-            engine.estimate()
+            self.engine.estimate()
         } else {
             None
         };
-        rows.push(TraceRow {
+        let row = TraceRow {
             k,
             t: k as f64 * dt,
-            x: x.clone(),
+            x: self.x.clone(),
             u: u.clone(),
             y,
             r: problem.reference_at(k),
@@ -89,12 +126,20 @@ pub fn simulate(problem: &Problem, steps: usize, engine: &mut dyn StepEngine) ->
             estimate,
             status,
             iterations,
-        });
+        };
         let w_u = StepDisturbance::at_step(&sim.input_disturbance, k, m);
-        x = loop_terms.plant(problem, &x, &u, &w_u, &v);
-        u_prev = u;
+        self.x = loop_terms.plant(problem, &self.x, &u, &w_u, &v);
+        self.u_prev = u;
+        self.k += 1;
+        Some(row)
     }
-    Trace { rows }
+
+    fn size_hint(&self) -> (usize, Option<usize>) {
+        // The lower bound is what `collect` reserves up front: kept small, so that a
+        // huge step count grows the vector as rows arrive instead of failing at once.
+        let left = usize::try_from(self.steps - self.k).unwrap_or(usize::MAX);
+        (left.min(1 << 16), Some(left))
+    }
 }
 
 /// Which SPEC §5 terms the loop of a problem has.
@@ -184,47 +229,88 @@ pub fn csv_header(problem: &Problem) -> Vec<String> {
 
 /// Writes the trace as CSV with the header of [`csv_header`] (SPEC §3, §5): after the
 /// r columns `v0..` with measured disturbances, then `xhat0..,dhat0..` with an
-/// estimator (an engine that reported no estimate gives NaN there).
-///
-/// Floats use Rust's `{}` Display for f64: the shortest digits that parse back to the
-/// same bits, never in exponent form (1e-7 prints as `0.0000001`, negative zero as
-/// `-0`, non-finite values as `NaN`, `inf`, `-inf`).
+/// estimator (an engine that reported no estimate gives NaN there). Floats as
+/// [`csv_float`] prints them.
 pub fn write_csv(problem: &Problem, trace: &Trace, w: &mut impl Write) -> std::io::Result<()> {
-    writeln!(w, "{}", csv_header(problem).join(","))?;
+    write_csv_header(problem, w)?;
+    for row in &trace.rows {
+        write_csv_row(problem, row, w)?;
+    }
+    Ok(())
+}
+
+/// The header line of [`write_csv`].
+pub fn write_csv_header(problem: &Problem, w: &mut (impl Write + ?Sized)) -> std::io::Result<()> {
+    writeln!(w, "{}", csv_header(problem).join(","))
+}
+
+/// One row of [`write_csv`], for writers that stream the loop.
+pub fn write_csv_row(
+    problem: &Problem,
+    row: &TraceRow,
+    w: &mut (impl Write + ?Sized),
+) -> std::io::Result<()> {
     let n_est = if problem.estimator.is_some() {
         problem.nx() + problem.nd()
     } else {
         0
     };
-    let nan = DVector::from_element(n_est, f64::NAN);
-    for row in &trace.rows {
-        let mut line = String::new();
-        line.push_str(&row.k.to_string());
+    let mut line = String::new();
+    line.push_str(&row.k.to_string());
+    line.push(',');
+    line.push_str(&csv_float(row.t));
+    let est = match &row.estimate {
+        Some(e) if e.len() == n_est => Some(e),
+        _ => None,
+    };
+    let nan = std::iter::repeat_n(f64::NAN, if est.is_some() { 0 } else { n_est });
+    for v in row
+        .x
+        .iter()
+        .chain(row.u.iter())
+        .chain(row.y.iter())
+        .chain(row.r.iter())
+        .chain(row.v.iter())
+        .copied()
+        .chain(est.into_iter().flat_map(|e| e.iter().copied()))
+        .chain(nan)
+    {
         line.push(',');
-        line.push_str(&row.t.to_string());
-        let est = match &row.estimate {
-            Some(e) if e.len() == n_est => e,
-            _ => &nan,
-        };
-        for v in row
-            .x
-            .iter()
-            .chain(row.u.iter())
-            .chain(row.y.iter())
-            .chain(row.r.iter())
-            .chain(row.v.iter())
-            .chain(est.iter())
-        {
-            line.push(',');
-            line.push_str(&v.to_string());
-        }
-        line.push(',');
-        line.push_str(&row.status.to_string());
-        line.push(',');
-        line.push_str(&row.iterations.to_string());
-        writeln!(w, "{line}")?;
+        line.push_str(&csv_float(v));
     }
-    Ok(())
+    line.push(',');
+    line.push_str(&row.status.to_string());
+    line.push(',');
+    line.push_str(&row.iterations.to_string());
+    writeln!(w, "{line}")
+}
+
+/// Smallest decimal exponent printed in plain decimal notation by [`csv_float`].
+pub const CSV_PLAIN_MIN_EXP: i32 = -30;
+/// Largest decimal exponent printed in plain decimal notation by [`csv_float`].
+pub const CSV_PLAIN_MAX_EXP: i32 = 15;
+
+/// A CSV number: the shortest digits that parse back to the same bits (Rust's
+/// shortest round-trip digits), in plain decimal notation for magnitudes from 1e-30
+/// up to below 1e16 (`0.1`, `-0.0000001`, `12345.678`: what earlier versions printed,
+/// so reviewed CSVs keep their text), in exponent notation outside that range (`5e-324`,
+/// `1e300`, `-2.5e-31`, `1.2345e16`) where plain decimal would spell out hundreds of
+/// zeros. A field is therefore at most 49 characters long. Zero prints as `0` or `-0`,
+/// non-finite values as `NaN`, `inf`, `-inf`.
+pub fn csv_float(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return v.to_string();
+    }
+    let e = format!("{v:e}");
+    let exp: i32 = e
+        .rsplit_once('e')
+        .and_then(|(_, x)| x.parse().ok())
+        .unwrap_or(0);
+    if (CSV_PLAIN_MIN_EXP..=CSV_PLAIN_MAX_EXP).contains(&exp) {
+        v.to_string()
+    } else {
+        e
+    }
 }
 
 #[cfg(test)]
@@ -264,6 +350,59 @@ mod tests {
         assert_eq!(tr.rows[1].t, 0.1);
         assert_eq!(tr.rows[2].r[0], 1.0);
         assert_eq!(tr.rows[1].r[0], 0.0);
+    }
+
+    #[test]
+    fn csv_numbers_are_short_and_exact() {
+        for (v, want) in [
+            (5e-324, "5e-324"),
+            (-5e-324, "-5e-324"),
+            (1e300, "1e300"),
+            (1.7976931348623157e308, "1.7976931348623157e308"),
+            (-2.5e-31, "-2.5e-31"),
+            (1e16, "1e16"),
+            (1.2345e16, "1.2345e16"),
+            (9999999999999998.0, "9999999999999998"),
+            (1e-30, "0.000000000000000000000000000001"),
+            (-1e-7, "-0.0000001"),
+            (0.1, "0.1"),
+            (123.456, "123.456"),
+            (0.0, "0"),
+            (-0.0, "-0"),
+            (f64::NAN, "NaN"),
+            (f64::INFINITY, "inf"),
+            (f64::NEG_INFINITY, "-inf"),
+        ] {
+            assert_eq!(csv_float(v), want);
+        }
+        // Every field round-trips and is at most 49 characters long.
+        let mut x = 5e-324f64;
+        while x.is_finite() {
+            for v in [x, -x, x * 1.2345678901234567, x / 3.0] {
+                let t = csv_float(v);
+                assert!(t.len() <= 49, "{t}");
+                assert_eq!(
+                    t.parse::<f64>().expect("parses").to_bits(),
+                    v.to_bits(),
+                    "{t}"
+                );
+            }
+            x *= 7.3;
+        }
+    }
+
+    #[test]
+    fn the_loop_streams_row_by_row() {
+        // A step count far beyond memory: nothing is reserved up front, and the first
+        // rows come at once.
+        let pb = double_integrator(3);
+        let mut eng = Gain(-0.5);
+        let mut rows = ClosedLoop::new(&pb, usize::MAX, &mut eng);
+        assert_eq!(rows.size_hint().0, 1 << 16);
+        let first: Vec<TraceRow> = rows.by_ref().take(3).collect();
+        assert_eq!(first.len(), 3);
+        let mut eng2 = Gain(-0.5);
+        assert_eq!(simulate(&pb, 3, &mut eng2).rows, first);
     }
 
     #[test]

@@ -25,6 +25,10 @@ pub const TOL_F32: f64 = 2e-3;
 pub const CONSTRAINT_TOL: f64 = 1e-7;
 /// Random states compared per spec.
 pub const RANDOM_STATES: usize = 200;
+/// Most random states `mpc-gen verify --samples` accepts (as many as the steps of the
+/// longest closed loop; the states are generated one at a time, so memory does not
+/// grow with the count).
+pub const MAX_SAMPLES: usize = crate::spec::schema::MAX_SIM_STEPS;
 
 /// A constraint violation found along a trace.
 #[derive(Debug, Clone, PartialEq)]
@@ -151,9 +155,13 @@ pub type Sample = (DVector<f64>, DVector<f64>, DVector<f64>);
 /// (±scale where unbounded); the reference window of a random step of the loop. With
 /// an estimator the samples are a sequence: each engine's filter steps through them.
 pub fn random_samples(compiled: &Compiled, count: usize, seed: u64) -> Vec<Sample> {
+    sample_iter(compiled, count, seed).collect()
+}
+
+/// The samples of [`random_samples`], generated one at a time.
+pub fn sample_iter(compiled: &Compiled, count: usize, seed: u64) -> SampleIter<'_> {
     let p = &compiled.problem;
-    let (n, m) = (p.nx(), p.nu());
-    let mut rng = Rng::new(seed);
+    let n = p.nx();
     let with_y = p.estimator.is_some();
     let nmeas = if with_y { p.ny() } else { n };
     let mut scale = vec![1.0f64; nmeas];
@@ -176,17 +184,43 @@ pub fn random_samples(compiled: &Compiled, count: usize, seed: u64) -> Vec<Sampl
             *s = 2.0 * s.max(v.abs());
         }
     }
-    let boxed = if with_y {
-        p.constraints.y.as_ref()
-    } else {
-        p.constraints.x.as_ref()
-    };
-    let steps = p.simulation.steps.max(1) as u64;
-    let mut out = Vec::with_capacity(count);
-    for _ in 0..count {
+    SampleIter {
+        compiled,
+        rng: Rng::new(seed),
+        scale,
+        left: count,
+    }
+}
+
+/// Iterator of [`sample_iter`].
+pub struct SampleIter<'a> {
+    compiled: &'a Compiled,
+    rng: Rng,
+    scale: Vec<f64>,
+    left: usize,
+}
+
+impl Iterator for SampleIter<'_> {
+    type Item = Sample;
+
+    fn next(&mut self) -> Option<Sample> {
+        if self.left == 0 {
+            return None;
+        }
+        self.left -= 1;
+        let p = &self.compiled.problem;
+        let m = p.nu();
+        let with_y = p.estimator.is_some();
+        let boxed = if with_y {
+            p.constraints.y.as_ref()
+        } else {
+            p.constraints.x.as_ref()
+        };
+        let steps = p.simulation.steps.max(1) as u64;
+        let (rng, scale) = (&mut self.rng, &self.scale);
         let x = DVector::from_iterator(
-            nmeas,
-            (0..nmeas).map(|i| {
+            scale.len(),
+            (0..scale.len()).map(|i| {
                 let (lo, hi) = match boxed {
                     Some(b) if b.min[i].is_finite() && b.max[i].is_finite() => (b.min[i], b.max[i]),
                     _ => (-scale[i], scale[i]),
@@ -205,9 +239,12 @@ pub fn random_samples(compiled: &Compiled, count: usize, seed: u64) -> Vec<Sampl
             }),
         );
         let k = (rng.unit() * steps as f64) as u64;
-        out.push((x, u, p.reference_window(k)));
+        Some((x, u, p.reference_window(k)))
     }
-    out
+
+    fn size_hint(&self) -> (usize, Option<usize>) {
+        (self.left.min(1 << 16), Some(self.left))
+    }
 }
 
 /// `count` random parameters θ of the QP (seeded), for the bare QP solvers: the
@@ -263,9 +300,19 @@ pub fn compare_at(
     b: &mut dyn StepEngine,
     samples: &[Sample],
 ) -> (f64, usize) {
+    compare_at_iter(a, b, samples.iter().cloned())
+}
+
+/// [`compare_at`] on samples generated as it goes (e.g. [`sample_iter`]).
+pub fn compare_at_iter(
+    a: &mut dyn StepEngine,
+    b: &mut dyn StepEngine,
+    samples: impl IntoIterator<Item = Sample>,
+) -> (f64, usize) {
     let mut worst = 0.0f64;
     let mut mismatches = 0;
     for (x, u, w) in samples {
+        let (x, u, w) = (&x, &u, &w);
         let (ua, sa, _) = a.step(x, u, w);
         let (ub, sb, _) = b.step(x, u, w);
         if sa < 0 && sb < 0 {

@@ -115,17 +115,35 @@ int main(void)
 }
 
 /// Build the emitted C (`header`, `source`) of `problem` with `$CC` (default `cc`)
-/// `-std=c99 -O2` and start it.
+/// `-std=c99 -O2` and start it. `$CC` is split on white space as make does
+/// (`CC="gcc -O0"` runs `gcc` with `-O0` before the default flags); `CFLAGS` is not
+/// read.
 pub fn start_c(
     problem: &Problem,
     header: &str,
     source: &str,
 ) -> Result<CompiledEngine, ExternalError> {
-    let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
-    start_c_with(problem, header, source, &cc, DEFAULT_FLAGS)
+    start_c_with(problem, header, source, &cc_from_env(), DEFAULT_FLAGS)
 }
 
-/// [`start_c`] with an explicit compiler and flags (e.g. sanitizers).
+/// The C compiler command: `$CC` when it holds a word, else `cc`.
+pub fn cc_from_env() -> String {
+    match std::env::var("CC") {
+        Ok(cc) if !cc.trim().is_empty() => cc,
+        _ => "cc".into(),
+    }
+}
+
+/// Splits a compiler command such as `$CC` on white space, as make does: the program
+/// and the arguments that go before every other flag. `None` when it holds no word.
+pub fn split_command(cc: &str) -> Option<(&str, Vec<&str>)> {
+    let mut words = cc.split_whitespace();
+    let program = words.next()?;
+    Some((program, words.collect()))
+}
+
+/// [`start_c`] with an explicit compiler and flags (e.g. sanitizers). `cc` may hold
+/// arguments after the program (see [`split_command`]).
 pub fn start_c_with(
     problem: &Problem,
     header: &str,
@@ -141,8 +159,10 @@ pub fn start_c_with(
     let main = dir.path.join("driver.c");
     std::fs::write(&main, c_driver(name))?;
     let exe = dir.path.join("driver");
-    let mut cmd = Command::new(cc);
-    cmd.args(flags)
+    let (program, cc_args) = split_command(cc).unwrap_or(("cc", Vec::new()));
+    let mut cmd = Command::new(program);
+    cmd.args(cc_args)
+        .args(flags)
         .arg("-I")
         .arg(&dir.path)
         .arg("-o")
@@ -153,4 +173,20 @@ pub fn start_c_with(
     run_build(cmd, cc)?;
     let engine = ExternalEngine::start(&exe, Layout::of(problem))?;
     Ok(CompiledEngine { engine, _dir: dir })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_compiler_command_is_split_like_make_does() {
+        assert_eq!(split_command("gcc -O0"), Some(("gcc", vec!["-O0"])));
+        assert_eq!(
+            split_command("  ccache  clang\t-m32 "),
+            Some(("ccache", vec!["clang", "-m32"]))
+        );
+        assert_eq!(split_command("cc"), Some(("cc", vec![])));
+        assert_eq!(split_command(" \t"), None);
+    }
 }
