@@ -410,6 +410,42 @@ fn a_killed_run_is_rolled_back_by_the_next_run() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
+#[test]
+fn a_folder_that_another_run_is_writing_is_left_alone() {
+    if !Path::new("/proc/self/comm").exists() {
+        println!("skipping: whether a run is alive is read from /proc, which this system lacks");
+        return;
+    }
+    let dir = tmp("busy");
+    let out = dir.join("out");
+    std::fs::create_dir_all(&out).expect("out");
+    old_files(&out, "speed_tracking");
+    // Another mpc-gen, alive (blocked on a pipe nobody reads), owns a staging folder.
+    let mut other = Command::new(EXE)
+        .arg("simulate")
+        .arg(wide_spec(&dir))
+        .args(["--steps", "1000000"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("starts");
+    let stage = out.join(format!(".mpc-gen-{}.tmp", other.id()));
+    std::fs::create_dir_all(stage.join("old")).expect("stage");
+    std::fs::write(stage.join("journal"), "old speed_tracking.rs\n").expect("journal");
+    let before = listing(&out);
+    let o = generate(&example("speed_tracking.yaml"), &out, &[]);
+    let _ = other.kill();
+    let _ = other.wait();
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("another mpc-gen run"), "{}", stderr(&o));
+    assert_eq!(listing(&out), before);
+    // Once that process is gone, its folder is an interrupted run's and is undone.
+    let o = generate(&example("speed_tracking.yaml"), &out, &[]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(listing(&out).len(), 3);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
 // ---- item 4: the marker must be the first line --------------------------------------
 
 #[test]

@@ -461,13 +461,16 @@ fn unchanged(backup: &Path, target: &Path) -> bool {
     }
 }
 
-/// Whether process `pid` is running: `Some` where `/proc` tells, `None` elsewhere.
+/// Whether process `pid` runs, as this program (its name in `/proc/<pid>/comm` is this
+/// process's; a process that merely reuses the id of a dead run does not count):
+/// `Some` where `/proc` tells, `None` elsewhere.
 fn process_alive(pid: u32) -> Option<bool> {
     let proc = Path::new("/proc");
-    if !proc.join("self").exists() {
-        return None;
+    let me = std::fs::read_to_string(proc.join("self/comm")).ok()?;
+    match std::fs::read_to_string(proc.join(pid.to_string()).join("comm")) {
+        Ok(comm) => Some(comm == me),
+        Err(_) => Some(false),
     }
-    Some(proc.join(pid.to_string()).exists())
 }
 
 fn stage_pid(name: &str) -> Option<u32> {
