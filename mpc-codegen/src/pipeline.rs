@@ -20,14 +20,26 @@ pub struct Compiled {
     pub qp: ParametricQp,
 }
 
-fn qp_error(problem: &Problem, e: QpError) -> SpecError {
+fn qp_error(problem: &Problem, analysis: &Analysis, e: QpError) -> SpecError {
     let path = match (&e, &problem.constraints.terminal) {
         (QpError::InvariantSetNotFinite { .. } | QpError::InvariantSetNoAdmissibleTarget, _) => {
             "constraints.terminal"
         }
         (QpError::SingularEquality, Terminal::Equality) => "constraints.terminal",
+        // H = 2 (Γ'QΓ + R̃ + move terms) >= 2 R̃: it loses definiteness in floating
+        // point only when R is negligible next to the rest.
+        (QpError::HessianNotPositiveDefinite, _) => "R",
+        (QpError::Estimator(_), _) => "estimator",
         _ => "",
     };
+    if matches!(e, QpError::HessianNotPositiveDefinite) {
+        return SpecError::new(
+            path,
+            analysis.loc(path),
+            format!("{e}: R is too small next to the weights on the predicted states (Q, P)"),
+            "raise R (or lower Q and P) so that the weights span fewer orders of magnitude",
+        );
+    }
     let hint = match e {
         QpError::InvariantSetNotFinite { .. } => {
             "bound every state the LQR law can drift in (x, u or y constraints), or use terminal: equality"
@@ -37,7 +49,7 @@ fn qp_error(problem: &Problem, e: QpError) -> SpecError {
         }
         _ => "check the scaling of the model and weights",
     };
-    SpecError::new(path, None, e.to_string(), hint)
+    SpecError::new(path, analysis.loc(path), e.to_string(), hint)
 }
 
 /// Compile spec bytes into the parametric QP.
@@ -136,7 +148,8 @@ pub fn conditioning_warnings(problem: &Problem, qp: &ParametricQp) -> Vec<spec::
 }
 
 fn finish(problem: Problem, mut analysis: Analysis) -> Result<Compiled, SpecError> {
-    let qp = qp::build(&problem).map_err(|e| qp_error(&problem, e))?;
+    let qp = qp::build(&problem).map_err(|e| qp_error(&problem, &analysis, e))?;
+    check_bakeable(&problem, &analysis, &qp)?;
     analysis
         .warnings
         .extend(conditioning_warnings(&problem, &qp));
@@ -145,4 +158,104 @@ fn finish(problem: Problem, mut analysis: Analysis) -> Result<Compiled, SpecErro
         analysis,
         qp,
     })
+}
+
+/// The spec key most responsible for a baked array that does not fit the QP
+/// routine's range, with what the array holds.
+fn baked_array_key(problem: &Problem, array: &str) -> (&'static str, &'static str) {
+    let c = &problem.constraints;
+    match array {
+        "d_c" | "d_lo" | "d_m" | "d_prim" | "gram" => {
+            let key = match (c.soft.x, c.soft.y) {
+                (Some(_), _) | (_, Some(_)) => "constraints.soft",
+                _ => "constraints",
+            };
+            (key, "the constraint rows' constants")
+        }
+        "z0_c" | "z0_m" | "t_mat" | "gain_c" | "gain_m" => {
+            ("R", "the unconstrained minimiser and the Hessian's factor")
+        }
+        "u_min" | "u_max" => ("constraints.u", "the input bounds"),
+        "du_min" | "du_max" => ("constraints.du", "the move bounds"),
+        "u_prev0" => ("simulation.u_prev", "u(-1) at start-up"),
+        "traj_points" => ("trajectory.points", "the trajectory's setpoints"),
+        a if a.starts_with("est_") => ("estimator", "the Kalman filter's data"),
+        _ => ("", "a baked value"),
+    }
+}
+
+/// Bakes the QP as generation does and checks that every value the emitters write
+/// fits the controller's scalar type and the QP routine's range (`THETA_MAX`, 1e100 in
+/// f64, 1e15 in f32, for everything but the input and move bounds), so that `check`
+/// and generation give the same verdict on every spec, at the key responsible.
+fn check_bakeable(problem: &Problem, analysis: &Analysis, qp: &ParametricQp) -> Result<(), SpecError> {
+    use crate::bake::BakeError;
+    use crate::problem::Scalar;
+    let fail = |array: &str, why: String| {
+        let (key, what) = baked_array_key(problem, array);
+        SpecError::new(
+            key,
+            analysis.loc(key),
+            format!("{what} (the baked array `{array}`) {why}"),
+            "the model, weights or bounds span too many orders of magnitude: scale states and inputs to similar sizes, and keep weights and soft-constraint penalties within a few decades of each other",
+        )
+    };
+    let baked = match crate::bake::bake(qp, problem) {
+        Ok(b) => b,
+        Err(BakeError::NonFinite(array)) => {
+            return Err(fail(array, "exceed the range the generated QP routine can carry (|value| <= 1e100)".into()));
+        }
+        Err(BakeError::HessianNotPositiveDefinite) => {
+            return Err(qp_error(problem, analysis, QpError::HessianNotPositiveDefinite));
+        }
+        Err(e) => return Err(SpecError::new("", None, e.to_string(), "this is a bug of mpc-gen; please report it with the spec")),
+    };
+    let f32_scalar = problem.codegen.scalar == Scalar::F32;
+    let limit = if f32_scalar {
+        f64::from(crate::kernel::f32k::THETA_MAX)
+    } else {
+        crate::kernel::f64k::THETA_MAX
+    };
+    let fits = |v: f64, bound: bool| {
+        if bound && v.is_infinite() {
+            return true;
+        }
+        let finite = v.is_finite() && (!f32_scalar || (v as f32).is_finite());
+        finite && (bound || v.abs() <= limit)
+    };
+    let mut arrays: Vec<(&str, bool, Vec<f64>)> = Vec::new();
+    let bound = |n: &str| matches!(n, "u_min" | "u_max" | "du_min" | "du_max");
+    for a in &baked.reals {
+        arrays.push((a.name, bound(a.name), a.values.clone()));
+    }
+    if let Some(f) = &baked.filter {
+        for a in &f.reals {
+            arrays.push((a.name, false, a.values.clone()));
+        }
+    }
+    if baked.unconstrained() {
+        let (k, k0) = baked.gain();
+        arrays.push(("gain_m", false, k));
+        arrays.push(("gain_c", false, k0));
+    }
+    arrays.push(("u_prev0", true, baked.u_prev0.clone()));
+    if let Some(t) = &problem.trajectory {
+        arrays.push(("traj_points", true, t.points.iter().flat_map(|p| p.iter().copied()).collect()));
+    }
+    for (name, bound, values) in &arrays {
+        if let Some(v) = values.iter().find(|&&v| !fits(v, *bound)) {
+            let range = if f32_scalar && *bound {
+                "does not fit a float".to_owned()
+            } else {
+                format!(
+                    "hold {}, beyond the range the generated QP routine can carry in {} (|value| <= {})",
+                    crate::spec::error::num(*v),
+                    if f32_scalar { "f32" } else { "f64" },
+                    crate::spec::error::num(limit)
+                )
+            };
+            return Err(fail(name, range));
+        }
+    }
+    Ok(())
 }

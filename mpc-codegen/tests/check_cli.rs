@@ -354,3 +354,162 @@ estimator:
         }
     }
 }
+
+/// A small plant the tests below extend with constraints.
+const PLANT: &str = "name: agree
+A: [[1.0, 0.1], [0.0, 1.0]]
+B: [[0.0], [0.1]]
+C: [[1.0, 0.0]]
+Q: {diag: [1.0, 1.0]}
+R: 1.0
+N: 10
+";
+
+/// `check` and generation on one spec: (check's exit code, generation's exit code,
+/// check's stderr, generation's stderr).
+fn check_and_generate(label: &str, text: &str) -> (Option<i32>, Option<i32>, String, String) {
+    let exe = env!("CARGO_BIN_EXE_mpc-gen");
+    let dir = std::env::temp_dir().join(format!("mpc-gen-agree-{}-{label}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let spec = dir.join("spec.yaml");
+    std::fs::write(&spec, text).expect("spec written");
+    let check = Command::new(exe).arg("check").arg(&spec).output().expect("runs");
+    let generate = Command::new(exe)
+        .arg(&spec)
+        .arg("-o")
+        .arg(dir.join("out"))
+        .args(["--lang", "rust,c"])
+        .output()
+        .expect("runs");
+    let _ = std::fs::remove_dir_all(&dir);
+    (
+        check.status.code(),
+        generate.status.code(),
+        String::from_utf8_lossy(&check.stderr).into_owned(),
+        String::from_utf8_lossy(&generate.stderr).into_owned(),
+    )
+}
+
+/// Issue 14, item 6: one pipeline decides. Values that the QP routine cannot carry
+/// (a finite bound beyond its range, soft weights of 1e±300, an f32 controller whose
+/// setpoint or model overflows a float) are refused by `check` exactly when
+/// generation refuses them, at the same key with its line.
+#[test]
+fn check_and_generation_give_the_same_verdict() {
+    let cases: Vec<(&str, String, Option<&str>)> = vec![
+        ("u_1e101", format!("{PLANT}constraints:\n  u: {{max: [1e101]}}\n"), Some("constraints.u.max[0] (line 9")),
+        ("x_min_huge", format!("{PLANT}constraints:\n  x: {{min: [-1e40, -.inf]}}\n"), Some("constraints.x.min[0] (line 9")),
+        ("poly_q_huge", format!("{PLANT}constraints:\n  x: {{P: [[1.0, 0.0]], q: [1e200]}}\n"), Some("constraints.x.q[0] (line 9")),
+        ("soft_1e300", format!("{PLANT}constraints:\n  y: {{max: [1.0]}}\n  soft: {{y: 1e300}}\n"), Some("constraints.soft.y (line 10")),
+        ("soft_1e-300", format!("{PLANT}constraints:\n  y: {{max: [1.0]}}\n  soft: {{y: 1e-300}}\n"), Some("constraints.soft.y (line 10")),
+        ("f32_setpoint", format!("{PLANT}codegen: {{scalar: f32}}\ntrajectory: {{points: [[0.0], [1e39]]}}\n"), Some("trajectory.points")),
+        ("f32_bound_ok", format!("{PLANT}codegen: {{scalar: f32}}\nconstraints:\n  u: {{min: -1e12, max: 1e12}}\n"), None),
+        ("bound_at_limit", format!("{PLANT}constraints:\n  u: {{min: -1e12, max: 1e12}}\n  x: {{max: [1e12, 1e12]}}\n"), None),
+        ("soft_at_limits", format!("{PLANT}constraints:\n  y: {{max: [1.0]}}\n  soft: {{y: 1e12}}\n"), None),
+        ("plain", PLANT.to_owned(), None),
+    ];
+    let mut failures = Vec::new();
+    for (label, text, key) in &cases {
+        let (c, g, cerr, gerr) = check_and_generate(label, text);
+        let verdict = |code: Option<i32>| code == Some(0);
+        if verdict(c) != verdict(g) {
+            failures.push(format!("{label}: check exit {c:?} but generation exit {g:?}:\n{cerr}\n{gerr}"));
+            continue;
+        }
+        match key {
+            Some(k) => {
+                if verdict(c) {
+                    failures.push(format!("{label}: accepted, expected a refusal at {k}"));
+                }
+                for (what, err) in [("check", &cerr), ("generation", &gerr)] {
+                    if !err.contains(k) {
+                        failures.push(format!("{label}: {what} does not name {k}: {err}"));
+                    }
+                    if err.contains("panicked") || err.contains("baked array `") && !err.contains(k) {
+                        failures.push(format!("{label}: {what}: {err}"));
+                    }
+                }
+            }
+            None => {
+                if !verdict(c) {
+                    failures.push(format!("{label}: refused: {cerr}"));
+                }
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+/// Issue 14, item 7: the row limit counts the groups that are present. A spec with
+/// `constraints: {}` has no rows (as without the key), input bounds alone give 2 m N
+/// rows, and the count the front end checks is the QP's, row for row, except for an
+/// invariant terminal set, where it is within a factor of 4.
+#[test]
+fn row_estimate_counts_only_present_groups_and_matches_the_qp() {
+    use mpc_codegen::spec::schema::{MAX_QP_ROWS, estimated_rows};
+    let big_a = |n: usize| {
+        let rows: Vec<String> = (0..n)
+            .map(|i| {
+                let row: Vec<&str> = (0..n).map(|j| if i == j { "0.5" } else { "0.0" }).collect();
+                format!("[{}]", row.join(", "))
+            })
+            .collect();
+        let b: Vec<String> = (0..n).map(|_| "[1.0]".to_owned()).collect();
+        let c: Vec<&str> = (0..n).map(|j| if j == 0 { "1.0" } else { "0.0" }).collect();
+        format!(
+            "name: rows\nA: [{}]\nB: [{}]\nC: [[{}]]\nQ: 1.0\nR: 1.0\n",
+            rows.join(", "),
+            b.join(", "),
+            c.join(", ")
+        )
+    };
+    // n = 100, m = 1, N = 300: no rows with or without an empty constraints key.
+    let base = big_a(100) + "N: 300\n";
+    for extra in ["", "constraints: {}\n", "constraints:\n"] {
+        let text = format!("{base}{extra}");
+        let raw = mpc_codegen::spec::read_bytes(text.as_bytes())
+            .unwrap_or_else(|e| panic!("{extra:?}: {e}"));
+        assert_eq!(estimated_rows(&raw.constraints, 100, 300).total, 0, "{extra:?}");
+    }
+    // Input bounds only, N = 199: 398 rows, far below the limit.
+    let text = "name: rows\nA: 1.0\nB: [[1.0]]\nC: [[1.0]]\nQ: 1.0\nR: 1.0\nN: 199\nconstraints:\n  u: {min: -1, max: 1}\n";
+    let compiled = mpc_codegen::pipeline::compile_bytes(text.as_bytes()).expect("accepted");
+    assert_eq!(compiled.qp.n_ineq() + compiled.qp.n_eq(), 398);
+    // Over the limit: still refused, with the count.
+    let text = format!("{}N: 1000\nconstraints:\n  x: {{min: -1, max: 1}}\n", big_a(30));
+    let e = mpc_codegen::spec::load_bytes(text.as_bytes()).expect_err("60 000 rows");
+    assert!(e.to_string().contains("about 60000 constraint rows"), "{e}");
+    assert!(60_000 > MAX_QP_ROWS);
+    // The estimate against the QP on every example and on variants of one.
+    let mut specs: Vec<(String, String)> = examples()
+        .into_iter()
+        .map(|p| {
+            let text = std::fs::read_to_string(&p).expect("readable example");
+            (p.display().to_string(), text)
+        })
+        .collect();
+    for (label, cons) in [
+        ("soft", "constraints:\n  x: {min: [-1, -.inf], max: [1, 2]}\n  y: {max: [3]}\n  soft: {x: 100.0, y: 10.0}\n"),
+        ("poly", "constraints:\n  x: {P: [[1.0, 1.0], [1.0, -1.0]], q: [1.0, .inf]}\n  terminal: {P: [[1.0, 0.0]], q: [0.5]}\n"),
+        ("equality", "constraints:\n  du: {min: -0.5, max: 0.5}\n  terminal: equality\n"),
+        ("invariant", "constraints:\n  u: {min: -1, max: 1}\n  x: {min: [-5, -2], max: [5, 2]}\n  terminal: invariant\n"),
+    ] {
+        specs.push((label.into(), format!("{PLANT}{cons}")));
+    }
+    for (label, text) in specs {
+        let raw = mpc_codegen::spec::read_bytes(text.as_bytes()).expect("reads");
+        let est = estimated_rows(&raw.constraints, raw.a.nrows(), raw.horizon);
+        let c = mpc_codegen::pipeline::compile_bytes(text.as_bytes()).expect("compiles");
+        let actual = c.qp.n_ineq() + c.qp.n_eq();
+        if matches!(raw.constraints.terminal, mpc_codegen::problem::Terminal::Invariant) {
+            assert!(
+                actual <= 4 * est.total && est.total <= 4 * actual.max(1),
+                "{label}: estimate {} against {actual} rows",
+                est.total
+            );
+        } else {
+            assert_eq!(est.total, actual, "{label}: estimate against the QP's rows");
+        }
+    }
+}

@@ -328,9 +328,11 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<(String, String), EmitEr
             problem,
             false,
         )?);
-        let starts: Vec<String> = t.starts.iter().map(|s| format!("{s}UL")).collect();
+        // Step indices are 64-bit on every target (`unsigned long` is 32 bits on most
+        // microcontrollers and would wrap a start beyond 2^32 to a small step).
+        let starts: Vec<String> = t.starts.iter().map(|s| format!("UINT64_C({s})")).collect();
         arrays.push(CArray {
-            ctype: "unsigned long".into(),
+            ctype: "uint64_t".into(),
             field: "traj_starts".into(),
             len: starts.len(),
             doc: "the step at which each point starts".into(),
@@ -444,10 +446,32 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<(String, String), EmitEr
     ctx.insert("ns", &d.n_state);
     ctx.insert("has_est", &baked.filter.is_some());
     ctx.insert("frontend", &frontend);
+    ctx.insert("fingerprint", FINGERPRINT_PLACEHOLDER);
 
     let header = render("controller.h", HEADER_TEMPLATE, &ctx)?;
     let source = render("controller.c", SOURCE_TEMPLATE, &ctx)?;
-    Ok((header, source))
+    // The fingerprint of the pair: a hash of both texts (with the placeholder in
+    // place), written into both, so that a header and a source of different runs
+    // disagree on it (the source's `#error` check).
+    let print = fingerprint(&header, &source);
+    Ok((
+        header.replace(FINGERPRINT_PLACEHOLDER, &print),
+        source.replace(FINGERPRINT_PLACEHOLDER, &print),
+    ))
+}
+
+/// What the templates hold where the fingerprint goes, before it is known.
+const FINGERPRINT_PLACEHOLDER: &str = "MPC_GEN_FINGERPRINT_PLACEHOLDER";
+
+/// The pair's fingerprint as a C constant: 32-bit FNV-1a of the header, a NUL and
+/// the source, `0x%08xUL` (an `unsigned long` fits 32 bits on every C target).
+fn fingerprint(header: &str, source: &str) -> String {
+    let mut h: u32 = 0x811c_9dc5;
+    for b in header.bytes().chain([0u8]).chain(source.bytes()) {
+        h ^= u32::from(b);
+        h = h.wrapping_mul(0x0100_0193);
+    }
+    format!("0x{h:08x}UL")
 }
 
 #[cfg(test)]
@@ -468,6 +492,199 @@ mod tests {
         );
         assert!(c_real(1e300, Scalar::F32, "A", "t").is_err());
         assert!(c_real(f64::NAN, Scalar::F64, "A", "t").is_err());
+    }
+
+    /// The `.h` and `.c` of a spec, through the whole pipeline.
+    fn emit_spec(text: &str) -> (String, String) {
+        let c = crate::pipeline::compile_bytes(text.as_bytes()).expect("the spec compiles");
+        let baked = crate::bake::bake(&c.qp, &c.problem).expect("bakes");
+        emit(&c.problem, &baked).expect("emits")
+    }
+
+    const PLANT: &str = "name: tt
+A: [[1.0, 0.1], [0.0, 1.0]]
+B: [[0.0], [0.1]]
+C: [[1.0, 0.0]]
+Q: {diag: [1.0, 1.0]}
+R: 1.0
+N: 10
+constraints:
+  u: {min: -1, max: 1}
+";
+
+    /// A fresh folder for one test's C files.
+    fn scratch(label: &str) -> std::path::PathBuf {
+        let dir = std::env::temp_dir().join(format!("mpc-gen-c-{label}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        dir
+    }
+
+    /// Issue 14, item 8: the trajectory's start steps and the step index are 64-bit
+    /// on every target. A start at 2^33 compiles cleanly for a 32-bit Cortex-M
+    /// (where `unsigned long` is 32 bits and turned it into 0), and on the host the
+    /// reference at k = 0 is the first point, at 2^33 the second.
+    #[test]
+    fn step_indices_are_64_bit_on_every_target() {
+        use crate::engine::compiled::{has_c_library, have_tool, optional_tool};
+        let spec = format!("{PLANT}trajectory: {{points: [[1.0], [2.0]], times: [0, 8589934592]}}\n");
+        let (h, c) = emit_spec(&spec);
+        for text in [&h, &c] {
+            assert!(!text.contains("unsigned long k") && !text.contains("unsigned long tt_traj"), "a long-typed step index");
+        }
+        assert!(h.contains("#include <stdint.h>") && h.contains("void tt_reference(uint64_t k"));
+        assert!(c.contains("static const uint64_t tt_traj_starts[2]") && c.contains("UINT64_C(8589934592)"));
+        let dir = scratch("u64");
+        std::fs::write(dir.join("tt.h"), &h).expect("write");
+        std::fs::write(dir.join("tt.c"), &c).expect("write");
+        let m4f = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"];
+        if optional_tool(
+            have_tool("arm-none-eabi-gcc") && has_c_library("arm-none-eabi-gcc", &m4f),
+            "arm-none-eabi-gcc with newlib",
+            "the 32-bit build of the start steps; Debian: gcc-arm-none-eabi libnewlib-arm-none-eabi",
+        ) {
+            let out = std::process::Command::new("arm-none-eabi-gcc")
+                .args(m4f)
+                .args(["-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", "-Wconversion", "-c"])
+                .arg(dir.join("tt.c"))
+                .arg("-o")
+                .arg(dir.join("tt_m4.o"))
+                .output()
+                .expect("runs");
+            assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        }
+        if optional_tool(have_tool("cc"), "cc", "the host run of the reference") {
+            let driver = "#include <stdio.h>\n#include \"tt.h\"\nint main(void)\n{\n    tt_real r[TT_WINDOW];\n    tt_reference(0, r);\n    printf(\"%g \", r[0]);\n    tt_reference(UINT64_C(8589934591), r);\n    printf(\"%g \", r[0]);\n    tt_reference(UINT64_C(8589934592), r);\n    printf(\"%g\\n\", r[0]);\n    return 0;\n}\n";
+            std::fs::write(dir.join("main.c"), driver).expect("write");
+            let exe = dir.join("main");
+            let out = std::process::Command::new("cc")
+                .args(["-std=c99", "-O1", "-I"])
+                .arg(&dir)
+                .arg(dir.join("main.c"))
+                .arg(dir.join("tt.c"))
+                .arg("-o")
+                .arg(&exe)
+                .output()
+                .expect("runs");
+            assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+            let run = std::process::Command::new(&exe).output().expect("runs");
+            assert_eq!(String::from_utf8_lossy(&run.stdout), "1 1 2\n");
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// Issue 14, item 3 (the C part): a `.c` compiled with the `.h` of another spec
+    /// (here: one weight changed, so the sizes and the layout are the same) does not
+    /// compile; the pair of one run does.
+    #[test]
+    fn a_mismatched_header_does_not_compile() {
+        use crate::engine::compiled::{have_tool, optional_tool};
+        let (h1, c1) = emit_spec(PLANT);
+        let (h2, c2) = emit_spec(&PLANT.replace("R: 1.0", "R: 2.0"));
+        assert_eq!(emit_spec(PLANT), (h1.clone(), c1.clone()), "deterministic");
+        let print = |h: &str| {
+            h.lines()
+                .find(|l| l.starts_with("#define TT_FINGERPRINT "))
+                .map(str::to_owned)
+                .expect("the header defines the fingerprint")
+        };
+        assert_ne!(print(&h1), print(&h2));
+        assert!(!h1.contains(FINGERPRINT_PLACEHOLDER) && !c1.contains(FINGERPRINT_PLACEHOLDER));
+        if !optional_tool(have_tool("cc"), "cc", "the mismatched-pair build") {
+            return;
+        }
+        let dir = scratch("pair");
+        let build = |h: &str, c: &str| {
+            std::fs::write(dir.join("tt.h"), h).expect("write");
+            std::fs::write(dir.join("tt.c"), c).expect("write");
+            std::process::Command::new("cc")
+                .args(["-std=c99", "-c"])
+                .arg(dir.join("tt.c"))
+                .arg("-o")
+                .arg(dir.join("tt.o"))
+                .output()
+                .expect("runs")
+        };
+        assert!(build(&h1, &c1).status.success());
+        assert!(build(&h2, &c2).status.success());
+        for (h, c) in [(&h2, &c1), (&h1, &c2)] {
+            let out = build(h, c);
+            assert!(!out.status.success(), "a mismatched pair compiled");
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert!(err.contains("tt.h was not generated together with this tt.c"), "{err}");
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// Issue 14, item 9: the identifiers of two controllers never coincide. Every C
+    /// identifier the emitter writes is `<name>_<suffix>` or `<NAME>_<SUFFIX>`; names
+    /// `a` and `a_<x>` collide exactly when some suffix is `<x>_<another suffix>`.
+    /// Over every suffix the examples produce (f64 and f32), each such `<x>` must be a
+    /// name ending the front end refuses, so that no two accepted names collide.
+    #[test]
+    fn generated_c_names_are_injective() {
+        use crate::spec::schema::RESERVED_NAME_ENDINGS;
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
+        let mut lower = std::collections::BTreeSet::new();
+        let mut upper = std::collections::BTreeSet::new();
+        let mut paths: Vec<_> = std::fs::read_dir(&dir)
+            .expect("examples")
+            .map(|e| e.expect("entry").path())
+            .filter(|p| p.extension().is_some_and(|e| e == "yaml"))
+            .collect();
+        paths.sort();
+        for path in &paths {
+            let text = std::fs::read_to_string(path).expect("readable");
+            for scalar in ["f64", "f32"] {
+                let Ok(c) = crate::pipeline::compile_bytes(text.as_bytes()) else {
+                    panic!("{} compiles", path.display());
+                };
+                let mut problem = c.problem.clone();
+                problem.codegen.scalar = if scalar == "f32" { Scalar::F32 } else { Scalar::F64 };
+                let baked = crate::bake::bake(&c.qp, &problem).expect("bakes");
+                let Ok((h, src)) = emit(&problem, &baked) else {
+                    continue;
+                };
+                let name = problem.name.clone();
+                let up = name.to_uppercase();
+                for text in [h, src] {
+                    for tok in text.split(|ch: char| !(ch.is_ascii_alphanumeric() || ch == '_')) {
+                        if let Some(s) = tok.strip_prefix(&format!("{name}_")) {
+                            lower.insert(s.to_owned());
+                        }
+                        if let Some(s) = tok.strip_prefix(&format!("{up}_")) {
+                            upper.insert(s.to_lowercase());
+                        }
+                    }
+                }
+            }
+        }
+        assert!(lower.contains("step") && upper.contains("status_ill_conditioned"));
+        let mut clashing = std::collections::BTreeSet::new();
+        for set in [&lower, &upper] {
+            for a in set.iter() {
+                for b in set.iter() {
+                    if a.len() > b.len() + 1 && a.ends_with(&format!("_{b}")) {
+                        clashing.insert(a[..a.len() - b.len() - 1].to_owned());
+                    }
+                }
+            }
+        }
+        let base = PLANT.replace("name: tt", "name: NAME");
+        for x in &clashing {
+            let name = format!("ctl_{x}");
+            let e = crate::spec::load_bytes(base.replace("NAME", &name).as_bytes())
+                .expect_err("a name whose identifiers could clash");
+            assert_eq!(e.path, "name", "{name}: {e}");
+            assert!(RESERVED_NAME_ENDINGS.iter().any(|r| x.ends_with(r)), "{x}");
+        }
+        // `ctl` and `ctl_status` were the issue's pair; names that end in other words
+        // stay valid.
+        assert!(clashing.contains("status"));
+        for ok in ["ctl", "ctl_state", "status_ctl", "speed_tracking"] {
+            crate::spec::load_bytes(base.replace("NAME", ok).as_bytes())
+                .unwrap_or_else(|e| panic!("{ok}: {e}"));
+        }
     }
 
     #[test]

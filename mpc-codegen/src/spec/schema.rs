@@ -9,7 +9,7 @@
 use nalgebra::{DMatrix, DVector};
 use std::collections::BTreeMap;
 
-use super::error::{Loc, SpecError, Warning};
+use super::error::{Loc, SpecError, Warning, num, shorten};
 use super::yaml::{Node, Value};
 use crate::problem::{
     Bounds, Codegen, Constraints, DisturbanceModel, Interpolate, Polyhedron, Scalar, Soft,
@@ -27,14 +27,28 @@ pub const MAX_OUTPUTS: usize = 50;
 pub const MAX_HORIZON: usize = 1000;
 /// Most decision variables m·N of the condensed QP: H alone then holds 4·10⁶ entries.
 pub const MAX_QP_VARIABLES: usize = 2000;
-/// Most inequality rows of the condensed QP (estimated before building it).
+/// Most constraint rows of the condensed QP, counted by [`estimated_rows`] before it
+/// is built.
 pub const MAX_QP_ROWS: usize = 40_000;
 /// Most trajectory points.
 pub const MAX_TRAJECTORY_POINTS: usize = 100_000;
 /// Most simulation steps (a million steps of a small controller run in seconds).
 pub const MAX_SIM_STEPS: usize = 1_000_000;
 /// Largest step index in `trajectory.times` and largest `hold` (keeps k·hold in range).
+/// The generated code keeps step indices in 64-bit integers (`uint64_t` in C, `u64`
+/// in Rust) on every target, and 2^40 is exact in an f64 too (the linear ramps).
 pub const MAX_STEP_INDEX: u64 = 1 << 40;
+/// Largest magnitude of a finite bound (`min`, `max`, a polyhedron's `q`). The QP
+/// routine requires every baked value to stay within its range (1e100 in f64, 1e15 in
+/// f32), and the bounds enter its constants divided by the rows' scale; a bound
+/// beyond 1e12 is no constraint a well-scaled model can meet anyway. `.inf` is the
+/// way to say "no bound".
+pub const MAX_FINITE_BOUND: f64 = 1e12;
+/// Smallest and largest soft-constraint weight ρ. The slack's Hessian entry is
+/// 1e-3·ρ and its bound row is scaled by √(1e-3·ρ) when baked, so ρ far outside this
+/// range overflows the routine's range in f32 (and beyond 1e±197 in f64); inside it
+/// the weight already spans 24 decades.
+pub const SOFT_WEIGHT_RANGE: (f64, f64) = (1e-12, 1e12);
 /// Most rows of a polyhedron given in the spec.
 pub const MAX_POLY_ROWS: usize = 10_000;
 /// Largest `codegen.max_iter`.
@@ -141,6 +155,15 @@ pub const RESERVED_NAMES: &[&str] = &[
     "proc_macro",
     "test",
 ];
+
+/// Name endings reserved because the generated C would reuse an identifier: the C
+/// API names are `<name>_<suffix>` and `<NAME>_<SUFFIX>`, so two controllers
+/// `ctl` and `ctl_<x>` collide when a suffix of `ctl` is `<x>_<another suffix>`
+/// (`ctl` + `STATUS_ILL_CONDITIONED` = `ctl_status` + `ILL_CONDITIONED`). A name
+/// may not end in `_<x>` for any such `<x>`, which makes the generated identifiers of
+/// any two valid names disjoint (`tests::generated_c_names_are_injective` derives the
+/// set from the emitted files).
+pub const RESERVED_NAME_ENDINGS: &[&str] = &["status", "all", "gather"];
 
 /// The spec after the schema stage: every key read, shorthands expanded, defaults
 /// applied, dimensions consistent; the model still as written (continuous or not).
@@ -404,16 +427,17 @@ impl Reader {
                     format!("allowed keys here: {}", allowed.join(", ")),
                 );
             };
-            let kp = join(path, key);
             if !allowed.contains(&key) {
+                let kp = join(path, &shorten(key, 60));
                 let hint = match suggest(key, allowed) {
                     Some(s) => {
                         format!("did you mean `{s}`? (allowed here: {})", allowed.join(", "))
                     }
                     None => format!("allowed keys here: {}", allowed.join(", ")),
                 };
-                return err(&kp, k, format!("unknown key `{key}`"), hint);
+                return err(&kp, k, format!("unknown key `{}`", shorten(key, 60)), hint);
             }
+            let kp = join(path, key);
             self.note(&kp, v);
             out.insert(key.to_owned(), v);
         }
@@ -426,16 +450,11 @@ impl Reader {
             Value::Int(i) => *i as f64,
             Value::Float(f) => *f,
             Value::Str(s) => {
-                let hint = if s.trim().parse::<f64>().is_ok() {
-                    "remove the quotes so YAML reads it as a number"
-                } else {
-                    "write a number such as 1.0, -2.5e-3 or 0"
-                };
                 return err(
                     path,
                     node,
-                    format!("expected a number, found the string {s:?}"),
-                    hint,
+                    format!("expected a number, found {}", describe(node)),
+                    string_number_hint(s, "write a number such as 1.0, -2.5e-3 or 0"),
                 );
             }
             _ => {
@@ -454,7 +473,7 @@ impl Reader {
             return err(
                 path,
                 node,
-                format!("is {v}, but only bounds (min, max, q) may be infinite"),
+                format!("is {}, but only bounds (min, max, q) may be infinite", num(v)),
                 "write a finite number",
             );
         }
@@ -466,6 +485,14 @@ impl Reader {
         let v = match &node.value {
             Value::Int(i) => *i,
             Value::Float(f) if f.fract() == 0.0 && f.is_finite() && f.abs() < 1e30 => *f as i128,
+            Value::Str(s) => {
+                return err(
+                    path,
+                    node,
+                    format!("expected a whole number, found {}", describe(node)),
+                    string_number_hint(s, &format!("write an integer between {min} and {max}")),
+                );
+            }
             _ => {
                 return err(
                     path,
@@ -479,7 +506,7 @@ impl Reader {
             return err(
                 path,
                 node,
-                format!("is {v}, outside the allowed range {min}..={max}"),
+                format!("is {}, outside the allowed range {min}..={max}", shown_int(v)),
                 format!("write an integer between {min} and {max}"),
             );
         }
@@ -642,11 +669,40 @@ impl Reader {
     }
 }
 
+/// The hint for a number written as a string: quoted, or with YAML 1.1 digit
+/// separators (`1_000`), which YAML 1.2 reads as text.
+fn string_number_hint(s: &str, otherwise: &str) -> String {
+    let t = s.trim();
+    if t.parse::<f64>().is_ok() {
+        "remove the quotes so YAML reads it as a number".into()
+    } else if t.contains('_') && t.replace('_', "").parse::<f64>().is_ok() {
+        format!(
+            "YAML 1.2 has no digit separators, so `{}` is text: write {}",
+            shorten(t, 40),
+            shorten(&t.replace('_', ""), 40)
+        )
+    } else {
+        otherwise.into()
+    }
+}
+
+/// An integer for messages: digits up to 18 of them, e-notation beyond.
+fn shown_int(v: i128) -> String {
+    if v.unsigned_abs() >= 1_000_000_000_000_000_000 {
+        num(v as f64)
+    } else {
+        v.to_string()
+    }
+}
+
 fn describe(node: &Node) -> String {
     match &node.value {
-        Value::Str(s) => format!("the string {s:?}"),
+        Value::Str(s) => format!("the string \"{}\"", shorten(&s.escape_debug().to_string(), 60)),
+        Value::Int(i) if i.unsigned_abs() >= 1_000_000_000_000_000 => {
+            format!("the number {}", num(*i as f64))
+        }
         Value::Int(i) => format!("the number {i}"),
-        Value::Float(f) => format!("the number {f}"),
+        Value::Float(f) => format!("the number {}", num(*f)),
         Value::Bool(b) => format!("`{b}`"),
         _ => node.kind().to_owned(),
     }
@@ -897,7 +953,7 @@ pub fn read(root: &Node) -> R<RawSpec> {
                 return err(
                     "dt",
                     v,
-                    format!("dt is {dt}, but a sample time must be positive"),
+                    format!("dt is {}, but a sample time must be positive", num(dt)),
                     "write the sample time in seconds, e.g. dt: 0.1",
                 );
             }
@@ -916,7 +972,7 @@ pub fn read(root: &Node) -> R<RawSpec> {
     }
 
     let constraints = match cons {
-        Some(cn) => read_constraints(&mut rd, cn, n, m, p, horizon)?,
+        Some(cn) => read_constraints(&mut rd, cn, n, m, p)?,
         None => Constraints {
             u: None,
             du: None,
@@ -927,6 +983,19 @@ pub fn read(root: &Node) -> R<RawSpec> {
             soft: Soft::default(),
         },
     };
+    let rows = estimated_rows(&constraints, n, horizon);
+    if rows.total > MAX_QP_ROWS {
+        let node = cons.copied().unwrap_or(n_node);
+        return err(
+            "constraints",
+            node,
+            format!(
+                "the QP would have about {} constraint rows (N = {horizon} stages × {} rows + {} terminal rows), more than the limit of {MAX_QP_ROWS}",
+                rows.total, rows.per_stage, rows.terminal
+            ),
+            "shorten the horizon N, or bound fewer entries (.inf bounds give no rows)",
+        );
+    }
     let trajectory = match traj {
         Some(tn) if !matches!(tn.value, Value::Null) => {
             Some(read_signal(&mut rd, tn, &REFERENCE, p)?)
@@ -1126,6 +1195,22 @@ fn read_name(node: &Node) -> R<String> {
             "use single underscores, e.g. speed_tracking",
         );
     }
+    if let Some(end) = RESERVED_NAME_ENDINGS
+        .iter()
+        .find(|e| name.len() > e.len() + 1 && name.ends_with(&format!("_{e}")))
+    {
+        let stem = &name[..name.len() - end.len() - 1];
+        return err(
+            "name",
+            node,
+            format!(
+                "the name `{name}` ends in `_{end}`: its generated C identifiers could then be those of a controller named `{stem}` (e.g. `{}_{}_…`), and the two would clash in one program",
+                stem.to_uppercase(),
+                end.to_uppercase()
+            ),
+            format!("pick a name that does not end in _{end}, e.g. {stem}_{end}_mpc"),
+        );
+    }
     if RESERVED_NAMES.contains(&name) {
         return err(
             "name",
@@ -1187,16 +1272,86 @@ fn read_bounds(
                 "write .inf for no upper bound",
             ));
         }
+        for (v, p, l, upper) in [(lo, &mpath, loc_lo, false), (hi, &xpath, loc_hi, true)] {
+            if v.is_finite() && v.abs() > MAX_FINITE_BOUND {
+                return Err(too_large_bound(p, l, v, upper));
+            }
+        }
         if lo > hi {
             return Err(SpecError::new(
                 xpath,
                 loc_hi,
-                format!("the upper bound {hi} is below the lower bound {lo} (min[{i}] = {lo})"),
+                format!(
+                    "the upper bound {} is below the lower bound {} (min[{i}] = {})",
+                    num(hi),
+                    num(lo),
+                    num(lo)
+                ),
                 "make min <= max for every entry (swap them if they are reversed)",
             ));
         }
     }
     Ok((Some(Bounds { min, max }), rest))
+}
+
+/// The error of a finite bound beyond [`MAX_FINITE_BOUND`].
+fn too_large_bound(path: &str, loc: Option<Loc>, v: f64, upper: bool) -> SpecError {
+    SpecError::new(
+        path,
+        loc,
+        format!(
+            "the bound {} is finite but larger in magnitude than {}, beyond what the generated QP routine can carry",
+            num(v),
+            num(MAX_FINITE_BOUND)
+        ),
+        match (upper, v > 0.0) {
+            (true, true) => "write .inf for no upper bound, or a bound of at most 1e12",
+            (false, false) => "write -.inf for no lower bound, or a bound of at least -1e12",
+            _ => "write a bound between -1e12 and 1e12",
+        },
+    )
+}
+
+/// The constraint rows of the condensed QP, counted from the spec before the QP is
+/// built (see [`estimated_rows`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RowEstimate {
+    /// Rows per prediction stage: one per finite bound of u and du, of x, its
+    /// polyhedron and y (twice for a soft group: its slack's `s >= 0` row too).
+    pub per_stage: usize,
+    /// Terminal rows: n for `equality`, the finite `q` of a polyhedron, and for
+    /// `invariant` one stage's worth of the x, u, y and du rows it is built from.
+    pub terminal: usize,
+    /// `N · per_stage + terminal`.
+    pub total: usize,
+}
+
+/// Counts the QP's constraint rows (inequality and equality) from the groups that
+/// are present: exactly the rows the QP builder writes, before it drops the rows that
+/// constrain nothing, except for `terminal: invariant`, whose set is counted as one
+/// stage of the constraints it is built from (the set itself has as many rows as its
+/// determination needs, usually a few times that).
+pub fn estimated_rows(c: &Constraints, n: usize, horizon: usize) -> RowEstimate {
+    let finite = |b: &Option<Bounds>| {
+        b.as_ref().map_or(0, |b| {
+            b.min.iter().chain(b.max.iter()).filter(|v| v.is_finite()).count()
+        })
+    };
+    let poly = |p: &Polyhedron| p.q.iter().filter(|v| v.is_finite()).count();
+    let soft = |w: Option<f64>| if w.is_some() { 2 } else { 1 };
+    let x_rows = finite(&c.x) + c.x_poly.as_ref().map_or(0, poly);
+    let per_stage = finite(&c.u) + finite(&c.du) + x_rows * soft(c.soft.x) + finite(&c.y) * soft(c.soft.y);
+    let terminal = match &c.terminal {
+        Terminal::None => 0,
+        Terminal::Equality => n,
+        Terminal::Polyhedron(p) => poly(p),
+        Terminal::Invariant => x_rows + finite(&c.u) + finite(&c.y) + finite(&c.du),
+    };
+    RowEstimate {
+        per_stage,
+        terminal,
+        total: horizon.saturating_mul(per_stage).saturating_add(terminal),
+    }
 }
 
 fn read_polyhedron(
@@ -1244,6 +1399,11 @@ fn read_polyhedron(
     )?;
     let q = rd.vector(qn, &join(path, "q"), rows, true)?;
     for i in 0..rows {
+        if q[i].is_finite() && q[i].abs() > MAX_FINITE_BOUND {
+            let qp = index(&join(path, "q"), i);
+            let loc = rd.locs.get(&qp).copied().or(qn.loc);
+            return Err(too_large_bound(&qp, loc, q[i], true));
+        }
         if q[i] == f64::NEG_INFINITY {
             let qp = index(&join(path, "q"), i);
             let loc = rd.locs.get(&qp).copied();
@@ -1264,7 +1424,6 @@ fn read_constraints(
     n: usize,
     m: usize,
     p: usize,
-    horizon: usize,
 ) -> R<Constraints> {
     let mut out = Constraints {
         u: None,
@@ -1298,7 +1457,8 @@ fn read_constraints(
                         loc,
                         format!(
                             "the move bounds [{}, {}] exclude 0, so the input could never stay still",
-                            du.min[i], du.max[i]
+                            num(du.min[i]),
+                            num(du.max[i])
                         ),
                         "make du.min <= 0 <= du.max",
                     ));
@@ -1370,8 +1530,22 @@ fn read_constraints(
                     return err(
                         &path,
                         w,
-                        format!("the penalty weight is {weight}, but it must be positive"),
+                        format!("the penalty weight is {}, but it must be positive", num(weight)),
                         "write a large positive weight, e.g. 1.0e4",
+                    );
+                }
+                let (lo, hi) = SOFT_WEIGHT_RANGE;
+                if !(lo..=hi).contains(&weight) {
+                    return err(
+                        &path,
+                        w,
+                        format!(
+                            "the penalty weight {} is outside the range {}..={} the generated QP routine can carry",
+                            num(weight),
+                            num(lo),
+                            num(hi)
+                        ),
+                        "write a weight between 1e-12 and 1e12; a weight well above the constraints' multipliers, e.g. 1.0e4, already keeps the constraints whenever they can be met",
                     );
                 }
                 *slot = Some(weight);
@@ -1390,19 +1564,6 @@ fn read_constraints(
             "constraints.soft.y",
             rd.locs.get("constraints.soft.y").copied(),
             "softens the y constraints, but there are none",
-        );
-    }
-    // Estimated QP rows, before any are dropped: inputs, moves, states, outputs, terminal.
-    let poly_rows = out.x_poly.as_ref().map_or(0, |pl| pl.p.nrows());
-    let est = horizon * (2 * m + 2 * m + 2 * n + poly_rows + 2 * p) + 2 * n;
-    if est > MAX_QP_ROWS {
-        return err(
-            "constraints",
-            node,
-            format!(
-                "the QP would have about {est} constraint rows, more than the limit of {MAX_QP_ROWS}"
-            ),
-            "shorten the horizon N or drop constraint groups",
         );
     }
     Ok(out)

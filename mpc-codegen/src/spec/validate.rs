@@ -14,7 +14,7 @@
 
 use nalgebra::{Complex, DMatrix, DVector};
 
-use super::error::{SpecError, Warning};
+use super::error::{Loc, SpecError, Warning, num};
 use super::schema::{RawDisturbance, RawEstimator, RawSpec};
 use crate::analysis::{self, Definiteness, KalmanError, PbhReport, RankReport, Ssto};
 use crate::problem::{DisturbanceModel, Estimator, Measured, Problem, Simulation};
@@ -111,6 +111,26 @@ pub struct Analysis {
     pub estimator: Option<EstimatorAnalysis>,
     /// Warnings: legal but worth a look.
     pub warnings: Vec<Warning>,
+    /// Where each key path was written in the spec (the schema's record), so that
+    /// errors found after validation (the QP, the bake) still point at the text.
+    pub locs: std::collections::BTreeMap<String, Loc>,
+}
+
+impl Analysis {
+    /// The location of a key path (or its nearest recorded parent), when the spec
+    /// wrote it.
+    pub fn loc(&self, path: &str) -> Option<Loc> {
+        let mut p = path;
+        loop {
+            if let Some(l) = self.locs.get(p) {
+                return Some(*l);
+            }
+            match p.rfind(['.', '[']) {
+                Some(i) => p = &p[..i],
+                None => return None,
+            }
+        }
+    }
 }
 
 fn definiteness_error(raw: &RawSpec, key: &str, d: Definiteness, need: &str) -> Option<SpecError> {
@@ -139,6 +159,45 @@ fn definiteness_error(raw: &RawSpec, key: &str, d: Definiteness, need: &str) -> 
     }
 }
 
+/// How far R may sit from the scale of the input's cost through the state, ‖B'QB‖,
+/// before a failed Riccati equation is blamed on R: beyond 1e12 either way the
+/// equation's terms differ by more than the digits the solver has to spare.
+pub const R_SCALE_SPREAD: f64 = 1e12;
+
+/// The error of a Riccati equation that could not be solved, at the key most likely
+/// responsible: R when its scale is far from ‖B'QB‖ (a tiny R makes the gain
+/// singular, a huge one makes the inputs worthless to the cost), else Q.
+fn dare_error(raw: &RawSpec, b: &DMatrix<f64>, disc: &str, why: &str) -> SpecError {
+    let eig = raw.r.clone().symmetric_eigenvalues();
+    let (r_lo, r_hi) = (eig.min(), eig.max());
+    let through = (b.transpose() * &raw.q * b).norm();
+    let base = format!(
+        "the discrete algebraic Riccati equation for (A, B, Q, R){disc} could not be solved: {why}"
+    );
+    if through > 0.0 && (r_lo < through / R_SCALE_SPREAD || r_hi > through * R_SCALE_SPREAD) {
+        let side = if r_lo < through / R_SCALE_SPREAD {
+            format!("R's smallest eigenvalue {} is tiny", num(r_lo))
+        } else {
+            format!("R's largest eigenvalue {} is huge", num(r_hi))
+        };
+        return SpecError::new(
+            "R",
+            raw.loc("R"),
+            format!(
+                "{base} ({side} next to the input's cost through the state, ‖B'QB‖ = {})",
+                num(through)
+            ),
+            "scale R to within a few orders of magnitude of B'QB (e.g. R: 1.0 with Q: 1.0 and unit-sized B)",
+        );
+    }
+    SpecError::new(
+        "Q",
+        raw.loc("Q"),
+        base,
+        "check the scaling of A, B, Q and R (entries spanning many orders of magnitude)",
+    )
+}
+
 fn fmt_modes(modes: &[Complex<f64>]) -> String {
     let list: Vec<String> = modes.iter().map(|l| fmt_complex(*l)).collect();
     list.join(", ")
@@ -147,9 +206,22 @@ fn fmt_modes(modes: &[Complex<f64>]) -> String {
 /// A complex number for messages: `0.9`, `1.02 ± 0.3i`.
 pub fn fmt_complex(l: Complex<f64>) -> String {
     if l.im.abs() <= 1e-12 * l.re.abs().max(1.0) {
-        format!("{:.6}", l.re)
+        fixed6(l.re)
     } else {
-        format!("{:.6}{:+.6}i", l.re, l.im)
+        let im = fixed6(l.im);
+        let sign = if im.starts_with('-') { "" } else { "+" };
+        format!("{}{sign}{im}i", fixed6(l.re))
+    }
+}
+
+/// `x` with 6 decimals, or 6 significant digits in e-notation when it is huge or
+/// tiny (never hundreds of digits).
+fn fixed6(x: f64) -> String {
+    let a = x.abs();
+    if !x.is_finite() || a == 0.0 || (1e-5..1e15).contains(&a) {
+        format!("{x:.6}")
+    } else {
+        format!("{x:.6e}")
     }
 }
 
@@ -277,14 +349,7 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
     }
 
     // Riccati equation, gains.
-    let dare = analysis::dare(&a, &b, &raw.q, &raw.r).map_err(|e| {
-        SpecError::new(
-            "P",
-            raw.loc("P").or(raw.loc("Q")),
-            format!("the discrete algebraic Riccati equation for (A, B, Q, R){disc} could not be solved: {e}"),
-            "check the scaling of A, B, Q and R (entries spanning many orders of magnitude)",
-        )
-    })?;
+    let dare = analysis::dare(&a, &b, &raw.q, &raw.r).map_err(|e| dare_error(&raw, &b, disc, &e.to_string()))?;
     let (p_term, p_is_dare) = match &raw.p {
         Some(pm) => (pm.clone(), false),
         None => (dare.p.clone(), true),
@@ -343,8 +408,8 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
                             path: path.clone(),
                             loc: raw.loc(&path),
                             message: format!(
-                                "this setpoint cannot be held within the input bounds: its steady input u{j} = {:.6} is outside [{}, {}]",
-                                us[j], ub.min[j], ub.max[j]
+                                "this setpoint cannot be held within the input bounds: its steady input u{j} = {} is outside [{}, {}]",
+                                fixed6(us[j]), num(ub.min[j]), num(ub.max[j])
                             ),
                         });
                     }
@@ -357,8 +422,8 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
                             path: path.clone(),
                             loc: raw.loc(&path),
                             message: format!(
-                                "this setpoint's steady state x{j} = {:.6} is outside the state bounds [{}, {}]",
-                                xs[j], xb.min[j], xb.max[j]
+                                "this setpoint's steady state x{j} = {} is outside the state bounds [{}, {}]",
+                                fixed6(xs[j]), num(xb.min[j]), num(xb.max[j])
                             ),
                         });
                     }
@@ -386,7 +451,7 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
                     loc: raw.loc(&format!("simulation.x0[{j}]")),
                     message: format!(
                         "the initial state x{j} = {} violates its bounds [{}, {}] (the constraints apply from step 1 on)",
-                        x0[j], xb.min[j], xb.max[j]
+                        num(x0[j]), num(xb.min[j]), num(xb.max[j])
                     ),
                 });
             }
@@ -400,8 +465,8 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
                     path: format!("constraints.x.P[{i}]"),
                     loc: raw.loc(&format!("constraints.x.P[{i}]")),
                     message: format!(
-                        "the initial state violates this row of the state polyhedron: {:.6} > {}",
-                        v[i], poly.q[i]
+                        "the initial state violates this row of the state polyhedron: {} > {}",
+                        fixed6(v[i]), num(poly.q[i])
                     ),
                 });
             }
@@ -415,7 +480,7 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
                     loc: raw.loc(&format!("simulation.u_prev[{j}]")),
                     message: format!(
                         "u(-1) = {} is outside the input bounds [{}, {}]",
-                        raw.u_prev[j], ub.min[j], ub.max[j]
+                        num(raw.u_prev[j]), num(ub.min[j]), num(ub.max[j])
                     ),
                 });
             }
@@ -488,6 +553,7 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
         targets,
         estimator: estimator_analysis,
         warnings,
+        locs: raw.locs.clone(),
     };
     Ok((problem, analysis))
 }
@@ -572,7 +638,8 @@ fn build_estimator(
             "D",
             raw.loc("D"),
             format!(
-                "an estimator needs D = 0, but D[{i}][{j}] = {v}: the input would feed through to the measured output y(k), which the estimator reads before u(k) is chosen"
+                "an estimator needs D = 0, but D[{i}][{j}] = {}: the input would feed through to the measured output y(k), which the estimator reads before u(k) is chosen",
+                num(v)
             ),
             "set D to zero (or remove it), or remove `estimator` to give the controller the state",
         ));

@@ -1,0 +1,9 @@
+name: corpus
+A: [[1.0, 0.1], [0.0, 1.0]]
+B: [[0.0], [0.1]]
+C: [[1.0, 0.0]]
+Q: {diag: [1.0, 1.0]}
+R: !foo 1.0
+N: 10
+# expect: (line 6
+# expect: the YAML tag `!foo`
