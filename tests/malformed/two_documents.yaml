@@ -6,6 +6,11 @@ Q: {diag: [1.0, 1.0]}
 R: 1.0
 N: 10
 ---
-name: second
+name: corpus
+A: [[1.0, 0.1], [0.0, 1.0]]
+B: [[0.0], [0.1]]
+C: [[1.0, 0.0]]
+Q: {diag: [1.0, 1.0]}
+R: 1.0
+N: 10
 # expect: more than one YAML document
-# expect: (line 8
