@@ -1,7 +1,9 @@
 //! The whole offline pipeline in one call: spec file → [`Problem`] → [`ParametricQp`].
 //!
 //! `check`, `simulate` and the generators all enter here, so a spec that `check`
-//! accepts is exactly a spec that compiles.
+//! accepts is exactly a spec that compiles: the QP is also baked here, and every value
+//! the emitters would write is checked against the QP routine's range and the scalar
+//! type (an error names the spec key responsible).
 
 use std::path::Path;
 
@@ -188,7 +190,11 @@ fn baked_array_key(problem: &Problem, array: &str) -> (&'static str, &'static st
 /// fits the controller's scalar type and the QP routine's range (`THETA_MAX`, 1e100 in
 /// f64, 1e15 in f32, for everything but the input and move bounds), so that `check`
 /// and generation give the same verdict on every spec, at the key responsible.
-fn check_bakeable(problem: &Problem, analysis: &Analysis, qp: &ParametricQp) -> Result<(), SpecError> {
+fn check_bakeable(
+    problem: &Problem,
+    analysis: &Analysis,
+    qp: &ParametricQp,
+) -> Result<(), SpecError> {
     use crate::bake::BakeError;
     use crate::problem::Scalar;
     let fail = |array: &str, why: String| {
@@ -203,12 +209,26 @@ fn check_bakeable(problem: &Problem, analysis: &Analysis, qp: &ParametricQp) -> 
     let baked = match crate::bake::bake(qp, problem) {
         Ok(b) => b,
         Err(BakeError::NonFinite(array)) => {
-            return Err(fail(array, "exceed the range the generated QP routine can carry (|value| <= 1e100)".into()));
+            return Err(fail(
+                array,
+                "exceed the range the generated QP routine can carry (|value| <= 1e100)".into(),
+            ));
         }
         Err(BakeError::HessianNotPositiveDefinite) => {
-            return Err(qp_error(problem, analysis, QpError::HessianNotPositiveDefinite));
+            return Err(qp_error(
+                problem,
+                analysis,
+                QpError::HessianNotPositiveDefinite,
+            ));
         }
-        Err(e) => return Err(SpecError::new("", None, e.to_string(), "this is a bug of mpc-gen; please report it with the spec")),
+        Err(e) => {
+            return Err(SpecError::new(
+                "",
+                None,
+                e.to_string(),
+                "this is a bug of mpc-gen; please report it with the spec",
+            ));
+        }
     };
     let f32_scalar = problem.codegen.scalar == Scalar::F32;
     let limit = if f32_scalar {
@@ -240,7 +260,11 @@ fn check_bakeable(problem: &Problem, analysis: &Analysis, qp: &ParametricQp) -> 
     }
     arrays.push(("u_prev0", true, baked.u_prev0.clone()));
     if let Some(t) = &problem.trajectory {
-        arrays.push(("traj_points", true, t.points.iter().flat_map(|p| p.iter().copied()).collect()));
+        arrays.push((
+            "traj_points",
+            true,
+            t.points.iter().flat_map(|p| p.iter().copied()).collect(),
+        ));
     }
     for (name, bound, values) in &arrays {
         if let Some(v) = values.iter().find(|&&v| !fits(v, *bound)) {

@@ -374,7 +374,11 @@ fn check_and_generate(label: &str, text: &str) -> (Option<i32>, Option<i32>, Str
     std::fs::create_dir_all(&dir).expect("temp dir");
     let spec = dir.join("spec.yaml");
     std::fs::write(&spec, text).expect("spec written");
-    let check = Command::new(exe).arg("check").arg(&spec).output().expect("runs");
+    let check = Command::new(exe)
+        .arg("check")
+        .arg(&spec)
+        .output()
+        .expect("runs");
     let generate = Command::new(exe)
         .arg(&spec)
         .arg("-o")
@@ -398,15 +402,55 @@ fn check_and_generate(label: &str, text: &str) -> (Option<i32>, Option<i32>, Str
 #[test]
 fn check_and_generation_give_the_same_verdict() {
     let cases: Vec<(&str, String, Option<&str>)> = vec![
-        ("u_1e101", format!("{PLANT}constraints:\n  u: {{max: [1e101]}}\n"), Some("constraints.u.max[0] (line 9")),
-        ("x_min_huge", format!("{PLANT}constraints:\n  x: {{min: [-1e40, -.inf]}}\n"), Some("constraints.x.min[0] (line 9")),
-        ("poly_q_huge", format!("{PLANT}constraints:\n  x: {{P: [[1.0, 0.0]], q: [1e200]}}\n"), Some("constraints.x.q[0] (line 9")),
-        ("soft_1e300", format!("{PLANT}constraints:\n  y: {{max: [1.0]}}\n  soft: {{y: 1e300}}\n"), Some("constraints.soft.y (line 10")),
-        ("soft_1e-300", format!("{PLANT}constraints:\n  y: {{max: [1.0]}}\n  soft: {{y: 1e-300}}\n"), Some("constraints.soft.y (line 10")),
-        ("f32_setpoint", format!("{PLANT}codegen: {{scalar: f32}}\ntrajectory: {{points: [[0.0], [1e39]]}}\n"), Some("trajectory.points")),
-        ("f32_bound_ok", format!("{PLANT}codegen: {{scalar: f32}}\nconstraints:\n  u: {{min: -1e12, max: 1e12}}\n"), None),
-        ("bound_at_limit", format!("{PLANT}constraints:\n  u: {{min: -1e12, max: 1e12}}\n  x: {{max: [1e12, 1e12]}}\n"), None),
-        ("soft_at_limits", format!("{PLANT}constraints:\n  y: {{max: [1.0]}}\n  soft: {{y: 1e12}}\n"), None),
+        (
+            "u_1e101",
+            format!("{PLANT}constraints:\n  u: {{max: [1e101]}}\n"),
+            Some("constraints.u.max[0] (line 9"),
+        ),
+        (
+            "x_min_huge",
+            format!("{PLANT}constraints:\n  x: {{min: [-1e40, -.inf]}}\n"),
+            Some("constraints.x.min[0] (line 9"),
+        ),
+        (
+            "poly_q_huge",
+            format!("{PLANT}constraints:\n  x: {{P: [[1.0, 0.0]], q: [1e200]}}\n"),
+            Some("constraints.x.q[0] (line 9"),
+        ),
+        (
+            "soft_1e300",
+            format!("{PLANT}constraints:\n  y: {{max: [1.0]}}\n  soft: {{y: 1e300}}\n"),
+            Some("constraints.soft.y (line 10"),
+        ),
+        (
+            "soft_1e-300",
+            format!("{PLANT}constraints:\n  y: {{max: [1.0]}}\n  soft: {{y: 1e-300}}\n"),
+            Some("constraints.soft.y (line 10"),
+        ),
+        (
+            "f32_setpoint",
+            format!("{PLANT}codegen: {{scalar: f32}}\ntrajectory: {{points: [[0.0], [1e39]]}}\n"),
+            Some("trajectory.points"),
+        ),
+        (
+            "f32_bound_ok",
+            format!(
+                "{PLANT}codegen: {{scalar: f32}}\nconstraints:\n  u: {{min: -1e12, max: 1e12}}\n"
+            ),
+            None,
+        ),
+        (
+            "bound_at_limit",
+            format!(
+                "{PLANT}constraints:\n  u: {{min: -1e12, max: 1e12}}\n  x: {{max: [1e12, 1e12]}}\n"
+            ),
+            None,
+        ),
+        (
+            "soft_at_limits",
+            format!("{PLANT}constraints:\n  y: {{max: [1.0]}}\n  soft: {{y: 1e12}}\n"),
+            None,
+        ),
         ("plain", PLANT.to_owned(), None),
     ];
     let mut failures = Vec::new();
@@ -414,7 +458,9 @@ fn check_and_generation_give_the_same_verdict() {
         let (c, g, cerr, gerr) = check_and_generate(label, text);
         let verdict = |code: Option<i32>| code == Some(0);
         if verdict(c) != verdict(g) {
-            failures.push(format!("{label}: check exit {c:?} but generation exit {g:?}:\n{cerr}\n{gerr}"));
+            failures.push(format!(
+                "{label}: check exit {c:?} but generation exit {g:?}:\n{cerr}\n{gerr}"
+            ));
             continue;
         }
         match key {
@@ -426,7 +472,8 @@ fn check_and_generation_give_the_same_verdict() {
                     if !err.contains(k) {
                         failures.push(format!("{label}: {what} does not name {k}: {err}"));
                     }
-                    if err.contains("panicked") || err.contains("baked array `") && !err.contains(k) {
+                    if err.contains("panicked") || err.contains("baked array `") && !err.contains(k)
+                    {
                         failures.push(format!("{label}: {what}: {err}"));
                     }
                 }
@@ -470,17 +517,24 @@ fn row_estimate_counts_only_present_groups_and_matches_the_qp() {
         let text = format!("{base}{extra}");
         let raw = mpc_codegen::spec::read_bytes(text.as_bytes())
             .unwrap_or_else(|e| panic!("{extra:?}: {e}"));
-        assert_eq!(estimated_rows(&raw.constraints, 100, 300).total, 0, "{extra:?}");
+        assert_eq!(
+            estimated_rows(&raw.constraints, 100, 300).total,
+            0,
+            "{extra:?}"
+        );
     }
     // Input bounds only, N = 199: 398 rows, far below the limit.
     let text = "name: rows\nA: 1.0\nB: [[1.0]]\nC: [[1.0]]\nQ: 1.0\nR: 1.0\nN: 199\nconstraints:\n  u: {min: -1, max: 1}\n";
     let compiled = mpc_codegen::pipeline::compile_bytes(text.as_bytes()).expect("accepted");
     assert_eq!(compiled.qp.n_ineq() + compiled.qp.n_eq(), 398);
     // Over the limit: still refused, with the count.
-    let text = format!("{}N: 1000\nconstraints:\n  x: {{min: -1, max: 1}}\n", big_a(30));
+    let text = format!(
+        "{}N: 1000\nconstraints:\n  x: {{min: -1, max: 1}}\n",
+        big_a(30)
+    );
     let e = mpc_codegen::spec::load_bytes(text.as_bytes()).expect_err("60 000 rows");
     assert!(e.to_string().contains("about 60000 constraint rows"), "{e}");
-    assert!(60_000 > MAX_QP_ROWS);
+    const { assert!(60_000 > MAX_QP_ROWS) };
     // The estimate against the QP on every example and on variants of one.
     let mut specs: Vec<(String, String)> = examples()
         .into_iter()
@@ -490,10 +544,22 @@ fn row_estimate_counts_only_present_groups_and_matches_the_qp() {
         })
         .collect();
     for (label, cons) in [
-        ("soft", "constraints:\n  x: {min: [-1, -.inf], max: [1, 2]}\n  y: {max: [3]}\n  soft: {x: 100.0, y: 10.0}\n"),
-        ("poly", "constraints:\n  x: {P: [[1.0, 1.0], [1.0, -1.0]], q: [1.0, .inf]}\n  terminal: {P: [[1.0, 0.0]], q: [0.5]}\n"),
-        ("equality", "constraints:\n  du: {min: -0.5, max: 0.5}\n  terminal: equality\n"),
-        ("invariant", "constraints:\n  u: {min: -1, max: 1}\n  x: {min: [-5, -2], max: [5, 2]}\n  terminal: invariant\n"),
+        (
+            "soft",
+            "constraints:\n  x: {min: [-1, -.inf], max: [1, 2]}\n  y: {max: [3]}\n  soft: {x: 100.0, y: 10.0}\n",
+        ),
+        (
+            "poly",
+            "constraints:\n  x: {P: [[1.0, 1.0], [1.0, -1.0]], q: [1.0, .inf]}\n  terminal: {P: [[1.0, 0.0]], q: [0.5]}\n",
+        ),
+        (
+            "equality",
+            "constraints:\n  du: {min: -0.5, max: 0.5}\n  terminal: equality\n",
+        ),
+        (
+            "invariant",
+            "constraints:\n  u: {min: -1, max: 1}\n  x: {min: [-5, -2], max: [5, 2]}\n  terminal: invariant\n",
+        ),
     ] {
         specs.push((label.into(), format!("{PLANT}{cons}")));
     }
@@ -502,7 +568,10 @@ fn row_estimate_counts_only_present_groups_and_matches_the_qp() {
         let est = estimated_rows(&raw.constraints, raw.a.nrows(), raw.horizon);
         let c = mpc_codegen::pipeline::compile_bytes(text.as_bytes()).expect("compiles");
         let actual = c.qp.n_ineq() + c.qp.n_eq();
-        if matches!(raw.constraints.terminal, mpc_codegen::problem::Terminal::Invariant) {
+        if matches!(
+            raw.constraints.terminal,
+            mpc_codegen::problem::Terminal::Invariant
+        ) {
             assert!(
                 actual <= 4 * est.total && est.total <= 4 * actual.max(1),
                 "{label}: estimate {} against {actual} rows",

@@ -88,7 +88,10 @@ fn cli_rejects_every_malformed_spec_and_writes_nothing() {
         // What the spec holds is echoed escaped (no terminal control sequences) and
         // numbers are short (no hundreds of digits).
         if stderr.chars().any(|c| c.is_control() && c != '\n') {
-            failures.push(format!("{}: control characters in {stderr:?}", path.display()));
+            failures.push(format!(
+                "{}: control characters in {stderr:?}",
+                path.display()
+            ));
         }
         let longest_digits = stderr
             .split(|c: char| !c.is_ascii_digit())
@@ -96,7 +99,10 @@ fn cli_rejects_every_malformed_spec_and_writes_nothing() {
             .max()
             .unwrap_or(0);
         if longest_digits > 24 {
-            failures.push(format!("{}: a number of {longest_digits} digits in {stderr}", path.display()));
+            failures.push(format!(
+                "{}: a number of {longest_digits} digits in {stderr}",
+                path.display()
+            ));
         }
         for x in &expects {
             if !stderr.contains(x.as_str()) {

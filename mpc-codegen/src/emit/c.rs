@@ -527,17 +527,29 @@ constraints:
     #[test]
     fn step_indices_are_64_bit_on_every_target() {
         use crate::engine::compiled::{has_c_library, have_tool, optional_tool};
-        let spec = format!("{PLANT}trajectory: {{points: [[1.0], [2.0]], times: [0, 8589934592]}}\n");
+        let spec =
+            format!("{PLANT}trajectory: {{points: [[1.0], [2.0]], times: [0, 8589934592]}}\n");
         let (h, c) = emit_spec(&spec);
         for text in [&h, &c] {
-            assert!(!text.contains("unsigned long k") && !text.contains("unsigned long tt_traj"), "a long-typed step index");
+            assert!(
+                !text.contains("unsigned long k") && !text.contains("unsigned long tt_traj"),
+                "a long-typed step index"
+            );
         }
         assert!(h.contains("#include <stdint.h>") && h.contains("void tt_reference(uint64_t k"));
-        assert!(c.contains("static const uint64_t tt_traj_starts[2]") && c.contains("UINT64_C(8589934592)"));
+        assert!(
+            c.contains("static const uint64_t tt_traj_starts[2]")
+                && c.contains("UINT64_C(8589934592)")
+        );
         let dir = scratch("u64");
         std::fs::write(dir.join("tt.h"), &h).expect("write");
         std::fs::write(dir.join("tt.c"), &c).expect("write");
-        let m4f = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"];
+        let m4f = [
+            "-mcpu=cortex-m4",
+            "-mthumb",
+            "-mfloat-abi=hard",
+            "-mfpu=fpv4-sp-d16",
+        ];
         if optional_tool(
             have_tool("arm-none-eabi-gcc") && has_c_library("arm-none-eabi-gcc", &m4f),
             "arm-none-eabi-gcc with newlib",
@@ -545,13 +557,25 @@ constraints:
         ) {
             let out = std::process::Command::new("arm-none-eabi-gcc")
                 .args(m4f)
-                .args(["-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", "-Wconversion", "-c"])
+                .args([
+                    "-std=c99",
+                    "-Wall",
+                    "-Wextra",
+                    "-pedantic",
+                    "-Werror",
+                    "-Wconversion",
+                    "-c",
+                ])
                 .arg(dir.join("tt.c"))
                 .arg("-o")
                 .arg(dir.join("tt_m4.o"))
                 .output()
                 .expect("runs");
-            assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+            assert!(
+                out.status.success(),
+                "{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
         }
         if optional_tool(have_tool("cc"), "cc", "the host run of the reference") {
             let driver = "#include <stdio.h>\n#include \"tt.h\"\nint main(void)\n{\n    tt_real r[TT_WINDOW];\n    tt_reference(0, r);\n    printf(\"%g \", r[0]);\n    tt_reference(UINT64_C(8589934591), r);\n    printf(\"%g \", r[0]);\n    tt_reference(UINT64_C(8589934592), r);\n    printf(\"%g\\n\", r[0]);\n    return 0;\n}\n";
@@ -566,7 +590,11 @@ constraints:
                 .arg(&exe)
                 .output()
                 .expect("runs");
-            assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+            assert!(
+                out.status.success(),
+                "{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
             let run = std::process::Command::new(&exe).output().expect("runs");
             assert_eq!(String::from_utf8_lossy(&run.stdout), "1 1 2\n");
         }
@@ -611,7 +639,10 @@ constraints:
             let out = build(h, c);
             assert!(!out.status.success(), "a mismatched pair compiled");
             let err = String::from_utf8_lossy(&out.stderr);
-            assert!(err.contains("tt.h was not generated together with this tt.c"), "{err}");
+            assert!(
+                err.contains("tt.h was not generated together with this tt.c"),
+                "{err}"
+            );
         }
         let _ = std::fs::remove_dir_all(&dir);
     }
@@ -640,7 +671,11 @@ constraints:
                     panic!("{} compiles", path.display());
                 };
                 let mut problem = c.problem.clone();
-                problem.codegen.scalar = if scalar == "f32" { Scalar::F32 } else { Scalar::F64 };
+                problem.codegen.scalar = if scalar == "f32" {
+                    Scalar::F32
+                } else {
+                    Scalar::F64
+                };
                 let baked = crate::bake::bake(&c.qp, &problem).expect("bakes");
                 let Ok((h, src)) = emit(&problem, &baked) else {
                     continue;

@@ -473,7 +473,10 @@ impl Reader {
             return err(
                 path,
                 node,
-                format!("is {}, but only bounds (min, max, q) may be infinite", num(v)),
+                format!(
+                    "is {}, but only bounds (min, max, q) may be infinite",
+                    num(v)
+                ),
                 "write a finite number",
             );
         }
@@ -506,7 +509,10 @@ impl Reader {
             return err(
                 path,
                 node,
-                format!("is {}, outside the allowed range {min}..={max}", shown_int(v)),
+                format!(
+                    "is {}, outside the allowed range {min}..={max}",
+                    shown_int(v)
+                ),
                 format!("write an integer between {min} and {max}"),
             );
         }
@@ -697,7 +703,10 @@ fn shown_int(v: i128) -> String {
 
 fn describe(node: &Node) -> String {
     match &node.value {
-        Value::Str(s) => format!("the string \"{}\"", shorten(&s.escape_debug().to_string(), 60)),
+        Value::Str(s) => format!(
+            "the string \"{}\"",
+            shorten(&s.escape_debug().to_string(), 60)
+        ),
         Value::Int(i) if i.unsigned_abs() >= 1_000_000_000_000_000 => {
             format!("the number {}", num(*i as f64))
         }
@@ -1334,13 +1343,18 @@ pub struct RowEstimate {
 pub fn estimated_rows(c: &Constraints, n: usize, horizon: usize) -> RowEstimate {
     let finite = |b: &Option<Bounds>| {
         b.as_ref().map_or(0, |b| {
-            b.min.iter().chain(b.max.iter()).filter(|v| v.is_finite()).count()
+            b.min
+                .iter()
+                .chain(b.max.iter())
+                .filter(|v| v.is_finite())
+                .count()
         })
     };
     let poly = |p: &Polyhedron| p.q.iter().filter(|v| v.is_finite()).count();
     let soft = |w: Option<f64>| if w.is_some() { 2 } else { 1 };
     let x_rows = finite(&c.x) + c.x_poly.as_ref().map_or(0, poly);
-    let per_stage = finite(&c.u) + finite(&c.du) + x_rows * soft(c.soft.x) + finite(&c.y) * soft(c.soft.y);
+    let per_stage =
+        finite(&c.u) + finite(&c.du) + x_rows * soft(c.soft.x) + finite(&c.y) * soft(c.soft.y);
     let terminal = match &c.terminal {
         Terminal::None => 0,
         Terminal::Equality => n,
@@ -1418,13 +1432,7 @@ fn read_polyhedron(
     Ok(Polyhedron { p, q })
 }
 
-fn read_constraints(
-    rd: &mut Reader,
-    node: &Node,
-    n: usize,
-    m: usize,
-    p: usize,
-) -> R<Constraints> {
+fn read_constraints(rd: &mut Reader, node: &Node, n: usize, m: usize, p: usize) -> R<Constraints> {
     let mut out = Constraints {
         u: None,
         du: None,
@@ -1530,7 +1538,10 @@ fn read_constraints(
                     return err(
                         &path,
                         w,
-                        format!("the penalty weight is {}, but it must be positive", num(weight)),
+                        format!(
+                            "the penalty weight is {}, but it must be positive",
+                            num(weight)
+                        ),
                         "write a large positive weight, e.g. 1.0e4",
                     );
                 }

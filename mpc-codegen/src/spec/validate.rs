@@ -349,7 +349,8 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
     }
 
     // Riccati equation, gains.
-    let dare = analysis::dare(&a, &b, &raw.q, &raw.r).map_err(|e| dare_error(&raw, &b, disc, &e.to_string()))?;
+    let dare = analysis::dare(&a, &b, &raw.q, &raw.r)
+        .map_err(|e| dare_error(&raw, &b, disc, &e.to_string()))?;
     let (p_term, p_is_dare) = match &raw.p {
         Some(pm) => (pm.clone(), false),
         None => (dare.p.clone(), true),
@@ -466,7 +467,8 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
                     loc: raw.loc(&format!("constraints.x.P[{i}]")),
                     message: format!(
                         "the initial state violates this row of the state polyhedron: {} > {}",
-                        fixed6(v[i]), num(poly.q[i])
+                        fixed6(v[i]),
+                        num(poly.q[i])
                     ),
                 });
             }
@@ -480,7 +482,9 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
                     loc: raw.loc(&format!("simulation.u_prev[{j}]")),
                     message: format!(
                         "u(-1) = {} is outside the input bounds [{}, {}]",
-                        num(raw.u_prev[j]), num(ub.min[j]), num(ub.max[j])
+                        num(raw.u_prev[j]),
+                        num(ub.min[j]),
+                        num(ub.max[j])
                     ),
                 });
             }

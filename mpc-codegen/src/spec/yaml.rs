@@ -174,7 +174,10 @@ fn node(s: Spanned<Tagged<Value>>) -> Node {
 /// Whether `tag` is one of the YAML 1.2 core schema's (`!!float`, or spelled out as
 /// `tag:yaml.org,2002:float`, `!<tag:yaml.org,2002:float>`).
 fn core_tag(tag: &str) -> bool {
-    let t = tag.strip_prefix("!<").and_then(|t| t.strip_suffix('>')).unwrap_or(tag);
+    let t = tag
+        .strip_prefix("!<")
+        .and_then(|t| t.strip_suffix('>'))
+        .unwrap_or(tag);
     let name = t
         .strip_prefix("tag:yaml.org,2002:")
         .or_else(|| t.strip_prefix("!!"));
@@ -213,16 +216,23 @@ fn budget_message(breach: &BudgetBreach) -> (String, String) {
             aliases.into(),
         ),
         BudgetBreach::Aliases { .. } | BudgetBreach::AliasAnchorRatio { .. } => (
-            format!("the spec uses more than {MAX_ALIASES} YAML aliases (`*name`), the alias budget"),
+            format!(
+                "the spec uses more than {MAX_ALIASES} YAML aliases (`*name`), the alias budget"
+            ),
             aliases.into(),
         ),
         BudgetBreach::Anchors { .. } => (
-            format!("the spec defines more than {MAX_ALIASES} YAML anchors (`&name`), the anchor budget"),
+            format!(
+                "the spec defines more than {MAX_ALIASES} YAML anchors (`&name`), the anchor budget"
+            ),
             "remove the anchors (`&name`) and write the values out".into(),
         ),
         BudgetBreach::Depth { .. } => (
-            format!("the spec nests lists and mappings more than {MAX_DEPTH} levels deep, the depth budget"),
-            "a spec nests at most four levels (constraints.x.P[i][j]); remove the extra brackets".into(),
+            format!(
+                "the spec nests lists and mappings more than {MAX_DEPTH} levels deep, the depth budget"
+            ),
+            "a spec nests at most four levels (constraints.x.P[i][j]); remove the extra brackets"
+                .into(),
         ),
         other => (
             format!("the spec exceeds a budget of the YAML parser ({other:?})"),
@@ -352,14 +362,12 @@ pub fn parse(text: &str) -> Result<Node, SpecError> {
 fn strip_trailing_location(raw: &mut String) {
     if let Some(i) = raw.rfind(" at line ") {
         let tail = &raw[i + " at line ".len()..];
-        let ok = tail
-            .split_once(", column ")
-            .is_some_and(|(l, c)| {
-                !l.is_empty()
-                    && !c.is_empty()
-                    && l.bytes().all(|b| b.is_ascii_digit())
-                    && c.bytes().all(|b| b.is_ascii_digit())
-            });
+        let ok = tail.split_once(", column ").is_some_and(|(l, c)| {
+            !l.is_empty()
+                && !c.is_empty()
+                && l.bytes().all(|b| b.is_ascii_digit())
+                && c.bytes().all(|b| b.is_ascii_digit())
+        });
         if ok {
             raw.truncate(i);
         }
@@ -378,7 +386,9 @@ mod tests {
     fn yaml_1_2_numbers_and_tags() {
         // `1_0` is a string in YAML 1.2, not 10.
         let root = parse("N: 1_0\n").expect("parses");
-        let Value::Map(m) = &root.value else { panic!("a mapping") };
+        let Value::Map(m) = &root.value else {
+            panic!("a mapping")
+        };
         assert_eq!(m[0].1.value, Value::Str("1_0".into()));
         // Core tags are fine, others are rejected at their place.
         assert!(parse("R: !!float 1\nQ: !!str a\n").is_ok());
@@ -395,8 +405,14 @@ mod tests {
         assert!(e.message.contains("more than one YAML document"), "{e}");
         assert!(!e.to_string().contains("Documents {"), "{e}");
         let mut bomb = String::from("a: &a [1, 1, 1, 1, 1, 1, 1, 1, 1, 1]\n");
-        for (prev, name) in ["a", "b", "c", "d", "e", "f", "g"].iter().zip(["b", "c", "d", "e", "f", "g", "h"]) {
-            bomb.push_str(&format!("{name}: &{name} [{}]\n", vec![format!("*{prev}"); 10].join(", ")));
+        for (prev, name) in ["a", "b", "c", "d", "e", "f", "g"]
+            .iter()
+            .zip(["b", "c", "d", "e", "f", "g", "h"])
+        {
+            bomb.push_str(&format!(
+                "{name}: &{name} [{}]\n",
+                vec![format!("*{prev}"); 10].join(", ")
+            ));
         }
         let e = fails(&bomb);
         assert!(e.message.contains("alias"), "{e}");
