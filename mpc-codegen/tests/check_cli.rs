@@ -582,3 +582,29 @@ fn row_estimate_counts_only_present_groups_and_matches_the_qp() {
         }
     }
 }
+
+/// Issue 14, item 16: the YAML node budget keeps the promised limits: 100 000
+/// trajectory points of two outputs (300 000 nodes) are read, not refused as "not
+/// valid YAML".
+#[test]
+fn the_node_budget_admits_the_trajectory_limit() {
+    let exe = env!("CARGO_BIN_EXE_mpc-gen");
+    let points = vec!["[0, 0]"; mpc_codegen::spec::schema::MAX_TRAJECTORY_POINTS].join(",");
+    let text = format!(
+        "name: long_traj\nA: [[1.0, 0.1], [0.0, 1.0]]\nB: [[0.0], [0.1]]\nC: [[1.0, 0.0], [0.0, 1.0]]\nQ: 1.0\nR: 1.0\nN: 5\ntrajectory: {{points: [{points}]}}\n"
+    );
+    let path = std::env::temp_dir().join(format!("mpc-gen-long-{}.yaml", std::process::id()));
+    std::fs::write(&path, text).expect("written");
+    let out = Command::new(exe)
+        .arg("check")
+        .arg(&path)
+        .output()
+        .expect("runs");
+    let _ = std::fs::remove_file(&path);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}

@@ -1,4 +1,5 @@
-//! The malformed-spec corpus (`tests/malformed/*.yaml`): every file must be rejected
+//! The malformed-spec corpus (`tests/malformed/*.yaml`): every file must be rejected (by
+//! the library pipeline `check` and generation share, and by the CLI)
 //! with exit status 1, a message containing each of its `# expect:` lines, no panic,
 //! and nothing written to the output folder.
 
@@ -41,7 +42,7 @@ fn library_rejects_every_malformed_spec_with_its_message() {
     let mut failures = Vec::new();
     for (path, expects) in corpus() {
         let bytes = std::fs::read(&path).expect("readable");
-        match mpc_codegen::spec::load_bytes(&bytes) {
+        match mpc_codegen::pipeline::compile_bytes(&bytes) {
             Ok(_) => failures.push(format!("{}: accepted", path.display())),
             Err(e) => {
                 let msg = e.to_string();
