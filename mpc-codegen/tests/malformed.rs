@@ -1,4 +1,5 @@
-//! The malformed-spec corpus (`tests/malformed/*.yaml`): every file must be rejected
+//! The malformed-spec corpus (`tests/malformed/*.yaml`): every file must be rejected (by
+//! the library pipeline `check` and generation share, and by the CLI)
 //! with exit status 1, a message containing each of its `# expect:` lines, no panic,
 //! and nothing written to the output folder.
 
@@ -41,7 +42,7 @@ fn library_rejects_every_malformed_spec_with_its_message() {
     let mut failures = Vec::new();
     for (path, expects) in corpus() {
         let bytes = std::fs::read(&path).expect("readable");
-        match mpc_codegen::spec::load_bytes(&bytes) {
+        match mpc_codegen::pipeline::compile_bytes(&bytes) {
             Ok(_) => failures.push(format!("{}: accepted", path.display())),
             Err(e) => {
                 let msg = e.to_string();
@@ -84,6 +85,25 @@ fn cli_rejects_every_malformed_spec_and_writes_nothing() {
         }
         if stderr.contains("panicked") {
             failures.push(format!("{}: check panicked: {stderr}", path.display()));
+        }
+        // What the spec holds is echoed escaped (no terminal control sequences) and
+        // numbers are short (no hundreds of digits).
+        if stderr.chars().any(|c| c.is_control() && c != '\n') {
+            failures.push(format!(
+                "{}: control characters in {stderr:?}",
+                path.display()
+            ));
+        }
+        let longest_digits = stderr
+            .split(|c: char| !c.is_ascii_digit())
+            .map(str::len)
+            .max()
+            .unwrap_or(0);
+        if longest_digits > 24 {
+            failures.push(format!(
+                "{}: a number of {longest_digits} digits in {stderr}",
+                path.display()
+            ));
         }
         for x in &expects {
             if !stderr.contains(x.as_str()) {

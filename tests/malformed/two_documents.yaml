@@ -13,4 +13,4 @@ C: [[1.0, 0.0]]
 Q: {diag: [1.0, 1.0]}
 R: 1.0
 N: 10
-# expect: not valid YAML
+# expect: more than one YAML document
