@@ -52,6 +52,45 @@ pub enum Terminal {
     Invariant,
     /// `P x_N <= q` on the absolute terminal state.
     Polyhedron(Polyhedron),
+    /// MPC for tracking (SPEC §6): an artificial steady state θ_s among the decision
+    /// variables, with its offset cost and terminal constraint.
+    Tracking(Tracking),
+}
+
+/// The terminal constraint of `terminal: tracking` (`tracking.terminal`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TrackingTerminal {
+    /// `(x_N - xs, θ_s)` in the maximal admissible invariant set for tracking (default).
+    Invariant,
+    /// `x_N = xs`.
+    Equality,
+}
+
+/// The `tracking` block of SPEC §6 (with `constraints.terminal: tracking`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Tracking {
+    /// Offset weight T (p × p), symmetric > 0.
+    pub offset_weight: DMatrix<f64>,
+    /// Contraction λ in (0, 1) of the admissible steady states.
+    pub contraction: f64,
+    /// The terminal constraint asked for.
+    pub terminal: TrackingTerminal,
+}
+
+impl Tracking {
+    /// Default offset weight `T = DEFAULT_OFFSET_WEIGHT · I`.
+    pub const DEFAULT_OFFSET_WEIGHT: f64 = 100.0;
+    /// Default contraction λ.
+    pub const DEFAULT_CONTRACTION: f64 = 0.99;
+
+    /// The defaults for p outputs: T = 100 I, λ = 0.99, the invariant terminal set.
+    pub fn defaults(p: usize) -> Self {
+        Tracking {
+            offset_weight: DMatrix::identity(p, p) * Self::DEFAULT_OFFSET_WEIGHT,
+            contraction: Self::DEFAULT_CONTRACTION,
+            terminal: TrackingTerminal::Invariant,
+        }
+    }
 }
 
 /// Soft-constraint penalty weights; `None` means the group stays hard.
@@ -372,6 +411,13 @@ impl Problem {
     /// Whether the controller uses the reference over the whole horizon.
     pub fn preview(&self) -> bool {
         self.trajectory.as_ref().is_none_or(|t| t.preview)
+    }
+    /// The `tracking` block when the terminal constraint is `tracking` (SPEC §6).
+    pub fn tracking(&self) -> Option<&Tracking> {
+        match &self.constraints.terminal {
+            Terminal::Tracking(t) => Some(t),
+            _ => None,
+        }
     }
     /// The reference r(k) (zeros without a trajectory).
     pub fn reference_at(&self, k: u64) -> DVector<f64> {

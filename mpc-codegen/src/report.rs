@@ -310,6 +310,7 @@ pub fn text(problem: &Problem, an: &Analysis, qp: &ParametricQp, source: &str) -
         Terminal::Equality => "equality (x_N = xs_N)".to_owned(),
         Terminal::Invariant => "invariant (maximal admissible set of the LQR law)".to_owned(),
         Terminal::Polyhedron(pl) => format!("polyhedron ({} rows)", pl.p.nrows()),
+        Terminal::Tracking(_) => "tracking (artificial steady state)".to_owned(),
     };
     let mut soft = Vec::new();
     if let Some(w) = c.soft.x {

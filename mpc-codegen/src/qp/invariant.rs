@@ -121,15 +121,15 @@ impl InvariantSet {
 
 /// One constraint of the closed loop at t = 0.
 #[derive(Clone, PartialEq)]
-struct BaseRow {
-    normal: DVector<f64>,
-    sx: DVector<f64>,
-    su: DVector<f64>,
-    so: DVector<f64>,
-    b: f64,
+pub(crate) struct BaseRow {
+    pub(crate) normal: DVector<f64>,
+    pub(crate) sx: DVector<f64>,
+    pub(crate) su: DVector<f64>,
+    pub(crate) so: DVector<f64>,
+    pub(crate) b: f64,
 }
 
-fn base_rows(problem: &Problem) -> Vec<BaseRow> {
+pub(crate) fn base_rows(problem: &Problem) -> Vec<BaseRow> {
     let n = problem.nx();
     let m = problem.nu();
     let p = problem.ny();
@@ -408,15 +408,28 @@ fn assemble(
 /// parameter w decided jointly, w in the admissible steady states contracted by
 /// [`TARGET_CONTRACTION`].
 fn extended_set(problem: &Problem, base: &[BaseRow]) -> Result<InvariantSet, QpError> {
-    let n = problem.nx();
-    let (mx, mu, mo) = target_maps(problem);
-    let nw = mx.ncols();
-    // s_i (the shift of base row i written in w).
-    let shifts: Vec<DVector<f64>> = base
-        .iter()
+    let shifts = target_shifts(base, &target_maps(problem));
+    let wc = centre_lp(base, &shifts)?;
+    extended_set_with(problem, base, &shifts, &wc, TARGET_CONTRACTION)
+}
+
+/// The shift of each base row written in the held parameter w, for the maps
+/// `xs = mx w`, `us = mu w`, `yo = mo w`: `s_i = mx' sx_i + mu' su_i + mo' so_i`.
+pub(crate) fn target_shifts(
+    base: &[BaseRow],
+    maps: &(DMatrix<f64>, DMatrix<f64>, DMatrix<f64>),
+) -> Vec<DVector<f64>> {
+    let (mx, mu, mo) = maps;
+    base.iter()
         .map(|br| mx.tr_mul(&br.sx) + mu.tr_mul(&br.su) + mo.tr_mul(&br.so))
-        .collect();
-    // An interior target: maximise the smallest relative slack t (capped at 1).
+        .collect()
+}
+
+/// An interior target: maximise the smallest relative slack t (capped at 1) of the
+/// base rows over w; [`QpError::InvariantSetNoAdmissibleTarget`] when it is not
+/// positive.
+fn centre_lp(base: &[BaseRow], shifts: &[DVector<f64>]) -> Result<DVector<f64>, QpError> {
+    let nw = shifts.first().map_or(0, |s| s.len());
     let nb = base.len();
     let mut a = DMatrix::zeros(nb + 1, nw + 1);
     let mut b = DVector::zeros(nb + 1);
@@ -434,14 +447,29 @@ fn extended_set(problem: &Problem, base: &[BaseRow]) -> Result<InvariantSet, QpE
     if slack <= ADMISSIBLE_MARGIN {
         return Err(QpError::InvariantSetNoAdmissibleTarget);
     }
-    let wc = arg.rows(0, nw).into_owned();
-    // The contracted target set: s_i' w <= b_i - (1 - λ)(b_i - s_i' w_c).
+    Ok(arg.rows(0, nw).into_owned())
+}
+
+/// The maximal admissible set of the extended system `(e, w)`, `e+ = A_K e`, `w+ = w`,
+/// for the base rows with shifts `shifts` (on w) and w kept in the admissible steady
+/// states contracted by `lambda` about the interior point `wc`:
+/// `s_i' w <= b_i - (1 - λ)(b_i - s_i' w_c)`. The set's rows read
+/// `rows e + (shift_x mx + shift_u mu + shift_o mo) w <= rhs`.
+pub(crate) fn extended_set_with(
+    problem: &Problem,
+    base: &[BaseRow],
+    shifts: &[DVector<f64>],
+    wc: &DVector<f64>,
+    lambda: f64,
+) -> Result<InvariantSet, QpError> {
+    let n = problem.nx();
+    let nw = wc.len();
     let w_rows: Vec<(DVector<f64>, f64)> = base
         .iter()
         .zip(shifts.iter())
         .filter(|(_, s)| s.iter().any(|v| *v != 0.0))
         .map(|(br, s)| {
-            let bt = br.b - (1.0 - TARGET_CONTRACTION) * (br.b - s.dot(&wc));
+            let bt = br.b - (1.0 - lambda) * (br.b - s.dot(wc));
             (s.clone(), bt)
         })
         .collect();

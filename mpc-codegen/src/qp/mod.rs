@@ -69,10 +69,12 @@ pub(crate) mod lp;
 pub mod prestab;
 #[cfg(test)]
 pub(crate) mod testutil;
+pub mod tracking;
 
 pub use invariant::{
     ADMISSIBLE_MARGIN, InvariantSet, MAX_INVARIANT_INDEX, REDUNDANCY_TOL, invariant_set,
 };
+pub use tracking::{TrackingData, TrackingForm};
 
 /// Quadratic slack weight relative to the linear one: `ε_s = SLACK_QUAD_REL · ρ`.
 ///
@@ -183,6 +185,12 @@ pub enum RowKind {
         /// Slack index (0..nslack).
         slack: usize,
     },
+    /// Row i of the contracted admissible steady states `s' (θ_s, d̂, v) <= bt`
+    /// (`terminal: tracking`, see [`tracking`]).
+    TrackSteady {
+        /// Row of the contracted set.
+        i: usize,
+    },
 }
 
 impl RowKind {
@@ -232,6 +240,7 @@ impl fmt::Display for RowKind {
             RowKind::TermDuMin { i } => write!(f, "terminal hand-over du{i} >= min"),
             RowKind::TermDuMax { i } => write!(f, "terminal hand-over du{i} <= max"),
             RowKind::SlackNonneg { slack } => write!(f, "slack {slack} >= 0"),
+            RowKind::TrackSteady { i } => write!(f, "contracted steady-state row {i}"),
         }
     }
 }
@@ -284,7 +293,8 @@ pub struct ParametricQp {
     pub nv: usize,
     /// Horizon N.
     pub horizon: usize,
-    /// Number of decision variables `m N + nslack`.
+    /// Number of decision variables `m N + nslack` (`m N + n_s + nslack` with
+    /// `terminal: tracking`, whose θ_s block follows the inputs).
     pub nz: usize,
     /// Number of input variables `m N` (the first entries of z).
     pub nu_vars: usize,
@@ -334,6 +344,10 @@ pub struct ParametricQp {
     /// `u_j = K x_j + v_j`, and the map gives the input sequence back. Either way the
     /// first m entries of z are u_0, the input to apply.
     pub u_map: Option<prestab::InputMap>,
+    /// With `terminal: tracking` (SPEC §6): the steady-state manifold, the contracted
+    /// admissible steady states and the terminal set in use; z's entries
+    /// `m N .. m N + n_s` are θ_s.
+    pub tracking: Option<TrackingData>,
 }
 
 impl ParametricQp {
@@ -601,7 +615,7 @@ pub fn build(problem: &Problem) -> Result<ParametricQp, QpError> {
             .du
             .as_ref()
             .is_some_and(|b| !b.is_void());
-    if input_rows || !prestab::is_unstable(&problem.a) {
+    if input_rows || !prestab::is_unstable(&problem.a) || problem.tracking().is_some() {
         return Ok(plain);
     }
     let cond_plain = prestab::condition(&plain.h);
@@ -729,6 +743,12 @@ impl Selectors {
 
 /// [`build`] in the plain (`prestabilise = false`) or the pre-stabilised basis.
 pub fn build_with(problem: &Problem, prestabilise: bool) -> Result<ParametricQp, QpError> {
+    // SPEC §6: θ_s joins the decision variables after the inputs (never pre-stabilised).
+    let trk_data = match problem.tracking() {
+        Some(cfg) => Some(tracking::tracking_data(problem, cfg)?),
+        None => None,
+    };
+    let prestabilise = prestabilise && trk_data.is_none();
     let n = problem.nx();
     let m = problem.nu();
     let p = problem.ny();
@@ -741,12 +761,32 @@ pub fn build_with(problem: &Problem, prestabilise: bool) -> Result<ParametricQp,
     let a = &problem.a;
     let b = &problem.b;
     let sel = Selectors::new(problem, ntheta);
-    let xs_sel = |j: usize| sel.xs(j);
-    let us_sel = |j: usize| sel.us(j);
+    let ns = trk_data.as_ref().map_or(0, |t| t.ns);
+    let nuc = nu + ns;
+    let trk = trk_data
+        .as_ref()
+        .map(|t| tracking::TrackSel::new(problem, t, nu, ntheta));
+    // Targets: θ maps, plus a z map (θ_s) with tracking: the deviation maps `dx`, `du`.
+    let xs_sel = |j: usize| match &trk {
+        Some(t) => t.mx.clone(),
+        None => sel.xs(j),
+    };
+    let us_sel = |j: usize| match &trk {
+        Some(t) => t.mu.clone(),
+        None => sel.us(j),
+    };
+    let dx = |l: &DMatrix<f64>| match &trk {
+        Some(t) => l - &t.lx,
+        None => l.clone(),
+    };
+    let du = |l: &DMatrix<f64>| match &trk {
+        Some(t) => l - &t.lu,
+        None => l.clone(),
+    };
     let uprev_sel = sel.uprev.clone();
 
     // Condensed prediction x_j = px[j] θ + gx[j] z, inputs u_j = su[j] z + pu[j] θ.
-    let pred = prestab::predict(
+    let mut pred = prestab::predict(
         a,
         b,
         prestabilise.then_some(&problem.k_lqr),
@@ -754,19 +794,36 @@ pub fn build_with(problem: &Problem, prestabilise: bool) -> Result<ParametricQp,
         ntheta,
         sel.offset_x.as_ref(),
     );
+    if ns > 0 {
+        tracking::pad_prediction(&mut pred, ns);
+    }
     let (px, gx) = (&pred.px, &pred.gx);
     let su = |j: usize| pred.su[j].clone();
     let pu = |j: usize| pred.pu[j].clone();
 
     // ---- Cost ----
-    let mut h = DMatrix::zeros(nu, nu);
-    let mut f = DMatrix::zeros(nu, ntheta);
+    let mut h = DMatrix::zeros(nuc, nuc);
+    let mut f = DMatrix::zeros(nuc, ntheta);
     let mut cost_theta = DMatrix::zeros(ntheta, ntheta);
     for j in 0..big_n {
         let ex_m = &px[j] - xs_sel(j);
-        add_quad(&mut h, &mut f, &mut cost_theta, &gx[j], &ex_m, &problem.q);
+        add_quad(
+            &mut h,
+            &mut f,
+            &mut cost_theta,
+            &dx(&gx[j]),
+            &ex_m,
+            &problem.q,
+        );
         let eu_m = pu(j) - us_sel(j);
-        add_quad(&mut h, &mut f, &mut cost_theta, &su(j), &eu_m, &problem.r);
+        add_quad(
+            &mut h,
+            &mut f,
+            &mut cost_theta,
+            &du(&su(j)),
+            &eu_m,
+            &problem.r,
+        );
         if j == 0 {
             let du_m = -&uprev_sel;
             add_quad(&mut h, &mut f, &mut cost_theta, &su(0), &du_m, &problem.s);
@@ -781,10 +838,22 @@ pub fn build_with(problem: &Problem, prestabilise: bool) -> Result<ParametricQp,
         &mut h,
         &mut f,
         &mut cost_theta,
-        &gx[big_n],
+        &dx(&gx[big_n]),
         &en_m,
         &problem.p,
     );
+    // SPEC §6: the offset cost (ys - r(k))' T (ys - r(k)).
+    if let (Some(t), Some(d)) = (&trk, &trk_data) {
+        let m_off = &t.my - sel.r(0);
+        add_quad(
+            &mut h,
+            &mut f,
+            &mut cost_theta,
+            &t.ly,
+            &m_off,
+            &d.offset_weight,
+        );
+    }
 
     // ---- Constraints ----
     let cons = &problem.constraints;
@@ -870,7 +939,7 @@ pub fn build_with(problem: &Problem, prestabilise: bool) -> Result<ParametricQp,
         }
     }
 
-    let mut g_eq = DMatrix::zeros(0, nu);
+    let mut g_eq = DMatrix::zeros(0, nuc);
     let mut w_eq = DVector::zeros(0);
     let mut e_eq = DMatrix::zeros(0, ntheta);
     let mut rows_eq = Vec::new();
@@ -921,6 +990,23 @@ pub fn build_with(problem: &Problem, prestabilise: bool) -> Result<ParametricQp,
             }
             inv_set = Some(set);
         }
+        Terminal::Tracking(_) => {
+            if let (Some(t), Some(d), true) = (&trk, &trk_data, big_n >= 1) {
+                let eq = tracking::push_terminal(
+                    &mut rows,
+                    problem,
+                    d,
+                    t,
+                    &gx[big_n],
+                    &px[big_n],
+                    &su(big_n - 1),
+                    &pu(big_n - 1),
+                );
+                if let Some((ge, we, ee, re)) = eq {
+                    (g_eq, w_eq, e_eq, rows_eq) = (ge, we, ee, re);
+                }
+            }
+        }
     }
 
     // ---- Slacks and assembly ----
@@ -931,7 +1017,7 @@ pub fn build_with(problem: &Problem, prestabilise: bool) -> Result<ParametricQp,
         .map(|(i, _)| i)
         .collect();
     let nslack = soft_rows.len();
-    let nz = nu + nslack;
+    let nz = nuc + nslack;
     let nc = rows.len() + nslack;
     let mut g = DMatrix::zeros(nc, nz);
     let mut w = DVector::zeros(nc);
@@ -939,12 +1025,12 @@ pub fn build_with(problem: &Problem, prestabilise: bool) -> Result<ParametricQp,
     let mut kinds = Vec::with_capacity(nc);
     let mut row_slack = vec![None; nc];
     let mut hz = DMatrix::zeros(nz, nz);
-    hz.view_mut((0, 0), (nu, nu)).copy_from(&h);
+    hz.view_mut((0, 0), (nuc, nuc)).copy_from(&h);
     let mut f0 = DVector::zeros(nz);
     let mut fz = DMatrix::zeros(nz, ntheta);
-    fz.view_mut((0, 0), (nu, ntheta)).copy_from(&f);
+    fz.view_mut((0, 0), (nuc, ntheta)).copy_from(&f);
     for (r, row) in rows.iter().enumerate() {
-        g.view_mut((r, 0), (1, nu)).copy_from(&row.g.transpose());
+        g.view_mut((r, 0), (1, nuc)).copy_from(&row.g.transpose());
         e.view_mut((r, 0), (1, ntheta))
             .copy_from(&row.e.transpose());
         w[r] = row.w;
@@ -952,13 +1038,13 @@ pub fn build_with(problem: &Problem, prestabilise: bool) -> Result<ParametricQp,
     }
     for (s, &r) in soft_rows.iter().enumerate() {
         let rho = rows[r].soft.unwrap_or(0.0);
-        g[(r, nu + s)] = -1.0;
+        g[(r, nuc + s)] = -1.0;
         row_slack[r] = Some(s);
         let rr = rows.len() + s;
-        g[(rr, nu + s)] = -1.0;
+        g[(rr, nuc + s)] = -1.0;
         kinds.push(RowKind::SlackNonneg { slack: s });
-        hz[(nu + s, nu + s)] = SLACK_QUAD_REL * rho;
-        f0[nu + s] = rho;
+        hz[(nuc + s, nuc + s)] = SLACK_QUAD_REL * rho;
+        f0[nuc + s] = rho;
     }
     // Exact symmetrisation.
     let hz = (&hz + hz.transpose()) * 0.5;
@@ -968,7 +1054,7 @@ pub fn build_with(problem: &Problem, prestabilise: bool) -> Result<ParametricQp,
     }
     let g_eq_z = {
         let mut ge = DMatrix::zeros(g_eq.nrows(), nz);
-        ge.view_mut((0, 0), (g_eq.nrows(), nu)).copy_from(&g_eq);
+        ge.view_mut((0, 0), (g_eq.nrows(), nuc)).copy_from(&g_eq);
         ge
     };
 
@@ -1012,6 +1098,7 @@ pub fn build_with(problem: &Problem, prestabilise: bool) -> Result<ParametricQp,
         du_max,
         invariant: inv_set,
         u_map: prestabilise.then(|| prestab::input_map(&pred, nz, ntheta)),
+        tracking: trk_data,
     })
 }
 

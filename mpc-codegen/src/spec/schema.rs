@@ -13,7 +13,7 @@ use super::error::{Loc, SpecError, Warning};
 use super::yaml::{Node, Value};
 use crate::problem::{
     Bounds, Codegen, Constraints, DisturbanceModel, Interpolate, Polyhedron, Scalar, Soft,
-    StepDisturbance, Terminal, Trajectory,
+    StepDisturbance, Terminal, Tracking, TrackingTerminal, Trajectory,
 };
 
 /// Most states n. Dense condensed matrices grow as (nN)²; beyond this a dense
@@ -293,6 +293,7 @@ const TOP_KEYS: &[&str] = &[
     "codegen",
     "estimator",
     "measured_disturbance",
+    "tracking",
 ];
 
 /// Edit distance (Levenshtein) between two short strings.
@@ -915,7 +916,7 @@ pub fn read(root: &Node) -> R<RawSpec> {
         );
     }
 
-    let constraints = match cons {
+    let mut constraints = match cons {
         Some(cn) => read_constraints(&mut rd, cn, n, m, p, horizon)?,
         None => Constraints {
             u: None,
@@ -927,12 +928,19 @@ pub fn read(root: &Node) -> R<RawSpec> {
             soft: Soft::default(),
         },
     };
-    let trajectory = match traj {
+    let mut trajectory = match traj {
         Some(tn) if !matches!(tn.value, Value::Null) => {
             Some(read_signal(&mut rd, tn, &REFERENCE, p)?)
         }
         _ => None,
     };
+    read_tracking(
+        &mut rd,
+        top.get("tracking").copied(),
+        &mut constraints,
+        trajectory.as_mut(),
+        p,
+    )?;
     let estimator = match top.get("estimator") {
         Some(en) => Some(read_estimator(&mut rd, en, n, m, p)?),
         None => None,
@@ -1330,6 +1338,7 @@ fn read_constraints(
             Value::Null => Terminal::None,
             Value::Str(s) if s == "equality" => Terminal::Equality,
             Value::Str(s) if s == "invariant" => Terminal::Invariant,
+            Value::Str(s) if s == "tracking" => Terminal::Tracking(Tracking::defaults(p)),
             Value::Map(_) => {
                 let tm = rd.mapping(v, "constraints.terminal", &["P", "q"])?;
                 Terminal::Polyhedron(read_polyhedron(
@@ -1344,12 +1353,13 @@ fn read_constraints(
             _ => {
                 let hint = match v
                     .as_str()
-                    .and_then(|s| suggest(s, &["none", "equality", "invariant"]))
+                    .and_then(|s| suggest(s, &["none", "equality", "invariant", "tracking"]))
                 {
                     Some(s) => format!(
-                        "did you mean `{s}`? write none, equality, invariant or {{P: [[..]], q: [..]}}"
+                        "did you mean `{s}`? write none, equality, invariant, tracking or {{P: [[..]], q: [..]}}"
                     ),
-                    None => "write none, equality, invariant or {P: [[..]], q: [..]}".to_owned(),
+                    None => "write none, equality, invariant, tracking or {P: [[..]], q: [..]}"
+                        .to_owned(),
                 };
                 return err(
                     "constraints.terminal",
@@ -1406,6 +1416,97 @@ fn read_constraints(
         );
     }
     Ok(out)
+}
+
+/// SPEC §6: the `tracking` block (only with `constraints.terminal: tracking`, whose
+/// defaults it overrides: T = 100 I, λ = 0.99, the invariant terminal set). Under
+/// tracking the reference is not previewed: `trajectory.preview: true` is an error and
+/// the default becomes false. T's definiteness is judged by the validation stage.
+fn read_tracking(
+    rd: &mut Reader,
+    node: Option<&Node>,
+    cons: &mut Constraints,
+    traj: Option<&mut Trajectory>,
+    p: usize,
+) -> R<()> {
+    let Terminal::Tracking(cfg) = &mut cons.terminal else {
+        if let Some(tn) = node {
+            return err(
+                "tracking",
+                tn,
+                "a `tracking` block, but the terminal constraint is not `tracking`",
+                "add `terminal: tracking` under constraints (MPC for tracking), or remove the tracking block",
+            );
+        }
+        return Ok(());
+    };
+    if let Some(tn) = node
+        && !matches!(tn.value, Value::Null)
+    {
+        let tm = rd.mapping(
+            tn,
+            "tracking",
+            &["offset_weight", "contraction", "terminal"],
+        )?;
+        if let Some(v) = tm.get("offset_weight") {
+            cfg.offset_weight = rd.matrix(
+                v,
+                "tracking.offset_weight",
+                p,
+                p,
+                &format!("the offset weight T is p×p and C has p = {p} rows"),
+            )?;
+        }
+        if let Some(v) = tm.get("contraction") {
+            let path = "tracking.contraction";
+            let lambda = rd.number(v, path, false)?;
+            if !(lambda > 0.0 && lambda < 1.0) {
+                return err(
+                    path,
+                    v,
+                    format!(
+                        "the contraction λ is {lambda}, but it must lie strictly between 0 and 1"
+                    ),
+                    "write a value just below 1, e.g. contraction: 0.99 (1 would not give a finitely determined terminal set)",
+                );
+            }
+            cfg.contraction = lambda;
+        }
+        if let Some(v) = tm.get("terminal") {
+            let path = "tracking.terminal";
+            rd.note(path, v);
+            cfg.terminal = match v.as_str() {
+                Some("invariant") => TrackingTerminal::Invariant,
+                Some("equality") => TrackingTerminal::Equality,
+                other => {
+                    let hint = match other.and_then(|s| suggest(s, &["invariant", "equality"])) {
+                        Some(s) => format!("did you mean `{s}`? write invariant or equality"),
+                        None => "write invariant (the default) or equality".to_owned(),
+                    };
+                    return err(
+                        path,
+                        v,
+                        format!("unknown tracking terminal constraint {}", describe(v)),
+                        hint,
+                    );
+                }
+            };
+        }
+    }
+    if let Some(t) = traj {
+        if t.preview
+            && let Some(loc) = rd.locs.get("trajectory.preview").copied()
+        {
+            return Err(SpecError::new(
+                "trajectory.preview",
+                Some(loc),
+                "preview: true cannot be used with terminal: tracking (the artificial steady state tracks the current setpoint r(k))",
+                "remove trajectory.preview or write preview: false",
+            ));
+        }
+        t.preview = false;
+    }
+    Ok(())
 }
 
 /// What a signal read by the reference rules of SPEC §2 is called in messages: the

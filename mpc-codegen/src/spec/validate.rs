@@ -489,7 +489,40 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
         estimator: estimator_analysis,
         warnings,
     };
+    check_tracking(&raw, &problem)?;
     Ok((problem, analysis))
+}
+
+/// SPEC §6: the offset weight T symmetric > 0, and some steady state of the model
+/// strictly inside the constraints (an LP over the steady-state manifold), so that the
+/// artificial steady state has somewhere to go.
+fn check_tracking(raw: &RawSpec, problem: &Problem) -> Result<(), SpecError> {
+    let Some(cfg) = problem.tracking() else {
+        return Ok(());
+    };
+    if let Some(e) = definiteness_error(
+        raw,
+        "tracking.offset_weight",
+        analysis::check_pd(&cfg.offset_weight),
+        "positive definite",
+    ) {
+        return Err(e);
+    }
+    match crate::qp::tracking::admissible_centre(problem) {
+        Ok(_) => Ok(()),
+        Err(crate::qp::QpError::InvariantSetNoAdmissibleTarget) => Err(SpecError::new(
+            "constraints.terminal",
+            raw.loc("constraints.terminal"),
+            "no steady state of the model lies strictly inside the constraints, so the artificial steady state of terminal: tracking has nowhere to go",
+            "relax the x, u or y bounds so that the plant can rest somewhere strictly inside all of them",
+        )),
+        Err(e) => Err(SpecError::new(
+            "constraints.terminal",
+            raw.loc("constraints.terminal"),
+            format!("the admissible steady states could not be computed: {e}"),
+            "check the scaling of A, B and the bounds",
+        )),
+    }
 }
 
 /// The discrete-time model matrices that the spec's `continuous` flag affects.
