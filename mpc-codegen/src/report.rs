@@ -57,6 +57,89 @@ fn qp_json(qp: &ParametricQp) -> Value {
     })
 }
 
+/// The `tracking` object of `check --json` (SPEC §6), `None` without tracking.
+fn tracking_json(qp: &ParametricQp) -> Option<Value> {
+    let t = qp.tracking.as_ref()?;
+    let range: Vec<Value> = t
+        .output_range
+        .iter()
+        .map(|(lo, hi)| json!([jnum(*lo), jnum(*hi)]))
+        .collect();
+    Some(json!({
+        "theta_s_dim": t.ns,
+        "manifold_basis": jmat(&t.basis),
+        "manifold_offset": jmat(&t.offset),
+        "centre": jvec(&t.centre),
+        "centre_slack": jnum(t.centre_slack),
+        "contraction": jnum(t.contraction),
+        "offset_weight": jmat(&t.offset_weight),
+        "terminal_form": t.form.name(),
+        "steady_state_rows": t.steady_rows.len(),
+        "invariant_set": t.set.as_ref().map(|s| json!({
+            "rows": s.len(),
+            "determination_index": s.index,
+            "base_rows": s.base_rows,
+        })),
+        "output_range": range,
+    }))
+}
+
+/// The tracking lines of the readable report (SPEC §6).
+fn tracking_text(o: &mut String, qp: &ParametricQp) {
+    let Some(t) = &qp.tracking else {
+        return;
+    };
+    let _ = writeln!(
+        o,
+        "  tracking: artificial steady state θ_s of dimension {} (z's entries {}..{}), contraction λ = {}",
+        t.ns,
+        qp.nu_vars,
+        qp.nu_vars + t.ns,
+        t.contraction
+    );
+    for (j, col) in t.basis.column_iter().enumerate() {
+        let _ = writeln!(
+            o,
+            "    manifold basis column {j}: (xs, us) = {}",
+            vec_str(&col.into_owned())
+        );
+    }
+    let _ = writeln!(
+        o,
+        "    interior point w_c = {} (smallest relative slack {:.4}), {} contracted steady-state rows",
+        vec_str(&t.centre),
+        t.centre_slack,
+        t.steady_rows.len()
+    );
+    match (&t.set, t.form) {
+        (Some(s), _) => {
+            let _ = writeln!(
+                o,
+                "    terminal: invariant set for tracking, t* = {}, {} rows (from {} base rows)",
+                s.index,
+                s.len(),
+                s.base_rows
+            );
+        }
+        (None, crate::qp::TrackingForm::EqualityFallback) => {
+            let _ = writeln!(
+                o,
+                "    terminal: x_N = xs (the invariant set is not finitely determined within {} steps)",
+                crate::qp::MAX_INVARIANT_INDEX
+            );
+        }
+        (None, _) => {
+            let _ = writeln!(o, "    terminal: x_N = xs (equality form)");
+        }
+    }
+    for (i, (lo, hi)) in t.output_range.iter().enumerate() {
+        let _ = writeln!(
+            o,
+            "    admissible steady output y{i} in [{lo:.6}, {hi:.6}] (setpoints outside settle on the nearest admissible one)"
+        );
+    }
+}
+
 /// [`worst_iterations`] on the parts `check` has, with the standard samples.
 fn worst_sampled(problem: &Problem, an: &Analysis, qp: &ParametricQp) -> Option<u32> {
     let compiled = crate::pipeline::Compiled {
@@ -75,6 +158,9 @@ pub fn json(problem: &Problem, an: &Analysis, qp: &ParametricQp) -> Value {
         worst_sampled(problem, an, qp).map_or(Value::Null, |w| json!(w)),
     );
     o.insert("qp".into(), qp_json(qp));
+    if let Some(t) = tracking_json(qp) {
+        o.insert("tracking".into(), t);
+    }
     o.insert("name".into(), json!(problem.name));
     o.insert("n".into(), json!(problem.nx()));
     o.insert("m".into(), json!(problem.nu()));
@@ -510,6 +596,7 @@ pub fn text(problem: &Problem, an: &Analysis, qp: &ParametricQp, source: &str) -
             set.base_rows
         );
     }
+    tracking_text(&mut o, qp);
     match worst_sampled(problem, an, qp) {
         Some(w) => {
             let _ = writeln!(

@@ -181,8 +181,14 @@ fn w_maps(
     )
 }
 
-/// The rows of the admissible steady states that depend on w: `(s_i, b_i)`.
-fn steady_constraints(base: &[BaseRow], shifts: &[DVector<f64>]) -> Vec<(DVector<f64>, f64)> {
+/// The rows of the admissible steady states that depend on w: `(s_i, b_i)`. A row that
+/// does not depend on w reads `0 <= b_i` at every steady state: when it fails (e.g. a
+/// velocity bound that excludes 0), no steady state is admissible,
+/// [`QpError::InvariantSetNoAdmissibleTarget`].
+fn steady_constraints(
+    base: &[BaseRow],
+    shifts: &[DVector<f64>],
+) -> Result<Vec<(DVector<f64>, f64)>, QpError> {
     let mut out: Vec<(DVector<f64>, f64)> = Vec::new();
     for (br, s) in base.iter().zip(shifts.iter()) {
         if s.iter().any(|v| *v != 0.0) {
@@ -190,9 +196,11 @@ fn steady_constraints(base: &[BaseRow], shifts: &[DVector<f64>]) -> Vec<(DVector
             if !out.contains(&row) {
                 out.push(row);
             }
+        } else if !(br.b > ADMISSIBLE_MARGIN * (1.0 + br.b.abs())) {
+            return Err(QpError::InvariantSetNoAdmissibleTarget);
         }
     }
-    out
+    Ok(out)
 }
 
 /// The interior point w_c (see the module documentation) and its smallest relative
@@ -265,7 +273,7 @@ pub fn admissible_centre(problem: &Problem) -> Result<(DVector<f64>, f64), QpErr
     let maps = w_maps(problem, &basis, &offset);
     let base = invariant::base_rows(problem);
     let shifts = invariant::target_shifts(&base, &maps);
-    centre(&steady_constraints(&base, &shifts), maps.0.ncols())
+    centre(&steady_constraints(&base, &shifts)?, maps.0.ncols())
 }
 
 /// The whole SPEC §6 construction for a problem whose terminal is `tracking`.
@@ -276,7 +284,7 @@ pub fn tracking_data(problem: &Problem, cfg: &Tracking) -> Result<TrackingData, 
     let nw = maps.0.ncols();
     let base = invariant::base_rows(problem);
     let shifts = invariant::target_shifts(&base, &maps);
-    let cons = steady_constraints(&base, &shifts);
+    let cons = steady_constraints(&base, &shifts)?;
     let (wc, centre_slack) = centre(&cons, nw)?;
     let lambda = cfg.contraction;
     let steady_rows: Vec<(DVector<f64>, f64)> = cons

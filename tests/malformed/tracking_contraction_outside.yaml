@@ -1,0 +1,15 @@
+name: corpus
+A: [[1.0, 1.0], [0.0, 1.0]]
+B: [[0.5], [1.0]]
+C: [[1.0, 0.0]]
+Q: {diag: [1.0, 0.1]}
+R: 1.0
+N: 5
+constraints:
+  u: {min: [-0.5], max: [0.5]}
+  terminal: tracking
+tracking:
+  contraction: 1.0
+
+# expect: tracking.contraction (line 12
+# expect: strictly between 0 and 1

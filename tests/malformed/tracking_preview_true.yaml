@@ -1,0 +1,16 @@
+name: corpus
+A: [[1.0, 1.0], [0.0, 1.0]]
+B: [[0.5], [1.0]]
+C: [[1.0, 0.0]]
+Q: {diag: [1.0, 0.1]}
+R: 1.0
+N: 5
+constraints:
+  terminal: tracking
+trajectory:
+  points: [[0.0], [1.0]]
+  hold: 10
+  preview: true
+
+# expect: trajectory.preview (line 13
+# expect: cannot be used with terminal: tracking
