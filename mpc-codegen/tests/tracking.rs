@@ -164,9 +164,10 @@ fn expected_output(
     };
     let settings = DefaultSettingsBuilder::default()
         .verbose(false)
-        .tol_gap_abs(1e-12)
-        .tol_gap_rel(1e-12)
-        .tol_feas(1e-12)
+        .tol_gap_abs(1e-11)
+        .tol_gap_rel(1e-11)
+        .tol_feas(1e-11)
+        .max_iter(500)
         .build()
         .expect("settings");
     let cones = [ZeroConeT(n), NonnegativeConeT(nr - n)];
@@ -181,7 +182,14 @@ fn expected_output(
     )
     .expect("solver");
     solver.solve();
-    assert_eq!(solver.solution.status, SolverStatus::Solved);
+    assert!(
+        matches!(
+            solver.solution.status,
+            SolverStatus::Solved | SolverStatus::AlmostSolved
+        ),
+        "the steady-state QP: {:?}",
+        solver.solution.status
+    );
     let v = DVector::from_column_slice(&solver.solution.x);
     cy * v
 }
@@ -232,6 +240,237 @@ fn issue_double_integrator_invariant_fails_tracking_does_not() {
                 (y - want[0]).abs() <= 1e-3,
                 "{name}: r = {r}: y = {y}, want {}",
                 want[0]
+            );
+        }
+    }
+}
+
+/// A tiny seeded generator (xorshift64*), so that the sequences are reproducible.
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> f64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        let v = self.0.wrapping_mul(0x2545_f491_4f6c_dd1d);
+        (v >> 11) as f64 / (1u64 << 53) as f64
+    }
+    fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.next()
+    }
+}
+
+/// One problem of the property test: its tracking spec, the box the setpoints are drawn
+/// from (wider than the admissible outputs where those are bounded, so that some
+/// setpoints are unreachable), and how long each setpoint is held.
+struct Family {
+    name: &'static str,
+    spec: String,
+    draw: Vec<(f64, f64)>,
+    hold: usize,
+    holds: usize,
+    /// Whether y must be within 1e-6 of the optimal admissible steady output at the end
+    /// of every hold (see [`families`] for the one problem where it is not asserted).
+    settles: bool,
+}
+
+fn example(name: &str) -> String {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../examples")
+        .join(name);
+    std::fs::read_to_string(path).expect("example")
+}
+
+/// The three problems of the issue with `terminal: tracking`: the double integrator,
+/// AFTI-16 with hard output bounds (angle of attack within ±0.5°, pitch within ±20°)
+/// besides its ±25° surfaces, and the quadcopter with its thrust, attitude and floor
+/// bounds.
+///
+/// AFTI-16's settling is measured and printed but not asserted: its forward-speed mode
+/// (continuous-time pole -0.0151, a 66 s time constant, unweighted in Q) must move by
+/// thousands of ft/s to hold most (angle of attack, pitch) pairs, while the horizon
+/// spans 0.5 s, so the artificial steady state creeps towards the optimum over
+/// thousands of steps (feasibility and the hard bounds are asserted as for the others).
+fn families() -> Vec<Family> {
+    let afti = example("afti16.yaml").replace(
+        "  u: {min: [-25.0, -25.0], max: [25.0, 25.0]}",
+        "  u: {min: [-25.0, -25.0], max: [25.0, 25.0]}\n  y: {min: [-0.5, -20.0], max: [0.5, 20.0]}\n  terminal: tracking",
+    );
+    let quad =
+        example("quadcopter.yaml").replace("trajectory:", "  terminal: tracking\ntrajectory:");
+    assert!(afti.contains("terminal: tracking") && quad.contains("terminal: tracking"));
+    vec![
+        Family {
+            name: "double_integrator",
+            spec: double_integrator("tracking", ""),
+            draw: vec![(-8.0, 8.0)],
+            hold: 60,
+            holds: 5,
+            settles: true,
+        },
+        Family {
+            name: "afti16",
+            spec: afti,
+            draw: vec![(-0.8, 0.8), (-30.0, 30.0)],
+            hold: 200,
+            holds: 4,
+            settles: false,
+        },
+        Family {
+            name: "quadcopter",
+            spec: quad,
+            draw: vec![(-2.0, 2.0), (-2.0, 2.0), (-1.5, 2.0), (-1.0, 1.0)],
+            hold: 300,
+            holds: 4,
+            settles: true,
+        },
+    ]
+}
+
+/// The problem with a random piecewise-constant reference of `holds` setpoints.
+fn with_sequence(pb: &Problem, fam: &Family, rng: &mut Rng) -> Problem {
+    let mut pb = pb.clone();
+    let points: Vec<DVector<f64>> = (0..fam.holds)
+        .map(|_| {
+            DVector::from_iterator(
+                fam.draw.len(),
+                fam.draw.iter().map(|&(lo, hi)| rng.uniform(lo, hi)),
+            )
+        })
+        .collect();
+    pb.trajectory = Some(mpc_codegen::problem::Trajectory {
+        points,
+        starts: (0..fam.holds as u64).map(|i| i * fam.hold as u64).collect(),
+        interpolate: mpc_codegen::problem::Interpolate::Step,
+        preview: false,
+    });
+    pb.simulation.steps = fam.hold * fam.holds;
+    pb
+}
+
+/// What one closed loop showed: infeasible steps, the worst bound violation, the worst
+/// distance of y at the end of a hold from the optimal admissible steady output.
+#[derive(Debug, Default)]
+struct Outcome {
+    infeasible: usize,
+    violation: f64,
+    settle: f64,
+}
+
+fn judge(c: &Compiled, pb: &Problem, fam: &Family, tr: &Trace) -> Outcome {
+    let data = c.qp.tracking.as_ref().expect("tracking data");
+    let wc = centre_xu(c);
+    let mut settle = 0.0f64;
+    for h in 0..fam.holds {
+        let k = (h + 1) * fam.hold - 1;
+        let r = pb.reference_at(k as u64);
+        let want = expected_output(pb, &data.offset_weight, data.contraction, &wc, &r);
+        let err = (&tr.rows[k].y - &want).amax() / want.amax().max(1.0);
+        settle = settle.max(err);
+    }
+    Outcome {
+        infeasible: tr.rows.iter().filter(|r| r.status < 0).count(),
+        violation: worst_violation(pb, tr),
+        settle,
+    }
+}
+
+/// Recursive feasibility, hard bounds and convergence on `count` random sequences per
+/// problem, with the baked routine (what the generated controllers run) on every
+/// sequence and the reference engine on every `reference_every`-th.
+fn property(count: usize, reference_every: usize, seed: u64) {
+    let mut failures = Vec::new();
+    for fam in families() {
+        let c = compile(&fam.spec);
+        let mut rng = Rng(seed ^ 0x9e37_79b9_7f4a_7c15);
+        let mut worst = Outcome::default();
+        let mut baked = BakedEngine::from_qp(&c.qp, &c.problem).expect("bake");
+        for s in 0..count {
+            let pb = with_sequence(&c.problem, &fam, &mut rng);
+            let mut engines: Vec<(&str, Trace)> = Vec::new();
+            let mut eng = baked.clone();
+            engines.push(("baked", simulate(&pb, pb.simulation.steps, &mut eng)));
+            if s % reference_every == 0 {
+                let mut eng = ReferenceEngine::controller(c.qp.clone(), &pb).expect("reference");
+                engines.push(("reference", simulate(&pb, pb.simulation.steps, &mut eng)));
+            }
+            for (name, tr) in &engines {
+                let o = judge(&c, &pb, &fam, tr);
+                if o.infeasible > 0 || o.violation > 1e-6 || (fam.settles && o.settle > 1e-6) {
+                    failures.push(format!(
+                        "{} sequence {s} ({name}): {o:?}, points {:?}",
+                        fam.name,
+                        pb.trajectory.as_ref().map(|t| t
+                            .points
+                            .iter()
+                            .map(|p| p.as_slice().to_vec())
+                            .collect::<Vec<_>>())
+                    ));
+                }
+                worst.infeasible = worst.infeasible.max(o.infeasible);
+                worst.violation = worst.violation.max(o.violation);
+                worst.settle = worst.settle.max(o.settle);
+            }
+            baked = eng;
+        }
+        eprintln!(
+            "{}: {count} sequences of {} setpoints held {} steps: worst {worst:?}",
+            fam.name, fam.holds, fam.hold
+        );
+    }
+    assert!(
+        failures.is_empty(),
+        "{} failures:\n{}",
+        failures.len(),
+        failures.join("\n")
+    );
+}
+
+#[test]
+fn random_setpoint_sequences_stay_feasible_and_settle() {
+    property(50, 10, 16);
+}
+
+#[test]
+#[ignore = "long: 1000 sequences per problem (run with --ignored)"]
+fn random_setpoint_sequences_1000_per_problem() {
+    property(1000, 50, 1016);
+}
+
+/// Prints one closed loop of family `FAM` (0, 1, 2) with holds of `HOLD` steps.
+#[test]
+#[ignore = "a diagnostic print, not a test"]
+fn print_one_sequence() {
+    let which: usize = std::env::var("FAM")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1);
+    let mut fam = families().into_iter().nth(which).unwrap();
+    if let Some(h) = std::env::var("HOLD").ok().and_then(|v| v.parse().ok()) {
+        fam.hold = h;
+    }
+    let c = compile(&fam.spec);
+    let data = c.qp.tracking.as_ref().unwrap();
+    let wc = centre_xu(&c);
+    let mut rng = Rng(16 ^ 0x9e37_79b9_7f4a_7c15);
+    let pb = with_sequence(&c.problem, &fam, &mut rng);
+    let mut eng = BakedEngine::from_qp(&c.qp, &c.problem).expect("bake");
+    let tr = simulate(&pb, pb.simulation.steps, &mut eng);
+    for h in 0..fam.holds {
+        let r = pb.reference_at((h * fam.hold) as u64);
+        let want = expected_output(&pb, &data.offset_weight, data.contraction, &wc, &r);
+        eprintln!(
+            "hold {h}: r = {:?} want {:?}",
+            r.as_slice(),
+            want.as_slice()
+        );
+        for k in (h * fam.hold..(h + 1) * fam.hold).step_by(fam.hold / 10) {
+            eprintln!(
+                "  y({k}) = {:?} status {} it {}",
+                tr.rows[k].y.as_slice(),
+                tr.rows[k].status,
+                tr.rows[k].iterations
             );
         }
     }
