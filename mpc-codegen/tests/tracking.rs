@@ -288,7 +288,8 @@ fn example(name: &str) -> String {
 /// bounds.
 ///
 /// AFTI-16's settling is measured and printed but not asserted: its forward-speed mode
-/// (continuous-time pole -0.0151, a 66 s time constant, unweighted in Q) must move by
+/// (continuous-time pole -0.0151, a 66 s time constant; weighting it in Q did not help
+/// in a trial with 1e-4 and 1e-2) must move by
 /// thousands of ft/s to hold most (angle of attack, pitch) pairs, while the horizon
 /// spans 0.5 s, so the artificial steady state creeps towards the optimum over
 /// thousands of steps (feasibility and the hard bounds are asserted as for the others).

@@ -539,3 +539,167 @@ pub(super) fn push_terminal(
     }
     eq
 }
+
+#[cfg(test)]
+mod tests {
+    use super::super::testutil::*;
+    use super::super::{RowKind, build};
+    use super::*;
+    use crate::problem::Terminal;
+
+    fn tracking_problem(rng: &mut Rng, seed: usize) -> Problem {
+        let (n, m, p) = (2 + seed % 2, 1 + seed % 2, 1 + (seed / 2) % 2);
+        let mut pb = random_problem(rng, n, m, p, 3 + seed % 3, true, false, false);
+        pb.constraints.u = Some(bounds(&vec![-2.0; m], &vec![2.0; m]));
+        pb.constraints.x = Some(bounds(&vec![-4.0; n], &vec![4.0; n]));
+        pb.constraints.y = Some(bounds(&vec![-3.0; p], &vec![3.0; p]));
+        pb.constraints.du = Some(bounds(&vec![-1.5; m], &vec![1.5; m]));
+        let mut cfg = Tracking::defaults(p);
+        cfg.offset_weight = DMatrix::identity(p, p) * (1.0 + seed as f64);
+        pb.constraints.terminal = Terminal::Tracking(cfg);
+        pb
+    }
+
+    /// M spans the steady states and is orthonormal; m_0 solves the offset equation.
+    #[test]
+    fn manifold_is_the_steady_state_null_space() {
+        let mut rng = Rng::new(61);
+        for seed in 0..8 {
+            let mut pb = tracking_problem(&mut rng, seed);
+            add_disturbances(&mut pb, &mut rng, 1, 1 + seed % 2);
+            let (n, m) = (pb.nx(), pb.nu());
+            let (basis, offset) = manifold(&pb).expect("manifold");
+            assert_eq!(basis.ncols(), m, "stabilisable: n_s = m");
+            let mut x = DMatrix::zeros(n, n + m);
+            x.view_mut((0, 0), (n, n))
+                .copy_from(&(&pb.a - DMatrix::identity(n, n)));
+            x.view_mut((0, n), (n, m)).copy_from(&pb.b);
+            assert!((&x * &basis).amax() <= 1e-12);
+            assert!((basis.transpose() * &basis - DMatrix::identity(m, m)).amax() <= 1e-12);
+            let mut bdv = DMatrix::zeros(n, pb.nd() + pb.nv());
+            bdv.view_mut((0, 0), (n, pb.nd())).copy_from(&pb.bd());
+            bdv.view_mut((0, pb.nd()), (n, pb.nv())).copy_from(&pb.bv());
+            assert!((&x * &offset + &bdv).amax() <= 1e-12);
+            // Minimum norm: orthogonal to the null space.
+            assert!((basis.transpose() * &offset).amax() <= 1e-12);
+        }
+    }
+
+    /// The condensed tracking objective is the stage-by-stage cost with the artificial
+    /// steady state as every target plus the offset cost, also with SPEC §5's d̂ and v
+    /// and soft output bounds; the contracted rows read `s' w - bt`.
+    #[test]
+    fn objective_is_the_tracking_cost() {
+        let mut rng = Rng::new(62);
+        for seed in 0..8 {
+            let mut pb = tracking_problem(&mut rng, seed);
+            if seed % 2 == 1 {
+                add_disturbances(&mut pb, &mut rng, 1, 1);
+                pb.constraints.soft.y = Some(1e3);
+            }
+            let qp = build(&pb).expect("build");
+            let data = qp.tracking.clone().expect("tracking data");
+            let (n, m, p) = (pb.nx(), pb.nu(), pb.ny());
+            let (nd, nv, big_n) = (pb.nd(), pb.nv(), pb.horizon);
+            assert_eq!(qp.nz, m * big_n + data.ns + qp.nslack);
+            assert!(qp.h.clone().cholesky().is_some());
+            for _ in 0..5 {
+                let theta = rng.vector(qp.ntheta, 1.5);
+                let mut z = rng.vector(qp.nz, 1.5);
+                for s in 0..qp.nslack {
+                    z[qp.nz - 1 - s] = 0.0;
+                }
+                let ts = z.rows(m * big_n, data.ns).into_owned();
+                let dv = theta.rows(n, nd + nv).into_owned();
+                let st = &data.basis * &ts + &data.offset * &dv;
+                let (xs, us) = (st.rows(0, n).into_owned(), st.rows(n, m).into_owned());
+                let d = theta.rows(n, nd).into_owned();
+                let v = theta.rows(n + nd, nv).into_owned();
+                let yo = pb.cd() * &d + pb.dv() * &v;
+                let ys = &pb.c * &xs + &pb.d * &us + &yo;
+                let r0 = theta.rows(n + nd + nv + m, p).into_owned();
+                let mut x = theta.rows(0, n).into_owned();
+                let mut ul = theta.rows(n + nd + nv, m).into_owned();
+                let mut cost = (&ys - &r0).dot(&(&data.offset_weight * (&ys - &r0)));
+                for j in 0..big_n {
+                    let u = z.rows(j * m, m).into_owned();
+                    let (ex, eu, du) = (&x - &xs, &u - &us, &u - &ul);
+                    cost +=
+                        ex.dot(&(&pb.q * &ex)) + eu.dot(&(&pb.r * &eu)) + du.dot(&(&pb.s * &du));
+                    x = &pb.a * &x + &pb.b * &u + pb.bd() * &d + pb.bv() * &v;
+                    ul = u;
+                }
+                cost += (&x - &xs).dot(&(&pb.p * (&x - &xs)));
+                let cond = qp.objective(&z, &theta);
+                assert!(
+                    (cost - cond).abs() <= 1e-9 * (1.0 + cost.abs()),
+                    "seed {seed}: {cost} vs {cond}"
+                );
+                let gz = &qp.g * &z - qp.rhs(&theta);
+                let mut w = DVector::zeros(data.ns + nd + nv);
+                w.rows_mut(0, data.ns).copy_from(&ts);
+                w.rows_mut(data.ns, nd + nv).copy_from(&dv);
+                for (r, kind) in qp.rows.iter().enumerate() {
+                    if let RowKind::TrackSteady { i } = kind {
+                        let (s, bt) = &data.steady_rows[*i];
+                        assert!((gz[r] - (s.dot(&w) - bt)).abs() <= 1e-9);
+                    }
+                }
+            }
+        }
+    }
+
+    /// For held θ_s in the contracted set, every sampled e in the slice of the tracking
+    /// set is admissible (u, x, y of xs + e under the LQR law) and A_K e stays inside.
+    #[test]
+    fn tracking_set_is_invariant_for_every_admissible_steady_state() {
+        let mut rng = Rng::new(63);
+        let mut pb = double_integrator(5);
+        pb.constraints.u = Some(bounds(&[-1.0], &[1.0]));
+        pb.constraints.x = Some(bounds(&[-5.0, -2.0], &[5.0, 2.0]));
+        pb.constraints.y = Some(bounds(&[-3.0], &[4.0]));
+        pb.constraints.terminal = Terminal::Tracking(Tracking::defaults(1));
+        let cfg = Tracking::defaults(1);
+        let data = tracking_data(&pb, &cfg).expect("data");
+        assert_eq!(data.form, TrackingForm::Invariant);
+        let set = data.set.clone().expect("set");
+        let (mx, mu, mo) = data.maps(&pb);
+        let ak = &pb.a + &pb.b * &pb.k_lqr;
+        let (mut tested, mut inside) = (0, 0);
+        for _ in 0..300 {
+            let w = rng.vector(data.ns, 4.0);
+            if data.steady_rows.iter().any(|(s, bt)| s.dot(&w) > *bt) {
+                continue;
+            }
+            tested += 1;
+            let (xs, us, yo) = (&mx * &w, &mu * &w, &mo * &w);
+            let rhs = &set.rhs - &set.shift_x * &xs - &set.shift_u * &us - &set.shift_o * &yo;
+            for _ in 0..30 {
+                let e = rng.vector(2, 2.0);
+                if (&set.rows * &e - &rhs).max() > 0.0 {
+                    continue;
+                }
+                inside += 1;
+                let x = &xs + &e;
+                let u = &us + &pb.k_lqr * &e;
+                assert!(u[0].abs() <= 1.0 + 1e-9, "u {u}");
+                assert!(x[0].abs() <= 5.0 + 1e-9 && x[1].abs() <= 2.0 + 1e-9);
+                let y = x[0];
+                assert!((-3.0 - 1e-9..=4.0 + 1e-9).contains(&y));
+                assert!(
+                    (&set.rows * (&ak * &e) - &rhs).max() <= 1e-8,
+                    "not invariant"
+                );
+            }
+        }
+        assert!(
+            tested > 20 && inside > 100,
+            "{tested} steady states, {inside} points"
+        );
+        // The contracted output range about the centre.
+        let (lo, hi) = data.output_range[0];
+        let yc = (&pb.c * (&mx * &data.centre))[0];
+        assert!((hi - (4.0 - 0.01 * (4.0 - yc))).abs() <= 1e-7, "{hi}");
+        assert!((lo - (-3.0 + 0.01 * (3.0 + yc))).abs() <= 1e-7, "{lo}");
+    }
+}
