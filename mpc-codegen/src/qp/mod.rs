@@ -18,6 +18,9 @@
 //! `Cd d̂ + Dv v`) and the targets of SPEC §5; no back end knows what they mean. And
 //! the decision `z = (u_0, ..., u_{N-1} [m N], s [nslack])`, `s` the slacks of the soft
 //! rows. The model is condensed: `x_j = A^j x(k) + Σ_{i<j} A^{j-1-i} B u_i`.
+//! With `terminal: tracking` (SPEC §6) z is `(u_0, ..., u_{N-1}, θ_s, s)`: the artificial
+//! steady state θ_s sits between the inputs and the slacks, every target is
+//! `M θ_s + m_0(θ)` and the offset cost is added (see [`tracking`]).
 //!
 //! **Objective scale.** `½ z'Hz + (f0 + Fθ)'z + θ' C_θ θ` equals the SPEC §2 cost
 //! *exactly* (not half of it) plus the slack penalty, so `H = 2 (Γ'Q̃Γ + R̃ + move terms)`.
@@ -88,8 +91,8 @@ pub const SLACK_QUAD_REL: f64 = 1e-3;
 /// `UMin`/`UMax` rows are exactly `∓ z_{stage·m + i} <= ∓ bound` with zero E row (at
 /// stage 0 always; at stages >= 1 only when the QP is not pre-stabilised, see
 /// [`prestab`] and [`ParametricQp::u_map`]), and
-/// `SlackNonneg` rows are `-z_{m N + slack} <= 0`: back ends may treat both as simple
-/// bounds.
+/// `SlackNonneg` rows are `-z_{m N + slack} <= 0` (`-z_{m N + n_s + slack}` with
+/// tracking): back ends may treat both as simple bounds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum RowKind {
     /// `u_j,i >= min_i`.

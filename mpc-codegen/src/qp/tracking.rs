@@ -196,7 +196,7 @@ fn steady_constraints(
             if !out.contains(&row) {
                 out.push(row);
             }
-        } else if !(br.b > ADMISSIBLE_MARGIN * (1.0 + br.b.abs())) {
+        } else if br.b.is_nan() || br.b <= ADMISSIBLE_MARGIN * (1.0 + br.b.abs()) {
             return Err(QpError::InvariantSetNoAdmissibleTarget);
         }
     }
@@ -223,7 +223,7 @@ fn centre(rows: &[(DVector<f64>, f64)], nw: usize) -> Result<(DVector<f64>, f64)
     let mut c = DVector::zeros(nw + 1);
     c[nw] = 1.0;
     let (slack, arg) = lp_argmax(&c, &a, &b).map_err(QpError::Lp)?;
-    if !(slack > ADMISSIBLE_MARGIN) {
+    if !slack.is_finite() || slack <= ADMISSIBLE_MARGIN {
         return Err(QpError::InvariantSetNoAdmissibleTarget);
     }
     // Least norm among the points that keep (almost) that slack.
