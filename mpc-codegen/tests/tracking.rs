@@ -1,0 +1,478 @@
+//! MPC for tracking (`constraints.terminal: tracking`): recursive feasibility under
+//! setpoint jumps, hard constraints met at every step, and convergence to the
+//! admissible steady state whose output is closest to the setpoint in the offset
+//! weight — checked against an independent small QP (Clarabel on the steady-state
+//! equations directly), with the reference engine and the baked routine.
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus, ZeroConeT,
+};
+use mpc_codegen::engine::baked::BakedEngine;
+use mpc_codegen::engine::reference::ReferenceEngine;
+use mpc_codegen::pipeline::{Compiled, compile_bytes};
+use mpc_codegen::problem::Problem;
+use mpc_codegen::sim::simulate;
+use mpc_codegen::trace::Trace;
+use nalgebra::{DMatrix, DVector};
+
+/// The double integrator of the issue (setpoints 0, 4.5, -4.5, 7 held 25 steps).
+fn double_integrator(terminal: &str, extra: &str) -> String {
+    format!(
+        "name: tracking_jump
+dt: 1.0
+A: [[1.0, 1.0], [0.0, 1.0]]
+B: [[0.5], [1.0]]
+C: [[1.0, 0.0]]
+Q: {{diag: [1.0, 0.1]}}
+R: 1.0
+N: 5
+constraints:
+  u: {{min: [-0.5], max: [0.5]}}
+  x: {{min: [-5.0, -1.0], max: [5.0, 1.0]}}
+  terminal: {terminal}
+trajectory:
+  points: [[0.0], [4.5], [-4.5], [7.0]]
+  hold: 25
+  preview: false
+simulation:
+  steps: 100
+{extra}"
+    )
+}
+
+fn compile(text: &str) -> Compiled {
+    match compile_bytes(text.as_bytes()) {
+        Ok(c) => c,
+        Err(e) => panic!("spec rejected: {e}\n{text}"),
+    }
+}
+
+fn reference_trace(c: &Compiled, steps: usize) -> Trace {
+    let mut eng = ReferenceEngine::controller(c.qp.clone(), &c.problem).expect("reference engine");
+    simulate(&c.problem, steps, &mut eng)
+}
+
+fn baked_trace(c: &Compiled, steps: usize) -> Trace {
+    let mut eng = BakedEngine::from_qp(&c.qp, &c.problem).expect("bake");
+    simulate(&c.problem, steps, &mut eng)
+}
+
+/// Largest violation of a hard x, u or y bound along the trace (<= 0 when all met).
+fn worst_violation(pb: &Problem, tr: &Trace) -> f64 {
+    let mut worst = f64::NEG_INFINITY;
+    let cons = &pb.constraints;
+    let mut check = |v: &DVector<f64>, b: &Option<mpc_codegen::problem::Bounds>| {
+        if let Some(b) = b {
+            for i in 0..v.len() {
+                worst = worst.max(b.min[i] - v[i]).max(v[i] - b.max[i]);
+            }
+        }
+    };
+    for (k, row) in tr.rows.iter().enumerate() {
+        check(&row.u, &cons.u);
+        if k > 0 {
+            check(&row.x, &cons.x);
+            check(&row.y, &cons.y);
+        }
+    }
+    worst
+}
+
+/// `argmin (ys - r)' T (ys - r)` over the steady states (xs, us) of the model, with every
+/// hard x, u, y bound `a'w <= b` contracted to `a'w <= b - (1 - λ)(b - a'w_c)` about
+/// the steady state `w_c` the controller documents (from `check`), solved by Clarabel
+/// on `[A - I, B] (xs, us) = 0` directly (a tiny `1e-9 ‖(xs, us)‖²` keeps it strictly
+/// convex). Returns ys.
+fn expected_output(
+    pb: &Problem,
+    t: &DMatrix<f64>,
+    lambda: f64,
+    wc: &DVector<f64>,
+    r: &DVector<f64>,
+) -> DVector<f64> {
+    let (n, m, p) = (pb.nx(), pb.nu(), pb.ny());
+    let nv = n + m;
+    // ys = Cy v, v = (xs, us).
+    let mut cy = DMatrix::zeros(p, nv);
+    cy.view_mut((0, 0), (p, n)).copy_from(&pb.c);
+    cy.view_mut((0, n), (p, m)).copy_from(&pb.d);
+    let h = cy.transpose() * t * &cy * 2.0 + DMatrix::identity(nv, nv) * 1e-9;
+    let q = -(cy.transpose() * t * r) * 2.0;
+    // Rows: equalities first, then the contracted bounds.
+    let mut a_rows: Vec<DVector<f64>> = Vec::new();
+    let mut b_rows: Vec<f64> = Vec::new();
+    for i in 0..n {
+        let mut row = DVector::zeros(nv);
+        for j in 0..n {
+            row[j] = pb.a[(i, j)] - if i == j { 1.0 } else { 0.0 };
+        }
+        for j in 0..m {
+            row[n + j] = pb.b[(i, j)];
+        }
+        a_rows.push(row);
+        b_rows.push(0.0);
+    }
+    let mut push = |sel: DVector<f64>, b: f64| {
+        if b.is_finite() {
+            let bt = b - (1.0 - lambda) * (b - sel.dot(wc));
+            a_rows.push(sel);
+            b_rows.push(bt);
+        }
+    };
+    let cons = &pb.constraints;
+    let unit = |k: usize| {
+        let mut e = DVector::zeros(nv);
+        e[k] = 1.0;
+        e
+    };
+    if let Some(b) = &cons.x {
+        for i in 0..n {
+            push(unit(i), b.max[i]);
+            push(-unit(i), -b.min[i]);
+        }
+    }
+    if let Some(b) = &cons.u {
+        for i in 0..m {
+            push(unit(n + i), b.max[i]);
+            push(-unit(n + i), -b.min[i]);
+        }
+    }
+    if let Some(b) = &cons.y {
+        for i in 0..p {
+            let row = cy.row(i).transpose();
+            push(row.clone(), b.max[i]);
+            push(-row, -b.min[i]);
+        }
+    }
+    let nr = a_rows.len();
+    let a = DMatrix::from_fn(nr, nv, |i, j| a_rows[i][j]);
+    let csc = |m: &DMatrix<f64>, upper: bool| {
+        let (nr, nc) = m.shape();
+        let mut colptr = vec![0];
+        let (mut rowval, mut nzval) = (Vec::new(), Vec::new());
+        for j in 0..nc {
+            for i in 0..if upper { j + 1 } else { nr } {
+                if m[(i, j)] != 0.0 {
+                    rowval.push(i);
+                    nzval.push(m[(i, j)]);
+                }
+            }
+            colptr.push(rowval.len());
+        }
+        CscMatrix::new(nr, nc, colptr, rowval, nzval)
+    };
+    let settings = DefaultSettingsBuilder::default()
+        .verbose(false)
+        .tol_gap_abs(1e-11)
+        .tol_gap_rel(1e-11)
+        .tol_feas(1e-11)
+        .max_iter(500)
+        .build()
+        .expect("settings");
+    let cones = [ZeroConeT(n), NonnegativeConeT(nr - n)];
+    let qv: Vec<f64> = q.iter().copied().collect();
+    let mut solver = DefaultSolver::new(
+        &csc(&h, true),
+        &qv,
+        &csc(&a, false),
+        &b_rows,
+        &cones,
+        settings,
+    )
+    .expect("solver");
+    solver.solve();
+    assert!(
+        matches!(
+            solver.solution.status,
+            SolverStatus::Solved | SolverStatus::AlmostSolved
+        ),
+        "the steady-state QP: {:?}",
+        solver.solution.status
+    );
+    let v = DVector::from_column_slice(&solver.solution.x);
+    cy * v
+}
+
+/// The documented interior point w_c as (xs, us) (d̂ = v = 0 here).
+fn centre_xu(c: &Compiled) -> DVector<f64> {
+    let t = c.qp.tracking.as_ref().expect("tracking data");
+    &t.basis * t.centre.rows(0, t.ns)
+}
+
+#[test]
+fn issue_double_integrator_invariant_fails_tracking_does_not() {
+    let inv = compile(&double_integrator("invariant", ""));
+    let tr_inv = reference_trace(&inv, 100);
+    let infeasible = tr_inv.rows.iter().filter(|r| r.status < 0).count();
+    eprintln!("terminal: invariant: {infeasible} of 100 steps with status < 0");
+    assert!(
+        infeasible >= 25,
+        "the classic form should fail here ({infeasible})"
+    );
+
+    let trk = compile(&double_integrator("tracking", ""));
+    let data = trk.qp.tracking.as_ref().expect("tracking data");
+    assert_eq!(data.ns, 1);
+    let lambda = data.contraction;
+    let t = data.offset_weight.clone();
+    let wc = centre_xu(&trk);
+    for (name, tr) in [
+        ("reference", reference_trace(&trk, 100)),
+        ("baked", baked_trace(&trk, 100)),
+    ] {
+        let bad: Vec<_> = tr
+            .rows
+            .iter()
+            .filter(|r| r.status < 0)
+            .map(|r| r.k)
+            .collect();
+        assert!(bad.is_empty(), "{name}: infeasible at steps {bad:?}");
+        let viol = worst_violation(&trk.problem, &tr);
+        assert!(viol <= 1e-9, "{name}: a hard bound is violated by {viol}");
+        for (hold, r) in [0.0, 4.5, -4.5, 7.0].iter().enumerate() {
+            let k = 25 * hold + 24;
+            let want =
+                expected_output(&trk.problem, &t, lambda, &wc, &DVector::from_element(1, *r));
+            let y = tr.rows[k].y[0];
+            eprintln!("{name}: r = {r}: y({k}) = {y:.9}, expected {:.9}", want[0]);
+            assert!(
+                (y - want[0]).abs() <= 1e-3,
+                "{name}: r = {r}: y = {y}, want {}",
+                want[0]
+            );
+        }
+    }
+}
+
+/// A tiny seeded generator (xorshift64*), so that the sequences are reproducible.
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> f64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        let v = self.0.wrapping_mul(0x2545_f491_4f6c_dd1d);
+        (v >> 11) as f64 / (1u64 << 53) as f64
+    }
+    fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.next()
+    }
+}
+
+/// One problem of the property test: its tracking spec, the box the setpoints are drawn
+/// from (wider than the admissible outputs where those are bounded, so that some
+/// setpoints are unreachable), and how long each setpoint is held.
+struct Family {
+    name: &'static str,
+    spec: String,
+    draw: Vec<(f64, f64)>,
+    hold: usize,
+    holds: usize,
+    /// Whether y must be within 1e-6 of the optimal admissible steady output at the end
+    /// of every hold (see [`families`] for the one problem where it is not asserted).
+    settles: bool,
+}
+
+fn example(name: &str) -> String {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../examples")
+        .join(name);
+    std::fs::read_to_string(path).expect("example")
+}
+
+/// The three problems of the issue with `terminal: tracking`: the double integrator,
+/// AFTI-16 with hard output bounds (angle of attack within ±0.5°, pitch within ±20°)
+/// besides its ±25° surfaces, and the quadcopter with its thrust, attitude and floor
+/// bounds.
+///
+/// AFTI-16's settling is measured and printed but not asserted: its forward-speed mode
+/// (continuous-time pole -0.0151, a 66 s time constant; weighting it in Q did not help
+/// in a trial with 1e-4 and 1e-2) must move by
+/// thousands of ft/s to hold most (angle of attack, pitch) pairs, while the horizon
+/// spans 0.5 s, so the artificial steady state creeps towards the optimum over
+/// thousands of steps (feasibility and the hard bounds are asserted as for the others).
+fn families() -> Vec<Family> {
+    let afti = example("afti16.yaml").replace(
+        "  u: {min: [-25.0, -25.0], max: [25.0, 25.0]}",
+        "  u: {min: [-25.0, -25.0], max: [25.0, 25.0]}\n  y: {min: [-0.5, -20.0], max: [0.5, 20.0]}\n  terminal: tracking",
+    );
+    let quad =
+        example("quadcopter.yaml").replace("trajectory:", "  terminal: tracking\ntrajectory:");
+    assert!(afti.contains("terminal: tracking") && quad.contains("terminal: tracking"));
+    vec![
+        Family {
+            name: "double_integrator",
+            spec: double_integrator("tracking", ""),
+            draw: vec![(-8.0, 8.0)],
+            hold: 60,
+            holds: 5,
+            settles: true,
+        },
+        Family {
+            name: "afti16",
+            spec: afti,
+            draw: vec![(-0.8, 0.8), (-30.0, 30.0)],
+            hold: 200,
+            holds: 4,
+            settles: false,
+        },
+        Family {
+            name: "quadcopter",
+            spec: quad,
+            draw: vec![(-2.0, 2.0), (-2.0, 2.0), (-1.5, 2.0), (-1.0, 1.0)],
+            hold: 300,
+            holds: 4,
+            settles: true,
+        },
+    ]
+}
+
+/// The problem with a random piecewise-constant reference of `holds` setpoints.
+fn with_sequence(pb: &Problem, fam: &Family, rng: &mut Rng) -> Problem {
+    let mut pb = pb.clone();
+    let points: Vec<DVector<f64>> = (0..fam.holds)
+        .map(|_| {
+            DVector::from_iterator(
+                fam.draw.len(),
+                fam.draw.iter().map(|&(lo, hi)| rng.uniform(lo, hi)),
+            )
+        })
+        .collect();
+    pb.trajectory = Some(mpc_codegen::problem::Trajectory {
+        points,
+        starts: (0..fam.holds as u64).map(|i| i * fam.hold as u64).collect(),
+        interpolate: mpc_codegen::problem::Interpolate::Step,
+        preview: false,
+    });
+    pb.simulation.steps = fam.hold * fam.holds;
+    pb
+}
+
+/// What one closed loop showed: infeasible steps, the worst bound violation, the worst
+/// distance of y at the end of a hold from the optimal admissible steady output.
+#[derive(Debug, Default)]
+struct Outcome {
+    infeasible: usize,
+    violation: f64,
+    settle: f64,
+}
+
+fn judge(c: &Compiled, pb: &Problem, fam: &Family, tr: &Trace) -> Outcome {
+    let data = c.qp.tracking.as_ref().expect("tracking data");
+    let wc = centre_xu(c);
+    let mut settle = 0.0f64;
+    for h in 0..fam.holds {
+        let k = (h + 1) * fam.hold - 1;
+        let r = pb.reference_at(k as u64);
+        let want = expected_output(pb, &data.offset_weight, data.contraction, &wc, &r);
+        let err = (&tr.rows[k].y - &want).amax() / want.amax().max(1.0);
+        settle = settle.max(err);
+    }
+    Outcome {
+        infeasible: tr.rows.iter().filter(|r| r.status < 0).count(),
+        violation: worst_violation(pb, tr),
+        settle,
+    }
+}
+
+/// Recursive feasibility, hard bounds and convergence on `count` random sequences per
+/// problem, with the baked routine (what the generated controllers run) on every
+/// sequence and the reference engine on every `reference_every`-th.
+fn property(count: usize, reference_every: usize, seed: u64) {
+    let mut failures = Vec::new();
+    for fam in families() {
+        let c = compile(&fam.spec);
+        let mut rng = Rng(seed ^ 0x9e37_79b9_7f4a_7c15);
+        let mut worst = Outcome::default();
+        let mut baked = BakedEngine::from_qp(&c.qp, &c.problem).expect("bake");
+        for s in 0..count {
+            let pb = with_sequence(&c.problem, &fam, &mut rng);
+            let mut engines: Vec<(&str, Trace)> = Vec::new();
+            let mut eng = baked.clone();
+            engines.push(("baked", simulate(&pb, pb.simulation.steps, &mut eng)));
+            if s % reference_every == 0 {
+                let mut eng = ReferenceEngine::controller(c.qp.clone(), &pb).expect("reference");
+                engines.push(("reference", simulate(&pb, pb.simulation.steps, &mut eng)));
+            }
+            for (name, tr) in &engines {
+                let o = judge(&c, &pb, &fam, tr);
+                if o.infeasible > 0 || o.violation > 1e-6 || (fam.settles && o.settle > 1e-6) {
+                    failures.push(format!(
+                        "{} sequence {s} ({name}): {o:?}, points {:?}",
+                        fam.name,
+                        pb.trajectory.as_ref().map(|t| t
+                            .points
+                            .iter()
+                            .map(|p| p.as_slice().to_vec())
+                            .collect::<Vec<_>>())
+                    ));
+                }
+                worst.infeasible = worst.infeasible.max(o.infeasible);
+                worst.violation = worst.violation.max(o.violation);
+                worst.settle = worst.settle.max(o.settle);
+            }
+            baked = eng;
+        }
+        eprintln!(
+            "{}: {count} sequences of {} setpoints held {} steps: worst {worst:?}",
+            fam.name, fam.holds, fam.hold
+        );
+    }
+    assert!(
+        failures.is_empty(),
+        "{} failures:\n{}",
+        failures.len(),
+        failures.join("\n")
+    );
+}
+
+#[test]
+fn random_setpoint_sequences_stay_feasible_and_settle() {
+    property(50, 10, 16);
+}
+
+#[test]
+#[ignore = "long: 1000 sequences per problem (run with --ignored)"]
+fn random_setpoint_sequences_1000_per_problem() {
+    property(1000, 50, 1016);
+}
+
+/// Prints one closed loop of family `FAM` (0, 1, 2) with holds of `HOLD` steps.
+#[test]
+#[ignore = "a diagnostic print, not a test"]
+fn print_one_sequence() {
+    let which: usize = std::env::var("FAM")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1);
+    let mut fam = families().into_iter().nth(which).unwrap();
+    if let Some(h) = std::env::var("HOLD").ok().and_then(|v| v.parse().ok()) {
+        fam.hold = h;
+    }
+    let c = compile(&fam.spec);
+    let data = c.qp.tracking.as_ref().unwrap();
+    let wc = centre_xu(&c);
+    let mut rng = Rng(16 ^ 0x9e37_79b9_7f4a_7c15);
+    let pb = with_sequence(&c.problem, &fam, &mut rng);
+    let mut eng = BakedEngine::from_qp(&c.qp, &c.problem).expect("bake");
+    let tr = simulate(&pb, pb.simulation.steps, &mut eng);
+    for h in 0..fam.holds {
+        let r = pb.reference_at((h * fam.hold) as u64);
+        let want = expected_output(&pb, &data.offset_weight, data.contraction, &wc, &r);
+        eprintln!(
+            "hold {h}: r = {:?} want {:?}",
+            r.as_slice(),
+            want.as_slice()
+        );
+        for k in (h * fam.hold..(h + 1) * fam.hold).step_by(fam.hold / 10) {
+            eprintln!(
+                "  y({k}) = {:?} status {} it {}",
+                tr.rows[k].y.as_slice(),
+                tr.rows[k].status,
+                tr.rows[k].iterations
+            );
+        }
+    }
+}
