@@ -570,7 +570,7 @@ fn row_estimate_counts_only_present_groups_and_matches_the_qp() {
         let actual = c.qp.n_ineq() + c.qp.n_eq();
         if matches!(
             raw.constraints.terminal,
-            mpc_codegen::problem::Terminal::Invariant
+            mpc_codegen::problem::Terminal::Invariant | mpc_codegen::problem::Terminal::Tracking(_)
         ) {
             assert!(
                 actual <= 4 * est.total && est.total <= 4 * actual.max(1),
