@@ -298,6 +298,46 @@ impl Baked {
             || self.basis_condition > PRESTAB_PLAIN_LIMIT
     }
 
+    /// Bytes of the generated Rust `Controller` (its whole workspace: every field is an
+    /// array inline in the struct) on a 64-bit target with the scalar `scalar`; its
+    /// `WORKSPACE_BYTES`. The C workspace struct holds the same real arrays (its index
+    /// arrays are `int` or `unsigned char`, so it is a little smaller).
+    pub fn workspace_bytes(&self, scalar: crate::problem::Scalar) -> usize {
+        let real = match scalar {
+            crate::problem::Scalar::F64 => 8usize,
+            crate::problem::Scalar::F32 => 4,
+        };
+        let idx = 8usize;
+        let d = &self.dims;
+        let sum = |list: &[WorkArray], size: usize| -> usize {
+            list.iter()
+                .fold(0usize, |a, w| a.saturating_add(w.len.saturating_mul(size)))
+        };
+        // u(k-1).
+        let mut bytes = d.nu * real;
+        let mut align = real;
+        if !self.unconstrained() {
+            bytes = bytes
+                .saturating_add(sum(&self.work_reals, real))
+                .saturating_add(sum(&self.work_indices, idx))
+                .saturating_add(4); // iterations: u32
+            align = idx;
+        }
+        // The measurement side (SPEC §5): v(k), the state part and the filter's work.
+        if self.filter.is_some() || d.nd + d.nv > 0 {
+            bytes = bytes.saturating_add((d.nv + d.n_state) * real);
+        }
+        if let Some(f) = &self.filter {
+            bytes = bytes
+                .saturating_add(sum(&f.work_reals, real))
+                .saturating_add(sum(&f.work_indices, idx));
+            if !f.work_indices.is_empty() {
+                align = idx;
+            }
+        }
+        bytes.div_ceil(align).saturating_mul(align)
+    }
+
     /// True when the QP has no inequality and no equality row: the controller is then
     /// the affine law [`Baked::gain`].
     pub fn unconstrained(&self) -> bool {
@@ -641,6 +681,21 @@ fn shift_codes(qp: &ParametricQp) -> Vec<usize> {
     codes
 }
 
+/// The number of trailing inequality rows that seed the kernel's cold start
+/// (`Data::dims[DIM_NSEED]`): the slack bounds `s >= 0`, which `qp::build` appends after
+/// every other row. 0 when the trailing rows are not all slack bounds (then nothing is
+/// seeded, which is always correct, only slower).
+fn seed_rows(qp: &ParametricQp) -> usize {
+    use crate::qp::RowKind;
+    let tail = qp
+        .rows
+        .iter()
+        .rev()
+        .take_while(|k| matches!(k, RowKind::SlackNonneg { .. }))
+        .count();
+    if tail == qp.nslack { tail } else { 0 }
+}
+
 /// The θ̃ coordinates of the baked maps: per θ̃ column, the pair `(a, b)` with
 /// θ̃ = θ_a - θ_b (`b = nθ`: θ̃ = θ_a). The first `nxu` columns (x, u(k-1)) and the
 /// window's stage 0 are plain; stage j >= 1 of the window (p entries per stage) is the
@@ -840,6 +895,8 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
     let use_gram = npr <= GRAM_MAX_PRIMARIES;
     kdims[f64k::DIM_GRAM] = usize::from(use_gram);
     kdims[f64k::DIM_PRIM_NNZ] = prim_nnz;
+    // The cold start's seed rows: the slack bounds, the last nslack inequality rows.
+    kdims[f64k::DIM_NSEED] = seed_rows(qp);
     // Column-major packings of the primary rows and of the θ maps on their columns.
     let mut d_prim = Vec::with_capacity(nz * npr);
     for c in 0..nz {
@@ -953,7 +1010,7 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
     let indices = vec![
         ia(
             "dims",
-            "[n, m, nz, neq, nc, ntheta, max_iter, npr, ncol, gram, prim_nnz]",
+            "[n, m, nz, neq, nc, ntheta, max_iter, npr, ncol, gram, prim_nnz, nseed]",
             kdims,
         ),
         ia(

@@ -22,15 +22,18 @@ pub struct Compiled {
 
 fn qp_error(problem: &Problem, e: QpError) -> SpecError {
     let path = match (&e, &problem.constraints.terminal) {
-        (QpError::InvariantSetNotFinite { .. } | QpError::InvariantSetNoAdmissibleTarget, _) => {
-            "constraints.terminal"
-        }
+        (
+            QpError::InvariantSetNotFinite { .. }
+            | QpError::InvariantSetTooCostly { .. }
+            | QpError::InvariantSetNoAdmissibleTarget,
+            _,
+        ) => "constraints.terminal",
         (QpError::SingularEquality, Terminal::Equality) => "constraints.terminal",
         _ => "",
     };
     let hint = match e {
-        QpError::InvariantSetNotFinite { .. } => {
-            "bound every state the LQR law can drift in (x, u or y constraints), or use terminal: equality"
+        QpError::InvariantSetNotFinite { .. } | QpError::InvariantSetTooCostly { .. } => {
+            crate::qp::invariant_hint(problem)
         }
         QpError::InvariantSetNoAdmissibleTarget => {
             "make every setpoint's steady state lie strictly inside the constraints"

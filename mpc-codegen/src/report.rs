@@ -4,10 +4,10 @@ use nalgebra::{Complex, DMatrix, DVector};
 use serde_json::{Map, Value, json};
 use std::fmt::Write as _;
 
-use crate::problem::{DisturbanceModel, Problem, Terminal};
+use crate::problem::{DisturbanceModel, Problem, Scalar, Terminal};
 use crate::qp::ParametricQp;
-use crate::spec::Analysis;
 use crate::spec::validate::fmt_complex;
+use crate::spec::{Analysis, Warning};
 
 fn jmat(m: &DMatrix<f64>) -> Value {
     Value::Array(
@@ -57,22 +57,108 @@ fn qp_json(qp: &ParametricQp) -> Value {
     })
 }
 
-/// [`worst_iterations`] on the parts `check` has, with the standard samples.
-fn worst_sampled(problem: &Problem, an: &Analysis, qp: &ParametricQp) -> Option<u32> {
+/// A thread stack Rust's `std::thread::spawn` gives by default (2 MiB): a controller
+/// whose workspace exceeds it cannot be a local variable of such a thread.
+pub const THREAD_STACK_BYTES: usize = 2 << 20;
+/// A typical main-thread stack (8 MiB, Linux's default `ulimit -s`).
+pub const MAIN_STACK_BYTES: usize = 8 << 20;
+
+/// What `check` computes beyond the analysis: the sampled worst iteration count, the
+/// controller's workspace size and the warnings about both.
+struct Extras {
+    worst: Option<u32>,
+    /// Workspace bytes in f64 and in the spec's scalar (None when the QP does not bake).
+    ws_f64: Option<usize>,
+    ws_scalar: Option<usize>,
+    warnings: Vec<Warning>,
+}
+
+fn extras(problem: &Problem, an: &Analysis, qp: &ParametricQp) -> Extras {
     let compiled = crate::pipeline::Compiled {
         problem: problem.clone(),
         analysis: an.clone(),
         qp: qp.clone(),
     };
-    worst_iterations(&compiled, WORST_ITERATION_SAMPLES, WORST_ITERATION_SEED)
+    let baked = crate::bake::bake(qp, problem).ok();
+    let worst = baked
+        .as_ref()
+        .map(|b| worst_of(&compiled, b, WORST_ITERATION_SAMPLES, WORST_ITERATION_SEED));
+    let ws_f64 = baked.as_ref().map(|b| b.workspace_bytes(Scalar::F64));
+    let ws_scalar = baked
+        .as_ref()
+        .map(|b| b.workspace_bytes(problem.codegen.scalar));
+    let mut warnings = an.warnings.clone();
+    if let Some(bytes) = ws_scalar.filter(|b| *b > THREAD_STACK_BYTES) {
+        warnings.push(Warning {
+            path: "N".into(),
+            loc: None,
+            message: format!(
+                "the controller's workspace is {} ({bytes} bytes), more than the {} stack of a \
+                 spawned Rust thread{}: a `Controller` that is a local variable overflows it (a \
+                 debug build may copy it more than once); place it in static storage \
+                 (`static CTL: Mutex<Controller> = Mutex::new(Controller::INIT);`, see the \
+                 README), and in C keep the workspace static, or shorten N",
+                human_bytes(bytes),
+                human_bytes(THREAD_STACK_BYTES),
+                if bytes > MAIN_STACK_BYTES {
+                    format!(
+                        " and than a typical {} main-thread stack",
+                        human_bytes(MAIN_STACK_BYTES)
+                    )
+                } else {
+                    String::new()
+                }
+            ),
+        });
+    }
+    if let Some(w) = worst.filter(|w| *w as usize >= problem.codegen.max_iter) {
+        warnings.push(Warning {
+            path: "codegen.max_iter".into(),
+            loc: None,
+            message: format!(
+                "sampled states reach the iteration cap ({w} of {}): those steps return status \
+                 2, a usable input that is not optimal; raise codegen.max_iter (the C and Rust \
+                 step time grows with it) or simplify the constraints",
+                problem.codegen.max_iter
+            ),
+        });
+    }
+    Extras {
+        worst,
+        ws_f64,
+        ws_scalar,
+        warnings,
+    }
+}
+
+/// Bytes in KiB or MiB for messages (with the exact count beside where it matters).
+fn human_bytes(b: usize) -> String {
+    if b >= 1 << 20 {
+        format!("{:.1} MiB", b as f64 / f64::from(1u32 << 20))
+    } else if b >= 1 << 10 {
+        format!("{:.1} KiB", b as f64 / 1024.0)
+    } else {
+        format!("{b} bytes")
+    }
 }
 
 /// The JSON object of `check --json`.
 pub fn json(problem: &Problem, an: &Analysis, qp: &ParametricQp) -> Value {
+    let ex = extras(problem, an, qp);
     let mut o = Map::new();
     o.insert(
         "worst_iterations".into(),
-        worst_sampled(problem, an, qp).map_or(Value::Null, |w| json!(w)),
+        ex.worst.map_or(Value::Null, |w| json!(w)),
+    );
+    o.insert(
+        "workspace_bytes".into(),
+        json!({
+            "f64": ex.ws_f64,
+            "scalar": scalar_name(problem.codegen.scalar),
+            "bytes": ex.ws_scalar,
+            "thread_stack": THREAD_STACK_BYTES,
+            "exceeds_thread_stack": ex.ws_scalar.map(|b| b > THREAD_STACK_BYTES),
+        }),
     );
     o.insert("qp".into(), qp_json(qp));
     o.insert("name".into(), json!(problem.name));
@@ -148,7 +234,7 @@ pub fn json(problem: &Problem, an: &Analysis, qp: &ParametricQp) -> Value {
     }
     o.insert(
         "warnings".into(),
-        Value::Array(an.warnings.iter().map(|w| json!(w.to_string())).collect()),
+        Value::Array(ex.warnings.iter().map(|w| json!(w.to_string())).collect()),
     );
     Value::Object(o)
 }
@@ -509,7 +595,22 @@ pub fn text(problem: &Problem, an: &Analysis, qp: &ParametricQp, source: &str) -
             set.base_rows
         );
     }
-    match worst_sampled(problem, an, qp) {
+    let ex = extras(problem, an, qp);
+    if let (Some(f), Some(b)) = (ex.ws_f64, ex.ws_scalar) {
+        let _ = writeln!(
+            o,
+            "  workspace: {} bytes ({}) in {}{}; one Rust `Controller` (WORKSPACE_BYTES), the C workspace about as much",
+            b,
+            human_bytes(b),
+            scalar_name(problem.codegen.scalar),
+            if problem.codegen.scalar == Scalar::F64 {
+                String::new()
+            } else {
+                format!(", {f} bytes in f64")
+            }
+        );
+    }
+    match ex.worst {
         Some(w) => {
             let _ = writeln!(
                 o,
@@ -524,11 +625,11 @@ pub fn text(problem: &Problem, an: &Analysis, qp: &ParametricQp, source: &str) -
             );
         }
     }
-    if an.warnings.is_empty() {
+    if ex.warnings.is_empty() {
         let _ = writeln!(o, "\nwarnings: none");
     } else {
         let _ = writeln!(o, "\nwarnings:");
-        for w in &an.warnings {
+        for w in &ex.warnings {
             let _ = writeln!(o, "  - {w}");
         }
     }
@@ -551,9 +652,20 @@ pub fn worst_iterations(
     count: usize,
     seed: u64,
 ) -> Option<u32> {
+    let baked = crate::bake::bake(&compiled.qp, &compiled.problem).ok()?;
+    Some(worst_of(compiled, &baked, count, seed))
+}
+
+/// [`worst_iterations`] on the baked QP.
+fn worst_of(
+    compiled: &crate::pipeline::Compiled,
+    baked: &crate::bake::Baked,
+    count: usize,
+    seed: u64,
+) -> u32 {
     use crate::engine::baked::BakedEngine;
-    let (qp, pb) = (&compiled.qp, &compiled.problem);
-    let mut warm = BakedEngine::from_qp(qp, pb).ok()?;
+    let pb = &compiled.problem;
+    let mut warm = BakedEngine::new(baked);
     let mut cold = warm.clone();
     cold.set_cold(true);
     let mut worst = 0u32;
@@ -564,5 +676,12 @@ pub fn worst_iterations(
         worst = worst.max(warm.solve(&th).iterations);
         worst = worst.max(cold.solve(&th).iterations);
     }
-    Some(worst)
+    worst
+}
+
+fn scalar_name(s: Scalar) -> &'static str {
+    match s {
+        Scalar::F64 => "f64",
+        Scalar::F32 => "f32",
+    }
 }

@@ -12,6 +12,7 @@ mod gains;
 mod kalman;
 mod linalg;
 mod rank;
+pub mod sanity;
 mod ssto;
 pub mod tol;
 mod zoh;

@@ -435,6 +435,7 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<(String, String), EmitEr
     ctx.insert("mach_eps", &mach_eps);
     ctx.insert("gram", &dim(kernel::f64k::DIM_GRAM));
     ctx.insert("prim_nnz", &dim(kernel::f64k::DIM_PRIM_NNZ));
+    ctx.insert("nseed", &dim(kernel::f64k::DIM_NSEED));
     ctx.insert("arrays", &arrays);
     ctx.insert("work", &work);
     ctx.insert("kernel", &kernel_text);

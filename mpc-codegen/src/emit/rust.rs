@@ -129,11 +129,19 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
         .iter()
         .map(|w| (w, true))
         .chain(baked.work_reals.iter().map(|w| (w, false)));
+    let mut ws_reset = Vec::new();
     for (w, is_index) in kernel_work {
         let (decl, init, field) = work_field(w, is_index, None);
         ws_decl.push(decl);
         ws_init.push(init);
         work_fields.push(field);
+        let f = format_ident!("{}", w.name);
+        let zero = if is_index { quote!(0) } else { quote!(0.0) };
+        ws_reset.push(quote! {
+            for v in self.#f.iter_mut() {
+                *v = #zero;
+            }
+        });
     }
     let u_prev0 = real_array("u_prev0", &baked.u_prev0, scalar, false)?;
     let model = model_statics(problem, scalar)?;
@@ -271,6 +279,9 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
         methods: fe_methods,
         ..
     } = fe;
+    let fe_reset = reset_from_init(&fe_init);
+    let ws_bytes = baked.workspace_bytes(scalar);
+    let placement = placement_doc(ws_bytes);
     let (meas_arg, prepare, xq, step_doc) = step_shape(fe.active, fe.takes_y);
     let items = quote! {
         #prelude
@@ -325,6 +336,9 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
             }
         }
 
+        /// Bytes of one [`Controller`] (its whole workspace; `mpc-gen check` prints it too).
+        pub const WORKSPACE_BYTES: usize = core::mem::size_of::<Controller>();
+
         impl Controller {
             /// A controller with u(-1) = `simulation.u_prev` and a cold QP start.
             pub const fn new() -> Self {
@@ -334,6 +348,19 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
                     u_prev: U_PREV0,
                     iterations: 0,
                 }
+            }
+
+            #[doc = #placement]
+            pub const INIT: Controller = Controller::new();
+
+            /// Puts the controller back to the state of [`Controller::new`] (u(-1) =
+            /// `simulation.u_prev`, a cold QP start) in place, array by array, without
+            /// building a new controller on the stack: for a controller in a `static`.
+            pub fn reset(&mut self) {
+                #(#ws_reset)*
+                #(#fe_reset)*
+                self.u_prev = U_PREV0;
+                self.iterations = 0;
             }
 
             /// Overrides u(k-1), the input the next step's move constraints and move
@@ -431,6 +458,36 @@ fn work_field(
     )
 }
 
+/// `self.field = value;` for each `field: value` initialiser of `Controller::new`.
+fn reset_from_init(init: &[TokenStream]) -> Vec<TokenStream> {
+    init.iter()
+        .filter_map(|t| {
+            let mut it = t.clone().into_iter();
+            let field = it.next()?;
+            let _colon = it.next()?;
+            let value: TokenStream = it.collect();
+            Some(quote!(self.#field = #value;))
+        })
+        .collect()
+}
+
+/// The doc of `Controller::INIT`: where to put a controller of `bytes` bytes.
+fn placement_doc(bytes: usize) -> String {
+    format!(
+        " The controller of [`Controller::new`] as a constant, for a `static` (or an array \
+         of controllers, `[Controller::INIT; 2]`). One controller is {bytes} bytes: a \
+         `let c = Controller::new();` builds it on the stack, and a debug build may copy \
+         it there more than once, which overflows a thread's stack when it is large \
+         (Rust's spawned threads get 2 MiB, the main thread usually 8 MiB). Place a large \
+         one in static storage instead, e.g. \
+         `static CTL: std::sync::Mutex<Controller> = std::sync::Mutex::new(Controller::INIT);` \
+         (evaluated at compile time: no stack copy), or without std \
+         `static mut CTL: Controller = Controller::INIT;` reached once through \
+         `core::ptr::addr_of_mut!`, or a `StaticCell`-like holder; then \
+         [`Controller::reset`] re-initialises it in place."
+    )
+}
+
 /// The step's signature and preamble: `(argument, preamble, the state part the QP
 /// reads, doc)`. Without a measurement side the step takes x(k) and passes it on.
 fn step_shape(active: bool, takes_y: bool) -> (TokenStream, TokenStream, TokenStream, TokenStream) {
@@ -520,6 +577,13 @@ fn emit_gain_law(
     let (k, k0) = baked.gain();
     let k_arr = real_array("gain", &k, scalar, false)?;
     let k0_arr = real_array("offset", &k0, scalar, false)?;
+    let theta_max_l = real_lit(
+        match scalar {
+            Scalar::F64 => kernel::f64k::THETA_MAX,
+            Scalar::F32 => f64::from(kernel::f32k::THETA_MAX),
+        },
+        scalar,
+    );
     let u_prev0 = real_array("u_prev0", &baked.u_prev0, scalar, false)?;
     let model = model_statics(problem, scalar)?;
     let (nu_l, nt_l) = (usize_lit(nu), usize_lit(ntheta));
@@ -536,7 +600,8 @@ fn emit_gain_law(
          u = K θ + k of the unconstrained QP, θ = (x(k), u(k-1), r(k), ..., r(k+N)); \
          no QP routine is needed.\n\n \
          Use: `let mut c = Controller::new(); reference(k, &mut r); let (u, status) = c.step(&x, &r);`.\n\n \
-         Statuses: 0 solved; -2 x, r or u(k-1) is not finite (u is then u(k-1) with \
+         Statuses: 0 solved; -2 x, r or u(k-1) is not finite; -3 a finite entry of them \
+         beyond `THETA_MAX`, or a law value that overflows (u is then u(k-1) with \
          non-finite entries set to 0). u is always finite.\n\n \
          The module is `no_std`, allocates nothing, has no `unsafe` and cannot panic.",
         env!("CARGO_PKG_VERSION"),
@@ -551,6 +616,8 @@ fn emit_gain_law(
         methods: fe_methods,
         ..
     } = fe;
+    let fe_reset = reset_from_init(&fe_init);
+    let placement = placement_doc(baked.workspace_bytes(scalar));
     let (meas_arg, prepare, xq, _) = step_shape(fe.active, fe.takes_y);
     let gl_prep = if fe.active {
         quote! {
@@ -568,6 +635,11 @@ fn emit_gain_law(
         pub const STATUS_SOLVED: i32 = 0;
         /// Status: x, r or u(k-1) is not finite.
         pub const STATUS_NON_FINITE: i32 = -2;
+        /// Status: a finite entry of x, r or u(k-1) beyond `THETA_MAX`, or a law value
+        /// that overflows (u is then u(k-1), as for `STATUS_NON_FINITE`).
+        pub const STATUS_SOLVER_ERROR: i32 = -3;
+        /// The largest |θ_i| accepted (as in the QP routine of constrained controllers).
+        pub const THETA_MAX: Real = #theta_max_l;
         #fe_consts
 
         #model
@@ -593,10 +665,22 @@ fn emit_gain_law(
             }
         }
 
+        /// Bytes of one [`Controller`] (its whole workspace; `mpc-gen check` prints it too).
+        pub const WORKSPACE_BYTES: usize = core::mem::size_of::<Controller>();
+
         impl Controller {
             /// A controller with u(-1) = `simulation.u_prev`.
             pub const fn new() -> Self {
                 Controller { #(#fe_init,)* u_prev: U_PREV0 }
+            }
+
+            #[doc = #placement]
+            pub const INIT: Controller = Controller::new();
+
+            /// Puts the controller back to the state of [`Controller::new`] in place.
+            pub fn reset(&mut self) {
+                #(#fe_reset)*
+                self.u_prev = U_PREV0;
             }
 
             /// Overrides u(k-1).
@@ -621,22 +705,36 @@ fn emit_gain_law(
                 #gl_prep
                 let mut u = [0.0; NU];
                 let finite = x.iter().chain(self.u_prev.iter()).chain(r.iter()).all(|v| v.is_finite());
-                if !finite {
+                let in_range = x
+                    .iter()
+                    .chain(self.u_prev.iter())
+                    .chain(r.iter())
+                    .all(|v| (-THETA_MAX..=THETA_MAX).contains(v));
+                let status = if !finite {
+                    STATUS_NON_FINITE
+                } else if !in_range {
+                    STATUS_SOLVER_ERROR
+                } else {
+                    for ((ui, row), k0) in u.iter_mut().zip(GAIN.chunks_exact(NTHETA)).zip(OFFSET.iter()) {
+                        let mut acc = *k0;
+                        for (g, t) in row.iter().zip(x.iter().chain(self.u_prev.iter()).chain(r.iter())) {
+                            acc += *g * *t;
+                        }
+                        *ui = acc;
+                    }
+                    if u.iter().all(|v| v.is_finite()) {
+                        STATUS_SOLVED
+                    } else {
+                        STATUS_SOLVER_ERROR
+                    }
+                };
+                if status != STATUS_SOLVED {
                     for (d, s) in u.iter_mut().zip(self.u_prev.iter()) {
                         *d = if s.is_finite() { *s } else { 0.0 };
                     }
-                    self.u_prev = u;
-                    return (u, STATUS_NON_FINITE);
-                }
-                for ((ui, row), k0) in u.iter_mut().zip(GAIN.chunks_exact(NTHETA)).zip(OFFSET.iter()) {
-                    let mut acc = *k0;
-                    for (g, t) in row.iter().zip(x.iter().chain(self.u_prev.iter()).chain(r.iter())) {
-                        acc += *g * *t;
-                    }
-                    *ui = acc;
                 }
                 self.u_prev = u;
-                (u, STATUS_SOLVED)
+                (u, status)
             }
         }
 

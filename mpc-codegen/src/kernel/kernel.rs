@@ -87,6 +87,16 @@
 // REFRESH_UPDATES up/downdates have accumulated since the factor was last built) the
 // working set is refactored from scratch from `flags` (rows added in index order, a row
 // that is linearly dependent is dropped).
+//
+// Cold start: the equality rows and the seed rows, the last `dims[DIM_NSEED]` inequality
+// rows, which the baker sets to the slack bounds s >= 0 of soft constraints (0 without
+// soft constraints: the cold start is then the empty set). The exact penalty's linear
+// term puts every slack of the unconstrained minimiser at -1/SLACK_QUAD_REL (far below
+// 0), so from an empty set every slack bound would enter one iteration at a time before
+// any real constraint is looked at: with 80 slacks that alone is 80 iterations. The seed
+// rows are independent (bounds of distinct variables) and enter in one factorisation;
+// a slack that is positive at the optimum leaves through step 2. A warm start whose
+// kept set is empty (a fresh or reset controller) starts from the seed rows too.
 
 /// Status: solved (the KKT conditions hold to the tolerances).
 pub const STATUS_SOLVED: i32 = 0;
@@ -124,8 +134,12 @@ pub const DIM_NCOL: usize = 8;
 pub const DIM_GRAM: usize = 9;
 /// Position of the number of stored entries of P (Σ `prim_len`) in [`Data::dims`].
 pub const DIM_PRIM_NNZ: usize = 10;
+/// Position of nseed in [`Data::dims`]: the last nseed inequality rows (the slack
+/// bounds s >= 0 of soft constraints) seed every working set built without a warm
+/// start (see [`step`]'s cold start in the comment at the top).
+pub const DIM_NSEED: usize = 11;
 /// Length of [`Data::dims`].
-pub const DIMS_LEN: usize = 11;
+pub const DIMS_LEN: usize = 12;
 
 /// Updates of a kept factor after which the warm start refactors from scratch, so that
 /// rounding in the up- and downdates cannot accumulate over a long closed loop.
@@ -151,7 +165,7 @@ pub const WORK_REAL_FIELDS: [&str; 12] = [
 /// `±P_p` for the primary row `p = row_map[j] / 2` (minus when `row_map[j]` is odd),
 /// and d_j(θ) = d_c_j ± (d_m θ)_p alike: the two sides of a bound share one row.
 pub struct Data<'a> {
-    /// `[n, m, nz, neq, nc, nθ, max_iter, npr, ncol, gram, prim_nnz]` (see the
+    /// `[n, m, nz, neq, nc, nθ, max_iter, npr, ncol, gram, prim_nnz, nseed]` (see the
     /// `DIM_*` constants).
     pub dims: &'a [usize],
     /// Per row (nrow): `2 p + s`, p its primary row, s = 1 when the row is `-P_p`.
@@ -257,6 +271,8 @@ struct Dm {
     npr: usize,
     gram: bool,
     prim_nnz: usize,
+    /// The first seed row (`nrow - nseed`; nrow when there is none).
+    seed_from: usize,
 }
 
 #[inline(always)]
@@ -348,11 +364,13 @@ fn validate(data: &Data, work: &mut Work) -> Option<Dm> {
     let ncol = ati(data.dims, DIM_NCOL);
     let gram = ati(data.dims, DIM_GRAM);
     let prim_nnz = ati(data.dims, DIM_PRIM_NNZ);
+    let nseed = ati(data.dims, DIM_NSEED);
     let nrow = neq.checked_add(nc)?;
     let nm = n.checked_add(m)?;
     let nz1 = nz.checked_add(1)?;
     let ok = nm <= ntheta
         && m <= nz
+        && nseed <= nc
         && data.row_map.len() == nrow
         && data.col_cnt.len() == nz
         && data.prim_len.len() == npr
@@ -420,6 +438,7 @@ fn validate(data: &Data, work: &mut Work) -> Option<Dm> {
         npr,
         gram: gram == 1,
         prim_nnz,
+        seed_from: nrow.saturating_sub(nseed),
     })
 }
 
@@ -950,8 +969,9 @@ fn kept_factor_usable(work: &Work, dm: Dm) -> bool {
 }
 
 /// Builds the initial working set from scratch: every independent equality row, then
-/// (unless `cold`) the warm-start rows of `flags` in index order. `None` when the
-/// equality rows are inconsistent (infeasible).
+/// (unless `cold`) the warm-start rows of `flags` in index order, or (when `cold`) the
+/// seed rows from `dm.seed_from` on. `None` when the equality rows are inconsistent
+/// (infeasible).
 fn build_working_set(data: &Data, work: &mut Work, dm: Dm, cold: bool) -> Option<usize> {
     let nz = dm.nz;
     let mut k = 0usize;
@@ -977,7 +997,12 @@ fn build_working_set(data: &Data, work: &mut Work, dm: Dm, cold: bool) -> Option
         }
     }
     for i in dm.neq..dm.nrow {
-        if cold || ati(work.flags, i) == 0 {
+        let wanted = if cold {
+            i >= dm.seed_from
+        } else {
+            ati(work.flags, i) != 0
+        };
+        if !wanted {
             puti(work.flags, i, 0);
             continue;
         }
@@ -1018,6 +1043,9 @@ fn solve_parts(
     let cnt = gather_cols(data, work);
     affine_z0(data, work, dm, cnt, nout);
     affine_d(data, work, dm, cnt);
+    // With seed rows (soft constraints), an empty kept set (a fresh or reset controller)
+    // starts as a cold start does, from the seed rows.
+    let cold = cold || (dm.seed_from < dm.nrow && ati(work.nact, 0) == 0);
     if !cold && dm.neq == 0 && dm.nrow > 0 && ati(work.nact, 0) == 0 {
         if empty_set_optimal(data, work) {
             // v = 0 is optimal: the end of `iterate`'s first iteration on this set.

@@ -50,6 +50,15 @@ use crate::problem::Problem;
 /// Cap on the determination index t*; beyond it [`QpError::InvariantSetNotFinite`].
 pub const MAX_INVARIANT_INDEX: usize = 100;
 
+/// Work budget of the construction, in units of `rows · dim²` of the redundancy LPs:
+/// every LP adds `(rows + 1) · dim²` times the number of candidate targets it is solved
+/// for. Measured on the 2-core reference machine (`mpc-gen check`, CPU time), 5 to 6
+/// million units take a second: n = 12 with every state and input bounded used 7.5e6
+/// (1.5 s), n = 16 6.9e7 (14 s), n = 20 9.2e7 (15 s), while n = 24 needs several times
+/// the budget (the issue's 407 s). So the set's construction is bounded to about 20 s
+/// of computation; beyond it [`QpError::InvariantSetTooCostly`].
+pub const INVARIANT_WORK_BUDGET: u64 = 100_000_000;
+
 /// A row is redundant when its maximum over the other rows is at most
 /// `b_i + REDUNDANCY_TOL · (1 + |b_i|)`.
 pub const REDUNDANCY_TOL: f64 = 1e-9;
@@ -295,7 +304,8 @@ pub fn invariant_set(problem: &Problem) -> Result<InvariantSet, QpError> {
         return Err(QpError::InvariantSetNoAdmissibleTarget);
     }
 
-    let kept_index = determine(problem, &base, |row, bi, kept: &[&KeptRow]| {
+    let per_lp = cand_rhs.len() as u64;
+    let kept_index = determine(problem, &base, n, per_lp, |row, bi, kept: &[&KeptRow]| {
         let others: Vec<(&DVector<f64>, usize)> = kept.iter().map(|(r, b, _)| (r, *b)).collect();
         redundant_for_all(row, bi, &others, &cand_rhs)
     })?;
@@ -318,18 +328,28 @@ type KeptRow = (DVector<f64>, usize, usize);
 /// kept unless `redundant(row, base index, the kept rows)` says the kept ones imply
 /// it; t* is the first t whose step t + 1 adds nothing. A final pass drops the rows
 /// that later ones made redundant. Returns the kept rows and t*.
+///
+/// `dim` is the LP's dimension and `per_lp` the number of LPs one redundancy test
+/// solves (the candidate targets): with them every test is charged against
+/// [`INVARIANT_WORK_BUDGET`], and the construction stops with
+/// [`QpError::InvariantSetTooCostly`] as soon as the budget is spent. On a terminal,
+/// stderr shows the progress (step t, rows, share of the budget).
 fn determine(
     problem: &Problem,
     base: &[BaseRow],
+    dim: usize,
+    per_lp: u64,
     redundant: impl Fn(&DVector<f64>, usize, &[&KeptRow]) -> bool,
 ) -> Result<(Vec<KeptRow>, usize), QpError> {
     let ak = &problem.a + &problem.b * &problem.k_lqr;
     let mut kept: Vec<KeptRow> = Vec::new();
     let mut cur: Vec<DVector<f64>> = base.iter().map(|br| br.normal.clone()).collect();
     let mut index = None;
+    let mut budget = Budget::new(dim, per_lp);
     for t in 0..=MAX_INVARIANT_INDEX + 1 {
         let mut any_new = false;
         for (i, row) in cur.iter().enumerate() {
+            budget.charge(kept.len(), t)?;
             let others: Vec<&KeptRow> = kept.iter().collect();
             if !redundant(row, i, &others) {
                 kept.push((row.clone(), i, t));
@@ -343,6 +363,7 @@ fn determine(
         cur = cur.iter().map(|r| ak.tr_mul(r)).collect();
     }
     let Some(index) = index else {
+        budget.done();
         return Err(QpError::InvariantSetNotFinite {
             limit: MAX_INVARIANT_INDEX,
         });
@@ -350,6 +371,7 @@ fn determine(
     // Final pass: drop rows made redundant by later ones.
     let mut i = 0;
     while i < kept.len() {
+        budget.charge(kept.len(), index + 1)?;
         let others: Vec<&KeptRow> = kept
             .iter()
             .enumerate()
@@ -362,7 +384,68 @@ fn determine(
             i += 1;
         }
     }
+    budget.done();
     Ok((kept, index))
+}
+
+/// The work account of [`determine`] (see [`INVARIANT_WORK_BUDGET`]).
+struct Budget {
+    dim2: u64,
+    per_lp: u64,
+    spent: u64,
+    /// Progress on stderr (only when it is a terminal).
+    show: bool,
+    shown: u64,
+}
+
+impl Budget {
+    fn new(dim: usize, per_lp: u64) -> Self {
+        use std::io::IsTerminal;
+        let d = dim as u64;
+        Budget {
+            dim2: d.saturating_mul(d),
+            per_lp: per_lp.max(1),
+            spent: 0,
+            show: std::io::stderr().is_terminal(),
+            shown: 0,
+        }
+    }
+
+    /// Charges one redundancy test against `kept` rows at step `t`; the error once the
+    /// budget is spent.
+    fn charge(&mut self, kept: usize, t: usize) -> Result<(), QpError> {
+        let rows = kept as u64 + 1;
+        self.spent = self
+            .spent
+            .saturating_add(rows.saturating_mul(self.dim2).saturating_mul(self.per_lp));
+        if self.show {
+            let pct = self.spent.saturating_mul(100) / INVARIANT_WORK_BUDGET;
+            if pct > self.shown {
+                self.shown = pct;
+                eprint!(
+                    "\rinvariant terminal set: step {t}, {kept} rows, {}% of the work budget ",
+                    pct.min(100)
+                );
+            }
+        }
+        if self.spent > INVARIANT_WORK_BUDGET {
+            self.done();
+            return Err(QpError::InvariantSetTooCostly {
+                step: t,
+                rows: kept,
+                dim: self.dim2.isqrt() as usize,
+            });
+        }
+        Ok(())
+    }
+
+    /// Clears the progress line.
+    fn done(&mut self) {
+        if self.show && self.shown > 0 {
+            eprint!("\r{:78}\r", "");
+            self.shown = 0;
+        }
+    }
 }
 
 /// The set from the kept rows `(normal, base index, power)`.
@@ -451,7 +534,7 @@ fn extended_set(problem: &Problem, base: &[BaseRow]) -> Result<InvariantSet, QpE
         r.rows_mut(n, nw).copy_from(&shifts[i]);
         r
     };
-    let (kept, index) = determine(problem, base, |row, bi, kept: &[&KeptRow]| {
+    let (kept, index) = determine(problem, base, n + nw, 1, |row, bi, kept: &[&KeptRow]| {
         let others: Vec<(DVector<f64>, f64)> = kept
             .iter()
             .map(|(r, b, _)| (joint(r, *b), base[*b].b))

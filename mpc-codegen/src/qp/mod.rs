@@ -71,8 +71,29 @@ pub mod prestab;
 pub(crate) mod testutil;
 
 pub use invariant::{
-    ADMISSIBLE_MARGIN, InvariantSet, MAX_INVARIANT_INDEX, REDUNDANCY_TOL, invariant_set,
+    ADMISSIBLE_MARGIN, INVARIANT_WORK_BUDGET, InvariantSet, MAX_INVARIANT_INDEX, REDUNDANCY_TOL,
+    invariant_set,
 };
+
+/// The hint of an invariant terminal set that could not be built (not finitely
+/// determined, or beyond the work budget): bounding every state only helps when some
+/// state is unbounded.
+pub fn invariant_hint(problem: &Problem) -> &'static str {
+    let n = problem.nx();
+    let all_bounded = problem
+        .constraints
+        .x
+        .as_ref()
+        .is_some_and(|b| (0..n).all(|i| b.min[i].is_finite() && b.max[i].is_finite()));
+    if all_bounded {
+        "use `terminal: equality` or an explicit `terminal: {P: [[..]], q: [..]}` polyhedron \
+         (e.g. a box around the target), or a smaller model (fewer states) or a faster \
+         closed loop (larger Q or smaller R), whose set needs fewer steps and rows"
+    } else {
+        "bound every state the LQR law can drift in (x, u or y constraints), or use \
+         `terminal: equality` or an explicit `terminal: {P: [[..]], q: [..]}` polyhedron"
+    }
+}
 
 /// Quadratic slack weight relative to the linear one: `ε_s = SLACK_QUAD_REL · ρ`.
 ///
@@ -247,6 +268,21 @@ pub enum QpError {
     InvariantSetNotFinite {
         /// The cap on the determination index ([`MAX_INVARIANT_INDEX`]).
         limit: usize,
+    },
+    /// The construction of the invariant set exceeded its work budget
+    /// ([`INVARIANT_WORK_BUDGET`]).
+    #[error(
+        "the invariant terminal set is too costly to construct: at step {step} of its \
+         determination it already has {rows} rows, and its redundancy LPs (in {dim} \
+         dimensions) have used up the work budget (about 20 s of computation)"
+    )]
+    InvariantSetTooCostly {
+        /// The step t reached.
+        step: usize,
+        /// The rows kept so far.
+        rows: usize,
+        /// The dimension of the LPs (n, or n plus the held target's size).
+        dim: usize,
     },
     /// No candidate target (r = 0 or a trajectory point) lies strictly inside the
     /// constraints, so the invariant set would be empty or degenerate.

@@ -489,6 +489,8 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
         estimator: estimator_analysis,
         warnings,
     };
+    // Valid but never solvable: values beyond the QP routine's range, empty polyhedra.
+    crate::analysis::sanity::check(&problem, &raw.locs)?;
     Ok((problem, analysis))
 }
 
