@@ -282,3 +282,69 @@ fn model_mismatch_and_actuator_saturation() {
         }
     }
 }
+
+/// The gain-law controller (a spec without constraints: no QP routine) checks its
+/// parameter as the QP routine does: a finite entry beyond THETA_MAX is status -3
+/// with u(k-1) (issue 14: x = 1e300 returned 0 with u = -7.4e300), and the next sane
+/// step solves again.
+#[test]
+fn gain_law_refuses_values_beyond_theta_max() {
+    let spec = "\
+name: gainlaw
+A: [[1.0, 1.0], [0.0, 1.0]]
+B: [[0.5], [1.0]]
+C: [[1.0, 0.0]]
+Q: {diag: [1.0, 1.0]}
+R: 0.1
+N: 10
+simulation: {x0: [1.0, 0.0], steps: 5}
+";
+    let c = compile(spec);
+    assert!(
+        c.qp.n_ineq() + c.qp.n_eq() == 0,
+        "the spec must compile to a gain law"
+    );
+    let (mut list, _dirs) = engines(&c);
+    let w = c.problem.reference_window(0);
+    let x = DVector::from_vec(vec![1.0, 0.0]);
+    let up = DVector::from_vec(vec![0.25]);
+    for (name, e) in list.iter_mut() {
+        for (label, xk, uk, wk) in [
+            (
+                "x = 1e300",
+                DVector::from_vec(vec![1e300, 0.0]),
+                up.clone(),
+                w.clone(),
+            ),
+            (
+                "x = -1e101",
+                DVector::from_vec(vec![0.0, -1e101]),
+                up.clone(),
+                w.clone(),
+            ),
+            (
+                "u(k-1) = 1e200",
+                x.clone(),
+                DVector::from_vec(vec![1e200]),
+                w.clone(),
+            ),
+            (
+                "r = 1e300",
+                x.clone(),
+                up.clone(),
+                DVector::from_element(w.len(), 1e300),
+            ),
+        ] {
+            let (u, s, _) = e.step(&xk, &uk, &wk);
+            assert_eq!(s, -3, "{name}: {label}: status (u = {u})");
+            assert_eq!(u, fallback(&c, &uk), "{name}: {label}: the fallback input");
+            let (u2, s2, _) = e.step(&x, &up, &w);
+            assert_eq!(s2, 0, "{name}: {label}: recovery");
+            assert!(u2.iter().all(|v| v.is_finite()));
+        }
+        // At the bound itself the law is evaluated.
+        let (u, s, _) = e.step(&DVector::from_vec(vec![1e100, 0.0]), &up, &w);
+        assert_eq!(s, 0, "{name}: x = 1e100");
+        assert!(u.iter().all(|v| v.is_finite()));
+    }
+}

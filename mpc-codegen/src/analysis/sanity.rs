@@ -25,10 +25,111 @@ pub fn theta_max(scalar: Scalar) -> f64 {
 /// LP is bounded; a flat but non-empty set has t = 0).
 pub const EMPTY_TOL: f64 = 1e-9;
 
+/// The most QP variables (m·N plus the slacks of soft constraints) a spec may have:
+/// building and baking the QP costs O(nz³) (the condensed Hessian, the refined
+/// unconstrained minimiser, the factor), about 20 s at 600 on the 2-core reference
+/// machine (m = 1, N = 600: 24 s and 0.9 GB in all; m = 1, N = 1000 took 110 s).
+pub const MAX_GENERATED_VARIABLES: usize = 600;
+
+/// The most baked values (the emitted tables) a spec may produce: emitting them costs
+/// about 8 µs and 600 bytes of memory per value at the peak (the Rust source as
+/// tokens), and the source about 35 bytes per value for both languages, so 2.5 million
+/// values are about 25 s, 1.5 GB and 90 MB of source (n = 2, m = 2, N = 300 with every
+/// bound: 2.4 million values, 20 s, 1.3 GB, 85 MB). Together with
+/// [`MAX_GENERATED_VARIABLES`] every accepted spec generates within a minute and 2 GB.
+pub const MAX_BAKED_VALUES: usize = 2_500_000;
+
 /// Every check of this module (see the module documentation).
 pub fn check(problem: &Problem, locs: &BTreeMap<String, Loc>) -> Result<(), SpecError> {
     in_range(problem, locs)?;
+    size(problem, locs)?;
     polyhedra(problem, locs)
+}
+
+/// The QP's size as the baker will see it, estimated from the problem's dimensions
+/// before anything is built: (variables nz, rows, distinct rows up to sign, stored θ
+/// columns, baked values). The invariant terminal set's rows are not known yet and are
+/// not counted (a few hundred at most).
+pub fn estimate(problem: &Problem) -> (usize, usize, usize, usize, usize) {
+    let (n, m, p, big_n) = (problem.nx(), problem.nu(), problem.ny(), problem.horizon);
+    let cons = &problem.constraints;
+    // (rows, primaries) per stage of a box group.
+    let boxed = |b: Option<&crate::problem::Bounds>| -> (usize, usize) {
+        b.map_or((0, 0), |b| {
+            let sides = b.min.iter().filter(|v| v.is_finite()).count()
+                + b.max.iter().filter(|v| v.is_finite()).count();
+            let prims = (0..b.min.len())
+                .filter(|&i| b.min[i].is_finite() || b.max[i].is_finite())
+                .count();
+            (sides, prims)
+        })
+    };
+    let (ur, up) = boxed(cons.u.as_ref());
+    let (dr, dp) = boxed(cons.du.as_ref());
+    let (xr, xp) = boxed(cons.x.as_ref());
+    let (yr, yp) = boxed(cons.y.as_ref());
+    let pr = cons.x_poly.as_ref().map_or(0, |pl| pl.p.nrows());
+    let soft_x = if cons.soft.x.is_some() { xr + pr } else { 0 };
+    let soft_y = if cons.soft.y.is_some() { yr } else { 0 };
+    let nslack = big_n.saturating_mul(soft_x + soft_y);
+    let nz = m.saturating_mul(big_n).saturating_add(nslack);
+    let (tr, tp) = match &cons.terminal {
+        Terminal::Polyhedron(pl) => (pl.p.nrows(), pl.p.nrows()),
+        _ => (0, 0),
+    };
+    let rows = big_n
+        .saturating_mul(ur + dr + xr + pr + yr)
+        .saturating_add(tr)
+        .saturating_add(nslack);
+    let prims = big_n
+        .saturating_mul(up + dp + xp + pr + yp)
+        .saturating_add(tp)
+        .saturating_add(nslack);
+    let window = if problem.preview() {
+        p.saturating_mul(big_n + 1)
+    } else {
+        p
+    };
+    let ncol = n + problem.nd() + problem.nv() + m + window;
+    let values = nz
+        .saturating_mul(ncol)
+        .saturating_add(prims.saturating_mul(ncol))
+        .saturating_add(nz.saturating_mul(prims))
+        .saturating_add(nz.saturating_mul(nz))
+        .saturating_add(rows);
+    (nz, rows, prims, ncol, values)
+}
+
+fn size(problem: &Problem, locs: &BTreeMap<String, Loc>) -> Result<(), SpecError> {
+    let (nz, _, prims, ncol, values) = estimate(problem);
+    let big_n = problem.horizon;
+    if nz > MAX_GENERATED_VARIABLES {
+        return Err(SpecError::new(
+            "N",
+            loc(locs, "N"),
+            format!(
+                "the horizon N = {big_n} gives a QP of {nz} variables (m·N plus the slacks of soft constraints), more than the {MAX_GENERATED_VARIABLES} that generate within a minute (building the QP grows as the cube of the variables)"
+            ),
+            format!(
+                "shorten N to at most {} (or soften fewer constraints)",
+                (MAX_GENERATED_VARIABLES / problem.nu().max(1)).max(1)
+            ),
+        ));
+    }
+    if values > MAX_BAKED_VALUES {
+        return Err(SpecError::new(
+            "N",
+            loc(locs, "N"),
+            format!(
+                "the horizon N = {big_n} would bake about {:.1} million values into the controller ({nz} variables, {prims} distinct constraint rows, {ncol} parameter columns: about {} MB of source), more than the {:.1} million that generate within a minute and 2 GB",
+                values as f64 / 1e6,
+                values.saturating_mul(35) / 1_000_000,
+                MAX_BAKED_VALUES as f64 / 1e6
+            ),
+            "shorten N, bound fewer groups (constraints grow the tables by N rows each), or set trajectory.preview: false",
+        ));
+    }
+    Ok(())
 }
 
 fn loc(locs: &BTreeMap<String, Loc>, path: &str) -> Option<Loc> {

@@ -137,11 +137,7 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
         work_fields.push(field);
         let f = format_ident!("{}", w.name);
         let zero = if is_index { quote!(0) } else { quote!(0.0) };
-        ws_reset.push(quote! {
-            for v in self.#f.iter_mut() {
-                *v = #zero;
-            }
-        });
+        ws_reset.push(quote!(self.#f.fill(#zero);));
     }
     let u_prev0 = real_array("u_prev0", &baked.u_prev0, scalar, false)?;
     let model = model_statics(problem, scalar)?;
@@ -480,8 +476,8 @@ fn placement_doc(bytes: usize) -> String {
          it there more than once, which overflows a thread's stack when it is large \
          (Rust's spawned threads get 2 MiB, the main thread usually 8 MiB). Place a large \
          one in static storage instead, e.g. \
-         `static CTL: std::sync::Mutex<Controller> = std::sync::Mutex::new(Controller::INIT);` \
-         (evaluated at compile time: no stack copy), or without std \
+         `static CTL: Mutex<Controller> = Mutex::new(Controller::INIT);` with the standard \
+         library's `sync::Mutex` (evaluated at compile time: no stack copy), or without it \
          `static mut CTL: Controller = Controller::INIT;` reached once through \
          `core::ptr::addr_of_mut!`, or a `StaticCell`-like holder; then \
          [`Controller::reset`] re-initialises it in place."
