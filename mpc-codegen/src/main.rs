@@ -127,6 +127,13 @@ fn check(path: &std::path::Path, as_json: bool) -> ExitCode {
             let mut stdout = std::io::stdout().lock();
             let written = if as_json {
                 let v = mpc_codegen::report::json(problem, analysis, qp);
+                // The report's warnings: the analysis's and check's own (workspace size,
+                // iteration cap).
+                for w in v["warnings"].as_array().into_iter().flatten() {
+                    if let Some(w) = w.as_str() {
+                        eprintln!("warning: {w}");
+                    }
+                }
                 writeln!(stdout, "{v}")
             } else {
                 write!(
@@ -135,11 +142,6 @@ fn check(path: &std::path::Path, as_json: bool) -> ExitCode {
                     mpc_codegen::report::text(problem, analysis, qp, &path.display().to_string())
                 )
             };
-            if as_json {
-                for w in &analysis.warnings {
-                    eprintln!("warning: {w}");
-                }
-            }
             match written.and_then(|_| stdout.flush()) {
                 Ok(()) => ExitCode::SUCCESS,
                 Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => ExitCode::SUCCESS,
