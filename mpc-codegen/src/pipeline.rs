@@ -24,9 +24,12 @@ pub struct Compiled {
 
 fn qp_error(problem: &Problem, analysis: &Analysis, e: QpError) -> SpecError {
     let path = match (&e, &problem.constraints.terminal) {
-        (QpError::InvariantSetNotFinite { .. } | QpError::InvariantSetNoAdmissibleTarget, _) => {
-            "constraints.terminal"
-        }
+        (
+            QpError::InvariantSetNotFinite { .. }
+            | QpError::InvariantSetTooCostly { .. }
+            | QpError::InvariantSetNoAdmissibleTarget,
+            _,
+        ) => "constraints.terminal",
         (QpError::SingularEquality, Terminal::Equality) => "constraints.terminal",
         // H = 2 (Γ'QΓ + R̃ + move terms) >= 2 R̃: it loses definiteness in floating
         // point only when R is negligible next to the rest.
@@ -43,8 +46,8 @@ fn qp_error(problem: &Problem, analysis: &Analysis, e: QpError) -> SpecError {
         );
     }
     let hint = match e {
-        QpError::InvariantSetNotFinite { .. } => {
-            "bound every state the LQR law can drift in (x, u or y constraints), or use terminal: equality"
+        QpError::InvariantSetNotFinite { .. } | QpError::InvariantSetTooCostly { .. } => {
+            crate::qp::invariant_hint(problem)
         }
         QpError::InvariantSetNoAdmissibleTarget => {
             "make every setpoint's steady state lie strictly inside the constraints"

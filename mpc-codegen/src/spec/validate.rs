@@ -560,6 +560,8 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
         locs: raw.locs.clone(),
     };
     check_tracking(&raw, &problem)?;
+    // Valid but never solvable: values beyond the QP routine's range, empty polyhedra.
+    crate::analysis::sanity::check(&problem, &raw.locs)?;
     Ok((problem, analysis))
 }
 
