@@ -34,7 +34,7 @@
 //! iterations and any exit flag other than optimal. Without the feature those columns
 //! read —.
 //!
-//! After the main table, for every example with an estimator (SPEC §5), the estimator's
+//! After the main table, for every example with an estimator (REFERENCE §5), the estimator's
 //! cost: the C and Rust steps on y against the same generated code handed θ's state
 //! part (build.rs's twin `<name>_gx`: the same QP and kernel, the filter cut out), the
 //! filter alone, and the spec without `estimator` given x̂, all along the example's

@@ -90,9 +90,9 @@ pub enum BakeError {
 pub struct Dims {
     /// Number of states n.
     pub nx: usize,
-    /// Number of disturbance states nd in θ (SPEC §5; 0 without).
+    /// Number of disturbance states nd in θ (REFERENCE §5; 0 without).
     pub nd: usize,
-    /// Number of measured disturbances nv in θ (SPEC §5; 0 without).
+    /// Number of measured disturbances nv in θ (REFERENCE §5; 0 without).
     pub nv: usize,
     /// Length of the state part of θ, n + nd + nv (the kernel's `DIM_N`).
     pub n_state: usize,
@@ -180,7 +180,7 @@ pub struct Baked {
     /// pre-stabilised, else 1: the change of basis u = Kx + v carries that
     /// conditioning in the constraint rows (see [`PRESTAB_PLAIN_LIMIT`]).
     pub basis_condition: f64,
-    /// The state estimator (SPEC §5 `estimator`), when the spec has one.
+    /// The state estimator (REFERENCE §5 `estimator`), when the spec has one.
     pub filter: Option<BakedFilter>,
 }
 
@@ -323,7 +323,7 @@ impl Baked {
                 .saturating_add(4); // iterations: u32
             align = idx;
         }
-        // The measurement side (SPEC §5): v(k), the state part and the filter's work.
+        // The measurement side (REFERENCE §5): v(k), the state part and the filter's work.
         if self.filter.is_some() || d.nd + d.nv > 0 {
             bytes = bytes.saturating_add((d.nv + d.n_state) * real);
         }

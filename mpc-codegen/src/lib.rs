@@ -18,7 +18,7 @@
 //! * [`qp`] compiles a problem into the one [`qp::ParametricQp`] every back end reads,
 //!   including the invariant terminal set of the LQR law.
 //! * [`engine`] solves that QP per step: the Clarabel reference engine.
-//! * [`sim`] runs closed loops and writes the CSV of SPEC §3; [`plot`] draws them.
+//! * [`sim`] runs closed loops and writes the CSV of REFERENCE §3; [`plot`] draws them.
 //! * [`report`] formats `mpc-gen check`.
 //! * [`trace`] is the closed-loop record that every engine produces.
 

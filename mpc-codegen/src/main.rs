@@ -1,4 +1,4 @@
-//! `mpc-gen`: the command line of SPEC §3.
+//! `mpc-gen`: the command line (docs/REFERENCE.md §3).
 
 use clap::{Args, Parser, Subcommand};
 use std::io::{IsTerminal, Write};
@@ -50,7 +50,7 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Run the closed loop of the spec's `simulation` and write the CSV of SPEC §3.
+    /// Run the closed loop of the spec's `simulation` and write its CSV (docs/REFERENCE.md §3).
     Simulate {
         /// The spec file (YAML).
         spec: PathBuf,

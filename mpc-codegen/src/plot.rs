@@ -6,14 +6,14 @@
 //! * one panel per output `y_i`, solid, against its reference `r_i` (dashed; a
 //!   staircase unless the trajectory ramps linearly), with finite output bounds
 //!   as thin horizontal lines;
-//! * with an estimator (SPEC §5), one panel per state the outputs read (a non-zero
+//! * with an estimator (REFERENCE §5), one panel per state the outputs read (a non-zero
 //!   column of C): the plant's `x_i` as a wide pale band, the estimate `xhat_i`
 //!   dashed over it in the same colour, with finite state bounds; then one panel
 //!   with every component of the disturbance estimate `dhat` (titled with the
 //!   disturbance model), over the step disturbance the plant was given when the
 //!   model describes it exactly (an input step for `disturbance: input`, an output
 //!   step for `output`);
-//! * with measured disturbances (SPEC §5), one panel with every component of `v`,
+//! * with measured disturbances (REFERENCE §5), one panel with every component of `v`,
 //!   held over each step as the plant sees it;
 //! * one panel per input `u_i`, drawn as the zero-order hold it is (`u(k)` holds
 //!   from `t_k` to `t_{k+1}`), with finite input bounds;
@@ -22,7 +22,7 @@
 //! * time in seconds on the x axis when the problem has a sample time, else the
 //!   step index; the subtitle names the unmeasured disturbance steps of the loop.
 //!
-//! Panels appear only for the data there is: a spec without SPEC §5 keys gets
+//! Panels appear only for the data there is: a spec without REFERENCE §5 keys gets
 //! exactly the outputs and inputs, and an estimator whose estimate the trace lacks
 //! gets no estimate panels. At most [`MAX_PANELS`] panels are stacked; signals
 //! beyond that share the last output, state-estimate or input panel, which says so
@@ -119,7 +119,7 @@ enum Format {
 /// extension is `.svg` and as PNG when it is `.png` (case-insensitive).
 ///
 /// The figure has a title with the problem name, one panel per output (output
-/// against reference, output bounds), with SPEC §5 the estimates against the
+/// against reference, output bounds), with REFERENCE §5 the estimates against the
 /// plant and the measured disturbances, and one panel per input (zero-order-hold
 /// staircase, input bounds, marks at steps with a non-zero status), stacked
 /// over a common time axis. See the [module docs](self) for the details.
@@ -173,11 +173,11 @@ fn register_font() -> bool {
 enum Kind {
     /// Outputs y against their references.
     Output,
-    /// Plant states the outputs read against their estimates x̂ (SPEC §5).
+    /// Plant states the outputs read against their estimates x̂ (REFERENCE §5).
     Estimate,
-    /// The disturbance estimate d̂ (SPEC §5), every component in one panel.
+    /// The disturbance estimate d̂ (REFERENCE §5), every component in one panel.
     Disturbance,
-    /// The measured disturbance v (SPEC §5), every component in one panel.
+    /// The measured disturbance v (REFERENCE §5), every component in one panel.
     Measured,
     /// Inputs u as zero-order-hold staircases.
     Input,
@@ -970,7 +970,7 @@ type Chart<'a, DB> = ChartContext<
 /// At most [`MAX_PANELS`]: d̂ and v take one panel each (all their components), every
 /// other group with signals at least one; the rest goes to outputs and inputs in turn
 /// (outputs first), then to the state estimates. A group with more signals than
-/// panels carries the rest on its last panel. Without SPEC §5 signals this is one
+/// panels carries the rest on its last panel. Without REFERENCE §5 signals this is one
 /// panel per output and input while they fit, else at least half the panels for the
 /// inputs they need and the rest for the outputs.
 fn layout(contents: &Contents) -> Vec<Panel> {
@@ -1301,7 +1301,7 @@ mod tests {
         std::fs::remove_dir_all(dir).unwrap();
     }
 
-    /// The contents of a problem without SPEC §5 signals.
+    /// The contents of a problem without REFERENCE §5 signals.
     fn plain(outputs: usize, inputs: usize) -> Contents {
         Contents {
             outputs,
@@ -1335,7 +1335,7 @@ mod tests {
         std::fs::remove_dir_all(dir).unwrap();
     }
 
-    /// The layout before SPEC §5 (outputs and inputs only), kept to pin the panel
+    /// The layout before REFERENCE §5 (outputs and inputs only), kept to pin the panel
     /// list of a spec without §5 keys.
     fn layout_before_section5(ny: usize, nu: usize) -> Vec<Panel> {
         let half = MAX_PANELS / 2;
@@ -1371,7 +1371,7 @@ mod tests {
                 );
             }
         }
-        // A problem and trace without SPEC §5 data give exactly those contents.
+        // A problem and trace without REFERENCE §5 data give exactly those contents.
         let p = problem(Some(0.1));
         assert_eq!(Contents::of(&p, &trace(&p, 5)), plain(1, 1));
     }
@@ -1383,7 +1383,7 @@ mod tests {
         })
     }
 
-    /// The SVGs of specs without SPEC §5 keys are byte for byte the figures drawn
+    /// The SVGs of specs without REFERENCE §5 keys are byte for byte the figures drawn
     /// before §5 was added to the plot (hashes taken from that version). A deliberate
     /// change of the figure updates these numbers.
     #[test]

@@ -1,7 +1,7 @@
 //! The validated problem: what the front end hands to everything downstream.
 //!
 //! A [`Problem`] is the spec after parsing, shape checks, shorthand expansion,
-//! zero-order-hold discretisation and the theory checks of SPEC §1–2. Every matrix
+//! zero-order-hold discretisation and the theory checks of REFERENCE §1–2. Every matrix
 //! has the dimensions the spec promises, every number is finite (bounds may be
 //! infinite), and the model is discrete time. Nothing downstream re-validates.
 
@@ -52,7 +52,7 @@ pub enum Terminal {
     Invariant,
     /// `P x_N <= q` on the absolute terminal state.
     Polyhedron(Polyhedron),
-    /// MPC for tracking (SPEC §6): an artificial steady state θ_s among the decision
+    /// MPC for tracking (REFERENCE §6): an artificial steady state θ_s among the decision
     /// variables, with its offset cost and terminal constraint.
     Tracking(Tracking),
 }
@@ -66,7 +66,7 @@ pub enum TrackingTerminal {
     Equality,
 }
 
-/// The `tracking` block of SPEC §6 (with `constraints.terminal: tracking`).
+/// The `tracking` block of REFERENCE §6 (with `constraints.terminal: tracking`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Tracking {
     /// Offset weight T (p × p), symmetric > 0.
@@ -102,7 +102,7 @@ pub struct Soft {
     pub y: Option<f64>,
 }
 
-/// All constraint groups of SPEC §1 `constraints`.
+/// All constraint groups of REFERENCE §1 `constraints`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Constraints {
     /// Input bounds, at stages 0..N-1.
@@ -130,7 +130,7 @@ pub enum Interpolate {
     Linear,
 }
 
-/// The reference trajectory of SPEC §1 `trajectory`.
+/// The reference trajectory of REFERENCE §1 `trajectory`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Trajectory {
     /// Setpoints for y, each of length p.
@@ -144,7 +144,7 @@ pub struct Trajectory {
 }
 
 impl Trajectory {
-    /// The reference r(k) of SPEC §2.
+    /// The reference r(k) of REFERENCE §2.
     pub fn at(&self, k: u64) -> DVector<f64> {
         // Index of the last point whose start is <= k (starts[0] == 0).
         let i = self.starts.partition_point(|&s| s <= k).saturating_sub(1);
@@ -163,7 +163,7 @@ impl Trajectory {
     }
 }
 
-/// Which disturbance model the estimator augments the state with (SPEC §5).
+/// Which disturbance model the estimator augments the state with (REFERENCE §5).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum DisturbanceModel {
     /// `Bd = 0`, `Cd = I` (nd = p): a constant offset on every measured output.
@@ -176,7 +176,7 @@ pub enum DisturbanceModel {
     Explicit,
 }
 
-/// The steady-state Kalman filter of SPEC §5 on the augmented model `z = [x; d]`:
+/// The steady-state Kalman filter of REFERENCE §5 on the augmented model `z = [x; d]`:
 ///
 /// ```text
 /// Aa = [[A, Bd], [0, I]],  Ba = [B; 0],  Bva = [Bv; 0],  Ca = [C, Cd]
@@ -231,7 +231,7 @@ impl Estimator {
     }
 }
 
-/// Measured disturbances v(k) fed forward (SPEC §5 `measured_disturbance`).
+/// Measured disturbances v(k) fed forward (REFERENCE §5 `measured_disturbance`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Measured {
     /// Bv (n × nv), discrete time.
@@ -247,7 +247,7 @@ impl Measured {
     }
 }
 
-/// An unmeasured step disturbance of the simulated plant (SPEC §5
+/// An unmeasured step disturbance of the simulated plant (REFERENCE §5
 /// `simulation.disturbance`): zero before step `at`, `value` from it on.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StepDisturbance {
@@ -285,7 +285,7 @@ pub struct Simulation {
     /// Unmeasured step disturbance added to the measured output (p values).
     pub output_disturbance: Option<StepDisturbance>,
     /// The measured disturbance signal v(k) (points of length nv, the reference rules of
-    /// SPEC §2; `preview` is unused). Zeros without it.
+    /// REFERENCE §2; `preview` is unused). Zeros without it.
     pub measured: Option<Trajectory>,
 }
 
@@ -298,7 +298,7 @@ pub struct Codegen {
     pub max_iter: usize,
 }
 
-/// A validated, discrete-time MPC problem (SPEC §2).
+/// A validated, discrete-time MPC problem (REFERENCE §2).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Problem {
     /// Controller name, `[a-z][a-z0-9_]{0,62}`, not a keyword.
@@ -330,11 +330,11 @@ pub struct Problem {
     pub k_lqr: DMatrix<f64>,
     /// Steady-state target map: `[xs; us] = ssto_map · r` ((n + m) × p), exact
     /// where `[[I - A, -B], [C, D]]` is square and invertible, else the
-    /// minimum-norm least-squares (pseudo-inverse) solution of SPEC §2.
+    /// minimum-norm least-squares (pseudo-inverse) solution of REFERENCE §2.
     pub ssto_map: DMatrix<f64>,
     /// The full steady-state map: `[xs; us] = ssto_full · [e; r]` ((n + m) × (n + p))
-    /// for `[[I - A, -B], [C, D]] [xs; us] = [e; r]`, by the rule of SPEC §2; its last p
-    /// columns are `ssto_map`. With SPEC §5, `e = Bv v + Bd d̂` and `r - Dv v - Cd d̂`.
+    /// for `[[I - A, -B], [C, D]] [xs; us] = [e; r]`, by the rule of REFERENCE §2; its last p
+    /// columns are `ssto_map`. With REFERENCE §5, `e = Bv v + Bd d̂` and `r - Dv v - Cd d̂`.
     pub ssto_full: DMatrix<f64>,
     /// Prediction horizon N ≥ 1.
     pub horizon: usize,
@@ -342,9 +342,9 @@ pub struct Problem {
     pub constraints: Constraints,
     /// Reference trajectory; `None` means r = 0.
     pub trajectory: Option<Trajectory>,
-    /// The output-feedback estimator (SPEC §5); `None`: the controller is given x(k).
+    /// The output-feedback estimator (REFERENCE §5); `None`: the controller is given x(k).
     pub estimator: Option<Estimator>,
-    /// Measured disturbances fed forward (SPEC §5); `None`: nv = 0.
+    /// Measured disturbances fed forward (REFERENCE §5); `None`: nv = 0.
     pub measured: Option<Measured>,
     /// The closed loop to simulate.
     pub simulation: Simulation,
@@ -412,7 +412,7 @@ impl Problem {
     pub fn preview(&self) -> bool {
         self.trajectory.as_ref().is_none_or(|t| t.preview)
     }
-    /// The `tracking` block when the terminal constraint is `tracking` (SPEC §6).
+    /// The `tracking` block when the terminal constraint is `tracking` (REFERENCE §6).
     pub fn tracking(&self) -> Option<&Tracking> {
         match &self.constraints.terminal {
             Terminal::Tracking(t) => Some(t),

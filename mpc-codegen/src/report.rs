@@ -1,4 +1,4 @@
-//! `mpc-gen check`: the readable report and the JSON object (SPEC §3).
+//! `mpc-gen check`: the readable report and the JSON object (REFERENCE §3).
 
 use nalgebra::{Complex, DMatrix, DVector};
 use serde_json::{Map, Value, json};
@@ -57,7 +57,7 @@ fn qp_json(qp: &ParametricQp) -> Value {
     })
 }
 
-/// The `tracking` object of `check --json` (SPEC §6), `None` without tracking.
+/// The `tracking` object of `check --json` (REFERENCE §6), `None` without tracking.
 fn tracking_json(qp: &ParametricQp) -> Option<Value> {
     let t = qp.tracking.as_ref()?;
     let range: Vec<Value> = t
@@ -84,7 +84,7 @@ fn tracking_json(qp: &ParametricQp) -> Option<Value> {
     }))
 }
 
-/// The tracking lines of the readable report (SPEC §6).
+/// The tracking lines of the readable report (REFERENCE §6).
 fn tracking_text(o: &mut String, qp: &ParametricQp) {
     let Some(t) = &qp.tracking else {
         return;
@@ -335,7 +335,7 @@ fn model_name(model: DisturbanceModel) -> &'static str {
     }
 }
 
-/// The `estimator` object of `check --json` (SPEC §5); `None` without an estimator.
+/// The `estimator` object of `check --json` (REFERENCE §5); `None` without an estimator.
 fn feedback_json(problem: &Problem, an: &Analysis) -> Option<Value> {
     let (est, ea) = (problem.estimator.as_ref()?, an.estimator.as_ref()?);
     Some(json!({
@@ -357,7 +357,7 @@ fn feedback_json(problem: &Problem, an: &Analysis) -> Option<Value> {
     }))
 }
 
-/// The estimator section of the `check` report (SPEC §5); nothing without one.
+/// The estimator section of the `check` report (REFERENCE §5); nothing without one.
 fn feedback_text(o: &mut String, problem: &Problem, an: &Analysis) {
     let (Some(est), Some(ea)) = (&problem.estimator, &an.estimator) else {
         return;
@@ -759,7 +759,7 @@ fn worst_of(
     let mut worst = 0u32;
     let trace = crate::sim::simulate(pb, pb.simulation.steps, &mut warm.clone());
     worst = worst.max(trace.rows.iter().map(|r| r.iterations).max().unwrap_or(0));
-    // The bare routine on random parameters (with SPEC §5, d̂ and v in θ too).
+    // The bare routine on random parameters (with REFERENCE §5, d̂ and v in θ too).
     for th in crate::verify::random_thetas(compiled, count, seed) {
         worst = worst.max(warm.solve(&th).iterations);
         worst = worst.max(cold.solve(&th).iterations);

@@ -1,4 +1,4 @@
-//! The closed loop of SPEC §3 `simulate` and its CSV output.
+//! The closed loop of REFERENCE §3 `simulate` and its CSV output.
 
 use std::io::Write;
 
@@ -11,7 +11,7 @@ use crate::trace::{Trace, TraceRow};
 pub trait StepEngine {
     /// Returns (u(k), status, iterations) for the state `x` (with an estimator, SPEC
     /// §5: the measured output y(k) instead), the last applied input `u_prev` and the
-    /// stacked reference window (length p (N + 1)). The status follows SPEC §4: 0
+    /// stacked reference window (length p (N + 1)). The status follows REFERENCE §4: 0
     /// solved, > 0 usable not optimal, < 0 error.
     fn step(
         &mut self,
@@ -20,12 +20,12 @@ pub trait StepEngine {
         window: &DVector<f64>,
     ) -> (DVector<f64>, i32, u32);
 
-    /// Gives the measured disturbance v(k) before the step (SPEC §5 `set_measured`);
+    /// Gives the measured disturbance v(k) before the step (REFERENCE §5 `set_measured`);
     /// engines without measured disturbances ignore it.
     fn set_measured(&mut self, _v: &DVector<f64>) {}
 
     /// The estimate `[x̂(k); d̂(k)]` after the last step, for engines that run an
-    /// estimator (SPEC §5 `estimate`).
+    /// estimator (REFERENCE §5 `estimate`).
     fn estimate(&self) -> Option<DVector<f64>> {
         None
     }
@@ -35,7 +35,7 @@ pub trait StepEngine {
 /// input is applied instead.
 pub const STATUS_BAD_ENGINE_OUTPUT: i32 = -4;
 
-/// Runs `steps` steps of the closed loop of SPEC §3 and §5: the plant starts at
+/// Runs `steps` steps of the closed loop of REFERENCE §3 and §5: the plant starts at
 /// x_p(0) = `simulation.x0`, u(-1) = `simulation.u_prev`. At each k: v(k) comes from
 /// `simulation.measured` and is given to the engine (`set_measured`) when there are
 /// measured disturbances; the engine sees x_p(k) — or, with an estimator, the measured
@@ -45,7 +45,7 @@ pub const STATUS_BAD_ENGINE_OUTPUT: i32 = -4;
 /// one); the plant moves x_p(k+1) = A_p x_p(k) + B_p (u(k) + w_u(k)) + Bv v(k).
 ///
 /// Terms that a spec does not have are not added at all (not added as zeros), so a
-/// spec without SPEC §5 keys gives exactly the bits it always did.
+/// spec without REFERENCE §5 keys gives exactly the bits it always did.
 pub fn simulate(problem: &Problem, steps: usize, engine: &mut dyn StepEngine) -> Trace {
     Trace {
         rows: ClosedLoop::new(problem, steps, engine).collect(),
@@ -142,7 +142,7 @@ impl Iterator for ClosedLoop<'_> {
     }
 }
 
-/// Which SPEC §5 terms the loop of a problem has.
+/// Which REFERENCE §5 terms the loop of a problem has.
 struct LoopTerms {
     estimator: bool,
     nv: usize,
@@ -208,7 +208,7 @@ impl LoopTerms {
     }
 }
 
-/// The CSV header of SPEC §3 and §5:
+/// The CSV header of REFERENCE §3 and §5:
 /// `k,t,x..,u..,y..,r..[,v..][,xhat..,dhat..],status,iterations`.
 pub fn csv_header(problem: &Problem) -> Vec<String> {
     let (n, m, p) = (problem.nx(), problem.nu(), problem.ny());
@@ -227,7 +227,7 @@ pub fn csv_header(problem: &Problem) -> Vec<String> {
     header
 }
 
-/// Writes the trace as CSV with the header of [`csv_header`] (SPEC §3, §5): after the
+/// Writes the trace as CSV with the header of [`csv_header`] (REFERENCE §3, §5): after the
 /// r columns `v0..` with measured disturbances, then `xhat0..,dhat0..` with an
 /// estimator (an engine that reported no estimate gives NaN there). Floats as
 /// [`csv_float`] prints them.

@@ -3,7 +3,7 @@
 
 use nalgebra::DVector;
 
-/// One step k of a closed loop (SPEC §3, one CSV row).
+/// One step k of a closed loop (REFERENCE §3, one CSV row).
 #[derive(Debug, Clone, PartialEq)]
 pub struct TraceRow {
     /// Step index.
@@ -14,14 +14,14 @@ pub struct TraceRow {
     pub x: DVector<f64>,
     /// Applied input u(k).
     pub u: DVector<f64>,
-    /// Output y(k) = C x(k) + D u(k) (with SPEC §5: the measured output, plus Dv v(k)
+    /// Output y(k) = C x(k) + D u(k) (with REFERENCE §5: the measured output, plus Dv v(k)
     /// and the output disturbance w_y(k)).
     pub y: DVector<f64>,
     /// Reference r(k).
     pub r: DVector<f64>,
-    /// Measured disturbance v(k) (SPEC §5; empty without measured disturbances).
+    /// Measured disturbance v(k) (REFERENCE §5; empty without measured disturbances).
     pub v: DVector<f64>,
-    /// The controller's estimate `[x̂(k); d̂(k)]` after the step (SPEC §5; `None`
+    /// The controller's estimate `[x̂(k); d̂(k)]` after the step (REFERENCE §5; `None`
     /// without an estimator).
     pub estimate: Option<DVector<f64>>,
     /// Controller status: 0 solved, > 0 usable but not optimal, < 0 error.

@@ -45,7 +45,7 @@ pub struct Violation {
 /// outputs from step 1 on, the stages the QP constrains; soft groups are skipped),
 /// with tolerance `tol` relative to max(1, |bound|). Steps with an error status are
 /// checked for the input bounds only (their fallback input need not respect moves).
-/// With an estimator (SPEC §5) the state and output bounds hold for the controller's
+/// With an estimator (REFERENCE §5) the state and output bounds hold for the controller's
 /// prediction from its estimate, not for the plant it cannot see (and y then carries
 /// the output disturbance), so only the input and move bounds are checked.
 pub fn check_constraints(compiled: &Compiled, trace: &Trace, tol: f64) -> Vec<Violation> {
@@ -150,7 +150,7 @@ pub type Sample = (DVector<f64>, DVector<f64>, DVector<f64>);
 
 /// `count` random states (seeded), in what the controller's step takes: x uniform in
 /// the state box where finite, else within ±2·max(1, |x0|, |targets|) per entry — or,
-/// with an estimator (SPEC §5), the measured output y uniform in the output box where
+/// with an estimator (REFERENCE §5), the measured output y uniform in the output box where
 /// finite, else within ±2·max(1, |setpoints|) —; u(k-1) uniform in the input bounds
 /// (±scale where unbounded); the reference window of a random step of the loop. With
 /// an estimator the samples are a sequence: each engine's filter steps through them.
@@ -248,7 +248,7 @@ impl Iterator for SampleIter<'_> {
 }
 
 /// `count` random parameters θ of the QP (seeded), for the bare QP solvers: the
-/// samples of [`random_samples`] for a controller given x, and with SPEC §5 the whole
+/// samples of [`random_samples`] for a controller given x, and with REFERENCE §5 the whole
 /// state part (x in its box as there, d̂ uniform in ±max(1, |setpoints|), v uniform
 /// in ±max(1, |simulation.measured|)), then u(k-1) and the window as there.
 pub fn random_thetas(compiled: &Compiled, count: usize, seed: u64) -> Vec<DVector<f64>> {

@@ -64,7 +64,7 @@ fn loop_fn(c: &Compiled) -> String {
         p.simulation.x0.iter().copied(),
     ));
     s.push_str(&c_array(&format!("{name}_cy"), flat(&p.c).into_iter()));
-    // With an estimator the step reads y = C x (SPEC §5); measured disturbances stay 0.
+    // With an estimator the step reads y = C x (REFERENCE §5); measured disturbances stay 0.
     let meas = if p.estimator.is_some() {
         format!(
             "for (i = 0; i < {up}_NY; ++i) {{ double acc = 0.0; for (j = 0; j < {n}; ++j) acc += {name}_cy[i * {n} + j] * xd[j]; y[i] = ({name}_real)acc; }}\n        (void){name}_step(&ws, y, r, u);"

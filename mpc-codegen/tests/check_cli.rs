@@ -1,4 +1,4 @@
-//! `mpc-gen check` on the bundled examples: exit status, the JSON keys of SPEC §3, and
+//! `mpc-gen check` on the bundled examples: exit status, the JSON keys of REFERENCE §3, and
 //! the reported P, K and K_N against computations written independently here (a
 //! plain Riccati iteration and the condensed batch least-squares problem).
 

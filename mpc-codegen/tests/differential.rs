@@ -19,20 +19,20 @@
 //! * for every `COMPILED_EVERY`-th problem, the emitted C and Rust, batched into ONE C
 //!   program and ONE Rust program, must answer bit-identically to the baked engine.
 //!
-//! SPEC §5: a share (`SECTION5_SHARE`) of the specs also get an estimator (output, input,
+//! REFERENCE §5: a share (`SECTION5_SHARE`) of the specs also get an estimator (output, input,
 //! explicit {Bd, Cd} or no disturbance model) and/or measured disturbances (Bv, Dv, a
 //! `simulation.measured` signal; `common::add_section5`), so θ carries d̂ and v. For
 //! those, the bare-QP comparisons above run at θ-level (the state part (x̂, d̂, v) of θ
 //! built from the controller's own estimate), the controller (`BakedEngine` at
 //! controller level: y and v in) must answer exactly what the routine answers at that
-//! θ, its estimate must follow the SPEC §5 filter replayed in the test to 1e-9, and the
+//! θ, its estimate must follow the REFERENCE §5 filter replayed in the test to 1e-9, and the
 //! compiled C and Rust are given y and v and answer the estimate too (bit-identical).
 //!
 //! `cargo test --release --test differential` runs `CI_PROBLEMS` problems; the large
 //! run is `MPC_DIFF_COUNT=20000 cargo test --release --test differential -- --ignored
 //! --nocapture` (also `MPC_DIFF_SEED`, `MPC_DIFF_COMPILED_EVERY`, and `MPC_DIFF_DUMP=<dir>`
 //! to keep the specs of the problems that fail, `MPC_DIFF_S5_SHARE` for the share of
-//! SPEC §5 specs).
+//! REFERENCE §5 specs).
 
 mod common;
 
@@ -72,7 +72,7 @@ const TOL_KKT_ILL: f64 = 1e-6;
 const COND_LIMIT: f64 = 1e8;
 /// Every how many problems the emitted C and Rust are compiled (CI run).
 const COMPILED_EVERY: usize = 25;
-/// The share of drawn specs that get SPEC §5 keys (an estimator and/or measured
+/// The share of drawn specs that get REFERENCE §5 keys (an estimator and/or measured
 /// disturbances, `common::add_section5`).
 const SECTION5_SHARE: f64 = 0.35;
 /// [`SECTION5_SHARE`], or `MPC_DIFF_S5_SHARE` when set (0 gives exactly the specs of
@@ -84,11 +84,11 @@ fn section5_share() -> f64 {
         .unwrap_or(SECTION5_SHARE)
 }
 
-/// The controller's estimate against the SPEC §5 filter replayed in the test
+/// The controller's estimate against the REFERENCE §5 filter replayed in the test
 /// (relative to max(1, |z|∞)).
 const TOL_EST: f64 = 1e-9;
 
-/// The SPEC §5 steady-state Kalman filter, written here from the spec's formulas on
+/// The REFERENCE §5 steady-state Kalman filter, written here from the spec's formulas on
 /// the problem's matrices (Aa, Ba, Bva, Ca built here; L from the problem):
 /// z⁻(0) = [x0; 0], z⁻(k) = Aa z(k-1) + Ba u(k-1) + Bva v(k-1),
 /// z(k) = z⁻(k) + L (y(k) - Ca z⁻(k) - Dv v(k)).
@@ -205,7 +205,7 @@ struct Stats {
     beyond_1e8_ours_exact: usize,
     beyond_1e8_ref_exact: usize,
     beyond_1e8_unrefined: usize,
-    /// SPEC §5: problems with an estimator and/or measured disturbances, of them with an
+    /// REFERENCE §5: problems with an estimator and/or measured disturbances, of them with an
     /// estimator and with measured disturbances, their points, and the largest distance
     /// of a controller's estimate from the replayed filter.
     s5_problems: usize,
@@ -225,9 +225,9 @@ type Request = (DVector<f64>, DVector<f64>, DVector<f64>, DVector<f64>);
 /// u, then with an estimator x̂ and d̂).
 struct Batch {
     name: String,
-    /// SPEC §5: the step takes y (NY values) and the estimate is answered too.
+    /// REFERENCE §5: the step takes y (NY values) and the estimate is answered too.
     has_estimator: bool,
-    /// SPEC §5: measured disturbances in each request.
+    /// REFERENCE §5: measured disturbances in each request.
     nv: usize,
     files: Vec<emit::OutputFile>,
     requests: Vec<Request>,
@@ -260,7 +260,7 @@ fn run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes) -> (Stats, 
         st.drawn += 1;
         let name = format!("p{}", st.problems);
         let drawn = random_spec(&mut rng, &name, sizes);
-        // SPEC §5 on a share of them, from a generator of its own (the base specs stay
+        // REFERENCE §5 on a share of them, from a generator of its own (the base specs stay
         // the same sequence).
         let mut rng5 =
             Rng::new(seed.rotate_left(17) ^ (st.drawn as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
@@ -319,10 +319,10 @@ fn run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes) -> (Stats, 
             continue;
         };
         let p = &compiled.problem;
-        // SPEC §5: θ's state part is (x̂, d̂, v). The bare-QP engines work on θ (the
+        // REFERENCE §5: θ's state part is (x̂, d̂, v). The bare-QP engines work on θ (the
         // θ-level baked engine takes the whole state part); `ctrl` is the controller
         // the generated code is (it takes y with an estimator, and v), and `filter`
-        // the SPEC §5 Kalman filter replayed here, independently of the library.
+        // the REFERENCE §5 Kalman filter replayed here, independently of the library.
         let s5 = p.estimator.is_some() || p.nv() > 0;
         if s5 {
             st.s5_problems += 1;
@@ -380,7 +380,7 @@ fn run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes) -> (Stats, 
                     st.s5_max_est_diff = st.s5_max_est_diff.max(d);
                     if d.is_nan() || d > TOL_EST {
                         st.failures.push(format!(
-                            "{tag} point {k}: the controller's estimate is {d:.2e} from the replayed SPEC §5 filter\n{}",
+                            "{tag} point {k}: the controller's estimate is {d:.2e} from the replayed REFERENCE §5 filter\n{}",
                             drawn.yaml
                         ));
                     }
@@ -640,7 +640,7 @@ fn c_batch_source(batches: &[Batch]) -> String {
     for b in batches {
         let n = &b.name;
         let up = n.to_uppercase();
-        // SPEC §5: y instead of x with an estimator; v before the step; the estimate
+        // REFERENCE §5: y instead of x with an estimator; v before the step; the estimate
         // after it.
         let meas = if b.has_estimator { "NY" } else { "NX" };
         let (v_decl, v_read) = if b.nv > 0 {
@@ -718,7 +718,7 @@ fn rust_batch_source(batches: &[Batch]) -> String {
     );
     for (i, b) in batches.iter().enumerate() {
         let n = &b.name;
-        // SPEC §5: y instead of x with an estimator; v before the step; the estimate
+        // REFERENCE §5: y instead of x with an estimator; v before the step; the estimate
         // after it.
         let meas = if b.has_estimator { "NY" } else { "NX" };
         let v_read = if b.nv > 0 {
@@ -888,11 +888,11 @@ fn report(st: &Stats, label: &str) {
         st.ill, st.ill_points, st.ill_solved, st.max_kkt_ill, st.ill_errors, st.max_cond
     );
     println!(
-        "  SPEC §5: {} problems ({} with an estimator, {} with measured disturbances), {} points; controller estimate vs the replayed filter max {:.2e}",
+        "  REFERENCE §5: {} problems ({} with an estimator, {} with measured disturbances), {} points; controller estimate vs the replayed filter max {:.2e}",
         st.s5_problems, st.s5_estimator, st.s5_measured, st.s5_points, st.s5_max_est_diff
     );
     println!(
-        "  compiled (C and Rust batches): {} problems ({} with SPEC §5), {} points per language, {} mismatches",
+        "  compiled (C and Rust batches): {} problems ({} with REFERENCE §5), {} points per language, {} mismatches",
         st.compiled_problems, st.s5_compiled, st.compiled_points, st.compiled_mismatch
     );
     println!(

@@ -1,5 +1,5 @@
 //! `mpc-gen SPEC -o DIR` and `simulate --engine rust|c` through the command line:
-//! the files of SPEC §3, byte-identical on a second run, a foreign file never
+//! the files of REFERENCE §3, byte-identical on a second run, a foreign file never
 //! overwritten without --force, and the compiled engines against the reference.
 
 use std::path::{Path, PathBuf};

@@ -1,4 +1,4 @@
-//! SPEC §5 end to end: offset-free tracking under model mismatch and unmeasured step
+//! REFERENCE §5 end to end: offset-free tracking under model mismatch and unmeasured step
 //! disturbances, and the Kalman filter every engine runs.
 //!
 //! * Three seeded families of random specs, written as YAML text and compiled by
@@ -16,7 +16,7 @@
 //! * Asserted for every engine (reference, baked in-process, compiled C and Rust for the
 //!   first `COMPILED_PER_FAMILY` specs of each family): |y - r| <= 1e-6 at the end of
 //!   every hold (its last step before a previewed window reaches the next setpoint), no
-//!   error status, and the estimates equal the SPEC §5 filter replayed in the test from
+//!   error status, and the estimates equal the REFERENCE §5 filter replayed in the test from
 //!   the trace's y, u, v to 1e-9; the compiled engines' estimates equal the baked
 //!   engine's to 1e-9, the reference's to 1e-7 (its inputs are Clarabel's, polished).
 //!   The filter's own closed loop
@@ -264,7 +264,7 @@ impl Parts {
     }
 }
 
-/// The spectral radius of the linearised closed loop of SPEC §5 for the compiled
+/// The spectral radius of the linearised closed loop of REFERENCE §5 for the compiled
 /// problem: the mismatched plant, the Kalman filter and the unconstrained first move
 /// of the QP, u(k) = G θ(k) + g, θ = (x̂, d̂, v, u(k-1), window). The state is
 /// (x_p(k), z(k-1), u(k-1)); the terms in v, r, w only shift the equilibrium.
@@ -304,7 +304,7 @@ fn loop_radius(c: &Compiled) -> f64 {
     spectral_radius(&mm)
 }
 
-/// Aa, Ba, Ca built here from the problem's matrices (SPEC §5), not by the library.
+/// Aa, Ba, Ca built here from the problem's matrices (REFERENCE §5), not by the library.
 fn augmented(pb: &Problem) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>) {
     let est = pb.estimator.as_ref().expect("estimator");
     let (n, m, p, nd) = (pb.nx(), pb.nu(), pb.ny(), est.bd.ncols());
@@ -523,7 +523,7 @@ fn hold_end_offset(pb: &Problem, trace: &Trace) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// The SPEC §5 filter replayed from the trace's y, u, v with Aa, Ba, Bva, Ca, Dv built
+/// The REFERENCE §5 filter replayed from the trace's y, u, v with Aa, Ba, Bva, Ca, Dv built
 /// here from the problem's matrices and the problem's L: z(k) for every row.
 fn replay_filter(pb: &Problem, trace: &Trace) -> Vec<DVector<f64>> {
     let est = pb.estimator.as_ref().expect("estimator");
@@ -663,7 +663,7 @@ fn check_loop(case: &Case, engine: &mut dyn StepEngine, which: &str) -> (f64, f6
     let fe = est_diff(&estimates(&trace), &replay);
     assert!(
         fe <= TOL_EST,
-        "{label} {which}: estimate vs the replayed SPEC §5 filter {fe:.3e}\n{}",
+        "{label} {which}: estimate vs the replayed REFERENCE §5 filter {fe:.3e}\n{}",
         case.yaml
     );
     (off, fe, trace)
@@ -854,7 +854,7 @@ fn estimates_agree_on_examples() {
             let fe = est_diff(&e, &replay);
             assert!(
                 fe <= TOL_EST,
-                "{file} {which}: estimates differ from the replayed SPEC §5 filter by {fe:.3e}"
+                "{file} {which}: estimates differ from the replayed REFERENCE §5 filter by {fe:.3e}"
             );
             let identical = e == base;
             println!(

@@ -3,7 +3,7 @@
 //! The small runtime that generated controllers plug into.
 //!
 //! * `no_std` core (always): the [`Controller`] trait, the [`Scalar`] conversions and
-//!   the status convention of SPEC §4, plus [`impl_controller!`], which implements the
+//!   the status convention of REFERENCE §4, plus [`impl_controller!`], which implements the
 //!   trait for a module emitted by `mpc-gen` or `mpc!` (the emitted code itself depends
 //!   on nothing, not even on this crate).
 //! * `std` feature: [`std_support`] — the closed-loop runner, the constraint checker
@@ -19,7 +19,7 @@ extern crate std;
 #[cfg(feature = "std")]
 pub mod std_support;
 
-/// Status of one controller step (SPEC §4): 0 solved, > 0 a usable input that is not
+/// Status of one controller step (REFERENCE §4): 0 solved, > 0 a usable input that is not
 /// optimal (e.g. the iteration cap), < 0 an error (non-finite input, infeasible).
 pub type Status = i32;
 

@@ -37,7 +37,7 @@ fn verifier_finds_the_generated_controllers_equal_to_the_reference() {
     assert!(r.violations.is_empty(), "{:?}", r.violations);
 }
 
-/// `mpc!` on SPEC §5 specs: an estimator (step on y, the estimate read back) and a
+/// `mpc!` on REFERENCE §5 specs: an estimator (step on y, the estimate read back) and a
 /// measured disturbance (set_measured), run by the runtime's verifier in the spec's own
 /// closed loop (plant, load step, measured signal) beside the reference engine.
 #[test]

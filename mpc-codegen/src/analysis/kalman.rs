@@ -1,4 +1,4 @@
-//! The steady-state Kalman filter of SPEC §5, in filter form, on the augmented model
+//! The steady-state Kalman filter of REFERENCE §5, in filter form, on the augmented model
 //! `z = [x; d]`.
 //!
 //! `Pp` is the stabilising solution of the filter Riccati equation

@@ -164,12 +164,12 @@ pub fn complex_singular_values(m: &DMatrix<Complex<f64>>) -> Option<DVector<f64>
         .map(|s| s.singular_values)
 }
 
-/// The SPEC §2 rank threshold `max(rows, cols) · ε · σ_max`.
+/// The REFERENCE §2 rank threshold `max(rows, cols) · ε · σ_max`.
 pub fn rank_threshold(rows: usize, cols: usize, sigma_max: f64) -> f64 {
     rows.max(cols) as f64 * RANK_EPS * sigma_max
 }
 
-/// Number of singular values that do not count as zero: SPEC §2 zeroes those
+/// Number of singular values that do not count as zero: REFERENCE §2 zeroes those
 /// *below* the threshold, and a zero singular value is always zero (so the zero
 /// matrix, whose threshold is 0, has rank 0).
 pub fn count_above(sv: &DVector<f64>, threshold: f64) -> usize {

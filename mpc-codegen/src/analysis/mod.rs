@@ -1,7 +1,7 @@
 //! Control-theory analysis: discretisation, rank and PBH tests, definiteness,
 //! the discrete algebraic Riccati equation, LQR and receding-horizon gains, and
-//! the steady-state target map of SPEC §2, and the steady-state Kalman filter of
-//! SPEC §5.
+//! the steady-state target map of REFERENCE §2, and the steady-state Kalman filter of
+//! REFERENCE §5.
 //!
 //! Everything works on dense `f64` nalgebra matrices and never panics on finite
 //! input (nor on non-finite input, which gives conservative answers or errors).

@@ -187,7 +187,7 @@ fn pbh(a: &DMatrix<f64>, b: &DMatrix<f64>, tested: fn(&Complex<f64>) -> bool) ->
 }
 
 /// Stabilisability of (A, B) by the PBH test: `rank [A - λI, B] = n` for every
-/// eigenvalue with `|λ| >= 1` (SPEC §2: marginal modes count as not stable;
+/// eigenvalue with `|λ| >= 1` (REFERENCE §2: marginal modes count as not stable;
 /// eigenvalues within [`UNIT_CIRCLE_TOL`] inside the circle are tested too).
 /// Rank deficiency means `σ_min <= PBH_RTOL · σ_max` (complex SVD, B rescaled to
 /// the norm of A).

@@ -1,16 +1,16 @@
-//! Steady-state target optimisation (SPEC §2).
+//! Steady-state target optimisation (REFERENCE §2).
 
 use nalgebra::DMatrix;
 
 use super::linalg::{all_finite, count_above, rank_threshold, solve_lu, svd};
 
-/// The steady-state target map of SPEC §2.
+/// The steady-state target map of REFERENCE §2.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Ssto {
     /// `[xs; us] = map · r`, (n + m) × p.
     pub map: DMatrix<f64>,
     /// `[xs; us] = full · [e; r]` for `T [xs; us] = [e; r]`, (n + m) × (n + p), by the
-    /// same rule (SPEC §5 moves the steady state with `e = Bv v + Bd d̂`). Its last p
+    /// same rule (REFERENCE §5 moves the steady state with `e = Bv v + Bd d̂`). Its last p
     /// columns equal `map` up to rounding (`map` is computed on its own, so that specs
     /// without §5 keep their exact bits).
     pub full: DMatrix<f64>,
@@ -34,7 +34,7 @@ pub struct Ssto {
 /// Steady-state target map for `T [xs; us] = [0; r]`, `T = [[I - A, -B], [C, D]]`
 /// ((n + p) × (n + m)).
 ///
-/// Per SPEC §2: exact (LU solve) where T is square and invertible; otherwise the
+/// Per REFERENCE §2: exact (LU solve) where T is square and invertible; otherwise the
 /// minimum-norm least-squares solution `T^+ [0; I_p]`, where singular values below
 /// `max(rows, cols) · ε · σ_max` (ε = `f64::EPSILON`) count as zero, both for the
 /// invertibility test and in the pseudo-inverse.

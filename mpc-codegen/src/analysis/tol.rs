@@ -6,7 +6,7 @@
 
 /// Machine epsilon used in the rank threshold `max(rows, cols) · ε · σ_max`.
 ///
-/// SPEC §2 fixes this rule (with ε the f64 machine epsilon) for the steady-state
+/// REFERENCE §2 fixes this rule (with ε the f64 machine epsilon) for the steady-state
 /// target matrix; [`super::numerical_rank`] and the Krylov rank tests use the same
 /// rule so that every "rank" in the analysis means the same thing. It is the
 /// classic LAPACK/NumPy `matrix_rank` default: singular values below it are at
@@ -31,7 +31,7 @@ pub const DECOMP_MAX_ITER_PER_DIM: usize = 1000;
 /// Eigenvalues with `|λ| >= 1 - UNIT_CIRCLE_TOL` are treated as "not stable" and
 /// therefore PBH-tested by [`super::stabilizable`] / [`super::detectable`].
 ///
-/// SPEC §2 counts `|λ| >= 1` as not stable, so marginal modes must be tested. A
+/// REFERENCE §2 counts `|λ| >= 1` as not stable, so marginal modes must be tested. A
 /// computed eigenvalue of a mode that is exactly on the unit circle can land
 /// slightly inside it: the error of an eigenvalue in a Jordan block of size k
 /// is of order ε^(1/k) (≈ 1.5e-8 for k = 2, ≈ 6e-6 for k = 3). 1e-6 catches
@@ -45,7 +45,7 @@ pub const UNIT_CIRCLE_TOL: f64 = 1e-6;
 ///
 /// The eigenvalue λ is itself computed, with a backward error of order
 /// `n · ε · ‖A‖`, so for a truly uncontrollable mode `σ_min` is of that order,
-/// not zero: the SPEC rank threshold `max(rows, cols) · ε · σ_max` would be too
+/// not zero: the rank threshold of REFERENCE §2 `max(rows, cols) · ε · σ_max` would be too
 /// tight and could call an uncontrollable mode controllable. 1e-10 leaves four
 /// to five orders of magnitude of margin above that rounding level, while a
 /// mode whose PBH margin is below 1e-10 is so weakly controllable that the

@@ -118,7 +118,7 @@ pub fn zoh(a: &DMatrix<f64>, b: &DMatrix<f64>, dt: f64) -> (DMatrix<f64>, DMatri
 
 /// Zero-order hold of `x' = A x + B_1 u_1 + ... + B_k u_k`: one [`zoh`] of A with the
 /// stacked input matrix `[B_1 ... B_k]`, split back into the discrete-time blocks
-/// (SPEC §5: the model's B, Bv and Bd are discretised together).
+/// (REFERENCE §5: the model's B, Bv and Bd are discretised together).
 ///
 /// A single block gives exactly `zoh(a, b, dt)`, bit for bit. Never panics: a block
 /// whose row count differs from A's makes every result NaN (see [`zoh`]).

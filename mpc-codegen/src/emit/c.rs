@@ -1,4 +1,4 @@
-//! The C emitter: a baked controller → `<name>.h` and `<name>.c` (SPEC §4), C99 that
+//! The C emitter: a baked controller → `<name>.h` and `<name>.c` (REFERENCE §4), C99 that
 //! needs nothing beyond the C standard library and allocates nothing.
 //!
 //! The text comes from tera templates embedded in the binary (`templates/`, autoescape
@@ -27,7 +27,7 @@ const HEADER_TEMPLATE: &str = include_str!("../../templates/controller.h.tera");
 const SOURCE_TEMPLATE: &str = include_str!("../../templates/controller.c.tera");
 /// The QP routine in C, with the placeholder prefixes `mpck_` and `MPCK_`.
 pub const KERNEL_C_SOURCE: &str = include_str!("../../templates/kernel.c.in");
-/// The state estimator in C (SPEC §5), with the same placeholder prefixes.
+/// The state estimator in C (REFERENCE §5), with the same placeholder prefixes.
 pub const ESTIMATOR_C_SOURCE: &str = include_str!("../../templates/estimator.c.in");
 
 /// Values per line in the emitted arrays.
@@ -149,7 +149,7 @@ fn render(name: &'static str, template: &str, ctx: &tera::Context) -> Result<Str
     t.render(name, ctx).map_err(err)
 }
 
-/// The SPEC §5 measurement side's arrays and workspace fields (the filter's data,
+/// The REFERENCE §5 measurement side's arrays and workspace fields (the filter's data,
 /// its state, v and the QP's state part `xs`); returns whether the controller has a
 /// measurement side at all. C has no empty arrays: a field of length 0 (no measured
 /// disturbance) is declared with one unused element.

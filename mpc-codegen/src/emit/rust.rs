@@ -741,7 +741,7 @@ fn emit_gain_law(
     Ok(out)
 }
 
-/// What the SPEC §5 measurement side adds to a controller module: the constants ND,
+/// What the REFERENCE §5 measurement side adds to a controller module: the constants ND,
 /// NV, HAS_ESTIMATOR (every controller has them), and with an estimator or measured
 /// disturbances the filter's statics, the workspace fields, `state_part` (which turns
 /// y(k) — or x(k) and v(k) — into the QP's state part `xs`), `set_measured` and

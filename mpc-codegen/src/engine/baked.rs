@@ -40,7 +40,7 @@ macro_rules! baked_engine {
             /// cond(H) above the scalar's threshold: "solved" is reported as
             /// [`crate::bake::status::ILL_CONDITIONED`].
             ill: bool,
-            /// The measurement side (SPEC §5): the filter and v, or x passed through.
+            /// The measurement side (REFERENCE §5): the filter and v, or x passed through.
             frontend: $front,
         }
 
@@ -91,7 +91,7 @@ macro_rules! baked_engine {
             }
 
             /// The bare QP routine: `step` then takes the whole state part of θ (x, and
-            /// with SPEC §5 d̂ and v) instead of what the controller's step takes.
+            /// with REFERENCE §5 d̂ and v) instead of what the controller's step takes.
             pub fn theta_level(mut self) -> Self {
                 self.frontend = $front::passthrough(0);
                 self
@@ -486,7 +486,7 @@ mod tests {
         let extra = pb.nd() + pb.nv();
         for t in 0..random {
             let x = DVector::from_fn(n, |i, _| 1.1 * rng.uniform(xscale[i]));
-            // θ's d̂ and v (SPEC §5) in ±1.
+            // θ's d̂ and v (REFERENCE §5) in ±1.
             let x = if extra > 0 {
                 let more = DVector::from_fn(extra, |_, _| rng.uniform(1.0));
                 DVector::from_iterator(n + extra, x.iter().chain(more.iter()).copied())

@@ -2,7 +2,7 @@
 //! system's compiler into a small driver process that answers one step per line.
 //!
 //! The protocol is plain text, one request per line: the state x (with an estimator,
-//! SPEC §5: the measured output y), the measured disturbance v (when there is one),
+//! REFERENCE §5: the measured output y), the measured disturbance v (when there is one),
 //! u(k-1) and the reference window as the hexadecimal bit patterns of f64 values; the
 //! answer is `status iterations u... [xhat... dhat...]` with the numbers again as bit
 //! patterns (the estimate with an estimator). Bits, not decimals, so

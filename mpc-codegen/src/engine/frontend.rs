@@ -1,4 +1,4 @@
-//! The measurement side of the in-process engines (SPEC §5): what turns the
+//! The measurement side of the in-process engines (REFERENCE §5): what turns the
 //! controller's input (x(k), or y(k) with an estimator) and the measured disturbance
 //! v(k) into the state part `(x̂, d̂, v)` of the QP parameter θ.
 //!

@@ -3,7 +3,7 @@
 //! * [`reference::ReferenceEngine`]: Clarabel (interior point) with an exact
 //!   active-set polish; the yardstick the generated controllers are compared to.
 //!
-//! Status convention (SPEC §4): 0 solved, > 0 usable but not optimal, < 0 error; see
+//! Status convention (REFERENCE §4): 0 solved, > 0 usable but not optimal, < 0 error; see
 //! [`status`].
 
 pub mod baked;

@@ -93,7 +93,7 @@ pub struct Solution {
 /// Clarabel-based reference engine over one [`ParametricQp`].
 pub struct ReferenceEngine {
     qp: ParametricQp,
-    /// The measurement side (SPEC §5): the filter and v, or x passed through.
+    /// The measurement side (REFERENCE §5): the filter and v, or x passed through.
     frontend: Frontend,
     chol: Cholesky<f64, Dyn>,
     p_csc: CscMatrix<f64>,
@@ -111,7 +111,7 @@ impl std::fmt::Debug for ReferenceEngine {
 
 impl ReferenceEngine {
     /// An engine for the given QP (fails only if H is not positive definite). Its
-    /// `step` takes the whole state part of θ (x, and with SPEC §5 d̂ and v).
+    /// `step` takes the whole state part of θ (x, and with REFERENCE §5 d̂ and v).
     pub fn new(qp: ParametricQp) -> Result<Self, QpError> {
         let chol =
             qp.h.clone()
@@ -154,7 +154,7 @@ impl ReferenceEngine {
 
     /// An engine for the QP `qp` of `problem` that is a whole controller, as the
     /// generated code is: `step` takes what the generated step takes — x(k), or with an
-    /// estimator (SPEC §5) y(k), for which it runs the controller's Kalman filter (the
+    /// estimator (REFERENCE §5) y(k), for which it runs the controller's Kalman filter (the
     /// generated controllers' own routine, in f64) — and `set_measured` gives v(k).
     /// [`ReferenceEngine::new`] is the bare QP solver, whose `step` takes the whole
     /// state part (x, d̂, v) of θ.

@@ -16,7 +16,7 @@
 /// `EPS_ZERO`, `EPS_FEAS` and `THETA_MAX` are defined).
 pub const KERNEL_SOURCE: &str = include_str!("kernel.rs");
 
-/// The state estimator's source text (SPEC §5), emitted verbatim into controllers with
+/// The state estimator's source text (REFERENCE §5), emitted verbatim into controllers with
 /// an `estimator` (after `type Real` is defined).
 pub const ESTIMATOR_SOURCE: &str = include_str!("estimator.rs");
 

@@ -20,7 +20,7 @@
 //! candidate. The final rows keep their shift, so in the QP they move with the target
 //! `(xs_N, us_N)` of θ.
 //!
-//! **Targets that move online (SPEC §5).** With a disturbance model or measured
+//! **Targets that move online (REFERENCE §5).** With a disturbance model or measured
 //! disturbances the target moves with d̂(k) and v(k), so no finite list of candidates
 //! covers it. The set is then the maximal admissible set of the *extended* system
 //! `(e, w)`, `e+ = A_K e`, `w+ = w`, with `w = (d, v, r)` the held target parameter:
@@ -67,7 +67,7 @@ pub const REDUNDANCY_TOL: f64 = 1e-9;
 /// `ADMISSIBLE_MARGIN · (1 + |b_i|)`.
 pub const ADMISSIBLE_MARGIN: f64 = 1e-9;
 
-/// λ of the extended construction (targets that move online, SPEC §5): the held target
+/// λ of the extended construction (targets that move online, REFERENCE §5): the held target
 /// is kept in the admissible steady states contracted by λ about an interior point.
 /// 0.99 keeps 99 % of every constraint's range for the target while making the set
 /// finitely determined (λ = 1 would not be).
@@ -84,7 +84,7 @@ pub struct InvariantSet {
     pub shift_x: DMatrix<f64>,
     /// Target shift on us (nr × m).
     pub shift_u: DMatrix<f64>,
-    /// Shift on the output offset yo = Dv v + Cd d̂ (nr × p; zero without SPEC §5).
+    /// Shift on the output offset yo = Dv v + Cd d̂ (nr × p; zero without REFERENCE §5).
     pub shift_o: DMatrix<f64>,
     /// Determination index t*: the set is the constraints on `A_K^t e`, t = 0..t*.
     pub index: usize,
@@ -95,7 +95,7 @@ pub struct InvariantSet {
     /// Number of candidate targets redundancy was decided for (0 for the extended
     /// construction, which decides it for every target in the contracted set).
     pub candidates: usize,
-    /// True when the set was built on the extended system (e, w) (SPEC §5 targets).
+    /// True when the set was built on the extended system (e, w) (REFERENCE §5 targets).
     pub extended: bool,
 }
 
@@ -230,7 +230,7 @@ pub(crate) fn base_rows(problem: &Problem) -> Vec<BaseRow> {
     out
 }
 
-/// The maps of the held target parameter `w = (d, v, r)` (nd + nv + p) of SPEC §5 to
+/// The maps of the held target parameter `w = (d, v, r)` (nd + nv + p) of REFERENCE §5 to
 /// the target and the output offset: `xs = mx w`, `us = mu w`, `yo = mo w`.
 pub(crate) fn target_maps(problem: &Problem) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>) {
     let (n, m, p) = (problem.nx(), problem.nu(), problem.ny());
@@ -703,7 +703,7 @@ mod tests {
         );
     }
 
-    /// The extended set (SPEC §5 targets): for random held (d, v, r) in the contracted
+    /// The extended set (REFERENCE §5 targets): for random held (d, v, r) in the contracted
     /// target set, every sampled e inside the slice is admissible (u, x, y with the
     /// output offset) and A_K e stays inside: the slice is invariant for that target.
     #[test]

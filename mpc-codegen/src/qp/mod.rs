@@ -1,6 +1,6 @@
 //! The offline compilation of a [`Problem`] into one parametric QP.
 //!
-//! At every step k the controller solves (SPEC §2)
+//! At every step k the controller solves (REFERENCE §2)
 //!
 //! ```text
 //! min_z  ½ z'Hz + (f0 + F θ)'z
@@ -10,21 +10,21 @@
 //!
 //! with the parameter `θ = (x(k) [n], d̂(k) [nd], v(k) [nv], u(k-1) [m], r(k), ...,
 //! r(k+N) [p (N+1)])`, always this layout (with `preview: false` the columns of
-//! r(k+1..k+N) are simply zero; nd = nv = 0 without SPEC §5, so θ is then
+//! r(k+1..k+N) are simply zero; nd = nv = 0 without REFERENCE §5, so θ is then
 //! `(x, u(k-1), r)`). The first `n + nd + nv` entries are the "state part" of θ that
 //! the engines fill: x (or the estimate x̂), the disturbance estimate d̂ and the
 //! measured disturbance v, both held over the horizon. They enter the prediction
 //! `x_{j+1} = A x_j + B u_j + Bd d̂ + Bv v`, every predicted output (an offset
-//! `Cd d̂ + Dv v`) and the targets of SPEC §5; no back end knows what they mean. And
+//! `Cd d̂ + Dv v`) and the targets of REFERENCE §5; no back end knows what they mean. And
 //! the decision `z = (u_0, ..., u_{N-1} [m N], s [nslack])`, `s` the slacks of the soft
 //! rows. The model is condensed: `x_j = A^j x(k) + Σ_{i<j} A^{j-1-i} B u_i`.
-//! With `terminal: tracking` (SPEC §6) z is `(u_0, ..., u_{N-1}, θ_s, s)`: the artificial
+//! With `terminal: tracking` (REFERENCE §6) z is `(u_0, ..., u_{N-1}, θ_s, s)`: the artificial
 //! steady state θ_s sits between the inputs and the slacks, every target is
 //! `M θ_s + m_0(θ)` and the offset cost is added (see [`tracking`]).
 //!
-//! **Objective scale.** `½ z'Hz + (f0 + Fθ)'z + θ' C_θ θ` equals the SPEC §2 cost
+//! **Objective scale.** `½ z'Hz + (f0 + Fθ)'z + θ' C_θ θ` equals the REFERENCE §2 cost
 //! *exactly* (not half of it) plus the slack penalty, so `H = 2 (Γ'Q̃Γ + R̃ + move terms)`.
-//! Multipliers of the rows are therefore multipliers for the SPEC cost.
+//! Multipliers of the rows are therefore multipliers for the spec's cost.
 //!
 //! **Equality rows.** The terminal equality `x_N = xs_N` is a separate equality block
 //! (`g_eq`, `w_eq`, `e_eq`, `rows_eq`), never a pair of opposite inequalities. A dual
@@ -35,7 +35,7 @@
 //!
 //! **Soft constraints (exact ℓ1 penalty).** Each row of a softened group (`XMin`,
 //! `XMax`, `XPoly` for `soft.x`; `YMin`, `YMax` for `soft.y`) gets its own slack
-//! `s_i >= 0`: `G_i z - s_i <= w_i + E_i θ`. The penalty added to the SPEC cost is
+//! `s_i >= 0`: `G_i z - s_i <= w_i + E_i θ`. The penalty added to the spec's cost is
 //!
 //! ```text
 //! ρ Σ_i s_i  +  ½ ε_s Σ_i s_i²,    ε_s = SLACK_QUAD_REL · ρ,
@@ -43,7 +43,7 @@
 //!
 //! ρ the group's weight. The quadratic part keeps H positive definite; its gradient
 //! vanishes at s = 0, so it does not change exactness: with λ_i the multipliers of the
-//! hard problem (for the SPEC cost and the rows as written: `x_i <= max_i`,
+//! hard problem (for the spec's cost and the rows as written: `x_i <= max_i`,
 //! `-(x_i) <= -min_i`, `(P x)_i <= q_i`, `y_i <= max_i`, ...), the hard solution
 //! `(z*, s = 0)` satisfies the soft problem's KKT conditions iff `ρ >= λ_i` for every
 //! softened row i, and since the soft QP is strictly convex it is then *the* soft
@@ -347,7 +347,7 @@ pub struct ParametricQp {
     pub f0: DVector<f64>,
     /// Parametric linear term (nz × nθ).
     pub f: DMatrix<f64>,
-    /// θ-only part of the cost: the SPEC cost is `½z'Hz + (f0+Fθ)'z + θ' cost_theta θ`
+    /// θ-only part of the cost: the spec's cost is `½z'Hz + (f0+Fθ)'z + θ' cost_theta θ`
     /// (minus the slack penalty). Symmetric, nθ × nθ.
     pub cost_theta: DMatrix<f64>,
     /// Inequality rows (nc × nz).
@@ -383,7 +383,7 @@ pub struct ParametricQp {
     /// `u_j = K x_j + v_j`, and the map gives the input sequence back. Either way the
     /// first m entries of z are u_0, the input to apply.
     pub u_map: Option<prestab::InputMap>,
-    /// With `terminal: tracking` (SPEC §6): the steady-state manifold, the contracted
+    /// With `terminal: tracking` (REFERENCE §6): the steady-state manifold, the contracted
     /// admissible steady states and the terminal set in use; z's entries
     /// `m N .. m N + n_s` are θ_s.
     pub tracking: Option<TrackingData>,
@@ -411,7 +411,7 @@ impl ParametricQp {
     }
 
     /// Stacks θ = (state part, u_prev, window), the state part being `(x, d̂, v)`
-    /// (just x without SPEC §5). Wrong lengths give a θ of the wrong length (which the
+    /// (just x without REFERENCE §5). Wrong lengths give a θ of the wrong length (which the
     /// engines reject), never a panic.
     pub fn theta(
         &self,
@@ -459,7 +459,7 @@ impl ParametricQp {
         }
     }
 
-    /// The full objective `½ z'Hz + (f0 + Fθ)'z + θ' cost_theta θ`: the SPEC cost of the
+    /// The full objective `½ z'Hz + (f0 + Fθ)'z + θ' cost_theta θ`: the spec's cost of the
     /// inputs in z plus the slack penalty.
     /// NaN when a length does not fit.
     pub fn objective(&self, z: &DVector<f64>, theta: &DVector<f64>) -> f64 {
@@ -675,7 +675,7 @@ pub fn build(problem: &Problem) -> Result<ParametricQp, QpError> {
 }
 
 /// The θ selections of one problem: the targets of every stage, u(k-1) and, with
-/// SPEC §5, the constant offsets of the prediction and of the outputs.
+/// REFERENCE §5, the constant offsets of the prediction and of the outputs.
 struct Selectors {
     n: usize,
     m: usize,
@@ -683,16 +683,16 @@ struct Selectors {
     ntheta: usize,
     n_state: usize,
     preview: bool,
-    /// `[xs; us] = T⁺ [e; r]`, as the SPEC §2 map on r alone without SPEC §5 (so that
+    /// `[xs; us] = T⁺ [e; r]`, as the REFERENCE §2 map on r alone without REFERENCE §5 (so that
     /// such specs keep their exact bits).
     mx: DMatrix<f64>,
     mu: DMatrix<f64>,
-    /// With SPEC §5: the offset columns of the targets, `[xs; us] += off θ` for
+    /// With REFERENCE §5: the offset columns of the targets, `[xs; us] += off θ` for
     /// `e = Bd d̂ + Bv v` and `r -= Cd d̂ + Dv v`.
     target_offset: Option<DMatrix<f64>>,
-    /// With SPEC §5: `Bd d̂ + Bv v` as n × nθ (added to every predicted step).
+    /// With REFERENCE §5: `Bd d̂ + Bv v` as n × nθ (added to every predicted step).
     offset_x: Option<DMatrix<f64>>,
-    /// With SPEC §5: `Cd d̂ + Dv v` as p × nθ (added to every predicted output).
+    /// With REFERENCE §5: `Cd d̂ + Dv v` as p × nθ (added to every predicted output).
     offset_y: Option<DMatrix<f64>>,
     /// u(k-1) from θ (m × nθ).
     uprev: DMatrix<f64>,
@@ -771,7 +771,7 @@ impl Selectors {
         }
     }
 
-    /// A predicted output's θ part `mm` plus the SPEC §5 output offset.
+    /// A predicted output's θ part `mm` plus the REFERENCE §5 output offset.
     fn with_y_offset(&self, mm: DMatrix<f64>) -> DMatrix<f64> {
         match &self.offset_y {
             Some(oy) => mm + oy,
@@ -782,7 +782,7 @@ impl Selectors {
 
 /// [`build`] in the plain (`prestabilise = false`) or the pre-stabilised basis.
 pub fn build_with(problem: &Problem, prestabilise: bool) -> Result<ParametricQp, QpError> {
-    // SPEC §6: θ_s joins the decision variables after the inputs (never pre-stabilised).
+    // REFERENCE §6: θ_s joins the decision variables after the inputs (never pre-stabilised).
     let trk_data = match problem.tracking() {
         Some(cfg) => Some(tracking::tracking_data(problem, cfg)?),
         None => None,
@@ -881,7 +881,7 @@ pub fn build_with(problem: &Problem, prestabilise: bool) -> Result<ParametricQp,
         &en_m,
         &problem.p,
     );
-    // SPEC §6: the offset cost (ys - r(k))' T (ys - r(k)).
+    // REFERENCE §6: the offset cost (ys - r(k))' T (ys - r(k)).
     if let (Some(t), Some(d)) = (&trk, &trk_data) {
         let m_off = &t.my - sel.r(0);
         add_quad(
@@ -1141,7 +1141,7 @@ pub fn build_with(problem: &Problem, prestabilise: bool) -> Result<ParametricQp,
     })
 }
 
-/// The SPEC §2 cost of the input sequence `u_sequence = (u_0, ..., u_{N-1})` at θ,
+/// The REFERENCE §2 cost of the input sequence `u_sequence = (u_0, ..., u_{N-1})` at θ,
 /// evaluated stage by stage by simulating the model (a reference for tests; slacks
 /// are not part of it). Returns NaN when a length does not fit.
 pub fn stage_cost_bruteforce(
@@ -1226,7 +1226,7 @@ mod tests {
         }
     }
 
-    /// With SPEC §5's d̂ and v in θ: the condensed cost is the stage-by-stage cost of
+    /// With REFERENCE §5's d̂ and v in θ: the condensed cost is the stage-by-stage cost of
     /// the model with the offsets held, and every output row is `C x_j + D u_j + Cd d̂
     /// + Dv v` against its bound.
     #[test]

@@ -73,7 +73,7 @@ pub(crate) struct Prediction {
 /// The condensed prediction of `x_{j+1} = A x_j + B u_j`, `x_0` = θ's first n entries,
 /// over `nu = m N` decision variables; with `k = Some(K)` pre-stabilised
 /// (`u_j = K x_j + z_j` for j >= 1), else plain (`u_j = z_j`). `offset` (n × nθ) is a
-/// constant input of every step (SPEC §5: `Bd d̂ + Bv v`): `x_{j+1} = A x_j + B u_j +
+/// constant input of every step (REFERENCE §5: `Bd d̂ + Bv v`): `x_{j+1} = A x_j + B u_j +
 /// offset θ`.
 pub(crate) fn predict(
     a: &DMatrix<f64>,

@@ -234,7 +234,7 @@ pub(crate) fn random_problem(
     pb
 }
 
-/// Adds random SPEC §5 disturbance matrices: an explicit model (Bd n × nd, Cd p × nd)
+/// Adds random REFERENCE §5 disturbance matrices: an explicit model (Bd n × nd, Cd p × nd)
 /// and measured disturbances (Bv n × nv, Dv p × nv). The filter fields are placeholders
 /// (the QP does not read them).
 pub(crate) fn add_disturbances(pb: &mut Problem, rng: &mut Rng, nd: usize, nv: usize) {

@@ -1,4 +1,4 @@
-//! MPC for tracking (SPEC §6, `constraints.terminal: tracking`): an artificial steady
+//! MPC for tracking (REFERENCE §6, `constraints.terminal: tracking`): an artificial steady
 //! state θ_s among the decision variables (Limon, Alvarado, Alamo & Camacho,
 //! Automatica 44, 2008; the output form of Ferramosca et al., 2009).
 //!
@@ -6,7 +6,7 @@
 //! `(xs, us) = M θ_s + m_0`, with M an orthonormal basis of the null space of
 //! `[A - I, B]` ((n + m) × n_s, n_s = m for a stabilisable pair) and m_0 the
 //! minimum-norm solution of `(A - I) xs + B us = -(Bv v + Bd d̂)` (affine in θ's d̂ and
-//! v, zero without SPEC §5); `ys = C xs + D us + Dv v + Cd d̂`.
+//! v, zero without REFERENCE §5); `ys = C xs + D us + Dv v + Cd d̂`.
 //!
 //! **The QP.** `z = (u_0, ..., u_{N-1}, θ_s, slacks)`. Every stage's target and the
 //! terminal target are `(xs, us)` (now linear in z and affine in θ), and the offset
@@ -23,7 +23,7 @@
 //!
 //! **The terminal set.** The maximal admissible set of the extended closed loop
 //! `e+ = (A + BK) e`, `w+ = w` under every hard x, u, du (the LQR tail's moves) and y
-//! constraint, with w in the contracted set: exactly the construction of SPEC §5's
+//! constraint, with w in the contracted set: exactly the construction of REFERENCE §5's
 //! moving targets ([`super::invariant`]), with the target map `M θ_s + m_0`. Finitely
 //! determined thanks to λ < 1; when it is not within the work limits the terminal
 //! constraint falls back to `x_N = xs` (the equality form of the same paper).
@@ -63,7 +63,7 @@ impl TrackingForm {
     }
 }
 
-/// Everything the QP and `check` need of SPEC §6.
+/// Everything the QP and `check` need of REFERENCE §6.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrackingData {
     /// Dimension n_s of θ_s.
@@ -276,7 +276,7 @@ pub fn admissible_centre(problem: &Problem) -> Result<(DVector<f64>, f64), QpErr
     centre(&steady_constraints(&base, &shifts)?, maps.0.ncols())
 }
 
-/// The whole SPEC §6 construction for a problem whose terminal is `tracking`.
+/// The whole REFERENCE §6 construction for a problem whose terminal is `tracking`.
 pub fn tracking_data(problem: &Problem, cfg: &Tracking) -> Result<TrackingData, QpError> {
     let (basis, offset) = manifold(problem).ok_or_else(|| QpError::Lp("SVD failed".into()))?;
     let ns = basis.ncols();
@@ -473,7 +473,7 @@ pub(super) type EqBlock = (
     Vec<super::RowKind>,
 );
 
-/// The terminal rows of SPEC §6: the set (or `x_N = xs`, returned as the equality
+/// The terminal rows of REFERENCE §6: the set (or `x_N = xs`, returned as the equality
 /// block), the hand-over move of the LQR tail against the du bounds, and the
 /// contracted steady-state rows. `gx_n`, `px_n`: x_N's maps; `su_l`, `pu_l`: u_{N-1}'s.
 #[allow(clippy::too_many_arguments)]
@@ -586,7 +586,7 @@ mod tests {
     }
 
     /// The condensed tracking objective is the stage-by-stage cost with the artificial
-    /// steady state as every target plus the offset cost, also with SPEC §5's d̂ and v
+    /// steady state as every target plus the offset cost, also with REFERENCE §5's d̂ and v
     /// and soft output bounds; the contracted rows read `s' w - bt`.
     #[test]
     fn objective_is_the_tracking_cost() {

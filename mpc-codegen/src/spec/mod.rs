@@ -2,7 +2,7 @@
 //!
 //! Three stages, each with its own module:
 //! 1. [`yaml`] parses text into a located tree under a resource budget;
-//! 2. [`schema`] reads every key of SPEC §1 into a shape-checked [`schema::RawSpec`];
+//! 2. [`schema`] reads every key of REFERENCE §1 into a shape-checked [`schema::RawSpec`];
 //! 3. [`validate`] runs the theory checks and builds the [`crate::problem::Problem`].
 
 pub mod error;

@@ -1,4 +1,4 @@
-//! The schema of SPEC §1: a located YAML tree → a shape-checked [`RawSpec`].
+//! The schema of REFERENCE §1: a located YAML tree → a shape-checked [`RawSpec`].
 //!
 //! This stage knows every key, every shorthand and every default. It checks that
 //! keys exist, that values have the right kind, that numbers are finite (bounds may
@@ -53,7 +53,7 @@ pub const SOFT_WEIGHT_RANGE: (f64, f64) = (1e-12, 1e12);
 pub const MAX_POLY_ROWS: usize = 10_000;
 /// Largest `codegen.max_iter`.
 pub const MAX_QP_ITER: u64 = 100_000;
-/// Most measured disturbances nv (SPEC §5): as many as inputs, which they resemble.
+/// Most measured disturbances nv (REFERENCE §5): as many as inputs, which they resemble.
 pub const MAX_MEASURED: usize = MAX_INPUTS;
 
 /// Keywords of C (C99/C11/C23) and Rust (2015–2024, reserved included), and names that
@@ -209,9 +209,9 @@ pub struct RawSpec {
     pub plant_b: Option<DMatrix<f64>>,
     /// Codegen options.
     pub codegen: Codegen,
-    /// The estimator of SPEC §5 as written; `None`: the controller is given x(k).
+    /// The estimator of REFERENCE §5 as written; `None`: the controller is given x(k).
     pub estimator: Option<RawEstimator>,
-    /// The measured disturbances of SPEC §5 as written (Bv continuous-time when the
+    /// The measured disturbances of REFERENCE §5 as written (Bv continuous-time when the
     /// model is); `None`: nv = 0.
     pub measured: Option<RawMeasured>,
     /// `simulation.disturbance.input` (m values).
@@ -256,7 +256,7 @@ impl RawDisturbance {
     }
 }
 
-/// The `estimator` key of SPEC §5 after the schema stage (shapes checked).
+/// The `estimator` key of REFERENCE §5 after the schema stage (shapes checked).
 #[derive(Debug, Clone, PartialEq)]
 pub struct RawEstimator {
     /// The disturbance model.
@@ -271,7 +271,7 @@ pub struct RawEstimator {
     pub x0: DVector<f64>,
 }
 
-/// The `measured_disturbance` key of SPEC §5 after the schema stage.
+/// The `measured_disturbance` key of REFERENCE §5 after the schema stage.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RawMeasured {
     /// Bv as written (n × nv).
@@ -1592,7 +1592,7 @@ fn read_constraints(rd: &mut Reader, node: &Node, n: usize, m: usize, p: usize) 
     Ok(out)
 }
 
-/// SPEC §6: the `tracking` block (only with `constraints.terminal: tracking`, whose
+/// REFERENCE §6: the `tracking` block (only with `constraints.terminal: tracking`, whose
 /// defaults it overrides: T = 100 I, λ = 0.99, the invariant terminal set). Under
 /// tracking the reference is not previewed: `trajectory.preview: true` is an error and
 /// the default becomes false. T's definiteness is judged by the validation stage.
@@ -1683,7 +1683,7 @@ fn read_tracking(
     Ok(())
 }
 
-/// What a signal read by the reference rules of SPEC §2 is called in messages: the
+/// What a signal read by the reference rules of REFERENCE §2 is called in messages: the
 /// reference `trajectory` and the measured disturbance `simulation.measured` share
 /// [`read_signal`].
 struct SignalKind {
@@ -1703,7 +1703,7 @@ struct SignalKind {
     preview: bool,
 }
 
-/// The reference trajectory of SPEC §2.
+/// The reference trajectory of REFERENCE §2.
 const REFERENCE: SignalKind = SignalKind {
     path: "trajectory",
     a_signal: "a trajectory",
@@ -1714,7 +1714,7 @@ const REFERENCE: SignalKind = SignalKind {
     preview: true,
 };
 
-/// The measured disturbance signal v(k) of SPEC §5.
+/// The measured disturbance signal v(k) of REFERENCE §5.
 const MEASURED: SignalKind = SignalKind {
     path: "simulation.measured",
     a_signal: "a measured disturbance signal",
@@ -1725,7 +1725,7 @@ const MEASURED: SignalKind = SignalKind {
     preview: false,
 };
 
-/// A signal by the reference rules of SPEC §2: `points` (each of `len` numbers),
+/// A signal by the reference rules of REFERENCE §2: `points` (each of `len` numbers),
 /// `hold` or `times`, `interpolate`, and `preview` where `kind` has it.
 fn read_signal(rd: &mut Reader, node: &Node, kind: &SignalKind, len: usize) -> R<Trajectory> {
     let path = kind.path;
@@ -1905,7 +1905,7 @@ fn read_step(
     Ok(StepDisturbance { at, value })
 }
 
-/// The `estimator` key of SPEC §5.
+/// The `estimator` key of REFERENCE §5.
 fn read_estimator(rd: &mut Reader, node: &Node, n: usize, m: usize, p: usize) -> R<RawEstimator> {
     if matches!(node.value, Value::Null) {
         return err(
@@ -2047,7 +2047,7 @@ fn read_disturbance(rd: &mut Reader, node: &Node, n: usize, p: usize) -> R<RawDi
     }
 }
 
-/// The `measured_disturbance` key of SPEC §5; `signal` is `simulation.measured`, whose
+/// The `measured_disturbance` key of REFERENCE §5; `signal` is `simulation.measured`, whose
 /// points may tell nv.
 fn read_measured(
     rd: &mut Reader,

@@ -1,4 +1,4 @@
-//! The theory checks of SPEC §1–2: a [`RawSpec`] → a [`Problem`] and its [`Analysis`].
+//! The theory checks of REFERENCE §1–2: a [`RawSpec`] → a [`Problem`] and its [`Analysis`].
 //!
 //! Rejected (with an error naming the key): Q, S or P not symmetric positive
 //! semidefinite, R not positive definite, (A, B) not stabilisable, (Q^{1/2}, A) not
@@ -7,7 +7,7 @@
 //! least-squares steady-state targets, an initial state outside its constraints, a
 //! setpoint whose target violates the input or state bounds.
 //!
-//! SPEC §5 adds the estimator and the measured disturbances: Bv and an explicit Bd are
+//! REFERENCE §5 adds the estimator and the measured disturbances: Bv and an explicit Bd are
 //! discretised with the model; rejected are D ≠ 0 with an estimator, Qn not symmetric
 //! ≥ 0, Rn not symmetric > 0, an augmented pair (Ca, Aa) that is not detectable and a
 //! filter Riccati equation without a stabilising solution; `check` warns when nd < p.
@@ -42,7 +42,7 @@ pub struct Target {
     pub residual: f64,
 }
 
-/// What the theory says about the estimator of SPEC §5 (`check` reports it).
+/// What the theory says about the estimator of REFERENCE §5 (`check` reports it).
 #[derive(Debug, Clone)]
 pub struct EstimatorAnalysis {
     /// The disturbance model in use.
@@ -107,7 +107,7 @@ pub struct Analysis {
     pub ssto: Ssto,
     /// The target of each trajectory point (of r = 0 without a trajectory).
     pub targets: Vec<Target>,
-    /// The estimator (SPEC §5); `None` without one.
+    /// The estimator (REFERENCE §5); `None` without one.
     pub estimator: Option<EstimatorAnalysis>,
     /// Warnings: legal but worth a look.
     pub warnings: Vec<Warning>,
@@ -491,7 +491,7 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
         }
     }
 
-    // SPEC §5: the estimator and the measured disturbances.
+    // REFERENCE §5: the estimator and the measured disturbances.
     let (estimator, estimator_analysis) = match &raw.estimator {
         Some(re) => {
             let (e, ea) = build_estimator(&raw, re, &a, &b, bd_explicit, &mut warnings)?;
@@ -565,7 +565,7 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
     Ok((problem, analysis))
 }
 
-/// SPEC §6: the offset weight T symmetric > 0, and some steady state of the model
+/// REFERENCE §6: the offset weight T symmetric > 0, and some steady state of the model
 /// strictly inside the constraints (an LP over the steady-state manifold), so that the
 /// artificial steady state has somewhere to go.
 fn check_tracking(raw: &RawSpec, problem: &Problem) -> Result<(), SpecError> {
@@ -611,7 +611,7 @@ struct Discrete {
 
 /// The discrete-time model: A, B, Bv from `measured_disturbance` and Bd from an
 /// explicit `estimator.disturbance`. With `continuous: true` one zero-order hold of A
-/// with `[B Bv Bd]` (SPEC §5); without Bv and an explicit Bd that is exactly the hold
+/// with `[B Bv Bd]` (REFERENCE §5); without Bv and an explicit Bd that is exactly the hold
 /// of (A, B) alone, bit for bit.
 fn discretise(raw: &RawSpec) -> Discrete {
     let bv = raw.measured.as_ref().map(|m| &m.bv);
@@ -652,7 +652,7 @@ fn model_name(model: DisturbanceModel) -> &'static str {
     }
 }
 
-/// The estimator of SPEC §5: D = 0, Qn ≥ 0, Rn > 0, Bd and Cd of the disturbance model,
+/// The estimator of REFERENCE §5: D = 0, Qn ≥ 0, Rn > 0, Bd and Cd of the disturbance model,
 /// (Ca, Aa) detectable, the steady-state Kalman filter; warns when nd < p.
 fn build_estimator(
     raw: &RawSpec,
@@ -901,7 +901,7 @@ fn suggest_qn(qn: &DMatrix<f64>, n: usize, silent: &[usize]) -> String {
 }
 
 /// rank [[A - I, Bd], [C, Cd]], the rank test of an augmented disturbance model (the
-/// SPEC §2 rank threshold): n + nd iff the disturbance modes are observable.
+/// REFERENCE §2 rank threshold): n + nd iff the disturbance modes are observable.
 fn disturbance_rank(
     a: &DMatrix<f64>,
     bd: &DMatrix<f64>,

@@ -643,7 +643,7 @@ fn yaml_shape(yaml: &str, key: &str) -> Option<(usize, usize)> {
     Some((rows.len(), rows[0].split(", ").count()))
 }
 
-/// SPEC §5 on top of a drawn spec: with probability `share`, the spec (seeded by
+/// REFERENCE §5 on top of a drawn spec: with probability `share`, the spec (seeded by
 /// `rng`, a generator of its own so that the base specs stay those of
 /// [`random_spec`]) gets an estimator — `disturbance: output`, `input`, an explicit
 /// `{Bd, Cd}` or `none`, random Qn, Rn and sometimes estimator.x0 — and/or measured
