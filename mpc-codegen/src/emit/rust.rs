@@ -700,16 +700,19 @@ fn emit_gain_law(
             pub fn step(&mut self, #meas_arg, r: &[Real; WINDOW]) -> ([Real; NU], i32) {
                 #gl_prep
                 let mut u = [0.0; NU];
-                let finite = x.iter().chain(self.u_prev.iter()).chain(r.iter()).all(|v| v.is_finite());
+                // One pass on the common path: the range test fails for NaN and the
+                // infinities too; only then is it told which of the two errors it is.
                 let in_range = x
                     .iter()
                     .chain(self.u_prev.iter())
                     .chain(r.iter())
                     .all(|v| (-THETA_MAX..=THETA_MAX).contains(v));
-                let status = if !finite {
-                    STATUS_NON_FINITE
-                } else if !in_range {
-                    STATUS_SOLVER_ERROR
+                let status = if !in_range {
+                    if x.iter().chain(self.u_prev.iter()).chain(r.iter()).all(|v| v.is_finite()) {
+                        STATUS_SOLVER_ERROR
+                    } else {
+                        STATUS_NON_FINITE
+                    }
                 } else {
                     for ((ui, row), k0) in u.iter_mut().zip(GAIN.chunks_exact(NTHETA)).zip(OFFSET.iter()) {
                         let mut acc = *k0;

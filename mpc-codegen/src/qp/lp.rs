@@ -44,28 +44,37 @@ pub(crate) fn lp_argmax(
     b: &DVector<f64>,
 ) -> Result<(f64, DVector<f64>), String> {
     let n = c.len();
-    let p = CscMatrix::zeros((n, n));
     let q: Vec<f64> = c.iter().map(|v| -v).collect();
+    let x = qp_ineq(&CscMatrix::zeros((n, n)), &q, a, b, LP_TOL)?;
+    Ok((c.dot(&x), x))
+}
+
+/// `argmin ½ x'Px + q'x  s.t.  A x <= b` by Clarabel (`p` upper triangle, CSC), with gap
+/// and feasibility tolerance `tol` and at most 400 iterations. Reduced-accuracy answers
+/// are refused (an error naming the status): callers then take the conservative branch.
+pub(crate) fn qp_ineq(
+    p: &CscMatrix<f64>,
+    q: &[f64],
+    a: &DMatrix<f64>,
+    b: &DVector<f64>,
+    tol: f64,
+) -> Result<DVector<f64>, String> {
     let acsc = dense_to_csc(a, false);
     let bv: Vec<f64> = b.iter().copied().collect();
     let cones = [NonnegativeConeT(a.nrows())];
     let settings = DefaultSettingsBuilder::default()
         .verbose(false)
-        .tol_gap_abs(LP_TOL)
-        .tol_gap_rel(LP_TOL)
-        .tol_feas(LP_TOL)
+        .tol_gap_abs(tol)
+        .tol_gap_rel(tol)
+        .tol_feas(tol)
         .max_iter(400)
         .build()
         .map_err(|e| e.to_string())?;
     let mut solver =
-        DefaultSolver::new(&p, &q, &acsc, &bv, &cones, settings).map_err(|e| e.to_string())?;
+        DefaultSolver::new(p, q, &acsc, &bv, &cones, settings).map_err(|e| e.to_string())?;
     solver.solve();
     match solver.solution.status {
-        // Reduced-accuracy answers are refused: the caller then keeps the row.
-        SolverStatus::Solved => {
-            let x = DVector::from_column_slice(&solver.solution.x);
-            Ok((c.dot(&x), x))
-        }
+        SolverStatus::Solved => Ok(DVector::from_column_slice(&solver.solution.x)),
         s => Err(format!("{s:?}")),
     }
 }

@@ -28,14 +28,10 @@
 //! determined thanks to λ < 1; when it is not within the work limits the terminal
 //! constraint falls back to `x_N = xs` (the equality form of the same paper).
 
-use clarabel::algebra::CscMatrix;
-use clarabel::solver::{
-    DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus,
-};
 use nalgebra::{DMatrix, DVector};
 
 use super::invariant::{self, BaseRow, InvariantSet};
-use super::lp::{LP_TOL, dense_to_csc, lp_argmax};
+use super::lp::{LP_TOL, dense_to_csc, lp_argmax, qp_ineq};
 use super::{ADMISSIBLE_MARGIN, QpError};
 use crate::analysis;
 use crate::problem::{Problem, Tracking, TrackingTerminal};
@@ -245,24 +241,7 @@ const CENTRE_SLACK_GIVE: f64 = 1e-6;
 fn least_norm(a: &DMatrix<f64>, b: &DVector<f64>) -> Option<DVector<f64>> {
     let nw = a.ncols();
     let p = dense_to_csc(&DMatrix::identity(nw, nw), true);
-    let q = vec![0.0; nw];
-    let acsc: CscMatrix<f64> = dense_to_csc(a, false);
-    let bv: Vec<f64> = b.iter().copied().collect();
-    let cones = [NonnegativeConeT(a.nrows())];
-    let settings = DefaultSettingsBuilder::default()
-        .verbose(false)
-        .tol_gap_abs(LP_TOL)
-        .tol_gap_rel(LP_TOL)
-        .tol_feas(LP_TOL)
-        .max_iter(400)
-        .build()
-        .ok()?;
-    let mut solver = DefaultSolver::new(&p, &q, &acsc, &bv, &cones, settings).ok()?;
-    solver.solve();
-    match solver.solution.status {
-        SolverStatus::Solved => Some(DVector::from_column_slice(&solver.solution.x)),
-        _ => None,
-    }
+    qp_ineq(&p, &vec![0.0; nw], a, b, LP_TOL).ok()
 }
 
 /// The admissible steady states only: M, m_0, the constraint rows on w and w_c. Used
@@ -381,22 +360,15 @@ pub fn optimal_steady_state(
     let nr = data.steady_rows.len();
     let a = DMatrix::from_fn(nr, ns, |i, j| data.steady_rows[i].0[j]);
     let b: Vec<f64> = data.steady_rows.iter().map(|(_, b)| *b).collect();
-    let pcsc = dense_to_csc(&h, true);
-    let acsc = dense_to_csc(&a, false);
     let qv: Vec<f64> = q.iter().copied().collect();
-    let cones = [NonnegativeConeT(nr)];
-    let settings = DefaultSettingsBuilder::default()
-        .verbose(false)
-        .tol_gap_abs(1e-12)
-        .tol_gap_rel(1e-12)
-        .tol_feas(1e-12)
-        .max_iter(400)
-        .build()
-        .ok()?;
-    let mut solver = DefaultSolver::new(&pcsc, &qv, &acsc, &b, &cones, settings).ok()?;
-    solver.solve();
-    matches!(solver.solution.status, SolverStatus::Solved)
-        .then(|| DVector::from_column_slice(&solver.solution.x))
+    qp_ineq(
+        &dense_to_csc(&h, true),
+        &qv,
+        &a,
+        &DVector::from_vec(b),
+        1e-12,
+    )
+    .ok()
 }
 
 /// The tracking targets as maps of (z, θ): `xs = lx z + mx θ`, `us = lu z + mu θ`,
