@@ -48,10 +48,11 @@ pub mod status {
     pub const SOLVER_ERROR: i32 = f64k::STATUS_SOLVER_ERROR;
     /// A slice has the wrong length.
     pub const BAD_DIMENSION: i32 = f64k::STATUS_BAD_DIMENSION;
-    /// Solved by the routine, but cond(H) is above [`super::ILL_CONDITIONED_F64`]
-    /// ([`super::ILL_CONDITIONED_F32`] for f32): the routine works in the factor's
-    /// coordinates, where accuracy degrades like ε·cond(H), so the answer is usable
-    /// but not guaranteed optimal. Never reported as solved (0).
+    /// Solved by the routine, but its accuracy is not guaranteed: in f64 cond(H) is above
+    /// [`super::ILL_CONDITIONED_F64`] (the routine works in the factor's coordinates,
+    /// where accuracy degrades like ε·cond(H)); in f32 the step's own error bound
+    /// exceeds [`super::ERROR_TOL_F32`] `(1 + max|u|)`. The answer is usable but not
+    /// guaranteed optimal. Never reported as solved (0).
     pub const ILL_CONDITIONED: i32 = 1;
 }
 
@@ -60,8 +61,6 @@ pub mod status {
 /// agreement the differential tests require; above it randomised tests found answers
 /// with KKT residuals up to 1 reported as solved.
 pub const ILL_CONDITIONED_F64: f64 = 1e8;
-/// The f32 counterpart of [`ILL_CONDITIONED_F64`]: ε ≈ 1.2e-7, so 1e4 keeps ~1e-3.
-pub const ILL_CONDITIONED_F32: f64 = 1e4;
 /// cond(H) of the plain QP above which a pre-stabilised controller still reports
 /// [`status::ILL_CONDITIONED`]: the pre-stabilised H is well conditioned, but the rows
 /// of G in the new basis lose about half the digits of the plain conditioning (the
@@ -284,18 +283,20 @@ pub fn bake_filter(problem: &Problem) -> Result<Option<BakedFilter>, BakeError> 
 }
 
 impl Baked {
-    /// Whether cond(H) is above the threshold of `scalar` ([`ILL_CONDITIONED_F64`],
-    /// [`ILL_CONDITIONED_F32`]; a non-finite condition counts as above): the controller
-    /// then reports [`status::ILL_CONDITIONED`] instead of solved.
+    /// Whether every solved step of a `scalar` controller reports
+    /// [`status::ILL_CONDITIONED`] instead of solved, from what is baked alone: in f64
+    /// when cond(H) is above [`ILL_CONDITIONED_F64`]; in both scalars when a
+    /// pre-stabilised basis hides a plain cond(H) above [`PRESTAB_PLAIN_LIMIT`]; a
+    /// non-finite condition counts as above. f32 controllers decide per step instead,
+    /// from their error bound (see [`ERROR_TOL_F32`]).
     pub fn ill_conditioned(&self, scalar: crate::problem::Scalar) -> bool {
-        let limit = match scalar {
-            crate::problem::Scalar::F64 => ILL_CONDITIONED_F64,
-            crate::problem::Scalar::F32 => ILL_CONDITIONED_F32,
+        let plain = match scalar {
+            crate::problem::Scalar::F64 => {
+                self.h_condition.is_nan() || self.h_condition > ILL_CONDITIONED_F64
+            }
+            crate::problem::Scalar::F32 => false,
         };
-        self.h_condition.is_nan()
-            || self.h_condition > limit
-            || self.basis_condition.is_nan()
-            || self.basis_condition > PRESTAB_PLAIN_LIMIT
+        plain || self.basis_condition.is_nan() || self.basis_condition > PRESTAB_PLAIN_LIMIT
     }
 
     /// Bytes of the generated Rust `Controller` (its whole workspace: every field is an
@@ -781,6 +782,58 @@ fn smallest_rhs(row_map: &[usize], d_c: &DVector<f64>, npr: usize) -> Vec<f64> {
 /// much as from the Gram matrix at a working set of a few dozen rows anyway.
 pub const GRAM_MAX_PRIMARIES: usize = 128;
 
+/// The relative accuracy an f32 controller guarantees when it reports solved (0): the
+/// error bound of every solved step, max_i |u_i - u*_i| against the exact solution u* of
+/// the QP at the same θ, is at most `ERROR_TOL_F32 · (1 + max_i |u_i|)`; a step whose
+/// bound exceeds it reports [`status::ILL_CONDITIONED`] (1) instead. See the kernel's
+/// `accuracy` for the bound and docs/FAULTS.md.
+pub const ERROR_TOL_F32: f64 = 1e-3;
+
+/// The largest f32 value (as f64) that is at most `v` (`v` itself when it is an f32 or
+/// infinite): an upper bound rounded inward, so that a clipped f32 input never exceeds
+/// the spec's bound.
+pub fn f32_at_most(v: f64) -> f64 {
+    if !v.is_finite() {
+        return v;
+    }
+    let f = v as f32;
+    let back = f64::from(f);
+    if back <= v {
+        back
+    } else {
+        f64::from(f.next_down())
+    }
+}
+
+/// The coefficients `[e_z, e_t, t2, e_d, tol]` of the kernel's error estimate of a
+/// solved step (see `accuracy` in kernel.rs), for the scalar's ε (`f32::EPSILON` or
+/// `f64::EPSILON`, the spacing at 1, twice the unit roundoff). Rounding errors of a sum
+/// of n terms are taken as they occur, about √n ε of the sum of the magnitudes (the
+/// statistical model of Higham and Mary, 2019), not the worst case n ε:
+///
+/// * `e_z = ε √(ncol + 2)`: z0(θ) on an input, a sum of ncol + 1 products;
+/// * `e_t = ε √(nz + 1) max_i Σ_j |T_ij|` over the input rows: `T v`, per max|v|;
+/// * `t2 = max_i ‖T_i‖₂` over the input rows: how an error in v reaches u_i;
+/// * `e_d = ε √(ncol + 2)`: d(θ) on a row;
+/// * `tol` = [`ERROR_TOL_F32`] (f32) or 1e-8 (f64, where the estimate is not checked
+///   online).
+fn error_coefficients(m: usize, ncol: usize, t_mat: &DMatrix<f64>, scalar: crate::problem::Scalar) -> Vec<f64> {
+    let (eps, tol) = match scalar {
+        crate::problem::Scalar::F32 => (f64::from(f32::EPSILON), ERROR_TOL_F32),
+        crate::problem::Scalar::F64 => (f64::EPSILON, 1e-8),
+    };
+    let nz = t_mat.nrows();
+    let m = m.min(nz);
+    let en = eps * (ncol as f64 + 2.0).sqrt();
+    let t1 = (0..m)
+        .map(|i| t_mat.row(i).iter().map(|v| v.abs()).sum::<f64>())
+        .fold(0.0f64, f64::max);
+    let t2 = (0..m).map(|i| t_mat.row(i).norm()).fold(0.0f64, f64::max);
+    let out = vec![en, eps * (nz as f64 + 1.0).sqrt() * t1, t2, en, tol];
+    debug_assert_eq!(out.len(), f64k::ERR_LEN);
+    out
+}
+
 /// Bakes the QP of `problem` (see the module documentation).
 pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
     let nz = qp.nz;
@@ -897,6 +950,9 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
     kdims[f64k::DIM_PRIM_NNZ] = prim_nnz;
     // The cold start's seed rows: the slack bounds, the last nslack inequality rows.
     kdims[f64k::DIM_NSEED] = seed_rows(qp);
+    let f32_scalar = problem.codegen.scalar == crate::problem::Scalar::F32;
+    kdims[f64k::DIM_ERR_BOUND] = usize::from(f32_scalar);
+    let err_c = error_coefficients(qp.m, st.cols.len(), &t_mat, problem.codegen.scalar);
     // Column-major packings of the primary rows and of the θ maps on their columns.
     let mut d_prim = Vec::with_capacity(nz * npr);
     for c in 0..nz {
@@ -989,7 +1045,22 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
             "input-move upper bounds (m), +inf where none",
             qp.du_max.iter().copied().collect(),
         ),
+        arr(
+            "err_c",
+            "coefficients of the error estimate of a solved step [e_z, e_t, t2, e_d, tol] (used when dims[DIM_ERR_BOUND] = 1)",
+            err_c,
+        ),
     ];
+    let mut reals = reals;
+    if f32_scalar {
+        for a in reals.iter_mut() {
+            match a.name {
+                "u_max" | "du_max" => a.values.iter_mut().for_each(|v| *v = f32_at_most(*v)),
+                "u_min" | "du_min" => a.values.iter_mut().for_each(|v| *v = -f32_at_most(-*v)),
+                _ => {}
+            }
+        }
+    }
     for a in &reals {
         let bound = matches!(a.name, "u_min" | "u_max" | "du_min" | "du_max");
         let bad = if bound {

@@ -589,7 +589,7 @@ fn verify(path: &std::path::Path, samples: usize, seed: u64, engines: &[String])
         };
         let trace = sim::simulate(problem, steps, &mut loop_engine.engine);
         let (d_loop, at, mism_loop) = v::compare_traces(&trace, &ref_trace);
-        let viol = v::check_constraints(&compiled, &trace, v::CONSTRAINT_TOL);
+        let viol = v::check_constraints(&compiled, &trace, v::constraint_tolerance(&compiled));
         let mut point_engine = match start(&files) {
             Ok(e) => e,
             Err(e) => {

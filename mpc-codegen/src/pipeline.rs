@@ -191,7 +191,10 @@ pub fn conditioning_warnings(problem: &Problem, qp: &ParametricQp) -> Vec<spec::
             out.push(warn(
                 "N",
                 format!(
-                    "even pre-stabilised, the plain conditioning {:.3e} exceeds {:.0e}: the                      constraint rows in the new basis lose about half of those digits, so                      the controller reports status 1 (ill-conditioned) instead of 0;                      shorten N or raise R",
+                    "even pre-stabilised, the plain conditioning {:.3e} exceeds {:.0e}: the \
+                     constraint rows in the new basis lose about half of those digits, so \
+                     the controller reports status 1 (ill-conditioned) instead of 0; \
+                     shorten N or raise R",
                     map.cond_plain,
                     crate::bake::PRESTAB_PLAIN_LIMIT
                 ),

@@ -2,7 +2,8 @@
 //! random states, compared pairwise, plus the constraint checker.
 //!
 //! Tolerances: inputs agree when |u_a − u_b| <= tol · max(1, |u_b|) with tol =
-//! [`TOL_F64`] for f64 controllers and [`TOL_F32`] for f32 ones. Two engines that both
+//! [`TOL_F64`] for f64 controllers and [`TOL_F32`] for f32 ones; the constraint checker
+//! allows [`constraint_tolerance`]. Two engines that both
 //! report an error (status < 0) agree whatever their inputs; one that solves where the
 //! other fails is a disagreement.
 
@@ -18,11 +19,49 @@ use crate::trace::Trace;
 /// ~1e-11; where the polish fails (degenerate active sets) Clarabel's own 1e-10 gap
 /// tolerance can leave ~1e-7 on the input, so 1e-6 is the contract's bound.
 pub const TOL_F64: f64 = 1e-6;
-/// Agreement tolerance for f32 controllers: f32 rounding (ε ≈ 1.2e-7) amplified by the
-/// conditioning of the QP.
-pub const TOL_F32: f64 = 2e-3;
-/// Tolerance of the constraint checker, relative to max(1, |bound|).
+/// Agreement tolerance for f32 controllers, from the controller's own error estimate: a
+/// step it reports solved has max_i |u_i − u*_i| <= [`crate::bake::ERROR_TOL_F32`]
+/// (1 + max_i |u*_i|) (u* the exact solution; docs/FAULTS.md), so per entry the
+/// difference is within twice that relative to max(1, |u*_i|) for inputs of one
+/// size, and 1e-2 leaves room for inputs of different sizes.
+pub const TOL_F32: f64 = 1e-2;
+/// Tolerance of the constraint checker for f64 controllers, relative to max(1, |bound|).
 pub const CONSTRAINT_TOL: f64 = 1e-7;
+
+/// The constraint checker's tolerance for this problem's scalar: [`CONSTRAINT_TOL`] in
+/// f64. In f32, from the same error estimate: an input within
+/// `e = ERROR_TOL_F32 (1 + U)` of the exact one (U the largest finite input bound, 1
+/// without) moves the next state's entry i by at most `Σ_j |B_ij| e` and an output by
+/// `Σ_j |(C B + D)_ij| e`; the tolerance is that largest row gain (at least 1) times e,
+/// plus a few f32 roundings of the bound itself (the QP's own rows hold exactly for the
+/// exact input).
+pub fn constraint_tolerance(compiled: &Compiled) -> f64 {
+    let p = &compiled.problem;
+    if p.codegen.scalar == Scalar::F64 {
+        return CONSTRAINT_TOL;
+    }
+    let u_scale = p
+        .constraints
+        .u
+        .as_ref()
+        .map(|b| {
+            b.min
+                .iter()
+                .chain(b.max.iter())
+                .filter(|v| v.is_finite())
+                .fold(1.0f64, |m, v| m.max(v.abs()))
+        })
+        .unwrap_or(1.0);
+    let e = crate::bake::ERROR_TOL_F32 * (1.0 + u_scale);
+    let row_gain = |m: &nalgebra::DMatrix<f64>| {
+        (0..m.nrows())
+            .map(|i| m.row(i).iter().map(|v| v.abs()).sum::<f64>())
+            .fold(1.0f64, f64::max)
+    };
+    let cb = &p.c * &p.b + &p.d;
+    let gain = row_gain(&p.b).max(row_gain(&cb));
+    gain * e + 4.0 * f64::from(f32::EPSILON)
+}
 /// Random states compared per spec.
 pub const RANDOM_STATES: usize = 200;
 /// Most random states `mpc-gen verify --samples` accepts (as many as the steps of the

@@ -1,8 +1,9 @@
 //! The emitted C against compilers and engines, for every example in `examples/`:
 //!
-//! * strict builds: gcc and clang (each when present) at `-std=c99` and `-std=c11` with
+//! * strict builds: gcc and clang (each when present) at `-std=c99` (`-O2`, an object)
+//!   and `-std=c11` (`-fsyntax-only`) with
 //!   `-Wall -Wextra -Werror -pedantic -Wshadow -Wconversion` (+ `-Wdouble-promotion`),
-//!   g++ as C++ (`-x c++ -Wall -Wextra -Werror`), the header alone included twice, no
+//!   g++ as C++ (`-x c++ -Wall -Wextra -Werror -fsyntax-only`), the header alone included twice, no
 //!   allocation symbol and no unprefixed exported symbol (`nm`), byte-identical text on
 //!   a second emission; the same for an f32 build of every example;
 //! * closed loops: the C engine (`engine::compiled_c`, built with
@@ -221,18 +222,19 @@ fn strict_builds(g: &Generated, dir: &Path, compilers: &[&str], gxx: bool) -> Ve
     }
     for cc in compilers {
         for std in ["-std=c99", "-std=c11"] {
+            // One optimised object per compiler (the warnings that need the optimiser's
+            // data flow, e.g. -Wmaybe-uninitialized, and the object nm reads); the other
+            // standard only changes what the front end accepts, which -fsyntax-only
+            // checks with the same warnings at a fraction of the time.
             let obj = dir.join(format!("{name}-{cc}{std}.o"));
-            if let Err(e) = run(Command::new(cc)
-                .arg(std)
-                .arg("-O2")
-                .args(&flags)
-                .arg("-I")
-                .arg(dir)
-                .arg("-c")
-                .arg(&src)
-                .arg("-o")
-                .arg(&obj))
-            {
+            let mut cmd = Command::new(cc);
+            cmd.arg(std).args(&flags).arg("-I").arg(dir);
+            if std == "-std=c99" {
+                cmd.arg("-O2").arg("-c").arg(&src).arg("-o").arg(&obj);
+            } else {
+                cmd.arg("-fsyntax-only").arg(&src);
+            }
+            if let Err(e) = run(&mut cmd) {
                 failures.push(e);
             }
             if let Err(e) = run(Command::new(cc)
@@ -250,12 +252,10 @@ fn strict_builds(g: &Generated, dir: &Path, compilers: &[&str], gxx: bool) -> Ve
     if gxx {
         for file in [&src, &api] {
             if let Err(e) = run(Command::new("g++")
-                .args(["-x", "c++", "-Wall", "-Wextra", "-Werror", "-O2", "-c"])
+                .args(["-x", "c++", "-Wall", "-Wextra", "-Werror", "-fsyntax-only"])
                 .arg("-I")
                 .arg(dir)
-                .arg(file)
-                .arg("-o")
-                .arg(dir.join("cxx.o")))
+                .arg(file))
             {
                 failures.push(e);
             }

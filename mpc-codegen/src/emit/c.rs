@@ -438,6 +438,7 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<(String, String), EmitEr
     ctx.insert("gram", &dim(kernel::f64k::DIM_GRAM));
     ctx.insert("prim_nnz", &dim(kernel::f64k::DIM_PRIM_NNZ));
     ctx.insert("nseed", &dim(kernel::f64k::DIM_NSEED));
+    ctx.insert("err_bound", &dim(kernel::f64k::DIM_ERR_BOUND));
     ctx.insert("arrays", &arrays);
     ctx.insert("work", &work);
     ctx.insert("kernel", &kernel_text);

@@ -242,7 +242,7 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
          `step` solves the MPC problem for {what} and the reference window \
          r(k), ..., r(k+N) (`WINDOW` = NY·(N+1) values, r(k+j) starting at index j·NY) and \
          returns the input u(k), which becomes u(k-1) of the next step.{extra}\n\n \
-         Statuses: 0 solved; 1 solved but the QP is ill-conditioned (cond(H) above 1e8, 1e4 for f32: usable, not guaranteed optimal; see `ILL_CONDITIONED`); 2 the iteration cap `MAX_ITER` was reached (u is the first \
+         Statuses: 0 solved; 1 solved but not to the guaranteed accuracy (f64: cond(H) above 1e8, see `ILL_CONDITIONED`; f32: the step's own error estimate exceeds 1e-3 (1 + max|u|)): usable, not guaranteed optimal; 2 the iteration cap `MAX_ITER` was reached (u is the first \
          move of the current candidate, clipped to the input and move bounds); -1 the \
          QP is infeasible, -2 x, r or u(k-1) is not finite, -3 a numerical breakdown \
          (u is then u(k-1), non-finite entries set to 0, clipped to the input bounds). \
@@ -291,10 +291,12 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
         pub const MAX_ITER: usize = #max_iter_l;
         /// Status: solved.
         pub const STATUS_SOLVED: i32 = 0;
-        /// Status: solved by the routine, but the QP is so ill-conditioned (cond(H)
-        /// above the scalar's threshold) that optimality is not guaranteed.
+        /// Status: solved by the routine, but its accuracy is not guaranteed: cond(H) is
+        /// above 1e8 (f64), or the step's own error estimate exceeds 1e-3 (1 + max|u|)
+        /// (f32).
         pub const STATUS_ILL_CONDITIONED: i32 = 1;
-        /// Whether this controller's QP is that ill-conditioned.
+        /// Whether every solved step reports `STATUS_ILL_CONDITIONED` (f64 with cond(H)
+        /// above 1e8, or a pre-stabilised basis over an ill-conditioned plain QP).
         pub const ILL_CONDITIONED: bool = #ill_l;
         /// Status: the iteration cap was reached; the input is usable, not optimal.
         pub const STATUS_MAX_ITERATIONS: i32 = 2;

@@ -32,7 +32,7 @@ macro_rules! baked_engine {
         #[derive(Debug, Clone)]
         pub struct $name {
             idx: [Vec<usize>; 6],
-            reals: [Vec<$real>; 12],
+            reals: [Vec<$real>; 13],
             w_idx: [Vec<usize>; 4],
             w_reals: [Vec<$real>; 12],
             cold: bool,
@@ -77,10 +77,7 @@ macro_rules! baked_engine {
                     w_reals,
                     cold: false,
                     nu: baked.dims.nu,
-                    ill: baked.h_condition.is_nan()
-                        || baked.h_condition > $ill
-                        || baked.basis_condition.is_nan()
-                        || baked.basis_condition > crate::bake::PRESTAB_PLAIN_LIMIT,
+                    ill: baked.ill_conditioned($ill),
                     frontend: $front::new(baked.filter.as_ref(), baked.dims.nv),
                 }
             }
@@ -123,7 +120,7 @@ macro_rules! baked_engine {
             }
 
             fn run<T>(&mut self, f: impl FnOnce(&$k::Data, &mut $k::Work) -> T) -> T {
-                let [z0_c, z0_m, d_c, d_lo, d_m, d_prim, gram, t_mat, u_min, u_max, du_min, du_max] =
+                let [z0_c, z0_m, d_c, d_lo, d_m, d_prim, gram, t_mat, u_min, u_max, du_min, du_max, err_c] =
                     &self.reals;
                 let [dims, row_map, col_cnt, prim_len, cols, shift_map] = &self.idx;
                 let data = $k::Data {
@@ -145,6 +142,7 @@ macro_rules! baked_engine {
                     u_max,
                     du_min,
                     du_max,
+                    err_c,
                 };
                 let [active, flags, nact, tcol] = &mut self.w_idx;
                 let [z, z0, d, v, lam, lam_star, dir, l, dl, sp, th, tval] = &mut self.w_reals;
@@ -232,7 +230,7 @@ baked_engine!(
     f64,
     f64k,
     Frontend,
-    crate::bake::ILL_CONDITIONED_F64
+    crate::problem::Scalar::F64
 );
 baked_engine!(
     /// The baked kernel in f32 (inputs rounded to f32, outputs widened): what the
@@ -241,7 +239,7 @@ baked_engine!(
     f32,
     f32k,
     FrontendF32,
-    crate::bake::ILL_CONDITIONED_F32
+    crate::problem::Scalar::F32
 );
 
 #[cfg(test)]

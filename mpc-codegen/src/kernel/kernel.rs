@@ -100,6 +100,9 @@
 
 /// Status: solved (the KKT conditions hold to the tolerances).
 pub const STATUS_SOLVED: i32 = 0;
+/// Status: solved, but the a-posteriori error bound (see [`Data::err_c`]) exceeds the
+/// documented tolerance: the input is usable, its accuracy is not guaranteed.
+pub const STATUS_INACCURATE: i32 = 1;
 /// Status: the iteration cap was reached; the input is usable but not optimal.
 pub const STATUS_MAX_ITERATIONS: i32 = 2;
 /// Status: the QP is infeasible (the dual is unbounded).
@@ -138,8 +141,13 @@ pub const DIM_PRIM_NNZ: usize = 10;
 /// bounds s >= 0 of soft constraints) seed every working set built without a warm
 /// start (see [`step`]'s cold start in the comment at the top).
 pub const DIM_NSEED: usize = 11;
+/// Position of the error-bound flag in [`Data::dims`]: 1 when a solved step is checked
+/// against the a-posteriori error bound of [`Data::err_c`] (f32 controllers), 0 when not.
+pub const DIM_ERR_BOUND: usize = 12;
 /// Length of [`Data::dims`].
-pub const DIMS_LEN: usize = 12;
+pub const DIMS_LEN: usize = 13;
+/// Length of [`Data::err_c`].
+pub const ERR_LEN: usize = 5;
 
 /// Updates of a kept factor after which the warm start refactors from scratch, so that
 /// rounding in the up- and downdates cannot accumulate over a long closed loop.
@@ -149,9 +157,9 @@ pub const REFRESH_UPDATES: usize = 64;
 pub const DATA_INDEX_FIELDS: [&str; 6] =
     ["dims", "row_map", "col_cnt", "prim_len", "cols", "shift_map"];
 /// Names of the real fields of [`Data`], in declaration order (after the index fields).
-pub const DATA_REAL_FIELDS: [&str; 12] = [
+pub const DATA_REAL_FIELDS: [&str; 13] = [
     "z0_c", "z0_m", "d_c", "d_lo", "d_m", "d_prim", "gram", "t_mat", "u_min", "u_max",
-    "du_min", "du_max",
+    "du_min", "du_max", "err_c",
 ];
 /// Names of the index fields of [`Work`], in declaration order (they come first).
 pub const WORK_INDEX_FIELDS: [&str; 4] = ["active", "flags", "nact", "tcol"];
@@ -216,6 +224,9 @@ pub struct Data<'a> {
     pub du_min: &'a [Real],
     /// Input-move upper bounds (m), `+inf` where none.
     pub du_max: &'a [Real],
+    /// The coefficients of the error estimate of a solved step ([`ERR_LEN`]), used when
+    /// `dims[DIM_ERR_BOUND]` is 1 (see `accuracy`): `[e_z, e_t, t2, e_d, tol]`.
+    pub err_c: &'a [Real],
 }
 
 /// All mutable state of one controller (lengths in terms of [`Data::dims`]).
@@ -273,6 +284,8 @@ struct Dm {
     prim_nnz: usize,
     /// The first seed row (`nrow - nseed`; nrow when there is none).
     seed_from: usize,
+    /// Solved steps are checked against the error bound (`dims[DIM_ERR_BOUND]`).
+    err_bound: bool,
 }
 
 #[inline(always)]
@@ -365,6 +378,7 @@ fn validate(data: &Data, work: &mut Work) -> Option<Dm> {
     let gram = ati(data.dims, DIM_GRAM);
     let prim_nnz = ati(data.dims, DIM_PRIM_NNZ);
     let nseed = ati(data.dims, DIM_NSEED);
+    let err_bound = ati(data.dims, DIM_ERR_BOUND);
     let nrow = neq.checked_add(nc)?;
     let nm = n.checked_add(m)?;
     let nz1 = nz.checked_add(1)?;
@@ -393,6 +407,8 @@ fn validate(data: &Data, work: &mut Work) -> Option<Dm> {
         && data.u_max.len() == m
         && data.du_min.len() == m
         && data.du_max.len() == m
+        && data.err_c.len() == ERR_LEN
+        && err_bound <= 1
         && work.active.len() == nz
         && work.flags.len() == nrow
         && work.nact.len() == 3
@@ -439,6 +455,7 @@ fn validate(data: &Data, work: &mut Work) -> Option<Dm> {
         gram: gram == 1,
         prim_nnz,
         seed_from: nrow.saturating_sub(nseed),
+        err_bound: err_bound == 1,
     })
 }
 
@@ -568,7 +585,7 @@ fn expand_d(data: &Data, work: &mut Work) {
 /// path takes over. `flags` is not read: the routine leaves no row flagged with
 /// `nact[0] = 0`, and when no row is violated z0 is the optimum whatever a warm start
 /// would say.
-fn empty_set_optimal(data: &Data, work: &mut Work) -> bool {
+fn empty_set_optimal(data: &Data, work: &mut Work) -> Option<Real> {
     // (An OR of comparisons, not a running minimum: no chain of dependent selects.)
     let mut negative = false;
     for (s, lo) in work.sp.iter().zip(data.d_lo.chunks_exact(2)) {
@@ -576,11 +593,17 @@ fn empty_set_optimal(data: &Data, work: &mut Work) -> bool {
             negative |= (*plus + *s < 0.0) | (*minus - *s < 0.0);
         }
     }
+    let mut rho: Real = 0.0;
     if negative {
         expand_d(data, work);
         // (The test of `iterate` with v = 0; `worst` does not matter here.)
         if work.d.iter().any(|dj| -*dj > EPS_FEAS * (1.0 + absr(*dj))) {
-            return false;
+            return None;
+        }
+        for dj in work.d.iter() {
+            if -*dj > rho {
+                rho = -*dj;
+            }
         }
     }
     // A factor refresh of an empty set is no work; `build_working_set` would reset the
@@ -588,7 +611,7 @@ fn empty_set_optimal(data: &Data, work: &mut Work) -> bool {
     if ati(work.nact, 1) >= REFRESH_UPDATES {
         puti(work.nact, 1, 0);
     }
-    true
+    Some(rho)
 }
 
 /// `D_a · D_b` for rows a and b: the primary rows' dot product over their common
@@ -755,10 +778,12 @@ fn ldl_solve_in_place(work: &mut Work, dm: Dm, k: usize) {
 ///
 /// `sp_is_pv`: `sp` holds P v by the direct product (`prim_times_v` returned true), the
 /// same sums in the same order as the row products here, so the first pass reads them.
-fn refine(data: &Data, work: &mut Work, dm: Dm, k: usize, sp_is_pv: bool) {
+fn refine(data: &Data, work: &mut Work, dm: Dm, k: usize, sp_is_pv: bool) -> Real {
     let npr = dm.npr;
+    let mut rmax: Real = 0.0;
     for pass in 0..REFINE_PASSES {
         let mut needed = false;
+        rmax = 0.0;
         for p in 0..k {
             let j = ati(work.active, p);
             let rm = ati(data.row_map, j);
@@ -777,12 +802,16 @@ fn refine(data: &Data, work: &mut Work, dm: Dm, k: usize, sp_is_pv: bool) {
             let dj = at(work.d, j);
             let res = dv - dj;
             put(work.lam_star, p, res);
-            if absr(res) > EPS_FEAS * 0.01 * (1.0 + absr(dj)) {
+            let a = absr(res);
+            if a > rmax {
+                rmax = a;
+            }
+            if a > EPS_FEAS * 0.01 * (1.0 + absr(dj)) {
                 needed = true;
             }
         }
         if !needed {
-            return;
+            return rmax;
         }
         ldl_solve_in_place(work, dm, k);
         for p in 0..k {
@@ -790,6 +819,7 @@ fn refine(data: &Data, work: &mut Work, dm: Dm, k: usize, sp_is_pv: bool) {
         }
         sub_rows(data, work, dm, k, true);
     }
+    rmax
 }
 
 /// Passes of [`refine`] at most (each only when the residual asks for it).
@@ -1047,10 +1077,10 @@ fn solve_parts(
     // starts as a cold start does, from the seed rows.
     let cold = cold || (dm.seed_from < dm.nrow && ati(work.nact, 0) == 0);
     if !cold && dm.neq == 0 && dm.nrow > 0 && ati(work.nact, 0) == 0 {
-        if empty_set_optimal(data, work) {
+        if let Some(rho) = empty_set_optimal(data, work) {
             // v = 0 is optimal: the end of `iterate`'s first iteration on this set.
             if z_of_z0(work, nout) {
-                return (STATUS_SOLVED, 1);
+                return (accuracy(data, work, dm, (0, cnt, nout), rho), 1);
             }
             return (STATUS_SOLVER_ERROR, 1);
         }
@@ -1060,7 +1090,7 @@ fn solve_parts(
     fill(work.v, 0.0);
     if dm.nrow == 0 {
         if primal_z(data, work, dm, nout) {
-            return (STATUS_SOLVED, 0);
+            return (accuracy(data, work, dm, (0, cnt, nout), 0.0), 0);
         }
         return (STATUS_SOLVER_ERROR, 0);
     }
@@ -1080,9 +1110,113 @@ fn solve_parts(
         }
     };
     fill(work.lam, 0.0);
-    let (st, it, k) = iterate(data, work, dm, k, max_iter, nout);
+    let (st, it, k) = iterate(data, work, dm, k, max_iter, nout, cnt);
     puti(work.nact, 0, k);
     (st, it)
+}
+
+/// The status of a solved step: [`STATUS_SOLVED`], or [`STATUS_INACCURATE`] when the
+/// controller checks its error estimate (`dims[DIM_ERR_BOUND]`, the f32 controllers) and
+/// the estimate exceeds `tol (1 + max|u|)`. With `k` the working-set size, `cnt` the
+/// gathered θ̃ columns and the baked `err_c = [e_z, e_t, t2, e_d, tol]`, the estimate of
+/// max_i |u_i - u*_i| (u* the exact solution of the QP at the same θ) is
+///
+///   E = e_z S_z + e_t max|v| + t2 δv,   δv = √κ (ρ + EPS_FEAS/100 (1 + S_A) + e_d S_A),
+///
+/// S_z = max_i (|z0_c,i| + Σ_q |z0_m,qi θ̃_q|) over the inputs i < nout: the size of
+/// z0(θ)'s terms before they cancel; κ = k / min Δ_A, an estimate of cond(M_A) from the
+/// factor's pivots (rows of unit length: Δ <= 1); ρ the largest violation D_j v - d_j
+/// of a row outside the working set (within the feasibility tolerance: the solution is
+/// that of the QP with those rows moved by ρ); S_A the largest |d_c,j| + Σ_q |d_m,qp
+/// θ̃_q| of a working-set row. The terms: the rounding of z0(θ) (e_z) and of `T v`
+/// (e_t), and an error δv of v through T's input rows (t2 = their largest 2-norm):
+/// from ρ, from the working-set residual `refine` leaves (at most EPS_FEAS/100 (1 +
+/// |d_j|)) and from the rounding of d on the working set, amplified by 1/σ_min(D_A) ≈
+/// √κ. With an empty working set v = 0 and δv = EPS_FEAS. See
+/// `mpc_codegen::bake::error_coefficients` and docs/FAULTS.md.
+fn accuracy(data: &Data, work: &Work, dm: Dm, sizes: (usize, usize, usize), res: Real) -> i32 {
+    if !dm.err_bound {
+        return STATUS_SOLVED;
+    }
+    let (k, cnt, nout) = sizes;
+    let c = data.err_c;
+    let (nz, npr) = (dm.nz, dm.npr);
+    let mut sz: Real = 0.0;
+    let mut um: Real = 0.0;
+    for i in 0..nout {
+        let mut s = absr(at(data.z0_c, i));
+        for (q, t) in work.tcol.iter().zip(work.tval.iter()).take(cnt) {
+            s += absr(at(data.z0_m, q * nz + i) * *t);
+        }
+        if s > sz {
+            sz = s;
+        }
+        let a = absr(at(work.z, i));
+        if a > um {
+            um = a;
+        }
+    }
+    let mut vmax: Real = 0.0;
+    // An empty working set: v = 0 is the exact solution of the QP with the rows moved by
+    // their largest violation `res` (0 when none is violated), and δv <= res.
+    let mut dv: Real = res;
+    if k > 0 {
+        for vi in work.v.iter() {
+            let a = absr(*vi);
+            if a > vmax {
+                vmax = a;
+            }
+        }
+        let mut dmin = at(work.dl, 0);
+        let mut s_a: Real = 0.0;
+        for p in 0..k {
+            let d = at(work.dl, p);
+            if d < dmin {
+                dmin = d;
+            }
+            let j = ati(work.active, p);
+            let pr = ati(data.row_map, j) / 2;
+            let mut s = absr(at(data.d_c, j));
+            for (q, t) in work.tcol.iter().zip(work.tval.iter()).take(cnt) {
+                s += absr(at(data.d_m, q * npr + pr) * *t);
+            }
+            if s > s_a {
+                s_a = s;
+            }
+        }
+        // ρ: the rows outside the working set, from P v of the last scan.
+        let mut rho: Real = 0.0;
+        for j in dm.neq..dm.nrow {
+            if ati(work.flags, j) != 0 {
+                continue;
+            }
+            let rm = ati(data.row_map, j);
+            let sv = at(work.sp, rm / 2);
+            let viol = if rm % 2 == 1 { -sv } else { sv } - at(work.d, j);
+            if viol > rho {
+                rho = viol;
+            }
+        }
+        let kappa = k as Real / dmin;
+        if !(kappa >= 1.0) {
+            // A pivot that is not positive (or NaN): no estimate.
+            return STATUS_INACCURATE;
+        }
+        // √κ by Newton's iteration from (1 + κ)/2 >= √κ: it decreases monotonically to
+        // √κ; 24 steps reach it for κ up to ~1e14 and stay above it beyond.
+        let mut sk = (1.0 + kappa) * 0.5;
+        for _ in 0..24 {
+            sk = (sk + kappa / sk) * 0.5;
+        }
+        dv = sk * (rho + res + at(c, 3) * s_a);
+    }
+    let e = at(c, 0) * sz + at(c, 1) * vmax + at(c, 2) * dv;
+    // (A NaN estimate is not within the tolerance.)
+    if e <= at(c, 4) * (1.0 + um) {
+        STATUS_SOLVED
+    } else {
+        STATUS_INACCURATE
+    }
 }
 
 /// Counts one up- or downdate of the kept factor.
@@ -1100,6 +1234,7 @@ fn iterate(
     k0: usize,
     max_iter: usize,
     nout: usize,
+    cnt: usize,
 ) -> (i32, u32, usize) {
     let nz = dm.nz;
     let neq = dm.neq;
@@ -1172,6 +1307,7 @@ fn iterate(
         let mut add = nrow;
         let mut worst: Real = 0.0;
         let mut sp_is_pv = false;
+        let mut rho0: Real = 0.0;
         if k == 0 {
             // The empty working set: v = 0, so row j's violation is -d_j, the value the
             // general scan below computes from P v = 0, without the products.
@@ -1182,6 +1318,9 @@ fn iterate(
                 }
                 let dj = at(work.d, j);
                 let viol = -dj;
+                if viol > rho0 {
+                    rho0 = viol;
+                }
                 if viol > worst && viol > EPS_FEAS * (1.0 + absr(dj) + vmax) {
                     add = j;
                     worst = viol;
@@ -1227,9 +1366,12 @@ fn iterate(
             }
         }
         if add == nrow {
-            refine(data, work, dm, k, sp_is_pv);
+            // k > 0: the working-set residual `refine` leaves; k = 0: the largest
+            // violation at v = 0.
+            let res = if k == 0 { rho0 } else { refine(data, work, dm, k, sp_is_pv) };
             if primal_z(data, work, dm, nout) {
-                return (STATUS_SOLVED, iter_u32(iter), k);
+                let st = accuracy(data, work, dm, (k, cnt, nout), res);
+                return (st, iter_u32(iter), k);
             }
             return (STATUS_SOLVER_ERROR, iter_u32(iter), k);
         }
