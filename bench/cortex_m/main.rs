@@ -1060,8 +1060,15 @@ fn tables(args: &Args, rows: &[Row]) -> String {
             .take(4)
             .map(|&k| {
                 let (a, b) = (&r.ours.steps[k], &r.daqp.steps[k]);
+                let ws = a.ws.map_or(String::new(), |(n, u)| {
+                    if u == 0 {
+                        format!(", working set {n} rows, its factor rebuilt")
+                    } else {
+                        format!(", working set {n} rows, {u} updates of its factor")
+                    }
+                });
                 format!(
-                    "k = {k} ({}): {} insn, {} iter / DAQP {} insn, {} iter",
+                    "k = {k} ({}): {} insn, {} iter{ws} / DAQP {} insn, {} iter",
                     what(&r.ex, k),
                     a.insn,
                     a.iterations,
