@@ -47,7 +47,7 @@ void *_sbrk(ptrdiff_t incr)
         brk_now = (char *)__bss_end;
         brk_max = brk_now;
     }
-    if (incr > 0 && (size_t)incr > (size_t)((char *)__stack_top - 0x40000 - brk_now)) {
+    if (incr > 0 && (uintptr_t)incr > (uintptr_t)__stack_top - 0x40000u - (uintptr_t)brk_now) {
         return (void *)-1;
     }
     prev = brk_now;

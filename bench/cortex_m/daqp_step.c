@@ -28,6 +28,7 @@
 
 #include "api.h"
 #include "daqp_qp.h"
+#include "utils.h" /* daqp_update_ldp */
 
 typedef char daqp_is_single[(sizeof(c_float) == sizeof(float)) ? 1 : -1];
 

@@ -42,7 +42,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use mpc_codegen::bake::bake;
+use mpc_codegen::bake::{Baked, bake};
 use mpc_codegen::emit::c;
 use mpc_codegen::engine::reference::ReferenceEngine;
 use mpc_codegen::pipeline;
@@ -236,7 +236,8 @@ struct Example {
     u_prev0: Vec<f32>,
 }
 
-fn prepare(spec: &Path) -> Result<(Example, String, String), String> {
+/// The example, its f32 C (header, source) and its baked data.
+fn prepare(spec: &Path) -> Result<(Example, String, String, Baked), String> {
     let compiled = pipeline::compile_file(spec).map_err(|e| format!("{}: {e}", spec.display()))?;
     let mut problem = compiled.problem.clone();
     let qp = compiled.qp.clone();
@@ -277,6 +278,7 @@ fn prepare(spec: &Path) -> Result<(Example, String, String), String> {
         },
         header,
         source,
+        baked,
     ))
 }
 
@@ -567,38 +569,12 @@ fn build(
     source: &str,
     daqp: &[PathBuf],
 ) -> Result<Built, String> {
+    let (ours, ours_objs) = build_ours(&args.out, &args.opt, ex, header, source)?;
     let d = args.out.join(&ex.name);
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).map_err(|e| e.to_string())?;
-    let w = |f: &str, s: &str| std::fs::write(d.join(f), s).map_err(|e| e.to_string());
-    let name = &ex.name;
-    w(&format!("{name}.h"), header)?;
-    w(&format!("{name}.c"), source)?;
-    w("replay.h", &replay_h(ex))?;
-    w("measure_data.h", &measure_data_h(ex, header))?;
     let (qh, qc) = daqp_qp(ex);
-    w("daqp_qp.h", &qh)?;
-    w("daqp_qp.c", &qc)?;
+    std::fs::write(d.join("daqp_qp.h"), qh).map_err(|e| e.to_string())?;
+    std::fs::write(d.join("daqp_qp.c"), qc).map_err(|e| e.to_string())?;
     let here = repo().join("bench/cortex_m");
-    let cm = repo().join("examples/cortex_m");
-    // Ours: the controller's object, then the driver.
-    let ctrl = d.join(format!("{name}.o"));
-    run(gcc(&args.opt)
-        .args(["-std=c99", "-Wall", "-Wextra", "-c"])
-        .arg(d.join(format!("{name}.c")))
-        .arg("-o")
-        .arg(&ctrl))?;
-    let ours = d.join("ours.elf");
-    let mut c = gcc(&args.opt);
-    c.args(["-std=c99", "-Wall", "-Wextra"]);
-    link(&mut c, &d.join("ours.map"));
-    run(c
-        .arg("-I")
-        .arg(&d)
-        .arg(cm.join("measure.c"))
-        .arg(&ctrl)
-        .arg("-o")
-        .arg(&ours))?;
     // DAQP: its state and steps, its constant data, its objects, then the driver.
     let inc = args.daqp.join("include");
     let mut objs = Vec::new();
@@ -633,10 +609,49 @@ fn build(
         .arg(&elf))?;
     Ok(Built {
         ours,
-        ours_objs: vec![ctrl],
+        ours_objs,
         daqp: elf,
         daqp_objs: objs,
     })
+}
+
+/// The example's folder under `out` (emptied), with the controller, replay.h and
+/// measure_data.h, and the measuring program of the controller: (ours.elf, [its object]).
+fn build_ours(
+    out: &Path,
+    opt: &str,
+    ex: &Example,
+    header: &str,
+    source: &str,
+) -> Result<(PathBuf, Vec<PathBuf>), String> {
+    let d = out.join(&ex.name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).map_err(|e| e.to_string())?;
+    let w = |f: &str, s: &str| std::fs::write(d.join(f), s).map_err(|e| e.to_string());
+    let name = &ex.name;
+    w(&format!("{name}.h"), header)?;
+    w(&format!("{name}.c"), source)?;
+    w("replay.h", &replay_h(ex))?;
+    w("measure_data.h", &measure_data_h(ex, header))?;
+    let cm = repo().join("examples/cortex_m");
+    let ctrl = d.join(format!("{name}.o"));
+    run(gcc(opt)
+        .args(["-std=c99", "-Wall", "-Wextra", "-c"])
+        .arg(d.join(format!("{name}.c")))
+        .arg("-o")
+        .arg(&ctrl))?;
+    let ours = d.join("ours.elf");
+    let mut c = gcc(opt);
+    c.args(["-std=c99", "-Wall", "-Wextra"]);
+    link(&mut c, &d.join("ours.map"));
+    run(c
+        .arg("-I")
+        .arg(&d)
+        .arg(cm.join("measure.c"))
+        .arg(&ctrl)
+        .arg("-o")
+        .arg(&ours))?;
+    Ok((ours, vec![ctrl]))
 }
 
 /// One step of a program's output.
@@ -842,7 +857,7 @@ fn run_all() -> Result<(), String> {
     let daqp_objs = build_daqp(&args)?;
     let mut rows = Vec::new();
     for spec in &args.specs {
-        let (ex, header, source) = prepare(spec)?;
+        let (ex, header, source, _) = prepare(spec)?;
         let built = build(&args, &ex, &header, &source, &daqp_objs)?;
         let (ours_elf, daqp_elf) = (built.ours.clone(), built.daqp.clone());
         let t = std::thread::spawn(move || qemu(&daqp_elf));
@@ -1100,4 +1115,143 @@ fn tables(args: &Args, rows: &[Row]) -> String {
         );
     }
     t
+}
+
+#[cfg(test)]
+mod tests {
+    //! `cargo test --release -p mpc-bench --bin cortex-m-bench`: the map parser, the
+    //! field form, and the measuring driver on the emulator (skipped without
+    //! arm-none-eabi-gcc and qemu-system-arm; a failure under CI=true).
+    use super::*;
+    use mpc_codegen::engine::baked::BakedEngineF32;
+    use mpc_codegen::engine::compiled::{have_tool, optional_tool};
+    use mpc_codegen::sim::StepEngine;
+
+    #[test]
+    fn map_sizes_count_the_kept_sections_of_the_named_objects_only() {
+        let map = "Discarded input sections\n\n .text.unused   0x00000000       0x40 out/a.o\n\n\
+                   Memory Configuration\n\nLinker script and memory map\n\n\
+                   .text           0x00000000     0x1000\n \
+                   .text          0x00000040       0x34 out/a.o\n                \
+                   0x00000040                a_fn\n \
+                   .text.a_long_function_name\n                \
+                   0x00000074      0x120 out/a.o\n \
+                   .text.other    0x00000194       0x10 out/b.o\n \
+                   .rodata.tab    0x000001a4       0x80 out/a.o\n \
+                   .data.x        0x20000000        0x8 out/a.o\n \
+                   .bss.ws        0x20000008      0x100 out/a.o\n \
+                   COMMON         0x20000108        0x4 out/a.o\n \
+                   *fill*         0x2000010c        0x4 \n";
+        let s = map_sizes(map, &[PathBuf::from("out/a.o")]);
+        assert_eq!(
+            (s.text, s.rodata, s.data, s.bss),
+            (0x34 + 0x120, 0x80, 0x8, 0x104)
+        );
+        assert_eq!(s.flash(), 0x34 + 0x120 + 0x80 + 0x8);
+    }
+
+    /// A deterministic pseudo-random number in [-1, 1).
+    fn next(state: &mut u64) -> f64 {
+        *state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((*state >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    }
+
+    /// Every row of G z <= w + Eθ (and both sides of each equality) is one side of one
+    /// DAQP row, with the same residual, at random z and θ.
+    #[test]
+    fn the_field_form_holds_every_row_of_the_qp_once() {
+        for spec in ["examples/dc_servo.yaml", "examples/quadcopter.yaml"] {
+            let compiled = pipeline::compile_file(&repo().join(spec)).expect("compiles");
+            let qp = &compiled.qp;
+            let ff = field_form(qp);
+            let mut seed = 7;
+            for _ in 0..5 {
+                let z = DVector::from_fn(qp.nz, |_, _| next(&mut seed) * 3.0);
+                let th = DVector::from_fn(qp.ntheta, |_, _| next(&mut seed) * 3.0);
+                let mut want: Vec<f64> =
+                    (&qp.g * &z - &qp.w - &qp.e * &th).iter().copied().collect();
+                let eq = &qp.g_eq * &z - &qp.w_eq - &qp.e_eq * &th;
+                want.extend(eq.iter().copied());
+                want.extend(eq.iter().map(|v| -v));
+                let zp: Vec<f64> = ff.perm.iter().map(|&k| z[k]).collect();
+                let mut got = Vec::new();
+                for i in 0..ff.m() {
+                    let value: f64 = if i < ff.ms {
+                        zp[i]
+                    } else {
+                        let a = &ff.a[(i - ff.ms) * ff.n..(i - ff.ms + 1) * ff.n];
+                        a.iter().zip(&zp).map(|(x, y)| x * y).sum()
+                    };
+                    let at = |s: &field_form::Affine| {
+                        s.as_ref().map(|(c, e)| {
+                            c + e.iter().zip(th.iter()).map(|(x, y)| x * y).sum::<f64>()
+                        })
+                    };
+                    if let Some(b) = at(&ff.upper[i]) {
+                        got.push(value - b);
+                    }
+                    if let Some(b) = at(&ff.lower[i]) {
+                        got.push(b - value);
+                    }
+                }
+                want.sort_by(f64::total_cmp);
+                got.sort_by(f64::total_cmp);
+                assert_eq!(want.len(), got.len(), "{spec}: row count");
+                for (a, b) in want.iter().zip(&got) {
+                    assert!(
+                        (a - b).abs() <= 1e-9 * (1.0 + a.abs()),
+                        "{spec}: {a} vs {b}"
+                    );
+                }
+            }
+        }
+    }
+
+    /// The measuring driver on the emulator gives, at every step, the inputs of the
+    /// in-process f32 engine fed the same replay (bit for bit: the same kernel on the
+    /// same floats), passes its calibration, and measures positive counts and stacks.
+    #[test]
+    fn the_measuring_driver_steps_as_the_f32_engine() {
+        let tools = optional_tool(
+            have_tool("arm-none-eabi-gcc"),
+            "arm-none-eabi-gcc",
+            "Debian: gcc-arm-none-eabi libnewlib-arm-none-eabi",
+        ) && optional_tool(
+            have_tool("qemu-system-arm"),
+            "qemu-system-arm",
+            "Debian: qemu-system-arm",
+        );
+        if !tools {
+            return;
+        }
+        let (ex, header, source, baked) =
+            prepare(&repo().join("examples/dc_servo.yaml")).expect("prepares");
+        let out = std::env::temp_dir().join(format!("cortex-m-bench-{}", std::process::id()));
+        let (elf, _) = build_ours(&out, "Os", &ex, &header, &source).expect("builds");
+        let text = qemu(&elf);
+        let _ = std::fs::remove_dir_all(&out);
+        let o = parse(&text.expect("runs"), false, ex.qp.m, ex.xs.len()).expect("parses");
+        let mut eng = BakedEngineF32::new(&baked);
+        let mut u_prev =
+            DVector::from_iterator(ex.u_prev0.len(), ex.u_prev0.iter().map(|v| f64::from(*v)));
+        let f64s = |v: &[f32]| DVector::from_iterator(v.len(), v.iter().map(|x| f64::from(*x)));
+        for (k, s) in o.steps.iter().enumerate() {
+            let (u, status, iterations) = eng.step(&f64s(&ex.xs[k]), &u_prev, &f64s(&ex.rs[k]));
+            let got: Vec<f64> = s.u.iter().map(|v| f64::from(*v)).collect();
+            assert_eq!(got, u.iter().copied().collect::<Vec<_>>(), "step {k}: u");
+            assert_eq!(
+                (s.status, s.iterations),
+                (status, i64::from(iterations)),
+                "step {k}"
+            );
+            assert!(
+                s.insn > 0 && s.stack > 0 && s.stack < 49152,
+                "step {k}: {s:?}"
+            );
+            u_prev = u;
+        }
+        assert!(o.ws > 0 && o.init.0 > 0);
+    }
 }
