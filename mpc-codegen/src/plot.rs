@@ -77,6 +77,9 @@ const REF_COLOR: RGBColor = RGBColor(40, 40, 40);
 const BOUND_COLOR: RGBColor = RGBColor(200, 30, 30);
 const WARN_COLOR: RGBColor = RGBColor(255, 140, 0);
 const FAULT_COLOR: RGBColor = RGBColor(220, 0, 0);
+const STEADY_COLOR: RGBColor = RGBColor(120, 120, 120);
+/// Width of one figure of a [`plot_grid`].
+const CELL_WIDTH: u32 = 900;
 
 /// Why a figure could not be written.
 #[derive(Debug, thiserror::Error)]
@@ -160,6 +163,102 @@ pub fn plot(problem: &Problem, trace: &Trace, path: &Path) -> Result<(), PlotErr
         Format::Png => figure.draw(BitMapBackend::new(path, size).into_drawing_area()),
     };
     drawn.map_err(|e| fail(PlotCause::Draw(e)))
+}
+
+/// One figure of a [`plot_grid`]: a closed loop with its own title and, per output,
+/// the range of admissible steady outputs to mark (empty: none).
+#[derive(Debug, Clone)]
+pub struct GridCell<'a> {
+    /// The problem the loop ran.
+    pub problem: &'a Problem,
+    /// The closed loop.
+    pub trace: &'a Trace,
+    /// The figure's title.
+    pub title: String,
+    /// Per output, (lowest, highest) admissible steady output, drawn as dotted lines
+    /// (infinite ends are left out); for example a tracking controller's
+    /// `TrackingData::output_range`.
+    pub steady_outputs: Vec<(f64, f64)>,
+}
+
+/// Draws several closed loops side by side into `path` (SVG or PNG as for [`plot`]):
+/// `cells` fill a grid of `columns` columns row by row, each cell the figure [`plot`]
+/// draws of its loop (outputs, bounds, inputs, status marks) under the cell's own
+/// title, with its admissible steady outputs marked.
+///
+/// # Errors
+///
+/// As [`plot`], for any cell; no cells at all or `columns == 0` is
+/// [`PlotCause::NothingToPlot`].
+pub fn plot_grid(cells: &[GridCell<'_>], columns: usize, path: &Path) -> Result<(), PlotError> {
+    let fail = |cause| PlotError {
+        path: path.to_path_buf(),
+        cause,
+    };
+    let ext = path
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default();
+    let format = match ext.as_str() {
+        "svg" => Format::Svg,
+        "png" => Format::Png,
+        _ => return Err(fail(PlotCause::UnsupportedExtension(ext))),
+    };
+    if cells.is_empty() || columns == 0 {
+        return Err(fail(PlotCause::NothingToPlot));
+    }
+    for cell in cells {
+        if cell.trace.rows.is_empty() {
+            return Err(fail(PlotCause::EmptyTrace));
+        }
+        if cell.problem.ny() == 0 && cell.problem.nu() == 0 {
+            return Err(fail(PlotCause::NothingToPlot));
+        }
+    }
+    if !register_font() {
+        return Err(fail(PlotCause::Font));
+    }
+    let figures: Vec<Figure> = cells
+        .iter()
+        .map(|cell| {
+            let mut f = Figure::new(cell.problem, cell.trace);
+            f.title = Some(cell.title.clone());
+            f.steady = cell.steady_outputs.clone();
+            f
+        })
+        .collect();
+    let columns = columns.min(figures.len());
+    let rows = figures.len().div_ceil(columns);
+    let cell_height = figures.iter().map(Figure::height).max().unwrap_or(0);
+    let size = (CELL_WIDTH * columns as u32, cell_height * rows as u32);
+    let drawn = match format {
+        Format::Svg => draw_grid(
+            &figures,
+            (rows, columns),
+            SVGBackend::new(path, size).into_drawing_area(),
+        ),
+        Format::Png => draw_grid(
+            &figures,
+            (rows, columns),
+            BitMapBackend::new(path, size).into_drawing_area(),
+        ),
+    };
+    drawn.map_err(|e| fail(PlotCause::Draw(e)))
+}
+
+/// The figures of [`plot_grid`] in a `rows` × `columns` grid on `root`, row by row.
+fn draw_grid<DB: DrawingBackend>(
+    figures: &[Figure<'_>],
+    (rows, columns): (usize, usize),
+    root: DrawingArea<DB, Shift>,
+) -> Result<(), String> {
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let areas = root.split_evenly((rows, columns));
+    for (figure, area) in figures.iter().zip(&areas) {
+        let (area, _) = area.split_vertically(figure.height());
+        figure.draw_all(&area).map_err(|e| e.to_string())?;
+    }
+    root.present().map_err(|e| e.to_string())
 }
 
 /// Registers the bundled font once per process; false when it was rejected.
@@ -265,6 +364,11 @@ struct Figure<'a> {
     /// The sample time, when the x axis is time.
     dt: Option<f64>,
     panels: Vec<Panel>,
+    /// The figure's title instead of `<name>: closed loop` ([`plot_grid`]).
+    title: Option<String>,
+    /// Per output, the range of admissible steady outputs drawn in its panel
+    /// ([`plot_grid`]); empty for [`plot`].
+    steady: Vec<(f64, f64)>,
 }
 
 impl<'a> Figure<'a> {
@@ -304,6 +408,8 @@ impl<'a> Figure<'a> {
             x_range,
             dt,
             panels: layout(&Contents::of(problem, trace)),
+            title: None,
+            steady: Vec::new(),
         }
     }
 
@@ -322,7 +428,10 @@ impl<'a> Figure<'a> {
     ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
         root.fill(&WHITE)?;
         let (head, body) = root.split_vertically(TITLE_HEIGHT);
-        let title = format!("{}: closed loop", self.problem.name);
+        let title = self
+            .title
+            .clone()
+            .unwrap_or_else(|| format!("{}: closed loop", self.problem.name));
         head.draw(&Text::new(
             title,
             (14, 8),
@@ -563,6 +672,9 @@ impl<'a> Figure<'a> {
                 self.companion(panel.kind, i, k).map(&mut take);
             }
             self.bounds(panel.kind, i).into_iter().for_each(&mut take);
+            self.steady_range(panel.kind, i)
+                .into_iter()
+                .for_each(&mut take);
         }
         padded(lo, hi)
     }
@@ -580,8 +692,10 @@ impl<'a> Figure<'a> {
         let mut chart = self.draw_axes(area, panel, bottom, (y_lo, y_hi))?;
         let mut legend = Vec::new();
         let bounds = self.draw_bounds(&mut chart, panel)?;
+        let steady = self.draw_steady(&mut chart, panel)?;
         self.draw_signals(&mut chart, panel, &mut legend)?;
         legend.extend(bounds);
+        legend.extend(steady);
         if marks {
             self.draw_status(&mut chart, y_lo, y_hi, &mut legend)?;
         }
@@ -820,6 +934,45 @@ impl<'a> Figure<'a> {
             _ => format!("{sym} bounds"),
         };
         Ok(Some(Entry::Line(label, style)))
+    }
+
+    /// The finite ends of output `i`'s admissible steady range (output panels only).
+    fn steady_range(&self, kind: Kind, i: usize) -> Vec<f64> {
+        match (kind, self.steady.get(i)) {
+            (Kind::Output, Some(&(lo, hi))) => [lo, hi]
+                .into_iter()
+                .filter(|v| v.is_finite())
+                .map(clamp)
+                .collect(),
+            _ => Vec::new(),
+        }
+    }
+
+    /// Dotted horizontal lines at the ends of the admissible steady output ranges
+    /// of the panel's outputs; the legend entry when there were any.
+    fn draw_steady<DB: DrawingBackend>(
+        &self,
+        chart: &mut Chart<'_, DB>,
+        panel: &Panel,
+    ) -> Result<Option<Entry>, DrawingAreaErrorKind<DB::ErrorType>> {
+        let ends: Vec<f64> = panel
+            .signals
+            .iter()
+            .flat_map(|&i| self.steady_range(panel.kind, i))
+            .collect();
+        if ends.is_empty() {
+            return Ok(None);
+        }
+        let (x_lo, x_hi) = self.x_range;
+        let style = STEADY_COLOR.stroke_width(1);
+        chart.draw_series(
+            ends.into_iter()
+                .map(|v| DashedPathElement::new(vec![(x_lo, v), (x_hi, v)], 3, 3, style)),
+        )?;
+        Ok(Some(Entry::Dashed(
+            String::from("admissible steady y"),
+            style,
+        )))
     }
 
     /// The rows with a non-zero status: (x, x_next, status > 0).
@@ -1707,5 +1860,62 @@ mod tests {
             value: DVector::from_element(1, 0.3),
         });
         plot(&p, &section5_trace(&p, 50), &dir.join("section5.png")).unwrap();
+    }
+
+    #[test]
+    fn grid_draws_every_cell_with_its_title_and_steady_range() {
+        let dir = temp_dir("grid");
+        let p = problem(Some(0.1));
+        let a = trace(&p, 50);
+        let mut b = trace(&p, 50);
+        b.rows[10].status = -1;
+        let cells = [
+            GridCell {
+                problem: &p,
+                trace: &a,
+                title: String::from("left cell"),
+                steady_outputs: vec![(-0.75, 0.75)],
+            },
+            GridCell {
+                problem: &p,
+                trace: &b,
+                title: String::from("right cell"),
+                steady_outputs: Vec::new(),
+            },
+        ];
+        let path = dir.join("grid.svg");
+        plot_grid(&cells, 2, &path).unwrap();
+        let svg = std::fs::read_to_string(&path).unwrap();
+        for text in [
+            "left cell",
+            "right cell",
+            "admissible steady y",
+            "status &lt; 0 (error)",
+        ] {
+            assert!(svg.contains(text), "missing {text:?}");
+        }
+        assert!(!svg.contains("speed_loop: closed loop"));
+        // Two columns of CELL_WIDTH, one row as high as one figure.
+        let one = Figure::new(&p, &a).height();
+        assert!(
+            svg.contains(&format!("width=\"{}\" height=\"{one}\"", 2 * CELL_WIDTH)),
+            "{}",
+            &svg[..200]
+        );
+        // The steady range is drawn once (one legend entry), only where it was given.
+        assert_eq!(svg.matches("admissible steady y").count(), 1);
+        let png = dir.join("grid.png");
+        plot_grid(&cells, 1, &png).unwrap();
+        assert_eq!(&std::fs::read(&png).unwrap()[..8], b"\x89PNG\r\n\x1a\n");
+        for (cells, cols) in [(&cells[..0], 2), (&cells[..], 0)] {
+            assert!(matches!(
+                plot_grid(cells, cols, &path),
+                Err(PlotError {
+                    cause: PlotCause::NothingToPlot,
+                    ..
+                })
+            ));
+        }
+        std::fs::remove_dir_all(dir).unwrap();
     }
 }
