@@ -386,6 +386,20 @@ fn main() {
         .filter(|p| p.extension().is_some_and(|x| x == "yaml"))
         .collect();
     specs.sort();
+    // `MPC_BENCH_SPECS=DIR`: the specs in DIR too (for example the twins that
+    // bench/tracking.sh writes: a tracking controller and its `terminal: invariant` twin).
+    println!("cargo:rerun-if-env-changed=MPC_BENCH_SPECS");
+    if let Some(dir) = std::env::var_os("MPC_BENCH_SPECS").filter(|d| !d.is_empty()) {
+        let dir = PathBuf::from(dir);
+        println!("cargo:rerun-if-changed={}", dir.display());
+        let mut extra: Vec<PathBuf> = std::fs::read_dir(&dir)
+            .expect("MPC_BENCH_SPECS names a folder")
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "yaml"))
+            .collect();
+        extra.sort();
+        specs.extend(extra);
+    }
     let mut rs = String::new();
     let mut sizes = String::from(
         "/// (name, text, data, bss) of each controller's C object file (-O2).\npub const C_SIZES: &[(&str, u64, u64, u64)] = &[\n",
