@@ -608,3 +608,153 @@ fn the_node_budget_admits_the_trajectory_limit() {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+/// `check --json` of a tracking spec (REFERENCE §6): the `tracking` object's θ_s
+/// dimension and manifold basis against an SVD of `[A_d - I, B_d]` done here, the
+/// invariant set's rows and t*, and, for a one-dimensional θ_s, the admissible output
+/// range recomputed from the spec's bounds contracted by λ about the reported w_c
+/// (each bound a'(x, u) <= b on the manifold (x, u) = M θ_s is an interval of θ_s).
+/// The readable report prints the same figures.
+#[test]
+fn check_json_reports_the_tracking_data() {
+    let exe = env!("CARGO_BIN_EXE_mpc-gen");
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
+    let quad = std::fs::read_to_string(root.join("quadcopter.yaml"))
+        .expect("example")
+        .replace("trajectory:", "  terminal: tracking\ntrajectory:");
+    let dir = std::env::temp_dir().join(format!("mpc-gen-check-tracking-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let quad_path = dir.join("quadcopter_tracking.yaml");
+    std::fs::write(&quad_path, &quad).expect("spec written");
+    // (spec, expected admissible output range per output when θ_s is one-dimensional)
+    let cases = [
+        (root.join("tracking_jump.yaml"), Some(vec![(-4.95, 4.95)])),
+        (
+            root.join("tracking_unreachable.yaml"),
+            Some(vec![(-0.99, 0.99)]),
+        ),
+        (quad_path.clone(), None),
+    ];
+    for (spec, want_range) in cases {
+        let label = spec.display().to_string();
+        let out = Command::new(exe)
+            .args(["check", "--json"])
+            .arg(&spec)
+            .output()
+            .expect("runs");
+        assert_eq!(out.status.code(), Some(0), "{label}");
+        let js: Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
+        let t = &js["tracking"];
+        assert!(t.is_object(), "{label}: no tracking object");
+        let raw = mpc_codegen::spec::read_bytes(&std::fs::read(&spec).expect("spec")).expect("ok");
+        let (a, b) = (mat(&js, "A_d"), mat(&js, "B_d"));
+        let (n, m) = (a.nrows(), b.ncols());
+        // θ_s dimension: n + m minus the rank of [A - I, B].
+        let mut x = DMatrix::zeros(n, n + m);
+        x.view_mut((0, 0), (n, n))
+            .copy_from(&(&a - DMatrix::identity(n, n)));
+        x.view_mut((0, n), (n, m)).copy_from(&b);
+        let sv = x.clone().svd(false, false).singular_values;
+        let smax = sv.iter().fold(0.0f64, |a, v| a.max(*v));
+        let rank = sv.iter().filter(|&&s| s > 1e-9 * smax.max(1.0)).count();
+        let ns = t["theta_s_dim"].as_u64().expect("theta_s_dim") as usize;
+        assert_eq!(ns, n + m - rank, "{label}");
+        // The basis: (n + m) × ns, orthonormal, in the null space of [A - I, B].
+        let basis = mat(t, "manifold_basis");
+        assert_eq!(basis.shape(), (n + m, ns), "{label}");
+        let gram = basis.transpose() * &basis;
+        assert!(
+            rel(&gram, &DMatrix::identity(ns, ns)) < 1e-9,
+            "{label}: M'M = {gram}"
+        );
+        let resid = (&x * &basis).amax();
+        assert!(resid < 1e-9, "{label}: [A - I, B] M = {resid}");
+        // The invariant set for tracking.
+        assert_eq!(t["terminal_form"], "invariant", "{label}");
+        let set = &t["invariant_set"];
+        let rows = set["rows"].as_u64().expect("rows");
+        let tstar = set["determination_index"].as_u64().expect("t*");
+        assert!(rows > 0 && tstar >= 1, "{label}: {set}");
+        assert!(
+            set["base_rows"].as_u64().expect("base rows") <= rows,
+            "{label}"
+        );
+        let range = t["output_range"].as_array().expect("output_range");
+        assert_eq!(range.len(), raw.c.nrows(), "{label}");
+        let lambda = t["contraction"].as_f64().expect("λ");
+        assert!(lambda > 0.0 && lambda < 1.0, "{label}");
+        if let Some(want) = want_range {
+            assert_eq!(ns, 1, "{label}");
+            let wc = t["centre"][0].as_f64().expect("w_c");
+            // Every bound a'(x, u) <= b as s θ <= b, s = a'M, contracted about w_c.
+            let col = basis.column(0).into_owned();
+            let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+            let mut bound = |s: f64, bnd: f64| {
+                if !bnd.is_finite() || s.abs() < 1e-12 {
+                    return;
+                }
+                let bt = bnd - (1.0 - lambda) * (bnd - s * wc);
+                if s > 0.0 {
+                    hi = hi.min(bt / s);
+                } else {
+                    lo = lo.max(bt / s);
+                }
+            };
+            let cons = &raw.constraints;
+            for (group, off, len) in [(&cons.x, 0, n), (&cons.u, n, m)] {
+                if let Some(g) = group {
+                    for i in 0..len {
+                        bound(col[off + i], g.max[i]);
+                        bound(-col[off + i], -g.min[i]);
+                    }
+                }
+            }
+            assert!(
+                raw.constraints.y.is_none(),
+                "{label}: the test reads x and u bounds"
+            );
+            for (i, (wlo, whi)) in want.iter().enumerate() {
+                // ys = C xs + D us on the manifold.
+                let gain: f64 = (0..n).map(|j| raw.c[(i, j)] * col[j]).sum::<f64>()
+                    + (0..m).map(|j| raw.d[(i, j)] * col[n + j]).sum::<f64>();
+                let (a1, a2) = (gain * lo, gain * hi);
+                let (ylo, yhi) = (a1.min(a2), a1.max(a2));
+                let (rlo, rhi) = (
+                    range[i][0].as_f64().expect("finite"),
+                    range[i][1].as_f64().expect("finite"),
+                );
+                assert!(
+                    (rlo - ylo).abs() < 1e-6 && (rhi - yhi).abs() < 1e-6,
+                    "{label}: y{i} range [{rlo}, {rhi}], recomputed [{ylo}, {yhi}]"
+                );
+                assert!(
+                    (ylo - wlo).abs() < 1e-6 && (yhi - whi).abs() < 1e-6,
+                    "{label}: y{i} range [{ylo}, {yhi}], expected [{wlo}, {whi}]"
+                );
+            }
+        } else {
+            // Unbounded directions print null, bounded ends numbers (the quadcopter's
+            // altitude has its floor, its x, y positions and yaw are free).
+            assert!(
+                range.iter().any(|r| r[0].is_null() && r[1].is_null()),
+                "{label}"
+            );
+            assert!(range.iter().any(|r| r[0].is_f64()), "{label}");
+        }
+        // The readable report has the same figures.
+        let text = Command::new(exe)
+            .arg("check")
+            .arg(&spec)
+            .output()
+            .expect("runs");
+        let text = String::from_utf8_lossy(&text.stdout);
+        for want in [
+            format!("artificial steady state θ_s of dimension {ns}"),
+            format!("t* = {tstar}, {rows} rows"),
+            String::from("admissible steady output y0 in ["),
+        ] {
+            assert!(text.contains(&want), "{label}: no {want:?} in\n{text}");
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
