@@ -245,6 +245,128 @@ fn issue_double_integrator_invariant_fails_tracking_does_not() {
     }
 }
 
+/// The spec with `terminal: invariant` in place of `terminal: tracking`, without its
+/// top-level `tracking` block, and with `preview: false` (as in
+/// `mpc-codegen/examples/tracking_figure.rs`, which draws the README figure).
+fn invariant_twin(text: &str) -> String {
+    let mut out = String::new();
+    let mut in_block = false;
+    for line in text.lines() {
+        if !line.starts_with([' ', '#']) && !line.is_empty() {
+            in_block = line.starts_with("tracking:");
+        }
+        if in_block {
+            continue;
+        }
+        out.push_str(&line.replace("terminal: tracking", "terminal: invariant"));
+        out.push('\n');
+        if line.starts_with("trajectory:") && !text.contains("preview:") {
+            out.push_str("  preview: false\n");
+        }
+    }
+    out
+}
+
+/// `examples/tracking_unreachable.yaml`: the DC motor speed with |i| <= 10 A, setpoints
+/// 0.6, 1.5 (beyond the admissible 0.99) and -0.6 held 40 steps. With `terminal:
+/// invariant` the steps of the unreachable hold, and only those, are infeasible and the
+/// speed stays at 0.6; with `tracking` every step is solved, no bound is violated and
+/// the speed ends every hold within 1e-6 of the independent steady-state optimum
+/// (0.6, 0.99, -0.6).
+#[test]
+fn unreachable_example_invariant_fails_tracking_settles_on_the_nearest_admissible() {
+    let text = example("tracking_unreachable.yaml");
+    let twin = invariant_twin(&text);
+    assert!(twin.contains("terminal: invariant") && !twin.contains("tracking:"));
+    let inv = compile(&twin);
+    assert!(inv.qp.tracking.is_none());
+    let tr_inv = reference_trace(&inv, 120);
+    let bad: Vec<usize> = tr_inv
+        .rows
+        .iter()
+        .filter(|r| r.status < 0)
+        .map(|r| r.k as usize)
+        .collect();
+    eprintln!("terminal: invariant: infeasible at steps {bad:?}");
+    assert!(
+        bad.len() >= 35,
+        "the classic form should fail here: {bad:?}"
+    );
+    assert!(bad.iter().all(|k| (40..80).contains(k)), "{bad:?}");
+    let stuck = tr_inv.rows[79].y[0];
+    assert!((stuck - 0.6).abs() < 1e-3, "y(79) = {stuck}");
+
+    let trk = compile(&text);
+    let data = trk.qp.tracking.as_ref().expect("tracking data");
+    assert_eq!(data.output_range.len(), 1);
+    let (lo, hi) = data.output_range[0];
+    assert!(
+        (lo + 0.99).abs() < 1e-9 && (hi - 0.99).abs() < 1e-9,
+        "{lo} {hi}"
+    );
+    let wc = centre_xu(&trk);
+    for (name, tr) in [
+        ("reference", reference_trace(&trk, 120)),
+        ("baked", baked_trace(&trk, 120)),
+    ] {
+        let bad: Vec<_> = tr
+            .rows
+            .iter()
+            .filter(|r| r.status != 0)
+            .map(|r| r.k)
+            .collect();
+        assert!(bad.is_empty(), "{name}: status != 0 at steps {bad:?}");
+        let viol = worst_violation(&trk.problem, &tr);
+        assert!(viol <= 1e-9, "{name}: a hard bound is violated by {viol}");
+        for (hold, r) in [0.6, 1.5, -0.6].iter().enumerate() {
+            let k = 40 * hold + 39;
+            let want = expected_output(
+                &trk.problem,
+                &data.offset_weight,
+                data.contraction,
+                &wc,
+                &DVector::from_element(1, *r),
+            );
+            let y = tr.rows[k].y[0];
+            eprintln!("{name}: r = {r}: y({k}) = {y:.9}, expected {:.9}", want[0]);
+            assert!(
+                (y - want[0]).abs() <= 1e-6,
+                "{name}: r = {r}: y = {y}, want {}",
+                want[0]
+            );
+        }
+    }
+}
+
+/// The front end: with `terminal: tracking` a trajectory without `preview` is not
+/// previewed (the default is off, where every other terminal previews), `preview: false`
+/// is accepted, and `preview: true` is refused with the key and its line.
+#[test]
+fn tracking_defaults_preview_to_false() {
+    let read = |terminal: &str, extra: &str| {
+        let text = double_integrator(terminal, "").replace("  preview: false\n", extra);
+        mpc_codegen::spec::read_bytes(text.as_bytes())
+    };
+    let preview = |r: Result<mpc_codegen::spec::schema::RawSpec, _>| {
+        r.expect("accepted")
+            .trajectory
+            .expect("a trajectory")
+            .preview
+    };
+    assert!(!preview(read("tracking", "")), "tracking: default off");
+    assert!(preview(read("invariant", "")), "invariant: default on");
+    assert!(!preview(read("tracking", "  preview: false\n")));
+    let err = read("tracking", "  preview: true\n").expect_err("refused");
+    assert_eq!(err.path, "trajectory.preview");
+    let loc = err.loc.expect("located");
+    assert_eq!(loc.line, 16, "{err:?}");
+    assert!(
+        err.message.contains("terminal: tracking"),
+        "{}",
+        err.message
+    );
+}
+
 /// A tiny seeded generator (xorshift64*), so that the sequences are reproducible.
 struct Rng(u64);
 
