@@ -82,8 +82,9 @@ fn worst_violation(pb: &Problem, tr: &Trace) -> f64 {
 /// `argmin (ys - r)' T (ys - r)` over the steady states (xs, us) of the model, with every
 /// hard x, u, y bound `a'w <= b` contracted to `a'w <= b - (1 - λ)(b - a'w_c)` about
 /// the steady state `w_c` the controller documents (from `check`), solved by Clarabel
-/// on `[A - I, B] (xs, us) = 0` directly (a tiny `1e-9 ‖(xs, us)‖²` keeps it strictly
-/// convex). Returns ys.
+/// on `[A - I, B] (xs, us) = 0` directly. Returns ys (unique: T > 0). No regulariser
+/// on (xs, us): a `1e-9 ‖(xs, us)‖²` term, used before, moved AFTI-16's optimum by
+/// ~1e-5 (its steady states reach forward speeds of thousands of ft/s).
 fn expected_output(
     pb: &Problem,
     t: &DMatrix<f64>,
@@ -91,13 +92,24 @@ fn expected_output(
     wc: &DVector<f64>,
     r: &DVector<f64>,
 ) -> DVector<f64> {
+    expected_steady(pb, t, lambda, wc, r).0
+}
+
+/// [`expected_output`]'s ys with the steady state (xs, us) that gives it.
+fn expected_steady(
+    pb: &Problem,
+    t: &DMatrix<f64>,
+    lambda: f64,
+    wc: &DVector<f64>,
+    r: &DVector<f64>,
+) -> (DVector<f64>, DVector<f64>) {
     let (n, m, p) = (pb.nx(), pb.nu(), pb.ny());
     let nv = n + m;
     // ys = Cy v, v = (xs, us).
     let mut cy = DMatrix::zeros(p, nv);
     cy.view_mut((0, 0), (p, n)).copy_from(&pb.c);
     cy.view_mut((0, n), (p, m)).copy_from(&pb.d);
-    let h = cy.transpose() * t * &cy * 2.0 + DMatrix::identity(nv, nv) * 1e-9;
+    let h = cy.transpose() * t * &cy * 2.0;
     let q = -(cy.transpose() * t * r) * 2.0;
     // Rows: equalities first, then the contracted bounds.
     let mut a_rows: Vec<DVector<f64>> = Vec::new();
@@ -191,7 +203,7 @@ fn expected_output(
         solver.solution.status
     );
     let v = DVector::from_column_slice(&solver.solution.x);
-    cy * v
+    (&cy * &v, v)
 }
 
 /// The documented interior point w_c as (xs, us) (d̂ = v = 0 here).
@@ -365,6 +377,70 @@ fn tracking_defaults_preview_to_false() {
         "{}",
         err.message
     );
+}
+
+/// AFTI-16's settling to 1e-6 cannot be asserted on random sequences (its slow forward
+/// speed mode: measured with `print_one_sequence`, FAM=1 HOLD=8000, the distance to the
+/// optimum shrinks by about e every 2900 steps, so 1e-6 needs some 40 000 steps per hold).
+/// What the property test leaves unasserted there is checked here directly: the optimal
+/// admissible steady state of the independent QP is an equilibrium of the closed loop.
+/// Started at it (x0 = xs*, u(-1) = us*) with the setpoint held, the controller (baked and
+/// reference) keeps y within 1e-6 of ys* for 300 steps, for 20 random setpoints across
+/// and beyond the admissible outputs; a controller steering to any other steady state
+/// would move away from it.
+#[test]
+fn afti16_optimal_steady_state_is_a_fixed_point() {
+    let fam = families().into_iter().nth(1).expect("afti16");
+    assert_eq!(fam.name, "afti16");
+    let c = compile(&fam.spec);
+    let data = c.qp.tracking.as_ref().expect("tracking data");
+    let wc = centre_xu(&c);
+    let (n, m) = (c.problem.nx(), c.problem.nu());
+    let mut rng = Rng(0x5eed_af71);
+    let mut worst = 0.0f64;
+    for s in 0..20 {
+        let r = DVector::from_iterator(
+            fam.draw.len(),
+            fam.draw.iter().map(|&(lo, hi)| rng.uniform(lo, hi)),
+        );
+        let (ys, v) = expected_steady(&c.problem, &data.offset_weight, data.contraction, &wc, &r);
+        let mut pb = c.problem.clone();
+        pb.trajectory = Some(mpc_codegen::problem::Trajectory {
+            points: vec![r.clone()],
+            starts: vec![0],
+            interpolate: mpc_codegen::problem::Interpolate::Step,
+            preview: false,
+        });
+        pb.simulation.x0 = v.rows(0, n).into_owned();
+        pb.simulation.u_prev = v.rows(n, m).into_owned();
+        pb.simulation.steps = 300;
+        let mut baked = BakedEngine::from_qp(&c.qp, &pb).expect("bake");
+        let mut engines: Vec<(&str, Trace)> = vec![("baked", simulate(&pb, 300, &mut baked))];
+        if s % 5 == 0 {
+            let mut eng = ReferenceEngine::controller(c.qp.clone(), &pb).expect("reference");
+            engines.push(("reference", simulate(&pb, 300, &mut eng)));
+        }
+        for (name, tr) in &engines {
+            for row in &tr.rows {
+                assert!(
+                    row.status >= 0,
+                    "{name}: setpoint {s}: status {}",
+                    row.status
+                );
+                let err = (&row.y - &ys).amax() / ys.amax().max(1.0);
+                worst = worst.max(err);
+                assert!(
+                    err <= 1e-6,
+                    "{name}: setpoint {s} r = {:?}: y({}) = {:?}, ys* = {:?}",
+                    r.as_slice(),
+                    row.k,
+                    row.y.as_slice(),
+                    ys.as_slice()
+                );
+            }
+        }
+    }
+    eprintln!("afti16: worst distance from the optimal steady output: {worst:.3e}");
 }
 
 /// A tiny seeded generator (xorshift64*), so that the sequences are reproducible.
