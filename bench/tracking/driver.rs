@@ -22,7 +22,9 @@ fn main() {
         .collect();
     if which == "none" {
         let mut c = ctl::Controller::new();
-        let bad = (0..xs.len()).filter(|&k| c.step(&xs[k], &rs[k]).1 != 0).count();
+        let bad = (0..xs.len())
+            .filter(|&k| c.step(&xs[k], &rs[k]).1 != 0)
+            .count();
         eprintln!("{bad} of {} steps with status != 0", xs.len());
         println!("{}", PASSES * xs.len());
         return;
