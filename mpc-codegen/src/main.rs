@@ -10,12 +10,38 @@ use mpc_codegen::engine::reference::ReferenceEngine;
 use mpc_codegen::sim::{self, StepEngine};
 use mpc_codegen::spec;
 
+/// Every form of the command line, one a line (the usage line of `--help` and of the
+/// "no spec given" error).
+const USAGE: &str = "\
+mpc-gen SPEC -o DIR [--lang rust,c] [--force]
+       mpc-gen check SPEC [--json]
+       mpc-gen simulate SPEC [--steps K] [--engine reference|rust|c] [-o FILE.csv] [--plot FILE.svg|FILE.png] [--force]
+       mpc-gen verify SPEC [--samples S] [--seed X] [--engines rust,c] [--json]";
+
+/// The exit codes (docs/REFERENCE.md §3), shown at the end of `--help`.
+const EXIT_CODES: &str = "\
+Exit codes:
+  0  done: generated, the spec checks, the loop ran, the engines agree
+  1  the spec is rejected (a located message); check: the spec's own closed loop fails;
+     verify: the engines disagree, or the loop violates a constraint or fails
+  2  a usage, file or tool problem (a flag, -o, a missing rustc or cc)
+  3  simulate: some step ended with an error status (< 0); the CSV is still written
+
+A step fails when no input satisfies every hard constraint (status -1): soften the
+state or output bounds (constraints.soft), start from a feasible simulation.x0, or use
+`terminal: tracking`; `mpc-gen check SPEC` names the constraints that cannot hold.";
+
+/// Exit code of `simulate` when some step of the loop ended with an error status.
+const EXIT_STEP_FAILED: u8 = 3;
+
 /// Compile a linear MPC problem written in YAML into a specialised controller.
 #[derive(Parser, Debug)]
 #[command(
     name = "mpc-gen",
     version,
     about,
+    override_usage = USAGE,
+    after_help = EXIT_CODES,
     args_conflicts_with_subcommands = true
 )]
 struct Cli {
@@ -32,9 +58,9 @@ struct GenerateArgs {
     /// Output folder for <name>.rs, <name>.h and <name>.c.
     #[arg(short = 'o', long = "out")]
     out: Option<PathBuf>,
-    /// Languages to emit, comma-separated: rust, c.
-    #[arg(long, value_delimiter = ',', default_value = "rust,c")]
-    lang: Vec<String>,
+    /// Languages to emit, comma-separated: rust, c (any case).
+    #[arg(long, value_delimiter = ',', default_value = "rust,c", value_parser = parse_lang)]
+    lang: Vec<Lang>,
     /// Overwrite files in DIR that were not written by mpc-gen.
     #[arg(long)]
     force: bool,
@@ -46,11 +72,13 @@ enum Command {
     Check {
         /// The spec file (YAML).
         spec: PathBuf,
-        /// Print one JSON object on stdout instead of the report.
+        /// Print one JSON object on stdout instead of the report (an `error` object
+        /// when the spec is rejected).
         #[arg(long)]
         json: bool,
     },
-    /// Run the closed loop of the spec's `simulation` and write its CSV (docs/REFERENCE.md §3).
+    /// Run the closed loop of the spec's `simulation` and write its CSV (docs/REFERENCE.md §3);
+    /// exit 3 when a step ends with an error status (the CSV is still written).
     Simulate {
         /// The spec file (YAML).
         spec: PathBuf,
@@ -58,7 +86,7 @@ enum Command {
         #[arg(long, value_parser = parse_steps)]
         steps: Option<usize>,
         /// The engine that computes the inputs.
-        #[arg(long, value_enum, default_value = "reference")]
+        #[arg(long, value_enum, ignore_case = true, default_value = "reference")]
         engine: Engine,
         /// Write the CSV here (default: standard output).
         #[arg(short = 'o', long = "out")]
@@ -82,10 +110,38 @@ enum Command {
         /// Seed of the random states.
         #[arg(long, default_value_t = 1)]
         seed: u64,
-        /// Engines to compare with the reference (default: rust,c).
-        #[arg(long, value_delimiter = ',', default_value = "rust,c")]
-        engines: Vec<String>,
+        /// Engines to compare with the reference, comma-separated: rust, c (any case).
+        #[arg(long, value_delimiter = ',', default_value = "rust,c", value_parser = parse_lang)]
+        engines: Vec<Lang>,
+        /// Print one JSON object on stdout instead of the report.
+        #[arg(long)]
+        json: bool,
     },
+}
+
+/// A language to emit, or a compiled engine of `verify`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Lang {
+    Rust,
+    C,
+}
+
+impl Lang {
+    fn name(self) -> &'static str {
+        match self {
+            Lang::Rust => "rust",
+            Lang::C => "c",
+        }
+    }
+}
+
+/// `--lang` and `--engines`: rust (or rs) and c, in any case, spaces around ignored.
+fn parse_lang(s: &str) -> Result<Lang, String> {
+    match s.trim().to_ascii_lowercase().as_str() {
+        "rust" | "rs" => Ok(Lang::Rust),
+        "c" => Ok(Lang::C),
+        _ => Err("write rust, c or rust,c".into()),
+    }
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -137,7 +193,8 @@ fn main() -> ExitCode {
             samples,
             seed,
             engines,
-        }) => verify(&spec, samples, seed, &engines),
+            json,
+        }) => verify(&spec, samples, seed, &engines, json),
         None => generate(cli.generate),
     }
 }
@@ -147,12 +204,22 @@ fn fail(e: &spec::SpecError, path: &std::path::Path) -> ExitCode {
     ExitCode::from(1)
 }
 
+/// [`fail`], and with `--json` the error as one JSON object on stdout.
+fn fail_json(e: &spec::SpecError, path: &std::path::Path, as_json: bool) -> ExitCode {
+    if as_json {
+        let v = mpc_codegen::report::error_json(e, &path.display().to_string());
+        let mut stdout = std::io::stdout().lock();
+        let _ = writeln!(stdout, "{v}").and_then(|_| stdout.flush());
+    }
+    fail(e, path)
+}
+
 fn check(path: &std::path::Path, as_json: bool) -> ExitCode {
     match mpc_codegen::pipeline::compile_file(path) {
         Ok(c) => {
             let (problem, analysis, qp) = (&c.problem, &c.analysis, &c.qp);
             let mut stdout = std::io::stdout().lock();
-            let written = if as_json {
+            let (written, ok) = if as_json {
                 let v = mpc_codegen::report::json(problem, analysis, qp);
                 // The report's warnings: the analysis's and check's own (workspace size,
                 // iteration cap).
@@ -161,48 +228,58 @@ fn check(path: &std::path::Path, as_json: bool) -> ExitCode {
                         eprintln!("warning: {w}");
                     }
                 }
-                writeln!(stdout, "{v}")
+                let ok = v["ok"] != false;
+                if !ok {
+                    let f = &v["closed_loop"]["first_failure"];
+                    eprintln!(
+                        "error: {}: the closed loop of `simulation` fails: {} of {} steps end with an error status, the first at step {} (status {}); see closed_loop in the JSON",
+                        path.display(),
+                        v["closed_loop"]["failed_steps"],
+                        v["closed_loop"]["steps"],
+                        f["step"],
+                        f["status"]
+                    );
+                    if let Some(h) = f["help"].as_str() {
+                        eprintln!("  help: {h}");
+                    }
+                }
+                (writeln!(stdout, "{v}"), ok)
             } else {
-                write!(
-                    stdout,
-                    "{}",
-                    mpc_codegen::report::text(problem, analysis, qp, &path.display().to_string())
-                )
+                let (text, ok) = mpc_codegen::report::text_verdict(
+                    problem,
+                    analysis,
+                    qp,
+                    &path.display().to_string(),
+                );
+                (write!(stdout, "{text}"), ok)
+            };
+            let code = if ok {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(1)
             };
             match written.and_then(|_| stdout.flush()) {
-                Ok(()) => ExitCode::SUCCESS,
-                Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => ExitCode::SUCCESS,
+                Ok(()) => code,
+                Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => code,
                 Err(e) => {
                     eprintln!("error: cannot write the report: {e}");
                     ExitCode::from(2)
                 }
             }
         }
-        Err(e) => fail(&e, path),
+        Err(e) => fail_json(&e, path, as_json),
     }
 }
 
 fn generate(args: GenerateArgs) -> ExitCode {
     let Some(path) = args.spec else {
-        eprintln!(
-            "error: no spec given\n  usage: mpc-gen SPEC -o DIR [--lang rust,c] | mpc-gen check SPEC [--json] | mpc-gen simulate SPEC"
-        );
+        eprintln!("error: no spec given\n\nUsage: {USAGE}\n\nFor more information, try '--help'.");
         return ExitCode::from(2);
     };
-    let mut langs = Langs {
-        rust: false,
-        c: false,
+    let langs = Langs {
+        rust: args.lang.contains(&Lang::Rust),
+        c: args.lang.contains(&Lang::C),
     };
-    for l in &args.lang {
-        match l.trim() {
-            "rust" | "rs" => langs.rust = true,
-            "c" => langs.c = true,
-            other => {
-                eprintln!("error: --lang {other}: unknown language; write rust, c or rust,c");
-                return ExitCode::from(2);
-            }
-        }
-    }
     let compiled = match mpc_codegen::pipeline::compile_file(&path) {
         Ok(c) => c,
         Err(e) => return fail(&e, &path),
@@ -410,6 +487,9 @@ fn simulate(
     // The loop is streamed: each row is written as it is computed, so memory does not
     // grow with the step count (only --plot keeps the rows, for the figure).
     let mut bad = 0usize;
+    // Steps with an error status: how many, and the first (k, status).
+    let mut failed = 0usize;
+    let mut first_failed: Option<(u64, i32)> = None;
     let mut run = |w: &mut dyn Write| -> Result<(), RunError> {
         let mut kept = Vec::new();
         let mut pipe_closed = false;
@@ -420,6 +500,10 @@ fn simulate(
             }
             if row.status != 0 {
                 bad += 1;
+            }
+            if row.status < 0 {
+                failed += 1;
+                first_failed.get_or_insert((row.k, row.status));
             }
             if written.is_ok() && !pipe_closed {
                 written = sim::write_csv_row(problem, &row, w);
@@ -503,6 +587,18 @@ fn simulate(
             return ExitCode::from(2);
         }
     }
+    if let Some((k, status)) = first_failed {
+        eprintln!(
+            "error: {}: {failed} of {steps} steps end with an error status, the first at step {k} (status {status}: {}); the CSV holds every step",
+            path.display(),
+            mpc_codegen::report::status_meaning(status)
+        );
+        eprintln!(
+            "  help: `mpc-gen check {}` names the constraints that cannot hold; soften the state or output bounds (constraints.soft), start from a feasible simulation.x0, or use `terminal: tracking`",
+            path.display()
+        );
+        return ExitCode::from(EXIT_STEP_FAILED);
+    }
     if bad > 0 {
         eprintln!("note: {bad} of {steps} steps did not solve to optimality (status != 0)");
     }
@@ -521,11 +617,43 @@ enum RunError {
     Plot(String),
 }
 
-fn verify(path: &std::path::Path, samples: usize, seed: u64, engines: &[String]) -> ExitCode {
+/// One engine's line of `verify`.
+struct EngineVerdict {
+    name: &'static str,
+    /// Why it could not be compared (emission or build failure).
+    error: Option<String>,
+    d_loop: f64,
+    at: u64,
+    mism_loop: usize,
+    d_pts: f64,
+    mism_pts: usize,
+    violations: usize,
+    failed_steps: usize,
+    agree: bool,
+}
+
+fn violations_json(viol: &[mpc_codegen::verify::Violation]) -> serde_json::Value {
+    serde_json::Value::Array(
+        viol.iter()
+            .take(20)
+            .map(|v| serde_json::json!({"step": v.k, "what": v.what, "amount": v.amount}))
+            .collect(),
+    )
+}
+
+fn verify(
+    path: &std::path::Path,
+    samples: usize,
+    seed: u64,
+    engines: &[Lang],
+    as_json: bool,
+) -> ExitCode {
+    use mpc_codegen::engine::external::ExternalError;
     use mpc_codegen::verify as v;
+    use serde_json::json;
     let compiled = match mpc_codegen::pipeline::compile_file(path) {
         Ok(c) => c,
-        Err(e) => return fail(&e, path),
+        Err(e) => return fail_json(&e, path, as_json),
     };
     let problem = &compiled.problem;
     let steps = problem.simulation.steps;
@@ -538,33 +666,59 @@ fn verify(path: &std::path::Path, samples: usize, seed: u64, engines: &[String])
             return ExitCode::from(1);
         }
     };
+    // Each engine once, in the order given.
+    let mut order: Vec<Lang> = Vec::new();
+    for l in engines {
+        if !order.contains(l) {
+            order.push(*l);
+        }
+    }
+    let say = |line: String| {
+        if !as_json {
+            println!("{line}");
+        }
+    };
     let ref_trace = sim::simulate(problem, steps, &mut reference);
-    let mut ok = true;
-    println!(
+    say(format!(
         "verify {}: closed loop of {steps} steps and {} random states (seed {seed}); tolerance {tol:e} relative",
         problem.name, samples
-    );
+    ));
     let violations = v::check_constraints(&compiled, &ref_trace, v::CONSTRAINT_TOL);
-    println!(
-        "  reference  constraint violations along the loop: {}",
-        violations.len()
-    );
-    ok &= violations.is_empty();
-    for name in engines {
-        let name = name.trim();
+    let ref_failed = ref_trace.rows.iter().filter(|r| r.status < 0).count();
+    say(format!(
+        "  reference  constraint violations along the loop: {}{}; steps with an error status: {ref_failed}",
+        violations.len(),
+        violations.first().map_or(String::new(), |f| format!(
+            " (the first at step {}: {} by {:.3e})",
+            f.k, f.what, f.amount
+        ))
+    ));
+    let loop_ok = violations.is_empty() && ref_failed == 0;
+    let mut results: Vec<EngineVerdict> = Vec::new();
+    for lang in order {
+        let name = lang.name();
         let langs = Langs {
-            rust: name == "rust",
-            c: name == "c",
+            rust: lang == Lang::Rust,
+            c: lang == Lang::C,
         };
-        if !langs.rust && !langs.c {
-            eprintln!("error: --engines {name}: unknown engine; write rust, c or rust,c");
-            return ExitCode::from(2);
-        }
+        let mut verdict = EngineVerdict {
+            name,
+            error: None,
+            d_loop: 0.0,
+            at: 0,
+            mism_loop: 0,
+            d_pts: 0.0,
+            mism_pts: 0,
+            violations: 0,
+            failed_steps: 0,
+            agree: false,
+        };
         let files = match emit::generate(&compiled, langs) {
             Ok(f) => f,
             Err(e) => {
-                println!("  {name:9}  FAILED: cannot emit: {e}");
-                ok = false;
+                say(format!("  {name:9}  FAILED: cannot emit: {e}"));
+                verdict.error = Some(format!("cannot emit: {e}"));
+                results.push(verdict);
                 continue;
             }
         };
@@ -579,11 +733,33 @@ fn verify(path: &std::path::Path, samples: usize, seed: u64, engines: &[String])
                 )
             }
         };
+        // A compiler that cannot be run is the machine's problem, not a disagreement.
+        let tool_missing = |e: &ExternalError| -> ExitCode {
+            eprintln!("error: --engines {name}: {e}");
+            eprintln!(
+                "  help: {}, or leave the engine out (--engines {})",
+                if lang == Lang::Rust {
+                    "install Rust (rustup.rs) or point RUSTC at rustc"
+                } else {
+                    "install a C compiler or point CC at one"
+                },
+                if lang == Lang::Rust { "c" } else { "rust" }
+            );
+            if as_json {
+                println!(
+                    "{}",
+                    json!({"ok": false, "error": {"message": e.to_string(), "engine": name}})
+                );
+            }
+            ExitCode::from(2)
+        };
         let mut loop_engine = match start(&files) {
             Ok(e) => e,
+            Err(e @ ExternalError::Tool { .. }) => return tool_missing(&e),
             Err(e) => {
-                println!("  {name:9}  FAILED: {e}");
-                ok = false;
+                say(format!("  {name:9}  FAILED: {e}"));
+                verdict.error = Some(e.to_string());
+                results.push(verdict);
                 continue;
             }
         };
@@ -592,16 +768,19 @@ fn verify(path: &std::path::Path, samples: usize, seed: u64, engines: &[String])
         let viol = v::check_constraints(&compiled, &trace, v::CONSTRAINT_TOL);
         let mut point_engine = match start(&files) {
             Ok(e) => e,
+            Err(e @ ExternalError::Tool { .. }) => return tool_missing(&e),
             Err(e) => {
-                println!("  {name:9}  FAILED: {e}");
-                ok = false;
+                say(format!("  {name:9}  FAILED: {e}"));
+                verdict.error = Some(e.to_string());
+                results.push(verdict);
                 continue;
             }
         };
         let mut fresh_reference = match new_reference() {
             Ok(r) => r,
-            Err(_) => {
-                ok = false;
+            Err(e) => {
+                verdict.error = Some(e.to_string());
+                results.push(verdict);
                 continue;
             }
         };
@@ -610,21 +789,93 @@ fn verify(path: &std::path::Path, samples: usize, seed: u64, engines: &[String])
             &mut fresh_reference,
             v::sample_iter(&compiled, samples, seed),
         );
-        let agree =
-            d_loop <= tol && d_pts <= tol && mism_loop == 0 && mism_pts == 0 && viol.is_empty();
-        println!(
+        // Agreement with the reference; the engine's own loop must also keep the
+        // constraints (a separate verdict: both may fail the same way).
+        let agree = d_loop <= tol && d_pts <= tol && mism_loop == 0 && mism_pts == 0;
+        say(format!(
             "  {name:9}  closed loop: max diff {d_loop:.2e} (step {at}), status mismatches {mism_loop}; \
              random states: max diff {d_pts:.2e}, status mismatches {mism_pts}; violations {}  {}",
             viol.len(),
-            if agree { "ok" } else { "DISAGREE" }
-        );
-        ok &= agree;
+            match (agree, viol.is_empty()) {
+                (true, true) => "ok",
+                (true, false) => "agrees, VIOLATES",
+                (false, _) => "DISAGREE",
+            }
+        ));
+        verdict = EngineVerdict {
+            d_loop,
+            at,
+            mism_loop,
+            d_pts,
+            mism_pts,
+            violations: viol.len(),
+            failed_steps: trace.rows.iter().filter(|r| r.status < 0).count(),
+            agree,
+            ..verdict
+        };
+        results.push(verdict);
+    }
+    let engines_ok = results.iter().all(|r| r.agree && r.error.is_none());
+    let engines_keep = results.iter().all(|r| r.violations == 0);
+    let ok = loop_ok && engines_ok && engines_keep;
+    if as_json {
+        let v = json!({
+            "ok": ok,
+            "spec": problem.name,
+            "steps": steps,
+            "samples": samples,
+            "seed": seed,
+            "tolerance": tol,
+            "reference": {
+                "violations": violations.len(),
+                "first_violations": violations_json(&violations),
+                "failed_steps": ref_failed,
+            },
+            "engines": results.iter().map(|r| json!({
+                "engine": r.name,
+                "agree": r.agree,
+                "error": r.error,
+                "closed_loop": {
+                    "max_diff": r.d_loop,
+                    "at_step": r.at,
+                    "status_mismatches": r.mism_loop,
+                    "violations": r.violations,
+                    "failed_steps": r.failed_steps,
+                },
+                "random_states": {
+                    "max_diff": r.d_pts,
+                    "status_mismatches": r.mism_pts,
+                },
+            })).collect::<Vec<_>>(),
+        });
+        let mut stdout = std::io::stdout().lock();
+        let _ = writeln!(stdout, "{v}").and_then(|_| stdout.flush());
     }
     if ok {
-        println!("verify: all engines agree");
-        ExitCode::SUCCESS
-    } else {
-        println!("verify: the engines disagree");
-        ExitCode::from(1)
+        say("verify: all engines agree".into());
+        return ExitCode::SUCCESS;
     }
+    let mut why = Vec::new();
+    if !engines_ok {
+        why.push("the engines disagree".to_owned());
+    }
+    if !violations.is_empty() {
+        why.push(format!(
+            "the closed loop violates its constraints {} times",
+            violations.len()
+        ));
+    }
+    for r in results.iter().filter(|r| r.violations > 0) {
+        why.push(format!(
+            "the {} controller's loop violates its constraints {} times",
+            r.name, r.violations
+        ));
+    }
+    if ref_failed > 0 {
+        why.push(format!(
+            "{ref_failed} of {steps} steps end with an error status (`mpc-gen check` names the constraints that cannot hold)"
+        ));
+    }
+    say(format!("verify: {}", why.join("; ")));
+    ExitCode::from(1)
 }

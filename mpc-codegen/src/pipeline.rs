@@ -208,7 +208,7 @@ pub fn conditioning_warnings(problem: &Problem, qp: &ParametricQp) -> Vec<spec::
     };
     if cond > limit {
         out.push(warn(
-            "",
+            "N",
             format!(
                 "the QP Hessian is ill-conditioned (cond(H) = {cond:.3e} > {limit:.0e}): the \
                  generated routine loses about {:.0} of its {} significant digits; scale states \
@@ -233,7 +233,7 @@ pub fn conditioning_warnings(problem: &Problem, qp: &ParametricQp) -> Vec<spec::
     }
     if hi > 0.0 && hi / lo > SCALE_WARN {
         out.push(warn(
-            "",
+            "A",
             format!(
                 "the model and weights are badly scaled: their non-zero entries span {:.1e} \
                  (from {lo:.2e} to {hi:.2e}); express states and inputs in units of similar size",

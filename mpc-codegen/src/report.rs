@@ -150,6 +150,8 @@ pub const MAIN_STACK_BYTES: usize = 8 << 20;
 /// controller's workspace size and the warnings about both.
 struct Extras {
     worst: Option<u32>,
+    /// The spec's closed loop with the baked routine (None when the QP does not bake).
+    verdict: Option<LoopVerdict>,
     /// Workspace bytes in f64 and in the spec's scalar (None when the QP does not bake).
     ws_f64: Option<usize>,
     ws_scalar: Option<usize>,
@@ -163,9 +165,13 @@ fn extras(problem: &Problem, an: &Analysis, qp: &ParametricQp) -> Extras {
         qp: qp.clone(),
     };
     let baked = crate::bake::bake(qp, problem).ok();
-    let worst = baked
+    let run = baked
         .as_ref()
         .map(|b| worst_of(&compiled, b, WORST_ITERATION_SAMPLES, WORST_ITERATION_SEED));
+    let worst = run.as_ref().map(|(w, _)| *w);
+    let verdict = run
+        .as_ref()
+        .map(|(_, trace)| closed_loop_verdict(&compiled, trace));
     let ws_f64 = baked.as_ref().map(|b| b.workspace_bytes(Scalar::F64));
     let ws_scalar = baked
         .as_ref()
@@ -208,6 +214,7 @@ fn extras(problem: &Problem, an: &Analysis, qp: &ParametricQp) -> Extras {
     }
     Extras {
         worst,
+        verdict,
         ws_f64,
         ws_scalar,
         warnings,
@@ -242,6 +249,12 @@ pub fn json(problem: &Problem, an: &Analysis, qp: &ParametricQp) -> Value {
             "thread_stack": THREAD_STACK_BYTES,
             "exceeds_thread_stack": ex.ws_scalar.map(|b| b > THREAD_STACK_BYTES),
         }),
+    );
+    let loop_ok = ex.verdict.as_ref().is_none_or(LoopVerdict::ok);
+    o.insert("ok".into(), json!(loop_ok));
+    o.insert(
+        "closed_loop".into(),
+        ex.verdict.as_ref().map_or(Value::Null, loop_json),
     );
     o.insert("qp".into(), qp_json(qp));
     if let Some(t) = tracking_json(qp) {
@@ -445,6 +458,17 @@ fn eig_str(e: &[Complex<f64>]) -> String {
 
 /// The readable report of `check`.
 pub fn text(problem: &Problem, an: &Analysis, qp: &ParametricQp, source: &str) -> String {
+    text_verdict(problem, an, qp, source).0
+}
+
+/// [`text`], and whether the spec's closed loop ran without an error status (`check`
+/// exits 1 when not).
+pub fn text_verdict(
+    problem: &Problem,
+    an: &Analysis,
+    qp: &ParametricQp,
+    source: &str,
+) -> (String, bool) {
     let mut o = String::new();
     let (n, m, p) = (problem.nx(), problem.nu(), problem.ny());
     let _ = writeln!(o, "mpc-gen check: {} ({source})", problem.name);
@@ -721,8 +745,19 @@ pub fn text(problem: &Problem, an: &Analysis, qp: &ParametricQp, source: &str) -
             let _ = writeln!(o, "  - {w}");
         }
     }
-    let _ = writeln!(o, "\nok: the spec can be compiled");
-    o
+    let ok = ex.verdict.as_ref().is_none_or(LoopVerdict::ok);
+    if let Some(v) = &ex.verdict {
+        loop_text(&mut o, v);
+    }
+    if ok {
+        let _ = writeln!(o, "\nok: the spec can be compiled");
+    } else {
+        let _ = writeln!(
+            o,
+            "\nerror: the spec can be compiled, but its controller fails on the spec's own closed loop (see above)"
+        );
+    }
+    (o, ok)
 }
 
 /// Seeded random states (and u(k-1), reference windows) that `check` samples for the
@@ -741,16 +776,26 @@ pub fn worst_iterations(
     seed: u64,
 ) -> Option<u32> {
     let baked = crate::bake::bake(&compiled.qp, &compiled.problem).ok()?;
-    Some(worst_of(compiled, &baked, count, seed))
+    Some(worst_of(compiled, &baked, count, seed).0)
 }
 
-/// [`worst_iterations`] on the baked QP.
+/// The spec's closed loop run with the baked routine (what the generated controllers
+/// run) and its verdict, as `check` reports it. `None` when the QP cannot be baked.
+pub fn closed_loop(compiled: &crate::pipeline::Compiled) -> Option<LoopVerdict> {
+    let baked = crate::bake::bake(&compiled.qp, &compiled.problem).ok()?;
+    let mut engine = crate::engine::baked::BakedEngine::new(&baked);
+    let pb = &compiled.problem;
+    let trace = crate::sim::simulate(pb, pb.simulation.steps, &mut engine);
+    Some(closed_loop_verdict(compiled, &trace))
+}
+
+/// [`worst_iterations`] on the baked QP, with the closed loop it ran.
 fn worst_of(
     compiled: &crate::pipeline::Compiled,
     baked: &crate::bake::Baked,
     count: usize,
     seed: u64,
-) -> u32 {
+) -> (u32, crate::trace::Trace) {
     use crate::engine::baked::BakedEngine;
     let pb = &compiled.problem;
     let mut warm = BakedEngine::new(baked);
@@ -764,7 +809,7 @@ fn worst_of(
         worst = worst.max(warm.solve(&th).iterations);
         worst = worst.max(cold.solve(&th).iterations);
     }
-    worst
+    (worst, trace)
 }
 
 fn scalar_name(s: Scalar) -> &'static str {
@@ -772,4 +817,652 @@ fn scalar_name(s: Scalar) -> &'static str {
         Scalar::F64 => "f64",
         Scalar::F32 => "f32",
     }
+}
+
+// ---- the spec's own closed loop (REFERENCE §3 `check`) ------------------------------
+
+/// How the closed loop of the spec's `simulation` went, as `check` runs it with the
+/// baked routine the generated controllers run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoopVerdict {
+    /// Steps run (`simulation.steps`).
+    pub steps: usize,
+    /// Steps that ended with an error status (< 0).
+    pub failed_steps: usize,
+    /// The first of them, diagnosed (`None` when every step solved).
+    pub first: Option<LoopFailure>,
+}
+
+impl LoopVerdict {
+    /// True when no step of the loop ended with an error status.
+    pub fn ok(&self) -> bool {
+        self.failed_steps == 0
+    }
+}
+
+/// The first failing step of a closed loop and why it failed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoopFailure {
+    /// The step k.
+    pub step: u64,
+    /// Its status (< 0, REFERENCE §4).
+    pub status: i32,
+    /// The plant's state x(k).
+    pub x: DVector<f64>,
+    /// u(k-1).
+    pub u_prev: DVector<f64>,
+    /// r(k).
+    pub r: DVector<f64>,
+    /// Whether the step's QP has a point that satisfies every row (in f64, by a
+    /// general-purpose LP); `None` when that LP could not decide.
+    pub qp_feasible: Option<bool>,
+    /// The constraint rows that cannot hold together at this step (empty when the QP
+    /// is feasible or undecided), grouped by the bound the user wrote.
+    pub conflict: Vec<ConflictRow>,
+    /// What to change.
+    pub help: String,
+}
+
+/// One bound of the spec among the rows that cannot hold together: which bound of
+/// which input, state or output (the key as the user wrote it), at which stages of the
+/// prediction.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ConflictRow {
+    /// The spec key, e.g. `constraints.y.min[0]`.
+    pub key: String,
+    /// Its line and column, where known.
+    pub loc: Option<crate::spec::Loc>,
+    /// The bound as an inequality, e.g. `y0 >= 0.5`.
+    pub bound: String,
+    /// The prediction stages j (x_j, y_j from 1, u_j from 0) of the rows; empty for the
+    /// terminal rows, which belong to stage N.
+    pub stages: Vec<usize>,
+    /// The largest amount by which the rows are missed at the point closest to
+    /// feasibility (the input and move bounds kept, the sum of the other rows'
+    /// violations minimal), in the bound's units; 0 for rows that hold there but are
+    /// part of the conflict.
+    pub violation: f64,
+}
+
+impl ConflictRow {
+    /// `constraints.y.min[0] (line 9, column 16): y0 >= 0.5 at stages 1..20, missed by
+    /// up to 0.5`.
+    pub fn describe(&self) -> String {
+        let mut s = crate::spec::error::escape(&self.key);
+        if let Some(l) = self.loc {
+            let _ = write!(s, " (line {}, column {})", l.line, l.column);
+        }
+        let _ = write!(s, ": {}", self.bound);
+        if !self.stages.is_empty() {
+            let _ = write!(s, " at {}", stage_list(&self.stages));
+        }
+        if self.violation > 0.0 {
+            let _ = write!(
+                s,
+                ", missed by up to {}",
+                crate::spec::error::num(round_sig(self.violation))
+            );
+        }
+        s
+    }
+}
+
+/// A number rounded to 6 significant digits (messages only).
+fn round_sig(x: f64) -> f64 {
+    if x == 0.0 || !x.is_finite() {
+        return x;
+    }
+    format!("{x:.5e}").parse().unwrap_or(x)
+}
+
+/// `stage 3`, `stages 1..20`, `stages 1, 4..6`.
+fn stage_list(stages: &[usize]) -> String {
+    let mut parts = Vec::new();
+    let mut i = 0;
+    while i < stages.len() {
+        let mut j = i;
+        while j + 1 < stages.len() && stages[j + 1] == stages[j] + 1 {
+            j += 1;
+        }
+        parts.push(if j == i {
+            stages[i].to_string()
+        } else {
+            format!("{}..{}", stages[i], stages[j])
+        });
+        i = j + 1;
+    }
+    format!(
+        "{} {}",
+        if stages.len() == 1 { "stage" } else { "stages" },
+        parts.join(", ")
+    )
+}
+
+/// The meaning of an error status (REFERENCE §4).
+pub fn status_meaning(status: i32) -> &'static str {
+    match status {
+        -1 => "infeasible: no input sequence satisfies every hard constraint",
+        -2 => "a non-finite x (or y), r, v or u(k-1)",
+        -3 => "a numerical breakdown, or a value beyond the routine's range",
+        -4 => "a table or buffer of the wrong size",
+        -5 => "the compiled controller stopped answering",
+        _ => "an error",
+    }
+}
+
+/// The verdict on a closed loop of `compiled` (the rows of `trace`, which ran from
+/// `simulation.x0` and `simulation.u_prev`): the failed steps, and for the first one the
+/// rows of its QP that cannot hold together and what to change.
+pub fn closed_loop_verdict(
+    compiled: &crate::pipeline::Compiled,
+    trace: &crate::trace::Trace,
+) -> LoopVerdict {
+    let failed_steps = trace.rows.iter().filter(|r| r.status < 0).count();
+    let first = trace
+        .rows
+        .iter()
+        .position(|r| r.status < 0)
+        .map(|at| diagnose(compiled, trace, at));
+    LoopVerdict {
+        steps: trace.rows.len(),
+        failed_steps,
+        first,
+    }
+}
+
+/// Rows of an elastic LP's dual above this weight (of at most 1) are part of the
+/// conflict: an optimal dual's support is a set of rows that cannot hold together
+/// (Farkas), and Clarabel's duals of inactive rows are ~1e-9.
+const CONFLICT_DUAL_MIN: f64 = 1e-6;
+/// A row counts as left violated above this amount relative to max(1, |rhs|).
+const CONFLICT_VIOLATION_RTOL: f64 = 1e-7;
+
+fn diagnose(
+    compiled: &crate::pipeline::Compiled,
+    trace: &crate::trace::Trace,
+    at: usize,
+) -> LoopFailure {
+    let (pb, qp) = (&compiled.problem, &compiled.qp);
+    let row = &trace.rows[at];
+    let u_prev = if at == 0 {
+        pb.simulation.u_prev.clone()
+    } else {
+        trace.rows[at - 1].u.clone()
+    };
+    // θ as the controller formed it: (x or the estimate, v), u(k-1), the window.
+    let mut state: Vec<f64> = match &row.estimate {
+        Some(e) => e.iter().copied().collect(),
+        None => row.x.iter().copied().collect(),
+    };
+    state.extend(row.v.iter().copied());
+    let theta = qp.theta(
+        &DVector::from_vec(state),
+        &u_prev,
+        &pb.reference_window(row.k),
+    );
+    let (qp_feasible, conflict) = match elastic(qp, &theta) {
+        Some((true, _)) => (Some(true), Vec::new()),
+        Some((false, rows)) => (Some(false), group_rows(compiled, &rows)),
+        None => (None, Vec::new()),
+    };
+    let help = failure_help(compiled, row.status, row.k, &conflict, qp_feasible);
+    LoopFailure {
+        step: row.k,
+        status: row.status,
+        x: row.x.clone(),
+        u_prev,
+        r: row.r.clone(),
+        qp_feasible,
+        conflict,
+        help,
+    }
+}
+
+/// The elastic LP of the QP's rows at θ: min Σ s over G_i z − s_i <= b_i, s >= 0 (and
+/// G_eq z − s⁺ + s⁻ = b_eq), each row scaled to unit ∞-norm. The input, move and slack
+/// bounds are kept hard first (the inputs cannot leave their bounds, so what is left
+/// violated is what the inputs cannot reach); only when those alone conflict is every
+/// row elastic. `(true, _)` when the least total violation is within tolerance; else
+/// `(false, rows)`: the rows of an optimal dual's support (rows that cannot hold
+/// together, by Farkas), each with its violation at the primal optimum in the row's
+/// own units (inequality rows by index i, equality rows as `n_ineq + i`). `None` when
+/// the LP fails.
+fn elastic(qp: &ParametricQp, theta: &DVector<f64>) -> Option<(bool, Vec<(usize, f64)>)> {
+    let hard = |k: &crate::qp::RowKind| {
+        use crate::qp::RowKind as K;
+        matches!(
+            k,
+            K::UMin { .. }
+                | K::UMax { .. }
+                | K::DuMin { .. }
+                | K::DuMax { .. }
+                | K::SlackNonneg { .. }
+        )
+    };
+    match elastic_lp(qp, theta, &hard) {
+        Some(r) => Some(r),
+        None => elastic_lp(qp, theta, &|_| false),
+    }
+}
+
+/// [`elastic`] with the rows for which `hard` holds kept hard; `None` when the LP fails
+/// (e.g. the hard rows alone have no common point).
+fn elastic_lp(
+    qp: &ParametricQp,
+    theta: &DVector<f64>,
+    hard: &dyn Fn(&crate::qp::RowKind) -> bool,
+) -> Option<(bool, Vec<(usize, f64)>)> {
+    use clarabel::solver::{
+        DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus,
+        SupportedConeT, ZeroConeT,
+    };
+    let b_all = qp.rhs(theta);
+    let beq = qp.rhs_eq(theta);
+    if b_all.iter().any(|v| v.is_nan()) || beq.iter().any(|v| !v.is_finite()) {
+        return None;
+    }
+    // Rows whose rhs is +inf constrain nothing.
+    let keep: Vec<usize> = (0..qp.n_ineq()).filter(|&i| b_all[i].is_finite()).collect();
+    let (nz, ni, ne) = (qp.nz, keep.len(), qp.n_eq());
+    if ni + ne == 0 {
+        return Some((true, Vec::new()));
+    }
+    // The elastic rows' slack columns.
+    let mut slack_of = vec![None; ni];
+    let mut ns = 0;
+    for (r, &i) in keep.iter().enumerate() {
+        if !hard(&qp.rows[i]) {
+            slack_of[r] = Some(nz + ns);
+            ns += 1;
+        }
+    }
+    let scale = |g: DVector<f64>| {
+        let s = g.amax();
+        if s > 0.0 { s } else { 1.0 }
+    };
+    let nvar = nz + ns + 2 * ne;
+    let nrow = ne + ni + ns + 2 * ne;
+    let mut a = DMatrix::zeros(nrow, nvar);
+    let mut b = DVector::zeros(nrow);
+    let mut scales = Vec::with_capacity(ne + ni);
+    for i in 0..ne {
+        let s = scale(qp.g_eq.row(i).transpose());
+        a.view_mut((i, 0), (1, nz)).copy_from(&(qp.g_eq.row(i) / s));
+        a[(i, nz + ns + i)] = -1.0;
+        a[(i, nz + ns + ne + i)] = 1.0;
+        b[i] = beq[i] / s;
+        scales.push(s);
+    }
+    for (r, &i) in keep.iter().enumerate() {
+        let s = scale(qp.g.row(i).transpose());
+        a.view_mut((ne + r, 0), (1, nz))
+            .copy_from(&(qp.g.row(i) / s));
+        if let Some(c) = slack_of[r] {
+            a[(ne + r, c)] = -1.0;
+        }
+        b[ne + r] = b_all[i] / s;
+        scales.push(s);
+    }
+    for j in 0..ns + 2 * ne {
+        a[(ne + ni + j, nz + j)] = -1.0;
+    }
+    let mut q = vec![0.0; nvar];
+    q[nz..].iter_mut().for_each(|v| *v = 1.0);
+    let mut cones: Vec<SupportedConeT<f64>> = Vec::new();
+    if ne > 0 {
+        cones.push(ZeroConeT(ne));
+    }
+    cones.push(NonnegativeConeT(ni + ns + 2 * ne));
+    let settings = DefaultSettingsBuilder::default()
+        .verbose(false)
+        .tol_gap_abs(1e-10)
+        .tol_gap_rel(1e-10)
+        .tol_feas(1e-10)
+        .max_iter(400)
+        .build()
+        .ok()?;
+    let p = clarabel::algebra::CscMatrix::zeros((nvar, nvar));
+    let acsc = crate::qp::lp::dense_to_csc(&a, false);
+    let bv: Vec<f64> = b.iter().copied().collect();
+    let mut solver = DefaultSolver::new(&p, &q, &acsc, &bv, &cones, settings).ok()?;
+    solver.solve();
+    if !matches!(
+        solver.solution.status,
+        SolverStatus::Solved | SolverStatus::AlmostSolved
+    ) {
+        return None;
+    }
+    let (x, y) = (&solver.solution.x, &solver.solution.z);
+    let bscale = b.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+    let total: f64 = x[nz..].iter().map(|v| v.max(0.0)).sum();
+    if total <= CONFLICT_VIOLATION_RTOL * bscale {
+        return Some((true, Vec::new()));
+    }
+    let mut rows = Vec::new();
+    for (r, &i) in keep.iter().enumerate() {
+        let viol = slack_of[r].map_or(0.0, |c| x[c].max(0.0) * scales[ne + r]);
+        let viol = if viol > CONFLICT_VIOLATION_RTOL * b_all[i].abs().max(1.0) {
+            viol
+        } else {
+            0.0
+        };
+        if y[ne + r] > CONFLICT_DUAL_MIN || viol > 0.0 {
+            rows.push((i, viol));
+        }
+    }
+    for i in 0..ne {
+        let viol = (x[nz + ns + i] + x[nz + ns + ne + i]).max(0.0) * scales[i];
+        let viol = if viol > CONFLICT_VIOLATION_RTOL * beq[i].abs().max(1.0) {
+            viol
+        } else {
+            0.0
+        };
+        if y[i].abs() > CONFLICT_DUAL_MIN || viol > 0.0 {
+            rows.push((qp.n_ineq() + i, viol));
+        }
+    }
+    Some((false, rows))
+}
+
+/// The spec key, the bound as an inequality and the stage of a QP row.
+fn row_key(problem: &Problem, kind: crate::qp::RowKind) -> (String, String, Option<usize>) {
+    use crate::qp::RowKind as K;
+    use crate::spec::error::num as n;
+    let c = &problem.constraints;
+    let bound = |b: &Option<crate::problem::Bounds>, lower: bool, i: usize| {
+        b.as_ref()
+            .map_or(f64::NAN, |b| if lower { b.min[i] } else { b.max[i] })
+    };
+    match kind {
+        K::UMin { stage, i } => (
+            format!("constraints.u.min[{i}]"),
+            format!("u{i} >= {}", n(bound(&c.u, true, i))),
+            Some(stage),
+        ),
+        K::UMax { stage, i } => (
+            format!("constraints.u.max[{i}]"),
+            format!("u{i} <= {}", n(bound(&c.u, false, i))),
+            Some(stage),
+        ),
+        K::DuMin { stage, i } => (
+            format!("constraints.du.min[{i}]"),
+            format!("u{i}(j) - u{i}(j-1) >= {}", n(bound(&c.du, true, i))),
+            Some(stage),
+        ),
+        K::DuMax { stage, i } => (
+            format!("constraints.du.max[{i}]"),
+            format!("u{i}(j) - u{i}(j-1) <= {}", n(bound(&c.du, false, i))),
+            Some(stage),
+        ),
+        K::XMin { stage, i } => (
+            format!("constraints.x.min[{i}]"),
+            format!("x{i} >= {}", n(bound(&c.x, true, i))),
+            Some(stage),
+        ),
+        K::XMax { stage, i } => (
+            format!("constraints.x.max[{i}]"),
+            format!("x{i} <= {}", n(bound(&c.x, false, i))),
+            Some(stage),
+        ),
+        K::XPoly { stage, i } => (
+            format!("constraints.x.P[{i}]"),
+            format!(
+                "row {i} of the state polyhedron P x <= q (q{i} = {})",
+                c.x_poly.as_ref().map_or(f64::NAN, |p| p.q[i])
+            ),
+            Some(stage),
+        ),
+        K::YMin { stage, i } => (
+            format!("constraints.y.min[{i}]"),
+            format!("y{i} >= {}", n(bound(&c.y, true, i))),
+            Some(stage),
+        ),
+        K::YMax { stage, i } => (
+            format!("constraints.y.max[{i}]"),
+            format!("y{i} <= {}", n(bound(&c.y, false, i))),
+            Some(stage),
+        ),
+        K::TermEq { i } => (
+            "constraints.terminal".into(),
+            format!("the terminal equality x{i}(N) = xs{i}"),
+            None,
+        ),
+        K::TermPoly { i } => (
+            format!("constraints.terminal.P[{i}]"),
+            format!("row {i} of the terminal polyhedron P x_N <= q"),
+            None,
+        ),
+        K::TermInv { .. } => (
+            "constraints.terminal".into(),
+            "x_N in the invariant terminal set".into(),
+            None,
+        ),
+        K::TermDuMin { i } => (
+            format!("constraints.du.min[{i}]"),
+            format!(
+                "the hand-over move of u{i} after stage N >= {} (invariant terminal set)",
+                n(bound(&c.du, true, i))
+            ),
+            None,
+        ),
+        K::TermDuMax { i } => (
+            format!("constraints.du.max[{i}]"),
+            format!(
+                "the hand-over move of u{i} after stage N <= {} (invariant terminal set)",
+                n(bound(&c.du, false, i))
+            ),
+            None,
+        ),
+        K::SlackNonneg { .. } => (
+            "constraints.soft".into(),
+            "a soft constraint's slack >= 0".into(),
+            None,
+        ),
+        K::TrackSteady { .. } => (
+            "constraints.terminal".into(),
+            "the admissible steady states of terminal: tracking".into(),
+            None,
+        ),
+    }
+}
+
+/// The location of a key, else of the nearest enclosing key that has one.
+fn key_loc(an: &Analysis, key: &str) -> Option<crate::spec::Loc> {
+    let mut k = key.to_owned();
+    loop {
+        if let Some(l) = an.locs.get(&k) {
+            return Some(*l);
+        }
+        let cut = match (k.rfind('['), k.rfind('.')) {
+            (Some(b), Some(d)) => b.max(d),
+            (Some(b), None) => b,
+            (None, Some(d)) => d,
+            (None, None) => return None,
+        };
+        k.truncate(cut);
+    }
+}
+
+/// The conflicting rows grouped by spec key and bound, in the order of the QP's rows.
+fn group_rows(compiled: &crate::pipeline::Compiled, rows: &[(usize, f64)]) -> Vec<ConflictRow> {
+    let qp = &compiled.qp;
+    let mut out: Vec<ConflictRow> = Vec::new();
+    for &(r, viol) in rows {
+        let kind = if r < qp.n_ineq() {
+            qp.rows[r]
+        } else {
+            qp.rows_eq[r - qp.n_ineq()]
+        };
+        let (key, bound, stage) = row_key(&compiled.problem, kind);
+        let at = out.iter().position(|g| g.key == key && g.bound == bound);
+        let g = match at {
+            Some(i) => &mut out[i],
+            None => {
+                out.push(ConflictRow {
+                    loc: key_loc(&compiled.analysis, &key),
+                    key,
+                    bound,
+                    stages: Vec::new(),
+                    violation: 0.0,
+                });
+                out.last_mut().expect("just pushed")
+            }
+        };
+        if let Some(s) = stage
+            && !g.stages.contains(&s)
+        {
+            g.stages.push(s);
+        }
+        g.violation = g.violation.max(viol);
+    }
+    for g in &mut out {
+        g.stages.sort_unstable();
+    }
+    out
+}
+
+/// What to change when the closed loop fails (`check`'s and `simulate`'s help line).
+fn failure_help(
+    compiled: &crate::pipeline::Compiled,
+    status: i32,
+    step: u64,
+    conflict: &[ConflictRow],
+    qp_feasible: Option<bool>,
+) -> String {
+    let c = &compiled.problem.constraints;
+    if status != crate::bake::status::INFEASIBLE || qp_feasible == Some(true) {
+        return "the step's QP itself has a feasible point: see the conditioning warnings \
+                (scale states and inputs to similar magnitudes, shorten N or raise R), or \
+                use scalar: f64"
+            .into();
+    }
+    let has = |prefix: &str| conflict.iter().any(|g| g.key.starts_with(prefix));
+    let mut fixes = Vec::new();
+    let (x_rows, y_rows) = (has("constraints.x"), has("constraints.y"));
+    if (x_rows && c.soft.x.is_none()) || (y_rows && c.soft.y.is_none()) {
+        let groups = match (x_rows && c.soft.x.is_none(), y_rows && c.soft.y.is_none()) {
+            (true, true) => "{x: 1.0e4, y: 1.0e4}",
+            (true, false) => "{x: 1.0e4}",
+            _ => "{y: 1.0e4}",
+        };
+        fixes.push(format!(
+            "soften the state or output bounds (`soft: {groups}` under constraints, REFERENCE \
+             §2: kept whenever they can be, left as little as needed otherwise)"
+        ));
+    }
+    if step == 0 || has("constraints.x") {
+        fixes.push(
+            "start from a feasible simulation.x0 (one the inputs can bring inside the bounds)"
+                .into(),
+        );
+    }
+    let outside = |r: &DVector<f64>| {
+        c.y.as_ref().is_some_and(|b| {
+            (0..r.len().min(b.min.len())).any(|i| r[i] < b.min[i] || r[i] > b.max[i])
+        })
+    };
+    if has("constraints.y") && compiled.analysis.targets.iter().any(|t| outside(&t.r)) {
+        fixes.push("move the setpoints inside the output bounds".into());
+    }
+    if has("constraints.terminal") && !matches!(c.terminal, Terminal::Tracking(_)) {
+        fixes.push(
+            "use `terminal: tracking` (REFERENCE §6), which stays feasible when the setpoint \
+             moves, or drop the terminal constraint"
+                .into(),
+        );
+    }
+    if has("constraints.u") || has("constraints.du") {
+        fixes.push("widen the input or move bounds".into());
+    }
+    if fixes.is_empty() {
+        fixes.push("widen the bounds named above".into());
+    }
+    fixes.join("; or ")
+}
+
+/// The error section of the readable report (nothing when the loop is fine).
+pub fn loop_text(o: &mut String, v: &LoopVerdict) {
+    let Some(f) = &v.first else {
+        return;
+    };
+    let _ = writeln!(
+        o,
+        "\nerror: the closed loop of `simulation` fails: {} of {} steps end with an error status, the first at step {} (status {}: {})",
+        v.failed_steps,
+        v.steps,
+        f.step,
+        f.status,
+        status_meaning(f.status)
+    );
+    let _ = writeln!(
+        o,
+        "  at step {}: x = {}, u(k-1) = {}, r = {}",
+        f.step,
+        vec_str(&f.x),
+        vec_str(&f.u_prev),
+        vec_str(&f.r)
+    );
+    if !f.conflict.is_empty() {
+        let _ = writeln!(o, "  these constraints cannot hold together at that step:");
+        for g in &f.conflict {
+            let _ = writeln!(o, "    - {}", g.describe());
+        }
+    } else if f.qp_feasible == Some(true) {
+        let _ = writeln!(
+            o,
+            "  that step's QP has a feasible point (an LP in f64 finds one): the routine failed on it numerically"
+        );
+    }
+    let _ = writeln!(
+        o,
+        "  on such steps the controller returns u(k-1) clipped to the input bounds (REFERENCE §4), and the plant goes where that takes it"
+    );
+    let _ = writeln!(o, "  help: {}", f.help);
+}
+
+/// The `closed_loop` object of `check --json`.
+pub fn loop_json(v: &LoopVerdict) -> Value {
+    let first = v.first.as_ref().map(|f| {
+        json!({
+            "step": f.step,
+            "status": f.status,
+            "meaning": status_meaning(f.status),
+            "x": jvec(&f.x),
+            "u_prev": jvec(&f.u_prev),
+            "r": jvec(&f.r),
+            "qp_feasible": f.qp_feasible,
+            "conflict": f.conflict.iter().map(|g| json!({
+                "key": g.key,
+                "line": g.loc.map(|l| l.line),
+                "column": g.loc.map(|l| l.column),
+                "bound": g.bound,
+                "stages": g.stages,
+                "violation": jnum(g.violation),
+            })).collect::<Vec<_>>(),
+            "help": f.help,
+        })
+    });
+    json!({
+        "steps": v.steps,
+        "failed_steps": v.failed_steps,
+        "ok": v.ok(),
+        "first_failure": first,
+    })
+}
+
+/// The JSON object `check --json` and `verify --json` print for a rejected spec:
+/// `{"ok": false, "error": {"file", "path", "line", "column", "message", "hint"}}`
+/// (line and column null where unknown, path empty for the whole file).
+pub fn error_json(e: &crate::spec::SpecError, file: &str) -> Value {
+    json!({
+        "ok": false,
+        "error": {
+            "file": file,
+            "path": e.path,
+            "line": e.loc.map(|l| l.line),
+            "column": e.loc.map(|l| l.column),
+            "message": e.message,
+            "hint": e.hint,
+        }
+    })
 }

@@ -43,9 +43,10 @@ pub struct Violation {
 
 /// Check a trace against the hard input, move, state and output bounds (states and
 /// outputs from step 1 on, the stages the QP constrains; soft groups are skipped),
-/// with tolerance `tol` relative to max(1, |bound|). Steps with an error status are
-/// checked for the input bounds only (their fallback input need not respect moves).
-/// With an estimator (REFERENCE §5) the state and output bounds hold for the controller's
+/// with tolerance `tol` relative to max(1, |bound|), on every step: a step with an
+/// error status (whose fallback input is u(k-1) clipped) and the states it leads to are
+/// checked like any other, so a loop that fails and drifts past its bounds shows every
+/// violation. With an estimator (REFERENCE §5) the state and output bounds hold for the controller's
 /// prediction from its estimate, not for the plant it cannot see (and y then carries
 /// the output disturbance), so only the input and move bounds are checked.
 pub fn check_constraints(compiled: &Compiled, trace: &Trace, tol: f64) -> Vec<Violation> {
@@ -76,37 +77,47 @@ pub fn check_constraints(compiled: &Compiled, trace: &Trace, tol: f64) -> Vec<Vi
                 test(row.k, "u", i, row.u[i], b.min[i], b.max[i], &mut out);
             }
         }
-        if row.status >= 0 {
-            if let Some(b) = &c.du {
-                for i in 0..row.u.len() {
-                    test(
-                        row.k,
-                        "du",
-                        i,
-                        row.u[i] - u_prev[i],
-                        b.min[i],
-                        b.max[i],
-                        &mut out,
-                    );
-                }
+        if let Some(b) = &c.du {
+            for i in 0..row.u.len().min(u_prev.len()) {
+                test(
+                    row.k,
+                    "du",
+                    i,
+                    row.u[i] - u_prev[i],
+                    b.min[i],
+                    b.max[i],
+                    &mut out,
+                );
             }
-            if row.k >= 1
-                && plant_seen
-                && c.soft.x.is_none()
-                && let Some(b) = &c.x
-            {
-                for i in 0..row.x.len() {
-                    test(row.k, "x", i, row.x[i], b.min[i], b.max[i], &mut out);
-                }
+        }
+        if row.k >= 1
+            && plant_seen
+            && c.soft.x.is_none()
+            && let Some(b) = &c.x
+        {
+            for i in 0..row.x.len() {
+                test(row.k, "x", i, row.x[i], b.min[i], b.max[i], &mut out);
             }
-            if row.k >= 1
-                && plant_seen
-                && c.soft.y.is_none()
-                && let Some(b) = &c.y
-            {
-                for i in 0..row.y.len() {
-                    test(row.k, "y", i, row.y[i], b.min[i], b.max[i], &mut out);
-                }
+        }
+        if row.k >= 1
+            && plant_seen
+            && c.soft.x.is_none()
+            && let Some(poly) = &c.x_poly
+            && poly.p.ncols() == row.x.len()
+        {
+            let px = &poly.p * &row.x;
+            for i in 0..px.len() {
+                let q = poly.q[i];
+                test(row.k, "P x row ", i, px[i], f64::NEG_INFINITY, q, &mut out);
+            }
+        }
+        if row.k >= 1
+            && plant_seen
+            && c.soft.y.is_none()
+            && let Some(b) = &c.y
+        {
+            for i in 0..row.y.len() {
+                test(row.k, "y", i, row.y[i], b.min[i], b.max[i], &mut out);
             }
         }
         u_prev = row.u.clone();

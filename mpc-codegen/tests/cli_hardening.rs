@@ -5,9 +5,13 @@
 //! arguments.
 //!
 //! Some cases need privileges (chattr +i, mount) or Linux's /proc; where the machine
-//! lacks them the test says `skipping: ...` and passes.
+//! lacks them the test says `skipping: ...` on the standard error (shown by `cargo
+//! test` for passing tests too) and passes. A missing tool (a C compiler, mkfifo) goes
+//! through `optional_tool`, which fails under `CI=true`.
 
 use std::io::{BufRead, BufReader};
+
+use mpc_codegen::engine::compiled::{optional_tool, say_skipping};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
@@ -223,7 +227,7 @@ fn vm_hwm_kb(pid: u32) -> Option<u64> {
 #[test]
 fn the_csv_is_streamed_so_memory_does_not_grow_with_the_steps() {
     if !Path::new("/proc/self/status").exists() {
-        println!("skipping: the peak memory is read from /proc, which this system lacks");
+        say_skipping("the peak memory is read from /proc, which this system lacks");
         return;
     }
     let dir = tmp("stream");
@@ -299,7 +303,7 @@ fn a_target_that_cannot_be_replaced_leaves_every_old_file_in_place() {
     let before = listing(&out);
     // The last file renamed is made immutable: the .rs and .h before it would be new.
     let Some(_guard) = Immutable::set(&out.join("speed_tracking.c")) else {
-        println!("skipping: chattr +i is not available here (needs root and ext2/3/4, xfs, btrfs)");
+        say_skipping("chattr +i is not available here (needs root and ext2/3/4, xfs, btrfs)");
         return;
     };
     let o = generate(&example("speed_tracking.yaml"), &out, &[]);
@@ -413,7 +417,7 @@ fn a_killed_run_is_rolled_back_by_the_next_run() {
 #[test]
 fn a_folder_that_another_run_is_writing_is_left_alone() {
     if !Path::new("/proc/self/comm").exists() {
-        println!("skipping: whether a run is alive is read from /proc, which this system lacks");
+        say_skipping("whether a run is alive is read from /proc, which this system lacks");
         return;
     }
     let dir = tmp("busy");
@@ -583,14 +587,15 @@ fn devices_pipes_and_folders_are_refused_at_once() {
         cases.push("/dev/zero".into());
     }
     let fifo = dir.join("spec.fifo");
-    if Command::new("mkfifo")
-        .arg(&fifo)
-        .output()
-        .is_ok_and(|o| o.status.success())
-    {
+    if optional_tool(
+        Command::new("mkfifo")
+            .arg(&fifo)
+            .output()
+            .is_ok_and(|o| o.status.success()),
+        "the FIFO case",
+        "mkfifo is not available",
+    ) {
         cases.push(fifo);
-    } else {
-        println!("skipping the FIFO case: mkfifo is not available");
     }
     for path in &cases {
         for sub in [&["check"][..], &["simulate"][..], &[][..]] {
@@ -649,7 +654,7 @@ fn an_output_folder_under_a_read_only_parent_is_written() {
         match Immutable::set(&parent) {
             Some(g) => g,
             None => {
-                println!("skipping: running as root, and chattr +i is not available here");
+                say_skipping("running as root, and chattr +i is not available here");
                 return;
             }
         }
@@ -681,7 +686,7 @@ fn an_output_folder_that_is_a_mount_point_is_written() {
     let out = dir.join("out");
     std::fs::create_dir_all(&out).expect("out");
     let Some(mount) = Mount::tmpfs(&out) else {
-        println!("skipping: cannot mount a tmpfs here (needs root)");
+        say_skipping("cannot mount a tmpfs here (needs root)");
         return;
     };
     for _ in 0..2 {
@@ -699,12 +704,14 @@ fn an_output_folder_that_is_a_mount_point_is_written() {
 fn cc_with_arguments_is_split_into_program_and_flags() {
     let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
     let program = cc.split_whitespace().next().unwrap_or("cc").to_string();
-    if !Command::new(&program)
-        .arg("--version")
-        .output()
-        .is_ok_and(|o| o.status.success())
-    {
-        println!("skipping: no C compiler ({program})");
+    if !optional_tool(
+        Command::new(&program)
+            .arg("--version")
+            .output()
+            .is_ok_and(|o| o.status.success()),
+        "cc_with_arguments_is_split_into_program_and_flags",
+        &format!("no C compiler ({program})"),
+    ) {
         return;
     }
     let o = Command::new(EXE)

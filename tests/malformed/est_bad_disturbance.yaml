@@ -8,5 +8,5 @@ N: 10
 estimator:
   disturbance: ouput
 # expect: estimator.disturbance (line 9
-# expect: unknown disturbance model
+# expect: is not a disturbance model
 # expect: did you mean `output`

@@ -121,8 +121,12 @@ pub fn under_ci() -> bool {
 }
 
 /// For a test that needs an optional tool: `true` when `available`; otherwise it
-/// prints `skipping: <what> (<why>)` and returns `false`, except under `CI=true`,
+/// says `skipping: <what> (<why>)` and returns `false`, except under `CI=true`,
 /// where `.ci/run` has installed every tool and a missing one is a failure (panic).
+///
+/// The line goes to the process's standard error itself, not through `println!`, which
+/// the test harness captures and shows only for failing tests: a passing test that
+/// skipped says so in `cargo test`'s output.
 pub fn optional_tool(available: bool, what: &str, why: &str) -> bool {
     if available {
         return true;
@@ -131,8 +135,17 @@ pub fn optional_tool(available: bool, what: &str, why: &str) -> bool {
         !under_ci(),
         "{what} is missing under CI=true ({why}); .ci/run installs it"
     );
-    println!("skipping: {what} ({why})");
+    say_skipping(&format!("{what} ({why})"));
     false
+}
+
+/// Writes `skipping: <what>` where the user sees it: straight to the standard error
+/// (the test harness captures `print!` and `eprint!` of passing tests, not this).
+pub fn say_skipping(what: &str) {
+    use std::io::Write;
+    let mut err = std::io::stderr().lock();
+    let _ = writeln!(err, "skipping: {what}");
+    let _ = err.flush();
 }
 
 /// Whether `compiler` can compile a C file that includes `<math.h>` and `<stdint.h>`

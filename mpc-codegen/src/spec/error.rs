@@ -125,9 +125,13 @@ pub struct Warning {
 }
 
 impl fmt::Display for Warning {
+    /// `path (line l, column c): message`; a warning about the whole spec (empty path)
+    /// names `spec` as an error does, never an empty key.
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         if !self.path.is_empty() {
             write!(f, "{}", escape(&self.path))?;
+        } else {
+            write!(f, "spec")?;
         }
         if let Some(l) = self.loc {
             write!(f, " (line {}, column {})", l.line, l.column)?;

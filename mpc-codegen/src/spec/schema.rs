@@ -348,7 +348,35 @@ pub fn suggest<'a>(key: &str, allowed: &[&'a str]) -> Option<&'a str> {
         }
     }
     let limit = if key.chars().count() <= 3 { 1 } else { 2 };
-    best.filter(|&(d, _)| d <= limit).map(|(_, k)| k)
+    if let Some((_, k)) = best.filter(|&(d, _)| d <= limit) {
+        return Some(k);
+    }
+    // Another form of the same word (`interpolation` for `interpolate`, `horizons`
+    // for `horizon`): all of the allowed key but its last letter starts the given one,
+    // or the other way round, over at least 5 letters.
+    let stem = |s: &str| {
+        let s = s.to_lowercase();
+        let mut cs: Vec<char> = s.chars().collect();
+        cs.pop();
+        cs.into_iter().collect::<String>()
+    };
+    let lower = key.to_lowercase();
+    allowed.iter().copied().find(|k| {
+        let (sk, sg) = (stem(k), stem(&lower));
+        (sk.chars().count() >= 5 && lower.starts_with(&sk))
+            || (sg.chars().count() >= 5 && k.to_lowercase().starts_with(&sg))
+    })
+}
+
+/// `1 number`, `2 numbers`, `0 entries`: a count with its noun in the right number.
+fn count(n: usize, noun: &str) -> String {
+    if n == 1 {
+        format!("1 {noun}")
+    } else if let Some(stem) = noun.strip_suffix('y') {
+        format!("{n} {stem}ies")
+    } else {
+        format!("{n} {noun}s")
+    }
 }
 
 fn join(path: &str, key: &str) -> String {
@@ -552,13 +580,13 @@ impl Reader {
             let v = self.number(node, path, allow_inf)?;
             return Ok(DVector::from_element(len, v));
         }
-        let items = self.list(node, path, &format!("a list of {len} numbers"))?;
+        let items = self.list(node, path, &format!("a list of {}", count(len, "number")))?;
         if items.len() != len {
             return err(
                 path,
                 node,
-                format!("has {} entries, expected {len}", items.len()),
-                format!("give exactly {len} numbers, one per entry"),
+                format!("has {}, expected {len}", count(items.len(), "entry")),
+                format!("give exactly {}, one per entry", count(len, "number")),
             );
         }
         let mut v = DVector::zeros(len);
@@ -623,10 +651,14 @@ impl Reader {
                         path,
                         node,
                         format!(
-                            "has {} rows, but it must be {rows}×{cols} ({shape_why})",
-                            items.len()
+                            "has {}, but it must be {rows}×{cols} ({shape_why})",
+                            count(items.len(), "row")
                         ),
-                        format!("give {rows} rows of {cols} numbers each"),
+                        format!(
+                            "give {} of {} each",
+                            count(rows, "row"),
+                            count(cols, "number")
+                        ),
                     );
                 }
                 let mut m = DMatrix::zeros(rows, cols);
@@ -648,10 +680,10 @@ impl Reader {
                             &rp,
                             row,
                             format!(
-                                "has {} entries, but {path} must be {rows}×{cols} ({shape_why})",
-                                vals.len()
+                                "has {}, but {path} must be {rows}×{cols} ({shape_why})",
+                                count(vals.len(), "entry")
                             ),
-                            format!("give {cols} numbers in every row"),
+                            format!("give {} in every row", count(cols, "number")),
                         );
                     }
                     for (j, v) in vals.iter().enumerate() {
@@ -1127,7 +1159,7 @@ pub fn read(root: &Node) -> R<RawSpec> {
                     return err(
                         "codegen.scalar",
                         v,
-                        format!("unknown scalar type {}", describe(v)),
+                        format!("{} is not a scalar type", describe(v)),
                         "write f64 or f32",
                     );
                 }
@@ -1391,7 +1423,10 @@ fn read_polyhedron(
             path,
             parent,
             "a polyhedron needs both P and q (P v <= q)",
-            format!("add P (rows of {n} numbers) and q (one bound per row)"),
+            format!(
+                "add P (rows of {}) and q (one bound per row)",
+                count(n, "number")
+            ),
         );
     };
     let pp = join(path, "P");
@@ -1402,7 +1437,10 @@ fn read_polyhedron(
                 &pp,
                 pn,
                 format!("expected a list of rows, found {}", describe(pn)),
-                format!("write P as rows of {n} numbers, e.g. [[1.0, 0.0]]"),
+                format!(
+                    "write P as rows of {}, e.g. [[1.0, 0.0]]",
+                    count(n, "number")
+                ),
             );
         }
     };
@@ -1534,7 +1572,7 @@ fn read_constraints(rd: &mut Reader, node: &Node, n: usize, m: usize, p: usize) 
                 return err(
                     "constraints.terminal",
                     v,
-                    format!("unknown terminal constraint {}", describe(v)),
+                    format!("{} is not a terminal constraint", describe(v)),
                     hint,
                 );
             }
@@ -1660,7 +1698,7 @@ fn read_tracking(
                     return err(
                         path,
                         v,
-                        format!("unknown tracking terminal constraint {}", describe(v)),
+                        format!("{} is not a tracking terminal constraint", describe(v)),
                         hint,
                     );
                 }
@@ -1742,7 +1780,10 @@ fn read_signal(rd: &mut Reader, node: &Node, kind: &SignalKind, len: usize) -> R
             &points_path,
             node,
             format!("{} needs `points`", kind.a_signal),
-            format!("add points: [[..], ..], each a list of {dim} = {len} {point}s"),
+            format!(
+                "add points: [[..], ..], each a list of {dim} = {}",
+                count(len, point)
+            ),
         );
     };
     let items = rd.list(pn, &points_path, &format!("a list of {point}s"))?;
@@ -1777,7 +1818,8 @@ fn read_signal(rd: &mut Reader, node: &Node, kind: &SignalKind, len: usize) -> R
                 &ipath,
                 it,
                 format!(
-                    "a {point} is a list of {dim} = {len} numbers, found {}",
+                    "a {point} is a list of {dim} = {}, found {}",
+                    count(len, "number"),
                     describe(it)
                 ),
                 format!("write e.g. [{}]", vec!["0.0"; len].join(", ")),
@@ -1801,9 +1843,9 @@ fn read_signal(rd: &mut Reader, node: &Node, kind: &SignalKind, len: usize) -> R
                     &times_path,
                     tn,
                     format!(
-                        "has {} entries but there are {} points",
-                        titems.len(),
-                        points.len()
+                        "has {} but there are {}",
+                        count(titems.len(), "entry"),
+                        count(points.len(), "point")
                     ),
                     "give one start step per point",
                 );
@@ -1855,12 +1897,16 @@ fn read_signal(rd: &mut Reader, node: &Node, kind: &SignalKind, len: usize) -> R
             match v.as_str() {
                 Some("step") => Interpolate::Step,
                 Some("linear") => Interpolate::Linear,
-                _ => {
+                other => {
+                    let hint = match other.and_then(|s| suggest(s, &["step", "linear"])) {
+                        Some(s) => format!("did you mean `{s}`? write step or linear"),
+                        None => "write step or linear".to_owned(),
+                    };
                     return err(
                         &interp_path,
                         v,
-                        format!("unknown interpolation {}", describe(v)),
-                        "write step or linear",
+                        format!("{} is not an interpolation", describe(v)),
+                        hint,
                     );
                 }
             }
@@ -2040,7 +2086,7 @@ fn read_disturbance(rd: &mut Reader, node: &Node, n: usize, p: usize) -> R<RawDi
             err(
                 PATH,
                 node,
-                format!("unknown disturbance model {}", describe(node)),
+                format!("{} is not a disturbance model", describe(node)),
                 format!("{named}write output, input, none or {{Bd: [[..]], Cd: [[..]]}}"),
             )
         }
@@ -2140,5 +2186,11 @@ mod tests {
         assert_eq!(suggest("trajectroy", TOP_KEYS), Some("trajectory"));
         assert_eq!(suggest("q", TOP_KEYS), Some("Q"));
         assert_eq!(suggest("banana", TOP_KEYS), None);
+        let signal = ["points", "hold", "times", "interpolate", "preview"];
+        assert_eq!(suggest("interpolation", &signal), Some("interpolate"));
+        assert_eq!(suggest("Interpolating", &signal), Some("interpolate"));
+        assert_eq!(suggest("interp", &signal), Some("interpolate"));
+        assert_eq!(suggest("interval", &signal), None);
+        assert_eq!(suggest("previews", &signal), Some("preview"));
     }
 }

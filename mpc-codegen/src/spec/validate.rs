@@ -431,6 +431,41 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
                 }
             }
         }
+        // The steady output against the hard output bounds, with a trajectory or
+        // without (the regulation target r = 0): the output can never settle there,
+        // and a loop that reaches the bound stays infeasible or pinned on it.
+        if let Some(yb) = raw
+            .constraints
+            .y
+            .as_ref()
+            .filter(|_| raw.constraints.soft.y.is_none())
+            && (raw.trajectory.is_none() || i < 1000)
+        {
+            let ys = &raw.c * &xs + &raw.d * &us;
+            for j in 0..p {
+                if inside(ys[j], yb.min[j], yb.max[j]) {
+                    continue;
+                }
+                let (at, what) = match &raw.trajectory {
+                    Some(_) => (path.clone(), "this setpoint's".to_owned()),
+                    None => {
+                        let side = if ys[j] < yb.min[j] { "min" } else { "max" };
+                        (
+                            format!("constraints.y.{side}[{j}]"),
+                            "the regulation target's (r = 0, no trajectory)".to_owned(),
+                        )
+                    }
+                };
+                warnings.push(Warning {
+                    loc: raw.loc(&at),
+                    path: at,
+                    message: format!(
+                        "{what} steady output y{j} = {} is outside the hard output bounds [{}, {}]: the output can never settle there, and steps at which the bound cannot be met fail (status -1); soften it (constraints.soft: {{y: 1.0e4}}) or move the setpoint inside",
+                        fixed6(ys[j]), num(yb.min[j]), num(yb.max[j])
+                    ),
+                });
+            }
+        }
         targets.push(Target {
             r: r.clone(),
             xs,
