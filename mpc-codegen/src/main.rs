@@ -280,13 +280,14 @@ fn generate(args: GenerateArgs) -> ExitCode {
         rust: args.lang.contains(&Lang::Rust),
         c: args.lang.contains(&Lang::C),
     };
-    let compiled = match mpc_codegen::pipeline::compile_file(&path) {
-        Ok(c) => c,
-        Err(e) => return fail(&e, &path),
-    };
+    // Every flag before any work.
     let Some(out) = args.out else {
         eprintln!("error: no output folder given: add -o DIR");
         return ExitCode::from(2);
+    };
+    let compiled = match mpc_codegen::pipeline::compile_file(&path) {
+        Ok(c) => c,
+        Err(e) => return fail(&e, &path),
     };
     let files = match emit::generate(&compiled, langs) {
         Ok(f) => f,

@@ -115,10 +115,19 @@ fn cli_rejects_every_malformed_spec_and_writes_nothing() {
             .arg(&path)
             .output()
             .expect("runs");
-        if json.status.code() != Some(1) || !json.stdout.is_empty() {
+        // One JSON error object on stdout (issue 17), the message on stderr as before.
+        let object: Option<serde_json::Value> = serde_json::from_slice(&json.stdout).ok();
+        let is_error = object.as_ref().is_some_and(|v| {
+            v["ok"] == false
+                && v["error"]["message"]
+                    .as_str()
+                    .is_some_and(|m| !m.is_empty())
+        });
+        if json.status.code() != Some(1) || !is_error {
             failures.push(format!(
-                "{}: check --json must exit 1 and print no JSON",
-                path.display()
+                "{}: check --json must exit 1 and print one JSON error object, printed {:?}",
+                path.display(),
+                String::from_utf8_lossy(&json.stdout)
             ));
         }
         let generate = Command::new(exe)

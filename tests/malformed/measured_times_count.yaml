@@ -10,4 +10,4 @@ measured_disturbance:
 simulation:
   measured: {points: [[0.0], [1.0]], times: [0]}
 # expect: simulation.measured.times (line 11
-# expect: has 1 entries but there are 2 points
+# expect: has 1 entry but there are 2 points

@@ -9,4 +9,4 @@ trajectory:
   points: [[0.0], [1.0]]
   times: [0]
 # expect: trajectory.times
-# expect: 1 entries but there are 2 points
+# expect: 1 entry but there are 2 points

@@ -8,4 +8,4 @@ N: 10
 simulation:
   x0: [1.0]
 # expect: simulation.x0
-# expect: has 1 entries, expected 2
+# expect: has 1 entry, expected 2
