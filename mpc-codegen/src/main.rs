@@ -251,6 +251,12 @@ fn check(path: &std::path::Path, as_json: bool) -> ExitCode {
                     qp,
                     &path.display().to_string(),
                 );
+                if !ok {
+                    eprintln!(
+                        "error: {}: the controller fails on the spec's own closed loop; the report's error section names the first failing step and the constraints that cannot hold",
+                        path.display()
+                    );
+                }
                 (write!(stdout, "{text}"), ok)
             };
             let code = if ok {

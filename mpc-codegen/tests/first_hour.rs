@@ -400,6 +400,10 @@ fn lang_and_engines_are_checked_before_any_work_and_in_any_case() {
         "read the spec first: {}",
         err(&o)
     );
+    // Generation without -o says so before reading the spec.
+    let o = run(&[missing]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(err(&o).contains("add -o DIR"), "{}", err(&o));
     let o = run(&["verify", missing, "--engines", "fortran"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(
