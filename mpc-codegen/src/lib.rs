@@ -21,6 +21,12 @@
 //! * [`sim`] runs closed loops and writes the CSV of REFERENCE §3; [`plot`] draws them.
 //! * [`report`] formats `mpc-gen check`.
 //! * [`trace`] is the closed-loop record that every engine produces.
+//!
+//! Cargo features (all on by default): `cli` (the `mpc-gen` binary; implies the
+//! others), `c` (the C emitter, [`emit::c`]) and `plot` (the figures, `plot`).
+//! `mpc!` and build scripts use `default-features = false`: parsing, validation, the
+//! QP, baking, the in-process engines and the Rust emitter, without clap, tera or
+//! plotters.
 
 pub mod analysis;
 pub mod bake;
@@ -29,6 +35,7 @@ pub mod emit;
 pub mod engine;
 pub mod kernel;
 pub mod pipeline;
+#[cfg(feature = "plot")]
 pub mod plot;
 pub mod problem;
 pub mod qp;

@@ -4,6 +4,7 @@
 //! Both emitters read the same [`crate::bake::Baked`] controller, so the math lives
 //! in one place; each emitter only spells it in its language.
 
+#[cfg(feature = "c")]
 pub mod c;
 mod output;
 pub mod rust;
@@ -137,9 +138,21 @@ pub fn generate(
     Ok(files)
 }
 
+#[cfg(feature = "c")]
 fn emit_c(
     compiled: &crate::pipeline::Compiled,
     baked: &crate::bake::Baked,
 ) -> Result<(String, String), GenerateError> {
     c::emit(&compiled.problem, baked).map_err(|e| GenerateError::C(e.to_string()))
+}
+
+/// Without the `c` feature there is no C emitter: asking for C is an error.
+#[cfg(not(feature = "c"))]
+fn emit_c(
+    _compiled: &crate::pipeline::Compiled,
+    _baked: &crate::bake::Baked,
+) -> Result<(String, String), GenerateError> {
+    Err(GenerateError::C(
+        "this build of mpc-codegen has no C emitter: enable its `c` feature".into(),
+    ))
 }
