@@ -7,6 +7,11 @@
 //! In `build.rs`: `mpc_codegen::build::compile("speed_tracking.yaml")?;` and in the
 //! crate: `include!(concat!(env!("OUT_DIR"), "/speed_tracking.rs"));` (see
 //! `examples/build_demo`).
+//!
+//! Both report what `mpc-gen check` warns about the spec (an ill-conditioned QP in
+//! f32, a workspace too large for a thread's stack, ...): `mpc!` as compiler
+//! warnings at the macro call, [`compile`] as `cargo:warning=` lines, which cargo
+//! shows as `warning: <crate>@<version>: mpc-gen check: ...`.
 
 use std::path::{Path, PathBuf};
 
@@ -15,10 +20,67 @@ use crate::emit::{self, Langs};
 /// The controller module of a spec: its name and `pub mod <name> { ... }` as text.
 /// The error is the message `mpc-gen check` prints.
 pub fn rust_module(spec: &Path) -> Result<(String, String), String> {
-    let compiled =
-        crate::pipeline::compile_file(spec).map_err(|e| format!("{}: {e}", spec.display()))?;
+    let compiled = compile_spec(spec)?;
+    let text = module_text(spec, &compiled)?;
+    Ok((compiled.problem.name, text))
+}
+
+/// A spec's controller module with the warnings `mpc-gen check` gives for the spec.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Module {
+    /// The module's (and the spec's) name.
+    pub name: String,
+    /// `pub mod <name> { ... }`.
+    pub text: String,
+    /// What `mpc-gen check` warns, one line each (`key (line l, column c): text`).
+    pub warnings: Vec<String>,
+}
+
+/// [`rust_module`] with `check`'s warnings (which cost a second bake and the sampled
+/// closed loop that `check` runs for its iteration count).
+pub fn module(spec: &Path) -> Result<Module, String> {
+    let compiled = compile_spec(spec)?;
+    let text = module_text(spec, &compiled)?;
+    let warnings =
+        crate::report::check_warnings(&compiled.problem, &compiled.analysis, &compiled.qp)
+            .iter()
+            // A warning about the whole spec has no key: drop the empty key's ": ".
+            .map(|w| one_line(w.to_string().trim_start_matches(": ")))
+            .collect();
+    Ok(Module {
+        name: compiled.problem.name,
+        text,
+        warnings,
+    })
+}
+
+/// The lines a build script prints for the warnings of `spec` (cargo shows each as
+/// `warning: <crate>@<version>: mpc-gen check: <spec>: <warning>`).
+pub fn cargo_warning_lines(spec: &Path, warnings: &[String]) -> Vec<String> {
+    warnings
+        .iter()
+        .map(|w| {
+            format!(
+                "cargo:warning=mpc-gen check: {}: {}",
+                spec.display(),
+                one_line(w)
+            )
+        })
+        .collect()
+}
+
+/// A warning on one line (a `cargo:warning=` line ends at the newline).
+fn one_line(text: &str) -> String {
+    text.split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+fn compile_spec(spec: &Path) -> Result<crate::pipeline::Compiled, String> {
+    crate::pipeline::compile_file(spec).map_err(|e| format!("{}: {e}", spec.display()))
+}
+
+fn module_text(spec: &Path, compiled: &crate::pipeline::Compiled) -> Result<String, String> {
     let files = emit::generate(
-        &compiled,
+        compiled,
         Langs {
             rust: true,
             c: false,
@@ -30,13 +92,14 @@ pub fn rust_module(spec: &Path) -> Result<(String, String), String> {
         .next()
         .map(|f| f.contents)
         .unwrap_or_default();
-    let name = compiled.problem.name;
-    Ok((name.clone(), format!("pub mod {name} {{\n{text}}}\n")))
+    let name = &compiled.problem.name;
+    Ok(format!("pub mod {name} {{\n{text}}}\n"))
 }
 
 /// Compile `spec` (relative to the crate's manifest folder) into
-/// `$OUT_DIR/<name>.rs` and tell cargo to rerun when the spec changes. Returns the
-/// path written.
+/// `$OUT_DIR/<name>.rs`, tell cargo to rerun when the spec changes and print what
+/// `mpc-gen check` warns about the spec as `cargo:warning=` lines. Returns the path
+/// written.
 pub fn compile(spec: impl AsRef<Path>) -> Result<PathBuf, String> {
     let spec = spec.as_ref();
     let base = std::env::var_os("CARGO_MANIFEST_DIR")
@@ -51,12 +114,30 @@ pub fn compile(spec: impl AsRef<Path>) -> Result<PathBuf, String> {
     let out_dir = std::env::var_os("OUT_DIR")
         .map(PathBuf::from)
         .ok_or("OUT_DIR is not set: call mpc_codegen::build::compile from a build script")?;
-    compile_to(&full, &out_dir)
+    let m = module(&full)?;
+    let path = write_module(&m, &out_dir)?;
+    for line in cargo_warning_lines(spec, &m.warnings) {
+        println!("{line}");
+    }
+    Ok(path)
 }
 
-/// [`compile`] with an explicit output folder (no cargo environment needed).
+/// [`compile`] with an explicit output folder (no cargo environment needed, nothing
+/// printed: [`module`] has the warnings).
 pub fn compile_to(spec: &Path, out_dir: &Path) -> Result<PathBuf, String> {
     let (name, text) = rust_module(spec)?;
+    write_module(
+        &Module {
+            name,
+            text,
+            warnings: Vec::new(),
+        },
+        out_dir,
+    )
+}
+
+fn write_module(m: &Module, out_dir: &Path) -> Result<PathBuf, String> {
+    let (name, text) = (&m.name, &m.text);
     let path = out_dir.join(format!("{name}.rs"));
     std::fs::create_dir_all(out_dir)
         .map_err(|e| format!("cannot create {}: {e}", out_dir.display()))?;

@@ -214,6 +214,13 @@ fn extras(problem: &Problem, an: &Analysis, qp: &ParametricQp) -> Extras {
     }
 }
 
+/// Every warning `mpc-gen check` prints for a spec: the analysis' (conditioning,
+/// scaling, ...), the workspace size and the sampled iteration count. `mpc!` and the
+/// build-script API (`crate::build`) report these too.
+pub fn check_warnings(problem: &Problem, an: &Analysis, qp: &ParametricQp) -> Vec<Warning> {
+    extras(problem, an, qp).warnings
+}
+
 /// Bytes in KiB or MiB for messages (with the exact count beside where it matters).
 fn human_bytes(b: usize) -> String {
     if b >= 1 << 20 {

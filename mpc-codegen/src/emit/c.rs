@@ -9,7 +9,8 @@
 //! the placeholder prefixes `mpck_` / `MPCK_` that become `<name>_` / `<NAME>_`.
 //!
 //! Everything that is not API is `static`, so several controllers link into one
-//! program; all mutable state lives in `<name>_workspace`. With `scalar: f32` the code
+//! program (the API, the functions and the model arrays `<NAME>_MODEL_A` ...,
+//! carries the controller's prefix); all mutable state lives in `<name>_workspace`. With `scalar: f32` the code
 //! is float throughout, with `f`-suffixed literals (clean under `-Wdouble-promotion
 //! -Wconversion`). A problem without constraint rows compiles to its affine gain law.
 //! The output depends only on the problem and the baked data (same input, same bytes).
@@ -60,6 +61,17 @@ struct CArray {
     ctype: String,
     field: String,
     len: usize,
+    doc: String,
+    body: String,
+}
+
+/// One array of the model (API: declared `extern const` in the header, defined in the
+/// `.c`), `<NAME>_<field>[<size>]`.
+#[derive(Serialize)]
+struct CModel {
+    field: &'static str,
+    /// The length as an expression of the header's dimension macros.
+    size: String,
     doc: String,
     body: String,
 }
@@ -210,6 +222,110 @@ fn frontend_arrays(
         zero,
     });
     Ok(true)
+}
+
+/// The controller's model as API arrays (REFERENCE §4), row-major like the Rust module's
+/// `MODEL_A`..`MODEL_D`: the discrete-time A, B, C, D; with measured disturbances Bv
+/// and Dv; with an estimator its disturbance model Bd, Cd and its gain L. An array
+/// that would be empty (C has none) is left out.
+fn model_arrays(problem: &Problem) -> Result<Vec<CModel>, EmitError> {
+    let upper = problem.name.to_uppercase();
+    let dim = |d: &str| format!("{upper}_{d}");
+    let row_major = |m: &nalgebra::DMatrix<f64>| -> Vec<f64> {
+        (0..m.nrows())
+            .flat_map(|i| (0..m.ncols()).map(move |j| m[(i, j)]))
+            .collect()
+    };
+    let mut out = Vec::new();
+    let mut push = |field: &'static str,
+                    m: &nalgebra::DMatrix<f64>,
+                    rows: String,
+                    cols: String,
+                    doc: String|
+     -> Result<(), EmitError> {
+        if m.is_empty() {
+            return Ok(());
+        }
+        let a = real_array(&problem.name, field, &doc, &row_major(m), problem, false)?;
+        out.push(CModel {
+            field,
+            size: format!("{rows} * {cols}"),
+            doc: format!("{doc} ({rows} x {cols}, row-major)"),
+            body: a.body,
+        });
+        Ok(())
+    };
+    let (nx, nu, ny) = (dim("NX"), dim("NU"), dim("NY"));
+    push(
+        "MODEL_A",
+        &problem.a,
+        nx.clone(),
+        nx.clone(),
+        "A of the discrete-time model x(k+1) = A x(k) + B u(k) (after the zero-order hold of a continuous spec)".into(),
+    )?;
+    push(
+        "MODEL_B",
+        &problem.b,
+        nx.clone(),
+        nu.clone(),
+        "B of x(k+1) = A x(k) + B u(k)".into(),
+    )?;
+    push(
+        "MODEL_C",
+        &problem.c,
+        ny.clone(),
+        nx.clone(),
+        "C of y(k) = C x(k) + D u(k)".into(),
+    )?;
+    push(
+        "MODEL_D",
+        &problem.d,
+        ny.clone(),
+        nu.clone(),
+        "D of y(k) = C x(k) + D u(k)".into(),
+    )?;
+    if let Some(m) = &problem.measured {
+        let nv = dim("NV");
+        push(
+            "MODEL_BV",
+            &m.bv,
+            nx.clone(),
+            nv.clone(),
+            "Bv of the measured disturbance v(k): x(k+1) = A x(k) + B u(k) + Bv v(k)".into(),
+        )?;
+        push(
+            "MODEL_DV",
+            &m.dv,
+            ny.clone(),
+            nv,
+            "Dv of the measured disturbance v(k): y(k) = C x(k) + D u(k) + Dv v(k)".into(),
+        )?;
+    }
+    if let Some(e) = &problem.estimator {
+        let nd = dim("ND");
+        push(
+            "EST_BD",
+            &e.bd,
+            nx.clone(),
+            nd.clone(),
+            "the estimator's disturbance model: Bd of x(k+1) = A x(k) + B u(k) + Bd d(k), d(k+1) = d(k)".into(),
+        )?;
+        push(
+            "EST_CD",
+            &e.cd,
+            ny.clone(),
+            nd.clone(),
+            "the estimator's disturbance model: Cd of y(k) = C x(k) + D u(k) + Cd d(k)".into(),
+        )?;
+        push(
+            "EST_L",
+            &e.l,
+            format!("({nx} + {nd})"),
+            ny,
+            "the estimator's steady-state Kalman gain L of the augmented state z = [x; d]: z(k) = z-(k) + L (y(k) - [C, Cd] z-(k) - Dv v(k))".into(),
+        )?;
+    }
+    Ok(out)
 }
 
 /// Emit the controller of `problem` as C: `(<name>.h, <name>.c)`.
@@ -439,6 +555,7 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<(String, String), EmitEr
     ctx.insert("prim_nnz", &dim(kernel::f64k::DIM_PRIM_NNZ));
     ctx.insert("nseed", &dim(kernel::f64k::DIM_NSEED));
     ctx.insert("arrays", &arrays);
+    ctx.insert("model", &model_arrays(problem)?);
     ctx.insert("work", &work);
     ctx.insert("kernel", &kernel_text);
     ctx.insert("estimator", &estimator_text);

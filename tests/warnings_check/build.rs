@@ -1,0 +1,12 @@
+//! With MPC_WARNINGS_CHECK set, generates the ill-conditioned f32 controller into
+//! OUT_DIR through the build-script API, which prints `check`'s warnings as
+//! `cargo:warning=` lines.
+fn main() {
+    println!("cargo:rerun-if-env-changed=MPC_WARNINGS_CHECK");
+    if std::env::var_os("MPC_WARNINGS_CHECK").is_some()
+        && let Err(e) = mpc_codegen::build::compile("ill_conditioned.yaml")
+    {
+        println!("cargo:warning={e}");
+        std::process::exit(1);
+    }
+}
