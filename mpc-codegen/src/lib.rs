@@ -23,10 +23,10 @@
 //! * [`trace`] is the closed-loop record that every engine produces.
 //!
 //! Cargo features (all on by default): `cli` (the `mpc-gen` binary; implies the
-//! others), `c` (the C emitter, [`emit::c`]) and `plot` (the figures, `plot`).
-//! `mpc!` and build scripts use `default-features = false`: parsing, validation, the
-//! QP, baking, the in-process engines and the Rust emitter, without clap, tera or
-//! plotters.
+//! others), `c` (the C emitter, [`emit::c`]), `plot` (the figures, `plot`) and
+//! `pretty` (emitted Rust laid out by prettyplease). `mpc!` and build scripts use
+//! `default-features = false`: parsing, validation, the QP, baking, the in-process
+//! engines and the Rust emitter, without clap, tera, plotters, syn or prettyplease.
 
 pub mod analysis;
 pub mod bake;

@@ -4,7 +4,8 @@
 //! The module holds the baked data as `static` arrays, a `Controller` type whose
 //! fields are the whole workspace, the reference-window helper for the spec's
 //! trajectory, and the QP kernel (`crate::kernel`'s source, verbatim) in a submodule.
-//! The items are built with `quote` and laid out by `prettyplease`; the kernel is
+//! The items are built with `quote` and laid out by `prettyplease` (feature `pretty`;
+//! without it, as one token stream's text: `mpc!` tokenizes it anyway); the kernel is
 //! appended as text so that its comments (the algorithm's description) survive.
 
 use proc_macro2::{Literal, TokenStream};
@@ -958,12 +959,27 @@ fn model_statics(problem: &Problem, scalar: Scalar) -> Result<TokenStream, EmitE
 }
 
 /// The marker line and the laid-out items of a controller module.
+#[cfg(feature = "pretty")]
 fn unparse(name: &str, items: TokenStream) -> Result<String, EmitError> {
     let file: syn::File = syn::parse2(items).map_err(|e| EmitError::Parse(e.to_string()))?;
-    let mut out = format!(
-        "// {MARKER} {} from the spec `{name}`. Do not edit: change the spec and regenerate.\n",
-        env!("CARGO_PKG_VERSION")
-    );
+    let mut out = marker_line(name);
     out.push_str(&prettyplease::unparse(&file));
     Ok(out)
+}
+
+/// Without the `pretty` feature (`mpc!`, build scripts): the marker line and the
+/// items' tokens as rustc would print them (the same tokens, on few lines).
+#[cfg(not(feature = "pretty"))]
+fn unparse(name: &str, items: TokenStream) -> Result<String, EmitError> {
+    let mut out = marker_line(name);
+    out.push_str(&items.to_string());
+    out.push('\n');
+    Ok(out)
+}
+
+fn marker_line(name: &str) -> String {
+    format!(
+        "// {MARKER} {} from the spec `{name}`. Do not edit: change the spec and regenerate.\n",
+        env!("CARGO_PKG_VERSION")
+    )
 }
