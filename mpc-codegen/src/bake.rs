@@ -817,7 +817,12 @@ pub fn f32_at_most(v: f64) -> f64 {
 /// * `e_d = ε √(ncol + 2)`: d(θ) on a row;
 /// * `tol` = [`ERROR_TOL_F32`] (f32) or 1e-8 (f64, where the estimate is not checked
 ///   online).
-fn error_coefficients(m: usize, ncol: usize, t_mat: &DMatrix<f64>, scalar: crate::problem::Scalar) -> Vec<f64> {
+fn error_coefficients(
+    m: usize,
+    ncol: usize,
+    t_mat: &DMatrix<f64>,
+    scalar: crate::problem::Scalar,
+) -> Vec<f64> {
     let (eps, tol) = match scalar {
         crate::problem::Scalar::F32 => (f64::from(f32::EPSILON), ERROR_TOL_F32),
         crate::problem::Scalar::F64 => (f64::EPSILON, 1e-8),

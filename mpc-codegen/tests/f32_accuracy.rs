@@ -89,9 +89,10 @@ fn check(mut compiled: Compiled, tag: &str, st: &mut Stats) {
         let rs = reference.solve(&theta);
         let (u32s, s32, _) = engine.step(&xk, &uk, &wk);
         st.points += 1;
-        let inside = u32s.iter().enumerate().all(|(i, u)| {
-            u.is_finite() && *u >= qp.u_min[i] && *u <= qp.u_max[i]
-        });
+        let inside = u32s
+            .iter()
+            .enumerate()
+            .all(|(i, u)| u.is_finite() && *u >= qp.u_min[i] && *u <= qp.u_max[i]);
         if !inside {
             st.failures.push(format!(
                 "{tag} point {k}: input {u32s} outside the spec's box"
@@ -114,7 +115,11 @@ fn check(mut compiled: Compiled, tag: &str, st: &mut Stats) {
         }
         if k < LOOP_STEPS {
             // The loop moves on with the reference's input (plant = model).
-            let u = if rs.status >= 0 { rs.u.clone() } else { u_prev.clone() };
+            let u = if rs.status >= 0 {
+                rs.u.clone()
+            } else {
+                u_prev.clone()
+            };
             x = &p.a * &x + &p.b * &u;
             if let Some(md) = p.measured.as_ref() {
                 x += &md.bv * &v;
@@ -217,15 +222,31 @@ fn f32_bounds_are_rounded_inward() {
     let mut compiled = pipeline::compile_file(&path).expect("quadcopter compiles");
     compiled.problem.codegen.scalar = Scalar::F32;
     let baked = bake(&compiled.qp, &compiled.problem).expect("bakes");
-    let u_max = &baked.reals.iter().find(|a| a.name == "u_max").unwrap().values;
-    let u_min = &baked.reals.iter().find(|a| a.name == "u_min").unwrap().values;
+    let u_max = &baked
+        .reals
+        .iter()
+        .find(|a| a.name == "u_max")
+        .unwrap()
+        .values;
+    let u_min = &baked
+        .reals
+        .iter()
+        .find(|a| a.name == "u_min")
+        .unwrap()
+        .values;
     for (i, v) in u_max.iter().enumerate() {
-        assert!(*v <= compiled.qp.u_max[i], "u_max[{i}] = {v} above the spec's");
+        assert!(
+            *v <= compiled.qp.u_max[i],
+            "u_max[{i}] = {v} above the spec's"
+        );
         assert_eq!(f64::from(*v as f32), *v, "u_max[{i}] is an f32");
         assert!(compiled.qp.u_max[i] - v < 1e-6 * (1.0 + v.abs()));
     }
     for (i, v) in u_min.iter().enumerate() {
-        assert!(*v >= compiled.qp.u_min[i], "u_min[{i}] = {v} below the spec's");
+        assert!(
+            *v >= compiled.qp.u_min[i],
+            "u_min[{i}] = {v} below the spec's"
+        );
         assert_eq!(f64::from(*v as f32), *v, "u_min[{i}] is an f32");
     }
     // The 2.4084 of the spec is not representable: rounded to nearest it would be above.
@@ -236,7 +257,10 @@ fn f32_bounds_are_rounded_inward() {
         let x = x.map(|v| v * (1.0 + 3.0 * rng.unit()));
         let (u, _, _) = engine.step(&x, &up, &w);
         for i in 0..u.len() {
-            assert!(u[i] <= compiled.qp.u_max[i] && u[i] >= compiled.qp.u_min[i], "{u}");
+            assert!(
+                u[i] <= compiled.qp.u_max[i] && u[i] >= compiled.qp.u_min[i],
+                "{u}"
+            );
         }
     }
 }

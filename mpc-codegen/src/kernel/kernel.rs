@@ -1198,7 +1198,7 @@ fn accuracy(data: &Data, work: &Work, dm: Dm, sizes: (usize, usize, usize), res:
             }
         }
         let kappa = k as Real / dmin;
-        if !(kappa >= 1.0) {
+        if kappa.is_nan() || kappa < 1.0 {
             // A pivot that is not positive (or NaN): no estimate.
             return STATUS_INACCURATE;
         }
