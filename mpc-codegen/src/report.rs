@@ -212,6 +212,24 @@ fn extras(problem: &Problem, an: &Analysis, qp: &ParametricQp) -> Extras {
             ),
         });
     }
+    // A sample is not a bound: within a fifth of the cap, states the sample missed may
+    // well reach it (seen with `terminal: tracking`, where proving a far state
+    // infeasible took 104-115 iterations while the sample peaked at 86 of 100).
+    if let Some(w) = worst.filter(|w| {
+        let w = *w as usize;
+        w < problem.codegen.max_iter && w * 5 >= problem.codegen.max_iter * 4
+    }) {
+        warnings.push(Warning {
+            path: "codegen.max_iter".into(),
+            loc: None,
+            message: format!(
+                "sampled states need up to {w} of the {} iterations the cap allows: states the \
+                 sample missed may reach it (status 2, a usable input that is not optimal); \
+                 raise codegen.max_iter with a margin",
+                problem.codegen.max_iter
+            ),
+        });
+    }
     Extras {
         worst,
         verdict,

@@ -4,7 +4,8 @@
 //!   and `-std=c11` (`-fsyntax-only`) with
 //!   `-Wall -Wextra -Werror -pedantic -Wshadow -Wconversion` (+ `-Wdouble-promotion`),
 //!   g++ as C++ (`-x c++ -Wall -Wextra -Werror -fsyntax-only`), the header alone included twice, no
-//!   allocation symbol and no unprefixed exported symbol (`nm`), byte-identical text on
+//!   allocation symbol and no unprefixed exported symbol (`nm`; functions `<name>_`, the
+//!   model arrays `<NAME>_`), byte-identical text on
 //!   a second emission; the same for an f32 build of every example;
 //! * closed loops: the C engine (`engine::compiled_c`, built with
 //!   `-fsanitize=address,undefined`) in `sim::simulate` against the in-process baked
@@ -276,7 +277,11 @@ fn strict_builds(g: &Generated, dir: &Path, compilers: &[&str], gxx: bool) -> Ve
                         failures.push(format!("{name}.c references {sym}"));
                     }
                     let exported = kind != "U" && kind.chars().all(|c| c.is_ascii_uppercase());
-                    if exported && !sym.starts_with(&format!("{name}_")) {
+                    // Functions carry `<name>_`; the model's constant arrays, like the
+                    // header's macros, `<NAME>_` (e.g. `<NAME>_MODEL_A`): both prefixed.
+                    let prefixed = sym.starts_with(&format!("{name}_"))
+                        || (kind == "R" && sym.starts_with(&format!("{}_", name.to_uppercase())));
+                    if exported && !prefixed {
                         failures.push(format!("{name}.c exports {sym} without the prefix"));
                     }
                 }

@@ -114,6 +114,28 @@ fn check_warns_when_sampled_states_reach_the_cap() {
     assert_eq!(warned, w >= 100, "worst {w}: {}", v["warnings"]);
 }
 
+#[test]
+fn check_warns_when_sampled_states_come_near_the_cap() {
+    // AFTI-16's worst sampled count w at the default cap, then a cap of w + 1: near the
+    // cap (within a fifth of it) but not at it.
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/afti16.yaml");
+    let mut c = mpc_codegen::pipeline::compile_file(&path).expect("afti16 compiles");
+    let near = |v: &serde_json::Value| {
+        v["warnings"].as_array().expect("warnings").iter().any(|s| {
+            s.as_str()
+                .is_some_and(|s| s.starts_with("codegen.max_iter: sampled states need up to"))
+        })
+    };
+    let v = mpc_codegen::report::json(&c.problem, &c.analysis, &c.qp);
+    let w = v["worst_iterations"].as_u64().expect("worst");
+    assert!((4..80).contains(&w), "worst {w}");
+    assert!(!near(&v), "{}", v["warnings"]);
+    c.problem.codegen.max_iter = w as usize + 1;
+    let v = mpc_codegen::report::json(&c.problem, &c.analysis, &c.qp);
+    assert_eq!(v["worst_iterations"].as_u64(), Some(w), "{}", v["warnings"]);
+    assert!(near(&v), "{}", v["warnings"]);
+}
+
 const BASE: &str = "\
 name: base
 A: [[1.0, 0.1], [0.0, 1.0]]
