@@ -495,6 +495,18 @@ pub fn text_verdict(
     source: &str,
 ) -> (String, bool) {
     let mut o = String::new();
+    spec_text(&mut o, problem, source);
+    structure_text(&mut o, problem, an);
+    feedback_text(&mut o, problem, an);
+    targets_text(&mut o, an);
+    qp_text(&mut o, qp);
+    tracking_text(&mut o, qp);
+    let ok = extras_text(&mut o, problem, an, qp);
+    (o, ok)
+}
+
+/// `check`'s first section: the model, the weights, the constraints, the trajectory.
+fn spec_text(o: &mut String, problem: &Problem, source: &str) {
     let (n, m, p) = (problem.nx(), problem.nu(), problem.ny());
     let _ = writeln!(o, "mpc-gen check: {} ({source})", problem.name);
     let time = match problem.dt {
@@ -585,6 +597,11 @@ pub fn text_verdict(
             nv = md.nv()
         );
     }
+}
+
+/// `check`'s structure section: controllability, stabilisability, detectability, the
+/// eigenvalues, the LQR gain and the terminal weight.
+fn structure_text(o: &mut String, problem: &Problem, an: &Analysis) {
     let _ = writeln!(o, "\nstructure (|λ| >= 1 counts as not stable)");
     let _ = writeln!(
         o,
@@ -619,9 +636,9 @@ pub fn text_verdict(
     let _ = writeln!(o, "eigenvalues of A + B K  {}", eig_str(&an.eig_cl));
     if problem.continuous {
         let _ = writeln!(o, "\ndiscretised A (zero-order hold)");
-        write_matrix(&mut o, "  ", &problem.a);
+        write_matrix(o, "  ", &problem.a);
         let _ = writeln!(o, "discretised B");
-        write_matrix(&mut o, "  ", &problem.b);
+        write_matrix(o, "  ", &problem.b);
     }
     let _ = writeln!(
         o,
@@ -634,22 +651,25 @@ pub fn text_verdict(
         an.dare_residual,
         an.dare_method
     );
-    write_matrix(&mut o, "  ", &problem.p);
+    write_matrix(o, "  ", &problem.p);
     let _ = writeln!(o, "K, LQR gain (u = K x)");
-    write_matrix(&mut o, "  ", &problem.k_lqr);
+    write_matrix(o, "  ", &problem.k_lqr);
     let _ = writeln!(
         o,
         "K_N, receding-horizon gain (u = K_N x for r = 0, constraints dropped)"
     );
-    write_matrix(&mut o, "  ", &an.k_n);
+    write_matrix(o, "  ", &an.k_n);
     if an.k_n_uprev.iter().any(|&v| v != 0.0) {
         let _ = writeln!(
             o,
             "K_N_uprev, the u(k-1) part of that law (from the move weight S)"
         );
-        write_matrix(&mut o, "  ", &an.k_n_uprev);
+        write_matrix(o, "  ", &an.k_n_uprev);
     }
-    feedback_text(&mut o, problem, an);
+}
+
+/// `check`'s steady-state targets (SSTO) section.
+fn targets_text(o: &mut String, an: &Analysis) {
     let s = &an.ssto;
     let _ = writeln!(
         o,
@@ -686,6 +706,10 @@ pub fn text_verdict(
     if an.targets.len() > shown {
         let _ = writeln!(o, "  ... and {} more", an.targets.len() - shown);
     }
+}
+
+/// `check`'s parametric-QP section: sizes, rows by kind, the terminal set.
+fn qp_text(o: &mut String, qp: &ParametricQp) {
     let input_bounds = qp.rows.iter().filter(|r| r.is_input_bound()).count();
     let _ = writeln!(
         o,
@@ -731,7 +755,11 @@ pub fn text_verdict(
             set.base_rows
         );
     }
-    tracking_text(&mut o, qp);
+}
+
+/// `check`'s closing sections: the workspace, the worst sampled iteration count, the
+/// warnings, the closed loop's verdict; whether that loop ran without an error status.
+fn extras_text(o: &mut String, problem: &Problem, an: &Analysis, qp: &ParametricQp) -> bool {
     let ex = extras(problem, an, qp);
     if let (Some(f), Some(b)) = (ex.ws_f64, ex.ws_scalar) {
         let _ = writeln!(
@@ -772,7 +800,7 @@ pub fn text_verdict(
     }
     let ok = ex.verdict.as_ref().is_none_or(LoopVerdict::ok);
     if let Some(v) = &ex.verdict {
-        loop_text(&mut o, v);
+        loop_text(o, v);
     }
     if ok {
         let _ = writeln!(o, "\nok: the spec can be compiled");
@@ -782,7 +810,7 @@ pub fn text_verdict(
             "\nerror: the spec can be compiled, but its controller fails on the spec's own closed loop (see above)"
         );
     }
-    (o, ok)
+    ok
 }
 
 /// Seeded random states (and u(k-1), reference windows) that `check` samples for the
