@@ -1080,7 +1080,7 @@ fn solve_parts(
         if let Some(rho) = empty_set_optimal(data, work) {
             // v = 0 is optimal: the end of `iterate`'s first iteration on this set.
             if z_of_z0(work, nout) {
-                return (accuracy(data, work, dm, (0, cnt, nout), rho), 1);
+                return (accuracy(data, work, dm, (0, cnt, nout), rho, 0.0), 1);
             }
             return (STATUS_SOLVER_ERROR, 1);
         }
@@ -1090,7 +1090,7 @@ fn solve_parts(
     fill(work.v, 0.0);
     if dm.nrow == 0 {
         if primal_z(data, work, dm, nout) {
-            return (accuracy(data, work, dm, (0, cnt, nout), 0.0), 0);
+            return (accuracy(data, work, dm, (0, cnt, nout), 0.0, 0.0), 0);
         }
         return (STATUS_SOLVER_ERROR, 0);
     }
@@ -1121,20 +1121,22 @@ fn solve_parts(
 /// gathered θ̃ columns and the baked `err_c = [e_z, e_t, t2, e_d, tol]`, the estimate of
 /// max_i |u_i - u*_i| (u* the exact solution of the QP at the same θ) is
 ///
-///   E = e_z S_z + e_t max|v| + t2 δv,   δv = √κ (ρ + EPS_FEAS/100 (1 + S_A) + e_d S_A),
+///   E = e_z S_z + e_t max|v| + t2 δv,   δv = √κ (ρ + res + e_d S_A),
 ///
 /// S_z = max_i (|z0_c,i| + Σ_q |z0_m,qi θ̃_q|) over the inputs i < nout: the size of
 /// z0(θ)'s terms before they cancel; κ = k / min Δ_A, an estimate of cond(M_A) from the
-/// factor's pivots (rows of unit length: Δ <= 1); ρ the largest violation D_j v - d_j
+/// factor's pivots (rows of unit length: Δ <= 1), compared squared so that no square
+/// root is taken; max|v| the one the last scan measured; ρ the largest violation D_j v - d_j
 /// of a row outside the working set (within the feasibility tolerance: the solution is
 /// that of the QP with those rows moved by ρ); S_A the largest |d_c,j| + Σ_q |d_m,qp
 /// θ̃_q| of a working-set row. The terms: the rounding of z0(θ) (e_z) and of `T v`
 /// (e_t), and an error δv of v through T's input rows (t2 = their largest 2-norm):
 /// from ρ, from the working-set residual `refine` leaves (at most EPS_FEAS/100 (1 +
 /// |d_j|)) and from the rounding of d on the working set, amplified by 1/σ_min(D_A) ≈
-/// √κ. With an empty working set v = 0 and δv = EPS_FEAS. See
+/// √κ (`res`: the residual `refine` returned). With an empty working set v = 0 and
+/// δv = res, the largest violation at v = 0. See
 /// `mpc_codegen::bake::error_coefficients` and docs/FAULTS.md.
-fn accuracy(data: &Data, work: &Work, dm: Dm, sizes: (usize, usize, usize), res: Real) -> i32 {
+fn accuracy(data: &Data, work: &Work, dm: Dm, sizes: (usize, usize, usize), res: Real, vmax: Real) -> i32 {
     if !dm.err_bound {
         return STATUS_SOLVED;
     }
@@ -1156,63 +1158,53 @@ fn accuracy(data: &Data, work: &Work, dm: Dm, sizes: (usize, usize, usize), res:
             um = a;
         }
     }
-    let mut vmax: Real = 0.0;
-    // An empty working set: v = 0 is the exact solution of the QP with the rows moved by
-    // their largest violation `res` (0 when none is violated), and δv <= res.
-    let mut dv: Real = res;
-    if k > 0 {
-        for vi in work.v.iter() {
-            let a = absr(*vi);
-            if a > vmax {
-                vmax = a;
-            }
-        }
-        let mut dmin = at(work.dl, 0);
-        let mut s_a: Real = 0.0;
-        for p in 0..k {
-            let d = at(work.dl, p);
-            if d < dmin {
-                dmin = d;
-            }
-            let j = ati(work.active, p);
-            let pr = ati(data.row_map, j) / 2;
-            let mut s = absr(at(data.d_c, j));
-            for (q, t) in work.tcol.iter().zip(work.tval.iter()).take(cnt) {
-                s += absr(at(data.d_m, q * npr + pr) * *t);
-            }
-            if s > s_a {
-                s_a = s;
-            }
-        }
-        // ρ: the rows outside the working set, from P v of the last scan.
-        let mut rho: Real = 0.0;
-        for j in dm.neq..dm.nrow {
-            if ati(work.flags, j) != 0 {
-                continue;
-            }
-            let rm = ati(data.row_map, j);
-            let sv = at(work.sp, rm / 2);
-            let viol = if rm % 2 == 1 { -sv } else { sv } - at(work.d, j);
-            if viol > rho {
-                rho = viol;
-            }
-        }
-        let kappa = k as Real / dmin;
-        if kappa.is_nan() || kappa < 1.0 {
-            // A pivot that is not positive (or NaN): no estimate.
-            return STATUS_INACCURATE;
-        }
-        // √κ by Newton's iteration from (1 + κ)/2 >= √κ: it decreases monotonically to
-        // √κ; 24 steps reach it for κ up to ~1e14 and stay above it beyond.
-        let mut sk = (1.0 + kappa) * 0.5;
-        for _ in 0..24 {
-            sk = (sk + kappa / sk) * 0.5;
-        }
-        dv = sk * (rho + res + at(c, 3) * s_a);
+    // What the estimate may spend on δv: tol (1 + max|u|) less the z0 and T v terms.
+    let budget = at(c, 4) * (1.0 + um) - at(c, 0) * sz - at(c, 1) * vmax;
+    if k == 0 {
+        // An empty working set: v = 0 is the exact solution of the QP with the rows moved
+        // by their largest violation `res` (0 when none is violated), and δv <= res.
+        // (A NaN estimate is not within the tolerance.)
+        return if at(c, 2) * res <= budget {
+            STATUS_SOLVED
+        } else {
+            STATUS_INACCURATE
+        };
     }
-    let e = at(c, 0) * sz + at(c, 1) * vmax + at(c, 2) * dv;
-    // (A NaN estimate is not within the tolerance.)
-    if e <= at(c, 4) * (1.0 + um) {
+    let mut dmin = at(work.dl, 0);
+    let mut s_a: Real = 0.0;
+    for p in 0..k {
+        let d = at(work.dl, p);
+        if d < dmin {
+            dmin = d;
+        }
+        let j = ati(work.active, p);
+        let pr = ati(data.row_map, j) / 2;
+        let mut s = absr(at(data.d_c, j));
+        for (q, t) in work.tcol.iter().zip(work.tval.iter()).take(cnt) {
+            s += absr(at(data.d_m, q * npr + pr) * *t);
+        }
+        if s > s_a {
+            s_a = s;
+        }
+    }
+    // ρ: the rows outside the working set, from P v of the last scan.
+    let mut rho: Real = 0.0;
+    for j in dm.neq..dm.nrow {
+        if ati(work.flags, j) != 0 {
+            continue;
+        }
+        let rm = ati(data.row_map, j);
+        let sv = at(work.sp, rm / 2);
+        let viol = if rm % 2 == 1 { -sv } else { sv } - at(work.d, j);
+        if viol > rho {
+            rho = viol;
+        }
+    }
+    let kappa = k as Real / dmin;
+    // t2 √κ X <= budget, squared (no square root): both sides are >= 0 when it holds.
+    // A pivot that is not positive, or a NaN anywhere, fails the test.
+    let x = at(c, 2) * (rho + res + at(c, 3) * s_a);
+    if kappa >= 1.0 && budget >= 0.0 && kappa * (x * x) <= budget * budget {
         STATUS_SOLVED
     } else {
         STATUS_INACCURATE
@@ -1370,7 +1362,7 @@ fn iterate(
             // violation at v = 0.
             let res = if k == 0 { rho0 } else { refine(data, work, dm, k, sp_is_pv) };
             if primal_z(data, work, dm, nout) {
-                let st = accuracy(data, work, dm, (k, cnt, nout), res);
+                let st = accuracy(data, work, dm, (k, cnt, nout), res, vmax);
                 return (st, iter_u32(iter), k);
             }
             return (STATUS_SOLVER_ERROR, iter_u32(iter), k);
