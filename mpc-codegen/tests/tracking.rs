@@ -174,35 +174,47 @@ fn expected_steady(
         }
         CscMatrix::new(nr, nc, colptr, rowval, nzval)
     };
-    let settings = DefaultSettingsBuilder::default()
-        .verbose(false)
-        .tol_gap_abs(1e-11)
-        .tol_gap_rel(1e-11)
-        .tol_feas(1e-11)
-        .max_iter(500)
-        .build()
-        .expect("settings");
+    // Tight tolerances first; where Clarabel stalls on them (InsufficientProgress, seen
+    // on the quadcopter's steady states, whose Hessian is singular on the manifold) it is
+    // asked again with looser ones. Either way the answer is checked below: the
+    // equalities and the contracted bounds must hold to 1e-8, well inside the test's
+    // 1e-6 settling tolerance.
     let cones = [ZeroConeT(n), NonnegativeConeT(nr - n)];
     let qv: Vec<f64> = q.iter().copied().collect();
-    let mut solver = DefaultSolver::new(
-        &csc(&h, true),
-        &qv,
-        &csc(&a, false),
-        &b_rows,
-        &cones,
-        settings,
-    )
-    .expect("solver");
-    solver.solve();
-    assert!(
-        matches!(
+    let (hc, ac) = (csc(&h, true), csc(&a, false));
+    let mut found = None;
+    let mut seen = Vec::new();
+    for tol in [1e-11, 1e-10, 1e-9] {
+        let settings = DefaultSettingsBuilder::default()
+            .verbose(false)
+            .tol_gap_abs(tol)
+            .tol_gap_rel(tol)
+            .tol_feas(tol)
+            .max_iter(500)
+            .build()
+            .expect("settings");
+        let mut solver =
+            DefaultSolver::new(&hc, &qv, &ac, &b_rows, &cones, settings).expect("solver");
+        solver.solve();
+        seen.push((tol, solver.solution.status));
+        if matches!(
             solver.solution.status,
             SolverStatus::Solved | SolverStatus::AlmostSolved
-        ),
-        "the steady-state QP: {:?}",
-        solver.solution.status
-    );
-    let v = DVector::from_column_slice(&solver.solution.x);
+        ) {
+            found = Some(DVector::from_column_slice(&solver.solution.x));
+            break;
+        }
+    }
+    let v = found.unwrap_or_else(|| panic!("the steady-state QP: {seen:?}"));
+    let res = &a * &v - DVector::from_column_slice(&b_rows);
+    let scale = 1.0 + v.amax();
+    for (i, r) in res.iter().enumerate() {
+        let bad = if i < n { r.abs() } else { *r };
+        assert!(
+            bad <= 1e-8 * scale,
+            "the steady-state QP's answer misses row {i} by {r:e}"
+        );
+    }
     (&cy * &v, v)
 }
 
@@ -580,7 +592,15 @@ fn judge(c: &Compiled, pb: &Problem, fam: &Family, tr: &Trace) -> Outcome {
 /// sequence and the reference engine on every `reference_every`-th.
 fn property(count: usize, reference_every: usize, seed: u64) {
     let mut failures = Vec::new();
+    // `MPC_TRACKING_FAMILIES=quadcopter,afti16` runs only those problems.
+    let only = std::env::var("MPC_TRACKING_FAMILIES").ok();
     for fam in families() {
+        if let Some(only) = &only
+            && !only.split(',').any(|f| f.trim() == fam.name)
+        {
+            eprintln!("{}: not selected by MPC_TRACKING_FAMILIES", fam.name);
+            continue;
+        }
         let c = compile(&fam.spec);
         let mut rng = Rng(seed ^ 0x9e37_79b9_7f4a_7c15);
         let mut worst = Outcome::default();
