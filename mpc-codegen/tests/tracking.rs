@@ -483,6 +483,10 @@ struct Family {
     /// Whether y must be within 1e-6 of the optimal admissible steady output at the end
     /// of every hold (see [`families`] for the one problem where it is not asserted).
     settles: bool,
+    /// Whether `terminal: invariant` must fail on some of these sequences (the
+    /// quadcopter's classic form, with its long horizon and no bound on position,
+    /// follows every one of them: printed, not asserted).
+    classic_fails: bool,
 }
 
 fn example(name: &str) -> String {
@@ -519,6 +523,7 @@ fn families() -> Vec<Family> {
             hold: 60,
             holds: 5,
             settles: true,
+            classic_fails: true,
         },
         Family {
             name: "afti16",
@@ -527,6 +532,7 @@ fn families() -> Vec<Family> {
             hold: 200,
             holds: 4,
             settles: false,
+            classic_fails: true,
         },
         Family {
             name: "quadcopter",
@@ -535,6 +541,7 @@ fn families() -> Vec<Family> {
             hold: 300,
             holds: 4,
             settles: true,
+            classic_fails: false,
         },
     ]
 }
@@ -602,11 +609,23 @@ fn property(count: usize, reference_every: usize, seed: u64) {
             continue;
         }
         let c = compile(&fam.spec);
+        // The classic form on the same sequences: `terminal: invariant`, same problem.
+        let classic = compile(&invariant_twin(&fam.spec));
+        let mut classic_eng = BakedEngine::from_qp(&classic.qp, &classic.problem).expect("bake");
+        let (mut classic_steps, mut classic_sequences) = (0usize, 0usize);
         let mut rng = Rng(seed ^ 0x9e37_79b9_7f4a_7c15);
         let mut worst = Outcome::default();
         let mut baked = BakedEngine::from_qp(&c.qp, &c.problem).expect("bake");
         for s in 0..count {
+            let twin = with_sequence(&classic.problem, &fam, &mut Rng(rng.0));
             let pb = with_sequence(&c.problem, &fam, &mut rng);
+            let failed = simulate(&twin, twin.simulation.steps, &mut classic_eng)
+                .rows
+                .iter()
+                .filter(|r| r.status < 0)
+                .count();
+            classic_steps += failed;
+            classic_sequences += usize::from(failed > 0);
             let mut engines: Vec<(&str, Trace)> = Vec::new();
             let mut eng = baked.clone();
             engines.push(("baked", simulate(&pb, pb.simulation.steps, &mut eng)));
@@ -634,9 +653,19 @@ fn property(count: usize, reference_every: usize, seed: u64) {
             baked = eng;
         }
         eprintln!(
-            "{}: {count} sequences of {} setpoints held {} steps: worst {worst:?}",
+            "{}: {count} sequences of {} setpoints held {} steps: worst {worst:?}; \
+             with terminal: invariant {classic_steps} infeasible steps in \
+             {classic_sequences} sequences",
             fam.name, fam.holds, fam.hold
         );
+        // The sequences reach setpoints the classic form cannot follow: it must fail
+        // somewhere, or the property above shows nothing about tracking.
+        if fam.classic_fails && classic_sequences == 0 {
+            failures.push(format!(
+                "{}: terminal: invariant never failed on these sequences",
+                fam.name
+            ));
+        }
     }
     assert!(
         failures.is_empty(),
@@ -646,9 +675,12 @@ fn property(count: usize, reference_every: usize, seed: u64) {
     );
 }
 
+/// The reference engine (Clarabel, tight tolerances) needs 30-45 ms per step on AFTI-16
+/// and the quadcopter against about 30 µs for the baked routine, so here it runs one
+/// sequence per problem (the 1000-sequence run below runs it on every 50th).
 #[test]
 fn random_setpoint_sequences_stay_feasible_and_settle() {
-    property(50, 10, 16);
+    property(50, 50, 16);
 }
 
 #[test]
