@@ -598,6 +598,12 @@ fn judge(c: &Compiled, pb: &Problem, fam: &Family, tr: &Trace) -> Outcome {
 /// problem, with the baked routine (what the generated controllers run) on every
 /// sequence and the reference engine on every `reference_every`-th.
 fn property(count: usize, reference_every: usize, seed: u64) {
+    // `MPC_TRACKING_REFERENCE_EVERY=n` runs the (slow) reference engine on every n-th.
+    let reference_every = std::env::var("MPC_TRACKING_REFERENCE_EVERY")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(reference_every)
+        .max(1);
     let mut failures = Vec::new();
     // `MPC_TRACKING_FAMILIES=quadcopter,afti16` runs only those problems.
     let only = std::env::var("MPC_TRACKING_FAMILIES").ok();
