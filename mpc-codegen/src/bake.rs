@@ -61,13 +61,19 @@ pub mod status {
 /// agreement the differential tests require; above it randomised tests found answers
 /// with KKT residuals up to 1 reported as solved.
 pub const ILL_CONDITIONED_F64: f64 = 1e8;
-/// cond(H) of the plain QP above which a pre-stabilised controller still reports
-/// [`status::ILL_CONDITIONED`]: the pre-stabilised H is well conditioned, but the rows
-/// of G in the new basis lose about half the digits of the plain conditioning (the
-/// change of basis grows like its square root), so at 1e14 an answer keeps ~ε·1e7 of
-/// |z|. Found by the randomised tests: at 2.8e15 a random state whose slacks reach 3e6
-/// came back with a KKT residual of 9e-3; the long-horizon example at 5.1e11 is exact
-/// to 5e-14.
+/// cond(H) of the plain QP above which `check` notes that a pre-stabilised controller
+/// checks every step against its own error estimate.
+///
+/// In the new basis H, G and the θ maps are well conditioned, but the least-distance
+/// rows are those of the plain QP up to a rotation: a working set holding the input
+/// rows of many stages (a state from which the bounded inputs cannot hold the unstable
+/// modes, all stages saturated) is as ill-conditioned as the plain H, whatever the
+/// basis. Such steps must not report solved, while the usual ones (a few early stages
+/// saturated, the rest on the LQR law) are exact to ~1e-13 at a plain cond(H) of 1e120.
+/// So pre-stabilised controllers, f64 ones too, end every solved step with the
+/// kernel's `accuracy` (`dims[DIM_ERR_BOUND]` = 1, tolerance `err_c[4]`: 1e-8 (1 +
+/// max|u|) in f64) instead of a verdict from cond(H) alone; above this limit `check`
+/// says so.
 pub const PRESTAB_PLAIN_LIMIT: f64 = 1e14;
 
 /// Errors of the baking step.
@@ -176,8 +182,10 @@ pub struct Baked {
     /// them orthonormalised, see `orthonormal_equalities`).
     pub eq_condition: f64,
     /// cond(H) of the plain (not pre-stabilised) condensed QP when the QP in use is
-    /// pre-stabilised, else 1: the change of basis u = Kx + v carries that
-    /// conditioning in the constraint rows (see [`PRESTAB_PLAIN_LIMIT`]).
+    /// pre-stabilised (infinite when the plain H is not positive definite in floating
+    /// point), else 1: what a working set of many input rows can inherit (see
+    /// [`PRESTAB_PLAIN_LIMIT`]); informational, the status comes from each step's
+    /// error estimate.
     pub basis_condition: f64,
     /// The state estimator (REFERENCE §5 `estimator`), when the spec has one.
     pub filter: Option<BakedFilter>,
@@ -285,18 +293,17 @@ pub fn bake_filter(problem: &Problem) -> Result<Option<BakedFilter>, BakeError> 
 impl Baked {
     /// Whether every solved step of a `scalar` controller reports
     /// [`status::ILL_CONDITIONED`] instead of solved, from what is baked alone: in f64
-    /// when cond(H) is above [`ILL_CONDITIONED_F64`]; in both scalars when a
-    /// pre-stabilised basis hides a plain cond(H) above [`PRESTAB_PLAIN_LIMIT`]; a
-    /// non-finite condition counts as above. f32 controllers decide per step instead,
-    /// from their error bound (see [`ERROR_TOL_F32`]).
+    /// when cond(H) (of the QP in use, the pre-stabilised one where it is) is above
+    /// [`ILL_CONDITIONED_F64`]; a non-finite condition counts as above. f32 and
+    /// pre-stabilised controllers decide per step instead, from their error bound (see
+    /// [`ERROR_TOL_F32`] and [`PRESTAB_PLAIN_LIMIT`]).
     pub fn ill_conditioned(&self, scalar: crate::problem::Scalar) -> bool {
-        let plain = match scalar {
+        match scalar {
             crate::problem::Scalar::F64 => {
                 self.h_condition.is_nan() || self.h_condition > ILL_CONDITIONED_F64
             }
             crate::problem::Scalar::F32 => false,
-        };
-        plain || self.basis_condition.is_nan() || self.basis_condition > PRESTAB_PLAIN_LIMIT
+        }
     }
 
     /// Bytes of the generated Rust `Controller` (its whole workspace: every field is an
@@ -956,7 +963,9 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
     // The cold start's seed rows: the slack bounds, the last nslack inequality rows.
     kdims[f64k::DIM_NSEED] = seed_rows(qp);
     let f32_scalar = problem.codegen.scalar == crate::problem::Scalar::F32;
-    kdims[f64k::DIM_ERR_BOUND] = usize::from(f32_scalar);
+    // f32 and pre-stabilised controllers check every solved step against their error
+    // estimate (see PRESTAB_PLAIN_LIMIT).
+    kdims[f64k::DIM_ERR_BOUND] = usize::from(f32_scalar || qp.u_map.is_some());
     let err_c = error_coefficients(qp.m, st.cols.len(), &t_mat, problem.codegen.scalar);
     // Column-major packings of the primary rows and of the θ maps on their columns.
     let mut d_prim = Vec::with_capacity(nz * npr);

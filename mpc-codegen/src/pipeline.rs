@@ -22,7 +22,73 @@ pub struct Compiled {
     pub qp: ParametricQp,
 }
 
+/// The eigenvalues of A with |λ| > 1, for messages: `1.3`, `1.2 ± 0.3i (|λ| 1.237)`.
+pub fn unstable_modes(a: &nalgebra::DMatrix<f64>) -> String {
+    let mut out: Vec<String> = Vec::new();
+    let mut eig: Vec<nalgebra::Complex<f64>> = a.complex_eigenvalues().iter().copied().collect();
+    eig.sort_by(|x, y| y.norm().total_cmp(&x.norm()).then(y.im.total_cmp(&x.im)));
+    for l in eig.iter().filter(|l| l.norm() > 1.0) {
+        if l.im < 0.0 {
+            continue;
+        }
+        out.push(if l.im > 0.0 {
+            format!("{:.4} ± {:.4}i (|λ| {:.4})", l.re, l.im, l.norm())
+        } else {
+            format!("{:.4}", l.re)
+        });
+    }
+    format!("λ = {}", out.join(", "))
+}
+
+/// max |λ|^N over the eigenvalues of A: how much the plain condensed prediction grows.
+fn open_loop_growth(problem: &Problem) -> f64 {
+    let rho = problem
+        .a
+        .complex_eigenvalues()
+        .iter()
+        .map(|l| l.norm())
+        .fold(0.0f64, f64::max);
+    rho.powf(problem.horizon as f64)
+}
+
+/// The error of an unstable plant whose horizon the QP routine cannot carry (the
+/// prediction grows like |λ|^N): at `N`, with the unstable modes and what to change.
+/// None when A is stable or the horizon short (|λ|^N <= 1e4: the model's scale, not the
+/// horizon, is then to blame).
+fn unstable_horizon_error(problem: &Problem, analysis: &Analysis, what: &str) -> Option<SpecError> {
+    let growth = open_loop_growth(problem);
+    if !qp::prestab::is_unstable(&problem.a) || growth <= 1e4 {
+        return None;
+    }
+    let n = problem.horizon;
+    Some(SpecError::new(
+        "N",
+        analysis.loc("N"),
+        format!(
+            "{what}: the plant is unstable ({}), its open-loop prediction grows like \
+             |λ|^N = {growth:.1e} over the horizon N = {n}, beyond what the QP can carry \
+             even pre-stabilised by the LQR gain",
+            unstable_modes(&problem.a)
+        ),
+        format!(
+            "shorten the horizon N (|λ|^N below about 1e{}), or sample faster (a smaller dt \
+             brings |λ| towards 1), or use f64 (`codegen: {{scalar: f64}}`) if the controller \
+             is f32",
+            if problem.codegen.scalar == crate::problem::Scalar::F32 {
+                7
+            } else {
+                14
+            }
+        ),
+    ))
+}
+
 fn qp_error(problem: &Problem, analysis: &Analysis, e: QpError) -> SpecError {
+    if matches!(e, QpError::HessianNotPositiveDefinite)
+        && let Some(err) = unstable_horizon_error(problem, analysis, &e.to_string())
+    {
+        return err;
+    }
     let path = match (&e, &problem.constraints.terminal) {
         (
             QpError::InvariantSetNotFinite { .. }
@@ -187,16 +253,23 @@ pub fn conditioning_warnings(problem: &Problem, qp: &ParametricQp) -> Vec<spec::
                 map.cond_prestab, map.cond_plain
             ),
         ));
-        if map.cond_plain > crate::bake::PRESTAB_PLAIN_LIMIT {
+        let input_rows = qp
+            .rows
+            .iter()
+            .any(|r| matches!(r, qp::RowKind::UMin { stage, .. } | qp::RowKind::UMax { stage, .. } | qp::RowKind::DuMin { stage, .. } | qp::RowKind::DuMax { stage, .. } if *stage >= 1));
+        if input_rows && map.cond_plain > crate::bake::PRESTAB_PLAIN_LIMIT {
             out.push(warn(
                 "N",
                 format!(
-                    "even pre-stabilised, the plain conditioning {:.3e} exceeds {:.0e}: the \
-                     constraint rows in the new basis lose about half of those digits, so \
-                     the controller reports status 1 (ill-conditioned) instead of 0; \
-                     shorten N or raise R",
+                    "the plain conditioning {:.3e} exceeds {:.0e}: a state from which the \
+                     bounded inputs cannot hold the unstable modes ({}) saturates the inputs \
+                     of many stages, and such a working set is that ill-conditioned in any \
+                     basis; every step checks its own error estimate and such steps report \
+                     status 1 (ill-conditioned) instead of 0; a shorter N or a smaller dt \
+                     makes them rarer",
                     map.cond_plain,
-                    crate::bake::PRESTAB_PLAIN_LIMIT
+                    crate::bake::PRESTAB_PLAIN_LIMIT,
+                    unstable_modes(&problem.a)
                 ),
             ));
         }
@@ -297,6 +370,16 @@ fn check_bakeable(
     use crate::problem::Scalar;
     let fail = |array: &str, why: String| {
         let (key, what) = baked_array_key(problem, array);
+        // In the plain basis of an unstable plant the arrays grow like |λ|^N.
+        if qp.u_map.is_none()
+            && let Some(err) = unstable_horizon_error(
+                problem,
+                analysis,
+                &format!("{what} (the baked array `{array}`) {why}"),
+            )
+        {
+            return err;
+        }
         SpecError::new(
             key,
             analysis.loc(key),

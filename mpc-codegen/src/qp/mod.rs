@@ -642,26 +642,31 @@ fn add_quad(
 
 /// Compiles the problem into its parametric QP (see the module documentation).
 ///
-/// For an unstable A without input or move bounds whose plain QP has
-/// cond(H) > [`prestab::PRESTAB_MIN_COND`], the
+/// For an unstable A whose plain QP has cond(H) > [`prestab::PRESTAB_MIN_COND`] (or
+/// whose plain H is not even positive definite in floating point), the
 /// pre-stabilised QP ([`prestab`]) is built as well and used when its cond(H) is at
-/// least [`prestab::PRESTAB_GAIN`] times smaller.
+/// least [`prestab::PRESTAB_GAIN`] times smaller, whatever the constraints (input,
+/// move, state, output, terminal, soft rows, `terminal: tracking`): every row and the
+/// cost are written in the new variables, so no back end knows.
 pub fn build(problem: &Problem) -> Result<ParametricQp, QpError> {
-    let plain = build_with(problem, false)?;
-    let input_rows = problem.constraints.u.as_ref().is_some_and(|b| !b.is_void())
-        || problem
-            .constraints
-            .du
-            .as_ref()
-            .is_some_and(|b| !b.is_void());
-    if input_rows || !prestab::is_unstable(&problem.a) || problem.tracking().is_some() {
-        return Ok(plain);
+    let plain = build_with(problem, false);
+    if !prestab::is_unstable(&problem.a) {
+        return plain;
     }
-    let cond_plain = prestab::condition(&plain.h);
+    let cond_plain = match &plain {
+        Ok(qp) => prestab::condition(&qp.h),
+        // H_plain = 2 (Γ'QΓ + R̃ + ...) lost its definiteness in rounding: the columns
+        // of Γ grow like |λ|^N. The new basis does not have them.
+        Err(QpError::HessianNotPositiveDefinite) => f64::INFINITY,
+        Err(_) => return plain,
+    };
     if cond_plain <= prestab::PRESTAB_MIN_COND {
-        return Ok(plain);
+        return plain;
     }
-    let mut pre = build_with(problem, true)?;
+    let mut pre = match build_with(problem, true) {
+        Ok(pre) => pre,
+        Err(e) => return if plain.is_ok() { plain } else { Err(e) },
+    };
     let cond_pre = prestab::condition(&pre.h);
     if cond_pre * prestab::PRESTAB_GAIN <= cond_plain {
         if let Some(map) = pre.u_map.as_mut() {
@@ -670,7 +675,7 @@ pub fn build(problem: &Problem) -> Result<ParametricQp, QpError> {
         }
         Ok(pre)
     } else {
-        Ok(plain)
+        plain
     }
 }
 
@@ -782,12 +787,12 @@ impl Selectors {
 
 /// [`build`] in the plain (`prestabilise = false`) or the pre-stabilised basis.
 pub fn build_with(problem: &Problem, prestabilise: bool) -> Result<ParametricQp, QpError> {
-    // REFERENCE §6: θ_s joins the decision variables after the inputs (never pre-stabilised).
+    // REFERENCE §6: θ_s joins the decision variables after the inputs (pre-stabilised
+    // or not: u_j = K x_j + v_j does not involve θ_s, whose columns are padded).
     let trk_data = match problem.tracking() {
         Some(cfg) => Some(tracking::tracking_data(problem, cfg)?),
         None => None,
     };
-    let prestabilise = prestabilise && trk_data.is_none();
     let n = problem.nx();
     let m = problem.nu();
     let p = problem.ny();

@@ -168,7 +168,10 @@ pub(crate) fn input_map(pred: &Prediction, nz: usize, ntheta: usize) -> InputMap
     let mut t_z = DMatrix::zeros(nu, nz);
     let mut t_theta = DMatrix::zeros(nu, ntheta);
     for j in 0..horizon {
-        t_z.view_mut((j * m, 0), (m, nu)).copy_from(&pred.su[j]);
+        // su[j] has m N columns, or m N + n_s with `terminal: tracking` (θ_s padded).
+        let cols = pred.su[j].ncols().min(nz);
+        t_z.view_mut((j * m, 0), (m, cols))
+            .copy_from(&pred.su[j].columns(0, cols));
         t_theta
             .view_mut((j * m, 0), (m, ntheta))
             .copy_from(&pred.pu[j]);
