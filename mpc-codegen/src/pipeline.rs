@@ -464,3 +464,50 @@ fn check_bakeable(
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn loaded(a: &str, horizon: usize) -> (Problem, Analysis) {
+        let text = format!(
+            "name: t\nA: {a}\nB: [[0.0], [1.0]]\nC: [[1.0, 0.0]]\nQ: 1.0\nR: 1.0\nN: {horizon}\n\
+             constraints:\n  y: {{min: [-10.0], max: [10.0]}}\n  u: {{min: [-1.0], max: [1.0]}}\n"
+        );
+        spec::load_bytes(text.as_bytes()).expect("loads")
+    }
+
+    /// An H that is not positive definite on an unstable plant with a long horizon is
+    /// the horizon's fault: the error names N (with its line), the unstable modes
+    /// (a complex pair here) and what to change, never the model's scaling or R.
+    #[test]
+    fn an_unstable_horizon_error_names_n_and_the_modes() {
+        let (p, an) = loaded("[[1.2, 0.6], [-0.6, 1.2]]", 150);
+        let e = qp_error(&p, &an, QpError::HessianNotPositiveDefinite);
+        let shown = e.to_string();
+        assert_eq!(e.path, "N", "{shown}");
+        assert!(e.loc.is_some(), "{shown}");
+        assert!(
+            shown.contains("λ = 1.2000 ± 0.6000i (|λ| 1.3416)"),
+            "{shown}"
+        );
+        assert!(shown.contains("N = 150"), "{shown}");
+        assert!(
+            shown.contains("shorten the horizon N") && shown.contains("smaller dt"),
+            "{shown}"
+        );
+        assert!(
+            !shown.contains("scaling") && !shown.contains("raise R"),
+            "{shown}"
+        );
+        // A stable plant (or a short horizon) keeps the R error.
+        for (a, horizon) in [
+            ("[[0.9, 0.1], [0.0, 0.8]]", 150),
+            ("[[1.2, 0.6], [-0.6, 1.2]]", 5),
+        ] {
+            let (p, an) = loaded(a, horizon);
+            let e = qp_error(&p, &an, QpError::HessianNotPositiveDefinite);
+            assert_eq!(e.path, "R", "{e}");
+        }
+    }
+}

@@ -710,7 +710,12 @@ fn targets_text(o: &mut String, an: &Analysis) {
 
 /// `check`'s parametric-QP section: sizes, rows by kind, the terminal set.
 fn qp_text(o: &mut String, qp: &ParametricQp) {
-    let input_bounds = qp.rows.iter().filter(|r| r.is_input_bound()).count();
+    // Pre-stabilised, the input rows of stages >= 1 are general rows (K x_j + v_j).
+    let input_bounds = qp
+        .rows
+        .iter()
+        .filter(|r| r.is_input_bound() && (qp.u_map.is_none() || r.stage() == Some(0)))
+        .count();
     let _ = writeln!(
         o,
         "\nparametric QP  min ½ z'Hz + (f0 + F θ)'z  s.t.  G z <= w + E θ{}",

@@ -2,7 +2,8 @@
 //! example, and the `check` warnings.
 //!
 //! The example: an unstable two-state plant (eigenvalues 1.2 and 1.1), N = 60, input
-//! state and output bounds (no input bounds: see the rule in `qp/prestab.rs`). Plain condensing gives cond(H) ~ 5e11 (the columns of the
+//! state and output bounds (input and move bounds are pre-stabilised as well: see
+//! tests/unstable.rs). Plain condensing gives cond(H) ~ 5e11 (the columns of the
 //! prediction grow like 1.2^60 ≈ 5.6e4); pre-stabilised by the LQR gain it is ~1e2.
 //! The same QP in both bases: the reference engine gives the same u_0 in both; the baked
 //! engine (what the emitted code computes) is accurate only in the pre-stabilised one.
@@ -115,13 +116,15 @@ fn prestabilisation_fixes_a_long_unstable_horizon() {
 }
 
 #[test]
-fn stable_short_or_input_bounded_problems_keep_the_plain_basis() {
+fn stable_or_short_problems_keep_the_plain_basis() {
+    // Input and move bounds no longer keep the plain basis (issue 17): their rows are
+    // written in the new variables like every other row (tests/unstable.rs).
     let bounded = SPEC.replace(
         "constraints:\n",
-        "constraints:\n  u: {min: [-2.0], max: [2.0]}\n",
+        "constraints:\n  u: {min: [-2.0], max: [2.0]}\n  du: {min: [-1.0], max: [1.0]}\n",
     );
     let c = pipeline::compile_bytes(bounded.as_bytes()).expect("compiles");
-    assert!(c.qp.u_map.is_none(), "input bounds keep the plain basis");
+    assert!(c.qp.u_map.is_some(), "input bounds are pre-stabilised too");
     let spec = SPEC.replace("N: 60", "N: 5");
     let c = pipeline::compile_bytes(spec.as_bytes()).expect("compiles");
     assert!(c.qp.u_map.is_none(), "cond(H) is small at N = 5");

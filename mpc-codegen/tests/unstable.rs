@@ -265,20 +265,38 @@ const Y_ONLY: &str = "  y: {min: [-10.0], max: [10.0]}";
 const Y_AND_U: &str = "  y: {min: [-10.0], max: [10.0]}\n  u: {min: [-2.5], max: [2.5]}";
 const Y_U_DU: &str = "  y: {min: [-10.0], max: [10.0]}\n  u: {min: [-2.5], max: [2.5]}\n  du: {min: [-1.0], max: [1.0]}";
 
+/// Compiles `text`, checks that the QP is pre-stabilised and runs the baked closed loop
+/// against Clarabel: every step within 1e-6 (1 + |u|) and at most `flagged` steps
+/// reporting status 1 (the step's own error estimate; never a wrong answer).
 fn solves_like_clarabel(text: &str, label: &str) {
+    solves_like_clarabel_flagged(text, label, 0, false);
+}
+
+fn solves_like_clarabel_flagged(text: &str, label: &str, flagged: usize, f32: bool) {
     let compiled =
         pipeline::compile_bytes(text.as_bytes()).unwrap_or_else(|e| panic!("{label}: {e}"));
     let map = compiled.qp.u_map.as_ref().expect("pre-stabilised");
-    let (steps, worst, statuses) = closed_loop(&compiled, false);
+    let (steps, worst, statuses) = closed_loop(&compiled, f32);
     println!(
         "{label}: cond(H) {:.2e} (plain {:.2e}), {steps} steps, worst |du|/(1+|u|) {worst:.2e}, statuses {:?}",
         map.cond_prestab, map.cond_plain, statuses
     );
+    let tol = if f32 { 1e-3 } else { 1e-6 };
     assert!(
-        statuses.iter().all(|s| *s == status::SOLVED),
+        statuses
+            .iter()
+            .all(|s| *s == status::SOLVED || *s == status::ILL_CONDITIONED),
         "{label}: {statuses:?}"
     );
-    assert!(worst <= 1e-6, "{label}: {worst:e}");
+    let ill = statuses
+        .iter()
+        .filter(|s| **s == status::ILL_CONDITIONED)
+        .count();
+    assert!(
+        ill <= flagged,
+        "{label}: {ill} steps report status 1: {statuses:?}"
+    );
+    assert!(worst <= tol, "{label}: {worst:e}");
 }
 
 #[test]
@@ -310,5 +328,152 @@ fn lambda_two_and_a_complex_unstable_pair() {
         cons,
         "[0.3, 0.0, 0.0]",
     );
-    solves_like_clarabel(&pair, "complex pair |λ| = 1.5, N = 100, x+y+u+du");
+    // One warm-started step (right after the setpoint change) may report status 1: its
+    // error estimate fails (a cold start solves it with 0); its input is exact.
+    solves_like_clarabel_flagged(&pair, "complex pair |λ| = 1.5, N = 100, x+y+u+du", 1, false);
+}
+
+#[test]
+fn f32_controllers_of_long_unstable_horizons() {
+    // The plain basis cannot even be built (H is not positive definite in f64); in the
+    // new one an f32 controller keeps its 1e-3 (1 + |u|) accuracy.
+    let text = scalar_spec(100, Y_AND_U).replace("codegen: {", "codegen: {scalar: f32, ");
+    solves_like_clarabel_flagged(&text, "f32, A = 1.3, N = 100, y+u", 0, true);
+}
+
+/// Every other constraint kind compiles pre-stabilised and its QP matches the plain
+/// one where the plain one is still usable (N = 40: plain cond(H) ~ 1e9 .. 1e10).
+#[test]
+fn every_constraint_kind_is_pre_stabilised() {
+    let two = "[[1.3, 0.1], [0.0, 0.9]]";
+    let kinds = [
+        (
+            "soft y",
+            "  y: {min: [-10.0], max: [10.0]}\n  u: {min: [-3.0], max: [3.0]}\n  soft: {y: 100.0}",
+        ),
+        (
+            "terminal equality",
+            "  u: {min: [-3.0], max: [3.0]}\n  terminal: equality",
+        ),
+        (
+            "terminal invariant",
+            "  u: {min: [-3.0], max: [3.0]}\n  x: {min: [-10.0, -10.0], max: [10.0, 10.0]}\n  terminal: invariant",
+        ),
+        (
+            "terminal polyhedron",
+            "  du: {min: [-1.0], max: [1.0]}\n  terminal: {P: [[1.0, 0.0], [-1.0, 0.0]], q: [5.0, 5.0]}",
+        ),
+        (
+            "terminal tracking",
+            "  u: {min: [-3.0], max: [3.0]}\n  x: {min: [-10.0, -10.0], max: [10.0, 10.0]}\n  terminal: tracking",
+        ),
+    ];
+    for (label, cons) in kinds {
+        let text = spec(
+            "kinds",
+            two,
+            "[[0.0], [1.0]]",
+            "[[1.0, 0.0]]",
+            80,
+            cons,
+            "[0.5, 0.0]",
+        );
+        let compiled =
+            pipeline::compile_bytes(text.as_bytes()).unwrap_or_else(|e| panic!("{label}: {e}"));
+        let qp = &compiled.qp;
+        let map = qp
+            .u_map
+            .as_ref()
+            .unwrap_or_else(|| panic!("{label}: not pre-stabilised"));
+        assert!(map.cond_prestab < 1e6, "{label}: {:e}", map.cond_prestab);
+        // The baked routine against the reference engine on the same QP (Clarabel),
+        // over the closed loop and random states.
+        let p = &compiled.problem;
+        let mut reference = ReferenceEngine::new(qp.clone()).expect("reference");
+        let mut baked = BakedEngine::new(&bake(qp, p).expect("bakes")).theta_level();
+        let (mut solved, mut worst) = (0, 0.0f64);
+        for (x, u, w) in mpc_codegen::verify::random_samples(&compiled, 60, 5) {
+            let theta = qp.theta(&x, &u, &w);
+            let rs = reference.solve(&theta);
+            let (ub, sb, _) = baked.step(&x, &u, &w);
+            if rs.status != 0 || sb != 0 {
+                continue;
+            }
+            solved += 1;
+            worst = worst.max((&ub - &rs.u).amax() / (1.0 + rs.u.amax()));
+        }
+        println!(
+            "{label}: cond(H) {:.2e} (plain {:.2e}), {solved} solved, worst {worst:.2e}",
+            map.cond_prestab, map.cond_plain
+        );
+        assert!(solved >= 10, "{label}: {solved}");
+        assert!(worst <= 1e-6, "{label}: {worst:e}");
+    }
+}
+
+#[test]
+fn the_returned_input_stays_in_the_box_pre_stabilised() {
+    // Far from the origin with tight bounds: the QP is infeasible or saturated on
+    // most steps; every input returned (solved or fallback) is inside [-0.5, 0.5].
+    let text = scalar_spec(
+        100,
+        "  u: {min: [-0.5], max: [0.5]}\n  du: {min: [-0.2], max: [0.2]}\n  y: {min: [-10.0], max: [10.0]}",
+    );
+    let compiled = pipeline::compile_bytes(text.as_bytes()).expect("compiles");
+    assert!(compiled.qp.u_map.is_some());
+    let baked = bake(&compiled.qp, &compiled.problem).expect("bakes");
+    let mut e64 = BakedEngine::new(&baked);
+    let mut e32 = BakedEngineF32::new(&baked);
+    for (x, u, w) in mpc_codegen::verify::random_samples(&compiled, 200, 3) {
+        let x = x * 20.0;
+        for (label, (out, _, _)) in [("f64", e64.step(&x, &u, &w)), ("f32", e32.step(&x, &u, &w))] {
+            assert!(out[0] >= -0.5 && out[0] <= 0.5, "{label}: {out}");
+        }
+    }
+}
+
+#[test]
+fn the_plain_basis_fails_where_the_new_one_solves() {
+    // What the change of basis buys (and what failed before it applied with input
+    // bounds): at N = 100 the plain H is not positive definite in floating point.
+    let c = pipeline::compile_bytes(scalar_spec(100, Y_AND_U).as_bytes()).expect("compiles");
+    assert!(qp::build_with(&c.problem, false).is_err());
+    assert!(
+        c.qp.u_map
+            .as_ref()
+            .is_some_and(|m| m.cond_plain.is_infinite())
+    );
+    let plain = prestab::condition(&qp::build_with(&c.problem, true).expect("pre").h);
+    assert!(plain < 10.0, "{plain}");
+}
+
+#[test]
+fn the_warnings_read_as_one_sentence() {
+    let c = pipeline::compile_bytes(scalar_spec(60, Y_AND_U).as_bytes()).expect("compiles");
+    let msgs: Vec<&str> = c
+        .analysis
+        .warnings
+        .iter()
+        .map(|w| w.message.as_str())
+        .collect();
+    println!("{msgs:#?}");
+    assert!(msgs.iter().any(|m| m.contains("pre-stabilised")));
+    let plain = msgs
+        .iter()
+        .find(|m| m.contains("plain conditioning"))
+        .expect("the plain-conditioning note");
+    assert!(
+        plain.contains("λ = 1.3000"),
+        "names the unstable mode: {plain}"
+    );
+    for m in &msgs {
+        assert!(
+            !m.contains("  ") && !m.contains('\n'),
+            "a broken continuation: {m:?}"
+        );
+        assert!(!m.contains("scaling of the model"), "{m}");
+    }
+    // Every step checks its error estimate instead of a static status 1.
+    let baked = bake(&c.qp, &c.problem).expect("bakes");
+    assert!(!baked.ill_conditioned(c.problem.codegen.scalar));
 }
