@@ -32,20 +32,25 @@
 //! the map back to the input sequence.
 //!
 //! **The rule** (applied automatically by [`super::build`]): the pre-stabilised QP is
-//! built only when A has an eigenvalue with `|λ| > 1`, the spec has no input or move
-//! bounds, and the plain `cond(H)` exceeds [`PRESTAB_MIN_COND`]; it replaces the plain
-//! QP when its `cond(H)` is at least [`PRESTAB_GAIN`] times smaller.
+//! built when A has an eigenvalue with `|λ| > 1` and the plain `cond(H)` exceeds
+//! [`PRESTAB_MIN_COND`] (or the plain H is not positive definite in floating point,
+//! cond = ∞), whatever the constraints: input, move, state, output, polyhedral, soft,
+//! every terminal form and `terminal: tracking` (θ_s is not part of the change of
+//! variables). It replaces the plain QP when its `cond(H)` is at least
+//! [`PRESTAB_GAIN`] times smaller.
 //!
-//! **Why not with input bounds.** The change of variables is an exact reformulation,
-//! and the least-distance data the kernel works on are the same up to a rotation in
-//! exact arithmetic; but the input rows of stages >= 1 become `K x_j + v_j`, and the
-//! conditioning that left H (cond(T)² ≈ cond(H_plain) / cond(H_pre)) lands in them.
-//! In the randomised differential test, long unstable horizons with input and move
-//! bounds on every stage then made both the reference (Clarabel: `AlmostSolved`, KKT
-//! residual 6e-4) and the kernel (reported solved, KKT residual 1.0) fail where the
-//! plain basis was merely inaccurate. State and output rows are well conditioned in the
-//! new basis, so problems constrained only there gain without that risk. A rule that
-//! also measures the conditioning of the transformed rows would extend this.
+//! **Input bounds and the conditioning that remains.** The change of variables is an
+//! exact reformulation, and the least-distance data the kernel works on are those of
+//! the plain QP up to a rotation (T_c H_pre⁻¹ T_cᵀ = H_plain⁻¹): in the new basis H, G
+//! and the θ maps are well conditioned and computed accurately, but a working set that
+//! holds the input rows of many stages has the Gram matrix of the plain QP's inputs,
+//! cond ≈ cond(H_plain). That happens only from states the bounded inputs cannot hold
+//! (every stage saturated); the usual working sets (a few early stages saturated, the
+//! rest on the LQR law) are well conditioned. Hence pre-stabilised controllers check
+//! every solved step against their own error estimate, in f64 too (see
+//! `crate::bake::PRESTAB_PLAIN_LIMIT`), instead of a verdict from cond(H_plain) alone.
+//! `tests/unstable.rs` measures them against Clarabel on the untransformed sparse
+//! problem: N up to 200, |λ| up to 2, a complex unstable pair.
 
 use nalgebra::{DMatrix, DVector};
 
