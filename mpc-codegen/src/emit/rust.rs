@@ -294,10 +294,10 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
         pub const STATUS_SOLVED: i32 = 0;
         /// Status: solved by the routine, but its accuracy is not guaranteed: cond(H) is
         /// above 1e8 (f64), or the step's own error estimate exceeds 1e-3 (1 + max|u|)
-        /// (f32).
+        /// (f32) or 1e-8 (1 + max|u|) (f64 in the pre-stabilised basis).
         pub const STATUS_ILL_CONDITIONED: i32 = 1;
         /// Whether every solved step reports `STATUS_ILL_CONDITIONED` (f64 with cond(H)
-        /// above 1e8, or a pre-stabilised basis over an ill-conditioned plain QP).
+        /// above 1e8).
         pub const ILL_CONDITIONED: bool = #ill_l;
         /// Status: the iteration cap was reached; the input is usable, not optimal.
         pub const STATUS_MAX_ITERATIONS: i32 = 2;
