@@ -339,6 +339,18 @@ impl Baked {
         bytes.div_ceil(align).saturating_mul(align)
     }
 
+    /// The footprint of the baked tables: [`Footprint::Small`](crate::problem::Footprint)
+    /// when they have the small layout (the kernel's `DIMS_LEN_SMALL` dims; a spec with
+    /// `footprint: small` whose QP has no constraint row bakes the fast layout, which
+    /// then holds nothing to drop).
+    pub fn footprint(&self) -> crate::problem::Footprint {
+        if self.index("dims").map(<[usize]>::len) == Some(f64k::DIMS_LEN_SMALL) {
+            crate::problem::Footprint::Small
+        } else {
+            crate::problem::Footprint::Fast
+        }
+    }
+
     /// True when the QP has no inequality and no equality row: the controller is then
     /// the affine law [`Baked::gain`].
     pub fn unconstrained(&self) -> bool {
@@ -468,15 +480,24 @@ fn key_bits(v: f64) -> u64 {
     if v == 0.0 { 0 } else { v.to_bits() }
 }
 
-fn structure(d_rows: &DMatrix<f64>, d_m: &DMatrix<f64>, z0_m: &DMatrix<f64>) -> Structure {
+fn structure(
+    d_rows: &DMatrix<f64>,
+    d_m: &DMatrix<f64>,
+    z0_m: &DMatrix<f64>,
+    extra: Option<&DMatrix<f64>>,
+) -> Structure {
     use std::collections::HashMap;
     let (nrow, nz, nt) = (d_rows.nrows(), d_rows.ncols(), d_m.ncols());
-    // Rows whose D and d_m rows are exactly the same or exactly negated share a primary.
+    // Rows whose D and d_m rows (and `extra` rows: the small footprint's own θ map) are
+    // exactly the same or exactly negated share a primary.
     let key = |j: usize, sign: f64| -> Vec<u64> {
+        let own: &[f64] = &[];
+        let ex = extra.map(|e| e.row(j).iter().copied().collect::<Vec<f64>>());
         d_rows
             .row(j)
             .iter()
             .chain(d_m.row(j).iter())
+            .chain(ex.as_deref().unwrap_or(own).iter())
             .map(|v| key_bits(sign * v))
             .collect()
     };
@@ -908,20 +929,36 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
     let mut d_rows = &g_all * &t_mat;
     let mut d_c = &w_all - &g_all * &z0_c;
     let mut d_m = &e_all - &g_all * &z0_m;
+    let small = problem.codegen.footprint == crate::problem::Footprint::Small && nrow > 0;
+    // Small footprint: the rows' own rhs ŵ = w / |row| and θ map Ê = E / |row|, scaled
+    // and orthonormalised as d_c and d_m are (d = ŵ + Ê θ - D y, y = T⁻¹ z0).
+    let (mut w_hat, mut e_hat) = (w_all.clone(), e_all.clone());
     for i in 0..nrow {
         let nrm = d_rows.row(i).norm();
         if nrm > 0.0 {
             d_rows.row_mut(i).scale_mut(1.0 / nrm);
             d_c[i] /= nrm;
             d_m.row_mut(i).scale_mut(1.0 / nrm);
+            if small {
+                w_hat[i] /= nrm;
+                e_hat.row_mut(i).scale_mut(1.0 / nrm);
+            }
         }
+    }
+    if small {
+        orthonormal_equalities(&mut d_rows.clone(), &mut w_hat, &mut e_hat, neq);
     }
     let eq_condition = orthonormal_equalities(&mut d_rows, &mut d_c, &mut d_m, neq);
     // The maps on θ̃ (the reference window as r(0) and its stage-to-stage changes).
     let pairs = window_pairs(qp.n_state() + qp.m, qp.p, nt);
     let d_m = window_tail_sums(&d_m, &pairs);
     let z0_m = window_tail_sums(&z0_m, &pairs);
-    let st = structure(&d_rows, &d_m, &z0_m);
+    let e_hat = if small {
+        window_tail_sums(&e_hat, &pairs)
+    } else {
+        e_hat
+    };
+    let st = structure(&d_rows, &d_m, &z0_m, small.then_some(&e_hat));
     let npr = st.prims.len();
     let max_iter = problem.codegen.max_iter;
     let dims = Dims {
@@ -1092,17 +1129,17 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
         ia(
             "row_map",
             "per row: 2 p + s, p its primary row, s = 1 when the row is -P_p",
-            st.row_map,
+            st.row_map.clone(),
         ),
         ia(
             "col_cnt",
             "per column of z: the primary rows 0..col_cnt that can be nonzero there",
-            st.col_cnt,
+            st.col_cnt.clone(),
         ),
         ia(
             "prim_len",
             "per primary row: its entries from this column on are zero",
-            st.prim_len,
+            st.prim_len.clone(),
         ),
         ia(
             "cols",
@@ -1152,7 +1189,7 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
             "scratch: the theta differences of the columns in tcol",
         ),
     ];
-    Ok(Baked {
+    let mut baked = Baked {
         dims,
         indices,
         reals,
@@ -1164,7 +1201,145 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
         eq_condition,
         basis_condition: qp.u_map.as_ref().map_or(1.0, |m| m.cond_plain),
         filter: bake_filter(problem)?,
-    })
+    };
+    if small {
+        // y = T⁻¹ z0 = -Tᵀ (f0 + F θ) (H⁻¹ = T Tᵀ), on θ̃ like the other maps.
+        let y_all = -(t_mat.transpose() * &rhs);
+        let y_c: DVector<f64> = y_all.column(0).into_owned();
+        let y_m = window_tail_sums(&y_all.columns(1, nt).into_owned(), &pairs);
+        let parts = SmallParts {
+            d_rows: &d_rows,
+            w_hat: &w_hat,
+            e_hat: &e_hat,
+            z0_c: &z0_c,
+            z0_m: &z0_m,
+            y_c: &y_c,
+            y_m: &y_m,
+            t_mat: &t_mat,
+            pairs: &pairs,
+            st: &st,
+        };
+        to_small(&mut baked, &parts, problem.codegen.scalar)?;
+    }
+    Ok(baked)
+}
+
+/// What [`to_small`] reads besides the fast tables.
+struct SmallParts<'a> {
+    d_rows: &'a DMatrix<f64>,
+    w_hat: &'a DVector<f64>,
+    e_hat: &'a DMatrix<f64>,
+    z0_c: &'a DVector<f64>,
+    z0_m: &'a DMatrix<f64>,
+    y_c: &'a DVector<f64>,
+    y_m: &'a DMatrix<f64>,
+    t_mat: &'a DMatrix<f64>,
+    pairs: &'a [(usize, usize)],
+    st: &'a Structure,
+}
+
+/// Replaces the tables of a fast controller by those of a small-footprint one
+/// (`codegen.footprint: small`; the layout is the kernel's `DIMS_LEN_SMALL`): what
+/// a step cannot do without. Dropped: the Gram matrix P Pᵀ (npr² reals; the working-set
+/// products are then row dot products), the zeros of P (packed by the rows' nonzero
+/// extent: P's stored entries `prim_nnz` instead of nz·npr), the dense rhs map d_m
+/// (ncol·npr: the rhs is recomputed each step as ŵ + Ê θ̃ - P y from the constraint rows'
+/// own map Ê, nonzero on few columns, and y = T⁻¹ z0 = -Tᵀ(f0 + Fθ), nz·ncol), and T's
+/// rows past the inputs (a step needs only z's first m entries). Same primary rows, row
+/// map, shift map and warm start: the iterations are those of the fast controller up to
+/// rounding.
+fn to_small(baked: &mut Baked, sp: &SmallParts, scalar: crate::problem::Scalar) -> Result<(), BakeError> {
+    let (m, nz, nt) = (baked.dims.nu, baked.dims.nz, baked.dims.ntheta);
+    let st = sp.st;
+    let npr = st.prims.len();
+    let e_nonzero = |q: usize| st.prims.iter().any(|&r| sp.e_hat[(r, q)] != 0.0);
+    let mut cols: Vec<usize> = (0..nt)
+        .filter(|&q| {
+            e_nonzero(q)
+                || sp.y_m.column(q).iter().any(|&v| v != 0.0)
+                || sp.z0_m.column(q).iter().take(m).any(|&v| v != 0.0)
+        })
+        .collect();
+    if cols.is_empty() {
+        cols.push(0);
+    }
+    let ncol = cols.len();
+    let ncol_e = cols
+        .iter()
+        .rposition(|&q| e_nonzero(q))
+        .map_or(0, |i| i + 1);
+    let mut z0_c: Vec<f64> = sp.z0_c.iter().take(m).copied().collect();
+    z0_c.extend(sp.y_c.iter().copied());
+    let mut z0_m = Vec::with_capacity(ncol * (m + nz));
+    for &q in &cols {
+        z0_m.extend(sp.z0_m.column(q).iter().take(m).copied());
+        z0_m.extend(sp.y_m.column(q).iter().copied());
+    }
+    let mut d_m = Vec::with_capacity(ncol_e * npr);
+    for &q in cols.iter().take(ncol_e) {
+        d_m.extend(st.prims.iter().map(|&r| sp.e_hat[(r, q)]));
+    }
+    let mut d_prim = Vec::new();
+    for c in 0..nz {
+        let cnt = st.col_cnt.get(c).copied().unwrap_or(0);
+        d_prim.extend(st.prims.iter().take(cnt).map(|&r| sp.d_rows[(r, c)]));
+    }
+    let mut t_rows = Vec::with_capacity(m * (m + 1) / 2);
+    for i in 0..m {
+        t_rows.extend((0..=i).map(|c| sp.t_mat[(i, c)]));
+    }
+    let mut err_c = error_coefficients(m, ncol, sp.t_mat, scalar);
+    let eps = match scalar {
+        crate::problem::Scalar::F32 => f64::from(f32::EPSILON),
+        crate::problem::Scalar::F64 => f64::EPSILON,
+    };
+    err_c[3] = eps * ((ncol as f64 + 2.0).sqrt() + (nz as f64).sqrt());
+    let d_lo = smallest_rhs(&st.row_map, sp.w_hat, npr);
+    let docs = [
+        ("z0_c", "small footprint: the input rows of z0's constant (m), then y_c of y = T^-1 z0 = -T^T (f0 + F theta) (nz)", z0_c),
+        ("z0_m", "small footprint: per stored column (ncol, column-major), z0's input rows (m) then y_m (nz)", z0_m),
+        ("d_c", "small footprint: the constraint rows' own rhs constant w^ (neq + nc), unit-row scaled", sp.w_hat.iter().copied().collect()),
+        ("d_lo", "per primary row: the smallest w^ over its + rows, then over its - rows (1e15 where none)", d_lo),
+        ("d_m", "small footprint: the rows' own theta map E^ per primary row on the columns cols[0..ncol_e] (ncol_e x npr, column-major)", d_m),
+        ("d_prim", "small footprint: the primary rows P packed column by column, column c its first col_cnt[c] rows (prim_nnz)", d_prim),
+        ("gram", "no Gram matrix (small footprint): one 0", vec![0.0]),
+        ("t_mat", "small footprint: the input rows of T, row i its first i + 1 entries (m (m + 1) / 2)", t_rows),
+        ("err_c", "coefficients of the error estimate of a solved step [e_z, e_t, t2, e_d, tol] (used when dims[DIM_ERR_BOUND] = 1)", err_c),
+    ];
+    for (name, doc, values) in docs {
+        if values.iter().any(|v| !v.is_finite() || v.abs() > f64k::THETA_MAX) {
+            return Err(BakeError::NonFinite(name));
+        }
+        if let Some(a) = baked.reals.iter_mut().find(|a| a.name == name) {
+            a.doc = doc;
+            a.values = values;
+        }
+    }
+    let encoded = encode_pairs(&cols, sp.pairs);
+    for a in baked.indices.iter_mut() {
+        match a.name {
+            "dims" => {
+                a.doc = "[n, m, nz, neq, nc, ntheta, max_iter, npr, ncol, gram, prim_nnz, nseed, err_bound, ncol_e] (small footprint)";
+                a.values[f64k::DIM_NCOL] = ncol;
+                a.values[f64k::DIM_GRAM] = 0;
+                a.values.push(ncol_e);
+                debug_assert_eq!(a.values.len(), f64k::DIMS_LEN_SMALL);
+            }
+            "cols" => a.values = encoded.clone(),
+            _ => {}
+        }
+    }
+    for w in baked.work_indices.iter_mut().chain(baked.work_reals.iter_mut()) {
+        match w.name {
+            "tcol" | "tval" => w.len = ncol,
+            "z0" => {
+                w.len = m + nz;
+                w.doc = "z0's input rows, then y = T^-1 z0 (small footprint)";
+            }
+            _ => {}
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]

@@ -1318,6 +1318,7 @@ mod tests {
             codegen: Codegen {
                 scalar: Scalar::F64,
                 max_iter: 50,
+                footprint: Default::default(),
             },
         }
     }

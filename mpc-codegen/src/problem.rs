@@ -296,6 +296,21 @@ pub struct Codegen {
     pub scalar: Scalar,
     /// Cap on QP iterations per step.
     pub max_iter: usize,
+    /// Which baked tables the controller keeps (`codegen.footprint`).
+    pub footprint: Footprint,
+}
+
+/// What the baked controller trades: speed for flash or flash for speed
+/// (`codegen.footprint`, REFERENCE §1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Footprint {
+    /// Every table that makes a step faster (the default): the Gram matrix of the
+    /// constraint rows, the rhs map d(θ) precomputed, the full factor T.
+    #[default]
+    Fast,
+    /// Only what a step needs: the constraint rows packed by their nonzero extent, the
+    /// rhs recomputed from the constraint rows each step, the factor's input rows.
+    Small,
 }
 
 /// A validated, discrete-time MPC problem (REFERENCE §2).

@@ -506,7 +506,12 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<(String, String), EmitEr
         text.replace("mpck_", &format!("{name}_"))
             .replace("MPCK_", &format!("{upper}_"))
     };
-    let kernel_text = prefixed(KERNEL_C_SOURCE);
+    let kernel_text = prefixed(&kernel::footprint_text(
+        KERNEL_C_SOURCE,
+        baked.footprint(),
+        "/* @small { */",
+        "/* @small } */",
+    ));
     let estimator_text = if baked.filter.is_some() {
         prefixed(ESTIMATOR_C_SOURCE)
     } else {
@@ -555,6 +560,11 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<(String, String), EmitEr
     ctx.insert("prim_nnz", &dim(kernel::f64k::DIM_PRIM_NNZ));
     ctx.insert("nseed", &dim(kernel::f64k::DIM_NSEED));
     ctx.insert("err_bound", &dim(kernel::f64k::DIM_ERR_BOUND));
+    ctx.insert(
+        "small",
+        &(baked.footprint() == crate::problem::Footprint::Small),
+    );
+    ctx.insert("ncol_e", &dim(kernel::f64k::DIM_NCOL_E));
     ctx.insert("arrays", &arrays);
     ctx.insert("model", &model_arrays(problem)?);
     ctx.insert("work", &work);

@@ -421,7 +421,7 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
         tokens_text(&eps_feas_l),
         tokens_text(&theta_max_l)
     ));
-    for line in kernel::KERNEL_SOURCE.lines() {
+    for line in kernel::kernel_source(baked.footprint()).lines() {
         if line.is_empty() {
             out.push('\n');
         } else {

@@ -148,6 +148,36 @@ pub const DIM_ERR_BOUND: usize = 12;
 pub const DIMS_LEN: usize = 13;
 /// Length of [`Data::err_c`].
 pub const ERR_LEN: usize = 5;
+// @small {
+/// Position of ncol_e in the dims of a small-footprint controller
+/// (`codegen.footprint: small`): the stored columns `0..ncol_e` of [`Data::cols`] are
+/// the ones on which the constraint rows' own θ map ([`Data::d_m`]) can be nonzero.
+pub const DIM_NCOL_E: usize = 13;
+/// Length of [`Data::dims`] of a small-footprint controller. Such a controller keeps only
+/// what a step needs, and its tables mean (nrow, npr, ncol as in a fast one):
+///
+/// * `z0_c` (m + nz): the input rows of z0's constant, then y_c, with
+///   y(θ) = T⁻¹ z0(θ) = -Tᵀ(f0 + Fθ) = y_c + y_m θ̃;
+/// * `z0_m` (ncol × (m + nz), column-major): per stored column, z0's input rows then y_m;
+/// * `d_c` (nrow): the constraint rhs's own constant ŵ ([w_eq; w], unit-row scaled),
+///   `d_lo` from it, and `d_m` (ncol_e × npr): the rows' own θ map Ê ([E_eq; E] alike),
+///   so that d_j(θ) = ŵ_j ± (Ê θ̃ - P y)_p: the rhs is recomputed each step from the
+///   constraint rows instead of baked as a dense map;
+/// * `d_prim` (prim_nnz): P packed column by column, column c holding its first
+///   `col_cnt[c]` primary rows (the others are zero there);
+/// * `gram`: a single 0 (no Gram matrix);
+/// * `t_mat` (m (m + 1) / 2): the input rows of T, row i's first i + 1 entries;
+/// * `Work::z0` (m + nz): z0's input rows, then y.
+///
+/// [`solve`] then leaves only the inputs (the first m entries) of z.
+pub const DIMS_LEN_SMALL: usize = 14;
+
+/// True for the data of a small-footprint controller (its dims are longer).
+#[inline(always)]
+fn is_small(data: &Data) -> bool {
+    data.dims.len() == DIMS_LEN_SMALL
+}
+// @small }
 
 /// Updates of a kept factor after which the warm start refactors from scratch, so that
 /// rounding in the up- and downdates cannot accumulate over a long closed loop.
@@ -363,6 +393,11 @@ fn len_is(a: usize, rows: usize, cols: usize) -> bool {
 /// meaningless, so it is reported as a bad dimension; checking the indices on every
 /// call cost a fifth of a step on mid-sized problems.
 fn validate(data: &Data, work: &mut Work) -> Option<Dm> {
+    // @small {
+    if is_small(data) {
+        return validate_small(data, work);
+    }
+    // @small }
     if data.dims.len() != DIMS_LEN {
         return None;
     }
@@ -459,6 +494,109 @@ fn validate(data: &Data, work: &mut Work) -> Option<Dm> {
     })
 }
 
+// @small {
+/// [`validate`] for a small-footprint controller ([`DIMS_LEN_SMALL`]): the same checks
+/// on its table sizes, and the packed rows' count.
+fn validate_small(data: &Data, work: &mut Work) -> Option<Dm> {
+    let n = ati(data.dims, DIM_N);
+    let m = ati(data.dims, DIM_M);
+    let nz = ati(data.dims, DIM_NZ);
+    let neq = ati(data.dims, DIM_NEQ);
+    let nc = ati(data.dims, DIM_NC);
+    let ntheta = ati(data.dims, DIM_NTHETA);
+    let max_iter = ati(data.dims, DIM_MAX_ITER);
+    let npr = ati(data.dims, DIM_NPR);
+    let ncol = ati(data.dims, DIM_NCOL);
+    let gram = ati(data.dims, DIM_GRAM);
+    let prim_nnz = ati(data.dims, DIM_PRIM_NNZ);
+    let nseed = ati(data.dims, DIM_NSEED);
+    let err_bound = ati(data.dims, DIM_ERR_BOUND);
+    let ncol_e = ati(data.dims, DIM_NCOL_E);
+    let nrow = neq.checked_add(nc)?;
+    let nm = n.checked_add(m)?;
+    let nz1 = nz.checked_add(1)?;
+    let mz = m.checked_add(nz)?;
+    let tri = m.checked_mul(m.checked_add(1)?)? / 2;
+    let ok = nm <= ntheta
+        && m <= nz
+        && nseed <= nc
+        && ncol_e <= ncol
+        && data.row_map.len() == nrow
+        && data.col_cnt.len() == nz
+        && data.prim_len.len() == npr
+        && len_is(data.cols.len(), ncol, 2)
+        && data.shift_map.len() == nrow
+        && data.z0_c.len() == mz
+        && len_is(data.z0_m.len(), ncol, mz)
+        && data.d_c.len() == nrow
+        && len_is(data.d_lo.len(), npr, 2)
+        && len_is(data.d_m.len(), ncol_e, npr)
+        && data.d_prim.len() == prim_nnz
+        && gram == 0
+        && data.gram.len() == 1
+        && data.t_mat.len() == tri
+        && data.u_min.len() == m
+        && data.u_max.len() == m
+        && data.du_min.len() == m
+        && data.du_max.len() == m
+        && data.err_c.len() == ERR_LEN
+        && err_bound <= 1
+        && work.active.len() == nz
+        && work.flags.len() == nrow
+        && work.nact.len() == 3
+        && work.tcol.len() == ncol
+        && Some(work.th.len()) == ntheta.checked_add(1)
+        && work.tval.len() == ncol
+        && work.z.len() == nz
+        && work.z0.len() == mz
+        && work.d.len() == nrow
+        && work.v.len() == nz
+        && work.lam.len() == nz
+        && work.lam_star.len() == nz
+        && work.dir.len() == nz
+        && len_is(work.l.len(), nz1, nz)
+        && work.dl.len() == nz
+        && work.sp.len() == npr;
+    if !ok {
+        return None;
+    }
+    if ati(work.nact, 2) == 0 {
+        let mut packed = 0usize;
+        for c in data.col_cnt.iter() {
+            packed = packed.saturating_add(*c);
+        }
+        let indices_ok = data.row_map.iter().all(|r| r / 2 < npr)
+            && data.col_cnt.iter().all(|c| *c <= npr)
+            && data.prim_len.iter().all(|c| *c <= nz)
+            && packed == prim_nnz
+            && col_pairs_ok(data.cols, ntheta)
+            && data
+                .shift_map
+                .iter()
+                .enumerate()
+                .all(|(j, c)| c / 2 == nrow || c / 2 < j);
+        if !indices_ok {
+            return None;
+        }
+        puti(work.nact, 2, 1);
+    }
+    Some(Dm {
+        n,
+        m,
+        nz,
+        neq,
+        nrow,
+        ntheta,
+        max_iter,
+        npr,
+        gram: false,
+        prim_nnz,
+        seed_from: nrow.saturating_sub(nseed),
+        err_bound: err_bound == 1,
+    })
+}
+
+// @small }
 /// True when every column pair names a θ entry (a < nθ) and θ_b (b <= nθ).
 fn col_pairs_ok(cols: &[usize], ntheta: usize) -> bool {
     cols.chunks(2).all(|c| match c {
@@ -507,6 +645,12 @@ fn gather_cols(data: &Data, work: &mut Work) -> usize {
 /// The first `nout` entries of `z0 = z0_c + z0_m θ̃` over the `cnt` gathered columns
 /// (the constant first, then the columns in order).
 fn affine_z0(data: &Data, work: &mut Work, dm: Dm, cnt: usize, nout: usize) {
+    // @small {
+    if is_small(data) {
+        affine_z0_small(data, work, dm, cnt);
+        return;
+    }
+    // @small }
     let nz = dm.nz;
     for (o, c) in work.z0.iter_mut().zip(data.z0_c.iter()).take(nout) {
         *o = *c;
@@ -520,9 +664,63 @@ fn affine_z0(data: &Data, work: &mut Work, dm: Dm, cnt: usize, nout: usize) {
     }
 }
 
+// @small {
+/// [`affine_z0`] of a small-footprint controller: z0's input rows and y = T⁻¹ z0, all
+/// m + nz of them (y enters the rhs), in the same order of operations.
+fn affine_z0_small(data: &Data, work: &mut Work, dm: Dm, cnt: usize) {
+    let mz = dm.m + dm.nz;
+    for (o, c) in work.z0.iter_mut().zip(data.z0_c.iter()) {
+        *o = *c;
+    }
+    for g in 0..cnt {
+        let t = at(work.tval, g);
+        let mc = seg(data.z0_m, ati(work.tcol, g) * mz, mz);
+        for (o, a) in work.z0.iter_mut().zip(mc.iter()) {
+            *o += a * t;
+        }
+    }
+}
+
+/// [`affine_d`] of a small-footprint controller: `sp = Ê θ̃ - P y` per primary row, the
+/// rows' own θ map over the gathered columns below ncol_e (`tcol` is increasing), then
+/// P y column by column over the packed rows.
+fn affine_d_small(data: &Data, work: &mut Work, dm: Dm, cnt: usize) {
+    let npr = dm.npr;
+    let ncol_e = ati(data.dims, DIM_NCOL_E);
+    fill(work.sp, 0.0);
+    for g in 0..cnt {
+        let q = ati(work.tcol, g);
+        if q >= ncol_e {
+            break;
+        }
+        let t = at(work.tval, g);
+        let col = seg(data.d_m, q * npr, npr);
+        for (o, a) in work.sp.iter_mut().zip(col.iter()) {
+            *o += a * t;
+        }
+    }
+    let mut off = 0usize;
+    for c in 0..dm.nz {
+        let yc = at(work.z0, dm.m + c);
+        let cc = ati(data.col_cnt, c);
+        let col = seg(data.d_prim, off, cc);
+        for (o, a) in work.sp.iter_mut().zip(col.iter()) {
+            *o -= a * yc;
+        }
+        off += cc;
+    }
+}
+
+// @small }
 /// `sp = d_m θ̃` per primary row over the `cnt` gathered columns, four per pass over
 /// `sp` (two, then one, for the rest); each entry still sums its columns in order.
 fn affine_d(data: &Data, work: &mut Work, dm: Dm, cnt: usize) {
+    // @small {
+    if is_small(data) {
+        affine_d_small(data, work, dm, cnt);
+        return;
+    }
+    // @small }
     let npr = dm.npr;
     fill(work.sp, 0.0);
     let col = |c: usize| seg(data.d_m, c * npr, npr);
@@ -617,6 +815,11 @@ fn empty_set_optimal(data: &Data, work: &mut Work) -> Option<Real> {
 /// `D_a · D_b` for rows a and b: the primary rows' dot product over their common
 /// nonzero columns, with the rows' signs.
 fn row_dot(data: &Data, dm: Dm, a: usize, b: usize) -> Real {
+    // @small {
+    if is_small(data) {
+        return row_dot_small(data, a, b);
+    }
+    // @small }
     let npr = dm.npr;
     let ra = ati(data.row_map, a);
     let rb = ati(data.row_map, b);
@@ -635,6 +838,26 @@ fn row_dot(data: &Data, dm: Dm, a: usize, b: usize) -> Real {
     if (ra + rb) % 2 == 1 { -s } else { s }
 }
 
+// @small {
+/// [`row_dot`] on the packed rows of a small-footprint controller (column c starts
+/// after the `col_cnt` entries of the columns before it).
+fn row_dot_small(data: &Data, a: usize, b: usize) -> Real {
+    let ra = ati(data.row_map, a);
+    let rb = ati(data.row_map, b);
+    let (pa, pb) = (ra / 2, rb / 2);
+    let la = ati(data.prim_len, pa);
+    let lb = ati(data.prim_len, pb);
+    let len = if la < lb { la } else { lb };
+    let mut s: Real = 0.0;
+    let mut off = 0usize;
+    for c in 0..len {
+        s += at(data.d_prim, off + pa) * at(data.d_prim, off + pb);
+        off += ati(data.col_cnt, c);
+    }
+    if (ra + rb) % 2 == 1 { -s } else { s }
+}
+
+// @small }
 /// Computes row `k` of L for appending row `j` to a working set of size `k`:
 /// `L_A Δ_A r = D_A D_jᵀ`, stored as row k of `work.l`; returns the pivot
 /// `δ = D_j D_jᵀ - rᵀ Δ_A r`.
@@ -779,6 +1002,11 @@ fn ldl_solve_in_place(work: &mut Work, dm: Dm, k: usize) {
 /// `sp_is_pv`: `sp` holds P v by the direct product (`prim_times_v` returned true), the
 /// same sums in the same order as the row products here, so the first pass reads them.
 fn refine(data: &Data, work: &mut Work, dm: Dm, k: usize, sp_is_pv: bool) -> Real {
+    // @small {
+    if is_small(data) {
+        return refine_small(data, work, dm, k, sp_is_pv);
+    }
+    // @small }
     let npr = dm.npr;
     let mut rmax: Real = 0.0;
     for pass in 0..REFINE_PASSES {
@@ -822,6 +1050,114 @@ fn refine(data: &Data, work: &mut Work, dm: Dm, k: usize, sp_is_pv: bool) -> Rea
     rmax
 }
 
+// @small {
+/// [`refine`] on the packed rows of a small-footprint controller.
+fn refine_small(data: &Data, work: &mut Work, dm: Dm, k: usize, sp_is_pv: bool) -> Real {
+    let mut rmax: Real = 0.0;
+    for pass in 0..REFINE_PASSES {
+        let mut needed = false;
+        rmax = 0.0;
+        for p in 0..k {
+            let j = ati(work.active, p);
+            let rm = ati(data.row_map, j);
+            let pr = rm / 2;
+            let s = if pass == 0 && sp_is_pv {
+                at(work.sp, pr)
+            } else {
+                let len = ati(data.prim_len, pr);
+                let mut s: Real = 0.0;
+                let mut off = 0usize;
+                for (c, vc) in work.v.iter().enumerate().take(len) {
+                    s += at(data.d_prim, off + pr) * *vc;
+                    off += ati(data.col_cnt, c);
+                }
+                s
+            };
+            let dv = if rm % 2 == 1 { -s } else { s };
+            let dj = at(work.d, j);
+            let res = dv - dj;
+            put(work.lam_star, p, res);
+            let a = absr(res);
+            if a > rmax {
+                rmax = a;
+            }
+            if a > EPS_FEAS * 0.01 * (1.0 + absr(dj)) {
+                needed = true;
+            }
+        }
+        if !needed {
+            return rmax;
+        }
+        ldl_solve_in_place(work, dm, k);
+        for p in 0..k {
+            put(work.lam, p, at(work.lam, p) + at(work.lam_star, p));
+        }
+        sub_rows(data, work, dm, k, true);
+    }
+    rmax
+}
+
+/// [`sub_rows`] on the packed rows of a small-footprint controller.
+fn sub_rows_small(data: &Data, work: &mut Work, k: usize, delta: bool) {
+    for p in 0..k {
+        let lp = if delta {
+            at(work.lam_star, p)
+        } else {
+            at(work.lam, p)
+        };
+        let rm = ati(data.row_map, ati(work.active, p));
+        let pr = rm / 2;
+        let coef = if rm % 2 == 1 { lp } else { -lp };
+        let len = ati(data.prim_len, pr);
+        let mut off = 0usize;
+        for (c, vi) in work.v.iter_mut().enumerate().take(len) {
+            *vi += coef * at(data.d_prim, off + pr);
+            off += ati(data.col_cnt, c);
+        }
+    }
+}
+
+/// [`prim_times_v`] on the packed rows of a small-footprint controller (no Gram
+/// matrix: always the direct product, which `refine` reuses).
+fn prim_times_v_small(data: &Data, work: &mut Work) -> bool {
+    fill(work.sp, 0.0);
+    let mut off = 0usize;
+    for (c, vc) in work.v.iter().enumerate() {
+        let cnt = ati(data.col_cnt, c);
+        let col = seg(data.d_prim, off, cnt);
+        for (s, a) in work.sp.iter_mut().zip(col.iter()) {
+            *s += a * *vc;
+        }
+        off += cnt;
+    }
+    true
+}
+
+/// [`primal_z`] of a small-footprint controller: T's input rows packed, and at most the
+/// m inputs (the rows it keeps).
+fn primal_z_small(data: &Data, work: &mut Work, dm: Dm, nout: usize) -> bool {
+    let nout = if nout < dm.m { nout } else { dm.m };
+    for (i, zi) in work.z.iter_mut().enumerate() {
+        if i < nout {
+            let tr = seg(data.t_mat, i * (i + 1) / 2, i + 1);
+            let mut s: Real = 0.0;
+            for (a, b) in tr.iter().zip(work.v.iter()) {
+                s += a * b;
+            }
+            *zi = at(work.z0, i) + s;
+        } else {
+            *zi = 0.0;
+        }
+    }
+    if all_finite(work.z) {
+        true
+    } else {
+        fill(work.z, 0.0);
+        false
+    }
+}
+
+// @small }
 /// Passes of [`refine`] at most (each only when the residual asks for it).
 const REFINE_PASSES: usize = 4;
 
@@ -834,6 +1170,12 @@ fn primal_v(data: &Data, work: &mut Work, dm: Dm, k: usize) {
 /// `v -= Σ_p c_p D_{A_p}` over the first k positions (each row over its nonzero
 /// columns), with c = λ (`primal_v`) or, for `delta`, the refinement's δ in `lam_star`.
 fn sub_rows(data: &Data, work: &mut Work, dm: Dm, k: usize, delta: bool) {
+    // @small {
+    if is_small(data) {
+        sub_rows_small(data, work, k, delta);
+        return;
+    }
+    // @small }
     let npr = dm.npr;
     for p in 0..k {
         let lp = if delta {
@@ -859,6 +1201,11 @@ fn sub_rows(data: &Data, work: &mut Work, dm: Dm, k: usize, delta: bool) {
 /// else column by column over the rows that can be nonzero there (per row the same
 /// sum as a dot product in column order).
 fn prim_times_v(data: &Data, work: &mut Work, dm: Dm, k: usize) -> bool {
+    // @small {
+    if is_small(data) {
+        return prim_times_v_small(data, work);
+    }
+    // @small }
     let npr = dm.npr;
     fill(work.sp, 0.0);
     if dm.gram && k * npr < dm.prim_nnz {
@@ -886,6 +1233,11 @@ fn prim_times_v(data: &Data, work: &mut Work, dm: Dm, k: usize) -> bool {
 /// The first `nout` entries of `z = z0 + T v` (T lower triangular), the rest of z zero; false when z is not
 /// finite (z is then zeroed).
 fn primal_z(data: &Data, work: &mut Work, dm: Dm, nout: usize) -> bool {
+    // @small {
+    if is_small(data) {
+        return primal_z_small(data, work, dm, nout);
+    }
+    // @small }
     let nz = dm.nz;
     for (i, zi) in work.z.iter_mut().enumerate() {
         if i < nout {
@@ -1140,6 +1492,11 @@ fn accuracy(data: &Data, work: &Work, dm: Dm, sizes: (usize, usize, usize), res:
     if !dm.err_bound {
         return STATUS_SOLVED;
     }
+    // @small {
+    if is_small(data) {
+        return accuracy_small(data, work, dm, sizes, res, vmax);
+    }
+    // @small }
     let (k, cnt, nout) = sizes;
     let c = data.err_c;
     let (nz, npr) = (dm.nz, dm.npr);
@@ -1211,6 +1568,89 @@ fn accuracy(data: &Data, work: &Work, dm: Dm, sizes: (usize, usize, usize), res:
     }
 }
 
+// @small {
+/// [`accuracy`] of a small-footprint controller: the same estimate, with S_z from the
+/// input rows of z0 (stride m + nz), and S_A of a working-set row its own terms
+/// |ŵ_j| + Σ_q |Ê_qp θ̃_q| plus S_y = Σ_c (|y_c,c| + Σ_q |y_m,qc θ̃_q|), which bounds both
+/// the rounding of y and of P y (|P_pc| <= 1); the baked e_d is ε (√(ncol + 2) + √nz).
+fn accuracy_small(data: &Data, work: &Work, dm: Dm, sizes: (usize, usize, usize), res: Real, vmax: Real) -> i32 {
+    let (k, cnt, nout) = sizes;
+    let c = data.err_c;
+    let (m, npr) = (dm.m, dm.npr);
+    let mz = m + dm.nz;
+    let ncol_e = ati(data.dims, DIM_NCOL_E);
+    let mut sz: Real = 0.0;
+    let mut um: Real = 0.0;
+    for i in 0..nout {
+        let mut s = absr(at(data.z0_c, i));
+        for (q, t) in work.tcol.iter().zip(work.tval.iter()).take(cnt) {
+            s += absr(at(data.z0_m, q * mz + i) * *t);
+        }
+        if s > sz {
+            sz = s;
+        }
+        let a = absr(at(work.z, i));
+        if a > um {
+            um = a;
+        }
+    }
+    let budget = at(c, 4) * (1.0 + um) - at(c, 0) * sz - at(c, 1) * vmax;
+    if k == 0 {
+        return if at(c, 2) * res <= budget {
+            STATUS_SOLVED
+        } else {
+            STATUS_INACCURATE
+        };
+    }
+    let mut s_y: Real = 0.0;
+    for i in m..mz {
+        let mut s = absr(at(data.z0_c, i));
+        for (q, t) in work.tcol.iter().zip(work.tval.iter()).take(cnt) {
+            s += absr(at(data.z0_m, q * mz + i) * *t);
+        }
+        s_y += s;
+    }
+    let mut dmin = at(work.dl, 0);
+    let mut s_a: Real = 0.0;
+    for p in 0..k {
+        let d = at(work.dl, p);
+        if d < dmin {
+            dmin = d;
+        }
+        let j = ati(work.active, p);
+        let pr = ati(data.row_map, j) / 2;
+        let mut s = absr(at(data.d_c, j)) + s_y;
+        for (q, t) in work.tcol.iter().zip(work.tval.iter()).take(cnt) {
+            if *q < ncol_e {
+                s += absr(at(data.d_m, q * npr + pr) * *t);
+            }
+        }
+        if s > s_a {
+            s_a = s;
+        }
+    }
+    let mut rho: Real = 0.0;
+    for j in dm.neq..dm.nrow {
+        if ati(work.flags, j) != 0 {
+            continue;
+        }
+        let rm = ati(data.row_map, j);
+        let sv = at(work.sp, rm / 2);
+        let viol = if rm % 2 == 1 { -sv } else { sv } - at(work.d, j);
+        if viol > rho {
+            rho = viol;
+        }
+    }
+    let kappa = k as Real / dmin;
+    let x = at(c, 2) * (rho + res + at(c, 3) * s_a);
+    if kappa >= 1.0 && budget >= 0.0 && kappa * (x * x) <= budget * budget {
+        STATUS_SOLVED
+    } else {
+        STATUS_INACCURATE
+    }
+}
+
+// @small }
 /// Counts one up- or downdate of the kept factor.
 fn aged(work: &mut Work) {
     let a = ati(work.nact, 1);
@@ -1480,6 +1920,11 @@ pub fn solve(
         Some(s) => s,
         None => return (STATUS_BAD_DIMENSION, 0),
     };
+    // @small {
+    if is_small(data) {
+        return solve_parts(data, work, dm, (x, up, r), max_iter, cold, dm.m);
+    }
+    // @small }
     solve_parts(data, work, dm, (x, up, r), max_iter, cold, dm.nz)
 }
 

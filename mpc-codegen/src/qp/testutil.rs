@@ -164,6 +164,7 @@ pub(crate) fn make_problem(
         codegen: Codegen {
             scalar: Scalar::F64,
             max_iter: 100,
+            footprint: Default::default(),
         },
     }
 }

@@ -12,7 +12,7 @@ use std::collections::BTreeMap;
 use super::error::{Loc, SpecError, Warning, num, shorten};
 use super::yaml::{Node, Value};
 use crate::problem::{
-    Bounds, Codegen, Constraints, DisturbanceModel, Interpolate, Polyhedron, Scalar, Soft,
+    Bounds, Codegen, Constraints, DisturbanceModel, Footprint, Interpolate, Polyhedron, Scalar, Soft,
     StepDisturbance, Terminal, Tracking, TrackingTerminal, Trajectory,
 };
 
@@ -1147,9 +1147,10 @@ pub fn read(root: &Node) -> R<RawSpec> {
     let mut codegen = Codegen {
         scalar: Scalar::F64,
         max_iter: 100,
+        footprint: Footprint::Fast,
     };
     if let Some(cg) = top.get("codegen") {
-        let cm = rd.mapping(cg, "codegen", &["scalar", "max_iter"])?;
+        let cm = rd.mapping(cg, "codegen", &["scalar", "max_iter", "footprint"])?;
         if let Some(v) = cm.get("scalar") {
             rd.note("codegen.scalar", v);
             codegen.scalar = match v.as_str() {
@@ -1167,6 +1168,21 @@ pub fn read(root: &Node) -> R<RawSpec> {
         }
         if let Some(v) = cm.get("max_iter") {
             codegen.max_iter = rd.integer(v, "codegen.max_iter", 1, MAX_QP_ITER)? as usize;
+        }
+        if let Some(v) = cm.get("footprint") {
+            rd.note("codegen.footprint", v);
+            codegen.footprint = match v.as_str() {
+                Some("fast") => Footprint::Fast,
+                Some("small") => Footprint::Small,
+                _ => {
+                    return err(
+                        "codegen.footprint",
+                        v,
+                        format!("{} is not a footprint", describe(v)),
+                        "write fast (every table that speeds up a step, the default) or small (the fewest tables: less flash, slower steps)",
+                    );
+                }
+            };
         }
     }
 
