@@ -84,6 +84,30 @@ pub enum BakeError {
     Dimension(String),
 }
 
+/// Code of an emitted C controller at `-Os` for a Cortex-M4F (arm-none-eabi-gcc 12.2,
+/// f32): the step, the QP routine and the API functions measured 5.8–5.9 KB on the
+/// quadcopter and oscillating-masses examples in both footprints (the routine's code does
+/// not grow with the problem; the tables do). An estimate: f64 on a processor without a
+/// double-precision unit adds the soft-float calls.
+pub const TARGET_CODE_BYTES: usize = 6 * 1024;
+/// Stack of a step, measured 0.1–0.2 KB on the same examples (bench/cortex_m).
+pub const TARGET_STACK_BYTES: usize = 256;
+
+/// What `check` says about the emitted C controller on a microcontroller before it is
+/// built: flash = the baked tables (real arrays at the scalar's size, index arrays as
+/// 4-byte `int`) + [`TARGET_CODE_BYTES`]; RAM = the workspace struct (reals, `int`
+/// indices, 1-byte flags) + [`TARGET_STACK_BYTES`]. BENCHMARKS.md ("On the target")
+/// compares it with the measured `-Os` sizes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TargetEstimate {
+    /// Bytes of the baked tables.
+    pub tables: usize,
+    /// Expected flash bytes (tables + code).
+    pub flash: usize,
+    /// Expected RAM bytes (workspace + stack).
+    pub ram: usize,
+}
+
 /// The dimensions of a baked controller.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Dims {
@@ -348,6 +372,43 @@ impl Baked {
             crate::problem::Footprint::Small
         } else {
             crate::problem::Footprint::Fast
+        }
+    }
+
+    /// The expected flash and RAM of the emitted C controller on a 32-bit microcontroller
+    /// at `-Os` (see [`TargetEstimate`]), computed from the baked table sizes alone.
+    pub fn target_estimate(&self, scalar: crate::problem::Scalar) -> TargetEstimate {
+        let real = match scalar {
+            crate::problem::Scalar::F64 => 8usize,
+            crate::problem::Scalar::F32 => 4,
+        };
+        let reals = |list: &[BakedArray]| list.iter().map(|a| a.values.len() * real).sum::<usize>();
+        let mut tables = reals(&self.reals)
+            + self.indices.iter().map(|a| a.values.len() * 4).sum::<usize>();
+        let d = &self.dims;
+        // The workspace struct: reals, int indices, the per-row flags as unsigned char,
+        // u(k-1).
+        let mut ram = d.nu * real;
+        if !self.unconstrained() {
+            ram += self.work_reals.iter().map(|w| w.len * real).sum::<usize>();
+            ram += self
+                .work_indices
+                .iter()
+                .map(|w| w.len * if w.name == "flags" { 1 } else { 4 })
+                .sum::<usize>();
+        }
+        if self.filter.is_some() || d.nd + d.nv > 0 {
+            ram += (d.nv + d.n_state) * real;
+        }
+        if let Some(f) = &self.filter {
+            tables += reals(&f.reals);
+            ram += f.work_reals.iter().map(|w| w.len * real).sum::<usize>();
+            ram += f.work_indices.iter().map(|w| w.len * 4).sum::<usize>();
+        }
+        TargetEstimate {
+            tables,
+            flash: tables + TARGET_CODE_BYTES,
+            ram: ram.div_ceil(4) * 4 + TARGET_STACK_BYTES,
         }
     }
 

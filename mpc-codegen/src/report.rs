@@ -4,7 +4,8 @@ use nalgebra::{Complex, DMatrix, DVector};
 use serde_json::{Map, Value, json};
 use std::fmt::Write as _;
 
-use crate::problem::{DisturbanceModel, Problem, Scalar, Terminal};
+use crate::bake::TargetEstimate;
+use crate::problem::{DisturbanceModel, Footprint, Problem, Scalar, Terminal};
 use crate::qp::ParametricQp;
 use crate::spec::validate::fmt_complex;
 use crate::spec::{Analysis, Warning};
@@ -155,7 +156,23 @@ struct Extras {
     /// Workspace bytes in f64 and in the spec's scalar (None when the QP does not bake).
     ws_f64: Option<usize>,
     ws_scalar: Option<usize>,
+    /// The expected flash and RAM on a microcontroller of both footprints (fast, small),
+    /// when the QP bakes in both.
+    target: Option<(TargetEstimate, TargetEstimate)>,
     warnings: Vec<Warning>,
+}
+
+/// [`Baked::target_estimate`](crate::bake::Baked::target_estimate) of `problem`'s QP
+/// baked with each footprint (fast, small): what `check` shows before a build.
+fn target_estimates(problem: &Problem, qp: &ParametricQp) -> Option<(TargetEstimate, TargetEstimate)> {
+    let of = |f: Footprint| {
+        let mut pb = problem.clone();
+        pb.codegen.footprint = f;
+        crate::bake::bake(qp, &pb)
+            .ok()
+            .map(|b| b.target_estimate(problem.codegen.scalar))
+    };
+    Some((of(Footprint::Fast)?, of(Footprint::Small)?))
 }
 
 fn extras(problem: &Problem, an: &Analysis, qp: &ParametricQp) -> Extras {
@@ -235,6 +252,7 @@ fn extras(problem: &Problem, an: &Analysis, qp: &ParametricQp) -> Extras {
         verdict,
         ws_f64,
         ws_scalar,
+        target: target_estimates(problem, qp),
         warnings,
     }
 }
@@ -244,6 +262,14 @@ fn extras(problem: &Problem, an: &Analysis, qp: &ParametricQp) -> Extras {
 /// build-script API (`crate::build`) report these too.
 pub fn check_warnings(problem: &Problem, an: &Analysis, qp: &ParametricQp) -> Vec<Warning> {
     extras(problem, an, qp).warnings
+}
+
+/// The spec's word for a footprint.
+fn footprint_name(f: Footprint) -> &'static str {
+    match f {
+        Footprint::Fast => "fast",
+        Footprint::Small => "small",
+    }
 }
 
 /// Bytes in KiB or MiB for messages (with the exact count beside where it matters).
@@ -275,6 +301,20 @@ pub fn json(problem: &Problem, an: &Analysis, qp: &ParametricQp) -> Value {
             "exceeds_thread_stack": ex.ws_scalar.map(|b| b > THREAD_STACK_BYTES),
         }),
     );
+    if let Some((fast, small)) = ex.target {
+        let one = |t: TargetEstimate| {
+            json!({"flash_bytes": t.flash, "ram_bytes": t.ram, "tables_bytes": t.tables})
+        };
+        o.insert(
+            "footprint".into(),
+            json!({
+                "in_use": footprint_name(problem.codegen.footprint),
+                "scalar": scalar_name(problem.codegen.scalar),
+                "fast": one(fast),
+                "small": one(small),
+            }),
+        );
+    }
     let loop_ok = ex.verdict.as_ref().is_none_or(LoopVerdict::ok);
     o.insert("ok".into(), json!(loop_ok));
     o.insert(
@@ -773,6 +813,18 @@ fn extras_text(o: &mut String, problem: &Problem, an: &Analysis, qp: &Parametric
             } else {
                 format!(", {f} bytes in f64")
             }
+        );
+    }
+    if let Some((fast, small)) = ex.target {
+        let _ = writeln!(
+            o,
+            "  on a microcontroller (C, -Os, {}; an estimate from the baked tables): fast {} flash, {} RAM; small {} flash, {} RAM (codegen.footprint: {} in use)",
+            scalar_name(problem.codegen.scalar),
+            human_bytes(fast.flash),
+            human_bytes(fast.ram),
+            human_bytes(small.flash),
+            human_bytes(small.ram),
+            footprint_name(problem.codegen.footprint),
         );
     }
     match ex.worst {
