@@ -42,11 +42,11 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use mpc_codegen::bake::{Baked, bake};
+use mpc_codegen::bake::{Baked, TargetEstimate, bake};
 use mpc_codegen::emit::c;
 use mpc_codegen::engine::reference::ReferenceEngine;
 use mpc_codegen::pipeline;
-use mpc_codegen::problem::Scalar;
+use mpc_codegen::problem::{Footprint, Scalar};
 use mpc_codegen::qp::ParametricQp;
 use mpc_codegen::sim::simulate;
 use nalgebra::DVector;
@@ -234,6 +234,20 @@ struct Example {
     xs: Vec<Vec<f32>>,
     rs: Vec<Vec<f32>>,
     u_prev0: Vec<f32>,
+}
+
+/// The f32 C (header, source) of the example's controller with `codegen.footprint: small`,
+/// named `<name>_small`, and its baked data (the same QP, the small tables).
+fn prepare_small(spec: &Path) -> Result<(String, String, String, Baked), String> {
+    let compiled = pipeline::compile_file(spec).map_err(|e| format!("{}: {e}", spec.display()))?;
+    let mut problem = compiled.problem.clone();
+    problem.codegen.scalar = Scalar::F32;
+    problem.codegen.footprint = Footprint::Small;
+    problem.name = format!("{}_small", problem.name);
+    let baked = bake(&compiled.qp, &problem).map_err(|e| format!("{}: bake: {e}", spec.display()))?;
+    let (header, source) =
+        c::emit(&problem, &baked).map_err(|e| format!("{}: emit C: {e}", spec.display()))?;
+    Ok((problem.name, header, source, baked))
 }
 
 /// The example, its f32 C (header, source) and its baked data.
@@ -833,7 +847,17 @@ fn kb(b: u64) -> String {
 }
 
 /// The figures of one example.
+/// The small-footprint controller of an example, measured in the same run.
+struct SmallRow {
+    out: Output,
+    size: Sizes,
+    err: Vec<f64>,
+    /// `check`'s estimates (fast, small).
+    estimate: (TargetEstimate, TargetEstimate),
+}
+
 struct Row {
+    small: SmallRow,
     ex: Example,
     ours: Output,
     daqp: Output,
@@ -857,11 +881,23 @@ fn run_all() -> Result<(), String> {
     let daqp_objs = build_daqp(&args)?;
     let mut rows = Vec::new();
     for spec in &args.specs {
-        let (ex, header, source, _) = prepare(spec)?;
+        let (ex, header, source, baked) = prepare(spec)?;
         let built = build(&args, &ex, &header, &source, &daqp_objs)?;
+        let (small_name, sh, ss, small_baked) = prepare_small(spec)?;
+        let ex_small = Example {
+            label: ex.label.clone(),
+            name: small_name,
+            qp: ex.qp.clone(),
+            form: field_form(&ex.qp),
+            xs: ex.xs.clone(),
+            rs: ex.rs.clone(),
+            u_prev0: ex.u_prev0.clone(),
+        };
+        let (small_elf, small_objs) = build_ours(&args.out, &args.opt, &ex_small, &sh, &ss)?;
         let (ours_elf, daqp_elf) = (built.ours.clone(), built.daqp.clone());
         let t = std::thread::spawn(move || qemu(&daqp_elf));
         let ours_out = qemu(&ours_elf);
+        let small_out = qemu(&small_elf);
         let daqp_out = t.join().map_err(|_| "qemu thread".to_string())?;
         let (nu, steps) = (ex.qp.m, ex.xs.len());
         let ours =
@@ -875,6 +911,19 @@ fn run_all() -> Result<(), String> {
         let mut reference = ReferenceEngine::new(ex.qp.clone()).map_err(|e| e.to_string())?;
         let ours_err = accuracy(&ex, &mut reference, &ours);
         let daqp_err = accuracy(&ex, &mut reference, &daqp);
+        let small_out = parse(&small_out?, false, nu, steps)
+            .map_err(|e| format!("{}: ours (small): {e}", ex.label))?;
+        let small_map = std::fs::read_to_string(args.out.join(&ex_small.name).join("ours.map"))
+            .map_err(|e| e.to_string())?;
+        let small = SmallRow {
+            size: map_sizes(&small_map, &small_objs),
+            err: accuracy(&ex, &mut reference, &small_out),
+            out: small_out,
+            estimate: (
+                baked.target_estimate(Scalar::F32),
+                small_baked.target_estimate(Scalar::F32),
+            ),
+        };
         write_steps_csv(
             &d.join("steps.csv"),
             &ex,
@@ -888,6 +937,7 @@ fn run_all() -> Result<(), String> {
             t0.elapsed().as_secs_f64()
         );
         rows.push(Row {
+            small,
             ex,
             ours,
             daqp,
@@ -951,6 +1001,91 @@ fn what(ex: &Example, k: usize) -> &'static str {
         "the window changes"
     } else {
         "constant window"
+    }
+}
+
+/// The measured RAM of a program of ours: workspace + static + stack peak.
+fn ours_ram(o: &Output, size: &Sizes) -> u64 {
+    let stack = o
+        .steps
+        .iter()
+        .map(|s| s.stack)
+        .chain([o.init.1])
+        .max()
+        .unwrap_or(0);
+    o.ws + size.static_ram() + stack
+}
+
+/// DAQP's measured RAM: static + heap peak + stack peak.
+fn daqp_ram(o: &Output, size: &Sizes) -> u64 {
+    let stack = o
+        .steps
+        .iter()
+        .map(|s| s.stack)
+        .chain([o.init.1])
+        .max()
+        .unwrap_or(0);
+    size.static_ram() + o.heap[0] + stack
+}
+
+/// `codegen.footprint: small` beside `fast` (the same run, the same QPs and drivers), with
+/// `check`'s estimates.
+fn small_table(t: &mut String, rows: &[Row]) {
+    let _ = writeln!(
+        t,
+        "\n`codegen.footprint: small` beside `fast` (the same steps; flash and RAM as above, KB; check's estimate in brackets):\n"
+    );
+    let _ = writeln!(
+        t,
+        "| problem | median fast / small / DAQP | small median / DAQP | max fast / small / DAQP | small max / DAQP | flash fast / small / DAQP | small flash / DAQP | RAM fast / small / DAQP | small RAM / DAQP | small max rel error | small statuses ≠ 0 | iterations small median / max |"
+    );
+    let _ = writeln!(t, "|---|---|---|---|---|---|---|---|---|---|---|---|");
+    for r in rows {
+        let ins = |o: &Output| o.steps.iter().map(|s| s.insn).collect::<Vec<u64>>();
+        let (fi, si, di) = (ins(&r.ours), ins(&r.small.out), ins(&r.daqp));
+        let (fm, sm, dm) = (median(&fi), median(&si), median(&di));
+        let (fx, sx, dx) = (max_at(&fi).0, max_at(&si).0, max_at(&di).0);
+        let (ff, sf, df) = (
+            r.ours_size.flash(),
+            r.small.size.flash(),
+            r.daqp_size.flash(),
+        );
+        let (fr, sr, dr) = (
+            ours_ram(&r.ours, &r.ours_size),
+            ours_ram(&r.small.out, &r.small.size),
+            daqp_ram(&r.daqp, &r.daqp_size),
+        );
+        let (ef, es) = r.small.estimate;
+        let iters: Vec<u64> = r
+            .small
+            .out
+            .steps
+            .iter()
+            .map(|s| s.iterations.max(0) as u64)
+            .collect();
+        let bad = r.small.out.steps.iter().filter(|s| s.status != 0).count();
+        let _ = writeln!(
+            t,
+            "| {} | {fm:.0} / {sm:.0} / {dm:.0} | {:.3} | {fx} / {sx} / {dx} | {:.3} | {} [{}] / {} [{}] / {} | {:.2} | {} [{}] / {} [{}] / {} | {:.2} | {:.1e} | {bad} | {:.0} / {} |",
+            r.ex.label,
+            sm / dm,
+            sx as f64 / dx as f64,
+            kb(ff),
+            kb(ef.flash as u64),
+            kb(sf),
+            kb(es.flash as u64),
+            kb(df),
+            sf as f64 / df as f64,
+            kb(fr),
+            kb(ef.ram as u64),
+            kb(sr),
+            kb(es.ram as u64),
+            kb(dr),
+            sr as f64 / dr as f64,
+            max_of(&r.small.err),
+            median(&iters),
+            iters.iter().max().copied().unwrap_or(0),
+        );
     }
 }
 
@@ -1063,6 +1198,7 @@ fn tables(args: &Args, rows: &[Row]) -> String {
             max_of(&r.daqp_err),
         );
     }
+    small_table(&mut t, rows);
     let _ = writeln!(
         t,
         "\nThe most expensive steps (ours; DAQP at the same step):\n"
