@@ -1328,7 +1328,9 @@ fn to_small(baked: &mut Baked, sp: &SmallParts, scalar: crate::problem::Scalar) 
     let ncol_e = cols
         .iter()
         .rposition(|&q| e_nonzero(q))
-        .map_or(0, |i| i + 1);
+        .map_or(0, |i| i + 1)
+        // (At least one column, zero if need be: no array of a controller is empty.)
+        .max(1);
     let mut z0_c: Vec<f64> = sp.z0_c.iter().take(m).copied().collect();
     z0_c.extend(sp.y_c.iter().copied());
     let mut z0_m = Vec::with_capacity(ncol * (m + nz));
@@ -1613,5 +1615,177 @@ mod tests {
             let expect = lt.transpose() * &v; // T⁻ᵀ v
             assert!((grad - expect).abs().max() <= 1e-8);
         }
+    }
+}
+
+#[cfg(test)]
+mod footprint_tests {
+    use super::*;
+    use crate::engine::baked::BakedEngine;
+    use crate::engine::reference::ReferenceEngine;
+    use crate::problem::Footprint;
+    use crate::qp;
+    use crate::qp::testutil::*;
+
+    /// A problem with input, move and state bounds, a previewed window and equality-free
+    /// rows that pair up, baked fast and small.
+    fn both() -> (ParametricQp, Problem, Baked, Baked) {
+        let mut rng = Rng::new(5);
+        let mut pb = random_problem(&mut rng, 3, 2, 2, 8, true, true, true);
+        pb.constraints.u = Some(bounds(&[-1.0, -1.0], &[1.0, 1.0]));
+        pb.constraints.du = Some(bounds(&[-0.5, -0.5], &[0.5, 0.5]));
+        pb.constraints.y = Some(bounds(&[-4.0, -4.0], &[4.0, 4.0]));
+        let q = qp::build(&pb).expect("qp");
+        let fast = bake(&q, &pb).expect("bake fast");
+        let mut ps = pb.clone();
+        ps.codegen.footprint = Footprint::Small;
+        let small = bake(&q, &ps).expect("bake small");
+        (q, ps, fast, small)
+    }
+
+    fn len(b: &Baked, name: &str) -> usize {
+        b.real(name).map_or(usize::MAX, <[f64]>::len)
+    }
+
+    #[test]
+    fn small_drops_the_speed_tables_by_the_expected_amount() {
+        let (_, _, fast, small) = both();
+        assert_eq!(fast.footprint(), Footprint::Fast);
+        assert_eq!(small.footprint(), Footprint::Small);
+        let d = fast.dims;
+        let (m, nz) = (d.nu, d.nz);
+        let dims = small.index("dims").expect("dims");
+        let (npr, ncol, nnz, ncol_e) = (
+            dims[f64k::DIM_NPR],
+            dims[f64k::DIM_NCOL],
+            dims[f64k::DIM_PRIM_NNZ],
+            dims[f64k::DIM_NCOL_E],
+        );
+        let fdims = fast.index("dims").expect("dims");
+        // Same rows, same structure.
+        assert_eq!(npr, fdims[f64k::DIM_NPR]);
+        assert_eq!(small.index("row_map"), fast.index("row_map"));
+        assert_eq!(small.index("shift_map"), fast.index("shift_map"));
+        assert_eq!(nnz, fast.index("prim_len").expect("len").iter().sum::<usize>());
+        assert!(nnz < nz * npr, "P has zeros to drop");
+        assert!(ncol_e < ncol, "the rows' own map has fewer columns than the rhs map");
+        // Every table at its small size.
+        assert_eq!(len(&small, "gram"), 1);
+        assert_eq!(len(&fast, "gram"), npr * npr);
+        assert_eq!(len(&small, "d_prim"), nnz);
+        assert_eq!(len(&fast, "d_prim"), nz * npr);
+        assert_eq!(len(&small, "d_m"), ncol_e * npr);
+        assert_eq!(len(&small, "t_mat"), m * (m + 1) / 2);
+        assert_eq!(len(&fast, "t_mat"), nz * nz);
+        assert_eq!(len(&small, "z0_m"), ncol * (m + nz));
+        // The estimate's tables are the sum of the arrays, and small saves at least the
+        // Gram matrix, P's zeros and T's rows past the inputs.
+        let (ef, es) = (
+            fast.target_estimate(crate::problem::Scalar::F32),
+            small.target_estimate(crate::problem::Scalar::F32),
+        );
+        let saved = 4 * ((npr * npr - 1) + (nz * npr - nnz) + (nz * nz - m * (m + 1) / 2));
+        let grown = 4 * (len(&small, "z0_m") + len(&small, "d_m") + len(&small, "z0_c"));
+        let shrunk = 4 * (len(&fast, "z0_m") + len(&fast, "d_m") + len(&fast, "z0_c"));
+        // (Index arrays: the small dims hold ncol_e too; cols holds 2 ncol.)
+        let idx = |b: &Baked| 4 * b.indices.iter().map(|a| a.values.len()).sum::<usize>();
+        assert_eq!(idx(&small), idx(&fast) + 4 + 8 * ncol - 8 * fdims[f64k::DIM_NCOL]);
+        assert_eq!(ef.tables + idx(&small) - idx(&fast) - es.tables, saved + shrunk - grown);
+        assert!(es.flash < ef.flash);
+    }
+
+    #[test]
+    fn small_recomputes_the_fast_rhs() {
+        // d_j(θ) = ŵ_j ± (Ê θ̃ - P y)_p with y = T⁻¹ z0 reproduces the fast d_c + d_m θ̃,
+        // and z0's input rows are the fast ones.
+        let (q, _, fast, small) = both();
+        let (m, nz, nt, nrow) = (fast.dims.nu, fast.dims.nz, fast.dims.ntheta, fast.dims.nrow);
+        let mut rng = Rng::new(9);
+        let t_full = DMatrix::from_row_slice(nz, nz, fast.real("t_mat").expect("t"));
+        let d_fast = fast.d_matrix();
+        let dm_fast = fast.d_m_matrix();
+        let dc_fast = DVector::from_column_slice(fast.real("d_c").expect("d_c"));
+        // Unpack the small tables onto θ.
+        let sdims = small.index("dims").expect("dims");
+        let (ncol, ncol_e) = (sdims[f64k::DIM_NCOL], sdims[f64k::DIM_NCOL_E]);
+        let cols = small.index("cols").expect("cols");
+        let zc = small.real("z0_c").expect("z0_c");
+        let zm = small.real("z0_m").expect("z0_m");
+        let em = small.real("d_m").expect("d_m");
+        let w_hat = small.real("d_c").expect("d_c");
+        let map = small.index("row_map").expect("map");
+        let npr = sdims[f64k::DIM_NPR];
+        for _ in 0..5 {
+            let theta = rng.vector(nt, 2.0);
+            let th = |a: usize| if a < nt { theta[a] } else { 0.0 };
+            let mut zy: Vec<f64> = zc.to_vec();
+            let mut e_sp = vec![0.0; npr];
+            for qq in 0..ncol {
+                let t = th(cols[2 * qq]) - th(cols[2 * qq + 1]);
+                for (i, o) in zy.iter_mut().enumerate() {
+                    *o += zm[qq * (m + nz) + i] * t;
+                }
+                if qq < ncol_e {
+                    for (p, o) in e_sp.iter_mut().enumerate() {
+                        *o += em[qq * npr + p] * t;
+                    }
+                }
+            }
+            let y = DVector::from_column_slice(&zy[m..]);
+            let z0 = &t_full * &y;
+            let z0_fast = DVector::from_column_slice(fast.real("z0_c").expect("z0_c"))
+                + fast.z0_m_matrix() * &theta;
+            for i in 0..m {
+                assert!((zy[i] - z0_fast[i]).abs() <= 1e-9 * (1.0 + z0_fast[i].abs()));
+                assert!((z0[i] - z0_fast[i]).abs() <= 1e-8 * (1.0 + z0_fast[i].abs()));
+            }
+            let d_f = &dc_fast + &dm_fast * &theta;
+            let py = &d_fast * &y;
+            for j in 0..nrow {
+                let rm = map[j];
+                let s = e_sp[rm / 2];
+                let d_s = if rm % 2 == 1 { w_hat[j] - s } else { w_hat[j] + s } - py[j];
+                assert!(
+                    (d_s - d_f[j]).abs() <= 1e-8 * (1.0 + d_f[j].abs()),
+                    "row {j}: small {d_s}, fast {}",
+                    d_f[j]
+                );
+            }
+        }
+        let _ = q;
+    }
+
+    #[test]
+    fn small_solves_as_the_reference_does() {
+        let (q, ps, fast, small) = both();
+        let mut ef = BakedEngine::new(&fast).theta_level();
+        let mut es = BakedEngine::new(&small).theta_level();
+        let mut reference = ReferenceEngine::new(q.clone()).expect("reference");
+        let mut rng = Rng::new(17);
+        let m = fast.dims.nu;
+        let mut active = 0;
+        for _ in 0..40 {
+            let theta = q.theta(
+                &rng.vector(fast.dims.nx, 3.0),
+                &rng.vector(m, 1.0),
+                &ps.reference_window(0),
+            );
+            let (a, b, r) = (ef.solve(&theta), es.solve(&theta), reference.solve(&theta));
+            assert_eq!(a.status, b.status);
+            if b.status != status::SOLVED {
+                continue;
+            }
+            if b.iterations > 1 {
+                active += 1;
+            }
+            for i in 0..m {
+                let scale = 1.0 + r.z[i].abs();
+                assert!((b.z[i] - r.z[i]).abs() <= 1e-6 * scale, "u{i}: {} vs {}", b.z[i], r.z[i]);
+                assert!((b.z[i] - a.z[i]).abs() <= 1e-9 * scale);
+            }
+            // solve leaves only the inputs of z in a small controller.
+            assert!(b.z.iter().skip(m).all(|v| *v == 0.0));
+        }
+        assert!(active > 5, "the sample exercises the working set ({active})");
     }
 }
