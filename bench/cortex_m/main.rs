@@ -244,7 +244,8 @@ fn prepare_small(spec: &Path) -> Result<(String, String, String, Baked), String>
     problem.codegen.scalar = Scalar::F32;
     problem.codegen.footprint = Footprint::Small;
     problem.name = format!("{}_small", problem.name);
-    let baked = bake(&compiled.qp, &problem).map_err(|e| format!("{}: bake: {e}", spec.display()))?;
+    let baked =
+        bake(&compiled.qp, &problem).map_err(|e| format!("{}: bake: {e}", spec.display()))?;
     let (header, source) =
         c::emit(&problem, &baked).map_err(|e| format!("{}: emit C: {e}", spec.display()))?;
     Ok((problem.name, header, source, baked))

@@ -384,7 +384,11 @@ impl Baked {
         };
         let reals = |list: &[BakedArray]| list.iter().map(|a| a.values.len() * real).sum::<usize>();
         let mut tables = reals(&self.reals)
-            + self.indices.iter().map(|a| a.values.len() * 4).sum::<usize>();
+            + self
+                .indices
+                .iter()
+                .map(|a| a.values.len() * 4)
+                .sum::<usize>();
         let d = &self.dims;
         // The workspace struct: reals, int indices, the per-row flags as unsigned char,
         // u(k-1).
@@ -1309,7 +1313,11 @@ struct SmallParts<'a> {
 /// rows past the inputs (a step needs only z's first m entries). Same primary rows, row
 /// map, shift map and warm start: the iterations are those of the fast controller up to
 /// rounding.
-fn to_small(baked: &mut Baked, sp: &SmallParts, scalar: crate::problem::Scalar) -> Result<(), BakeError> {
+fn to_small(
+    baked: &mut Baked,
+    sp: &SmallParts,
+    scalar: crate::problem::Scalar,
+) -> Result<(), BakeError> {
     let (m, nz, nt) = (baked.dims.nu, baked.dims.nz, baked.dims.ntheta);
     let st = sp.st;
     let npr = st.prims.len();
@@ -1359,18 +1367,53 @@ fn to_small(baked: &mut Baked, sp: &SmallParts, scalar: crate::problem::Scalar) 
     err_c[3] = eps * ((ncol as f64 + 2.0).sqrt() + (nz as f64).sqrt());
     let d_lo = smallest_rhs(&st.row_map, sp.w_hat, npr);
     let docs = [
-        ("z0_c", "small footprint: the input rows of z0's constant (m), then y_c of y = T^-1 z0 = -T^T (f0 + F theta) (nz)", z0_c),
-        ("z0_m", "small footprint: per stored column (ncol, column-major), z0's input rows (m) then y_m (nz)", z0_m),
-        ("d_c", "small footprint: the constraint rows' own rhs constant w^ (neq + nc), unit-row scaled", sp.w_hat.iter().copied().collect()),
-        ("d_lo", "per primary row: the smallest w^ over its + rows, then over its - rows (1e15 where none)", d_lo),
-        ("d_m", "small footprint: the rows' own theta map E^ per primary row on the columns cols[0..ncol_e] (ncol_e x npr, column-major)", d_m),
-        ("d_prim", "small footprint: the primary rows P packed column by column, column c its first col_cnt[c] rows (prim_nnz)", d_prim),
+        (
+            "z0_c",
+            "small footprint: the input rows of z0's constant (m), then y_c of y = T^-1 z0 = -T^T (f0 + F theta) (nz)",
+            z0_c,
+        ),
+        (
+            "z0_m",
+            "small footprint: per stored column (ncol, column-major), z0's input rows (m) then y_m (nz)",
+            z0_m,
+        ),
+        (
+            "d_c",
+            "small footprint: the constraint rows' own rhs constant w^ (neq + nc), unit-row scaled",
+            sp.w_hat.iter().copied().collect(),
+        ),
+        (
+            "d_lo",
+            "per primary row: the smallest w^ over its + rows, then over its - rows (1e15 where none)",
+            d_lo,
+        ),
+        (
+            "d_m",
+            "small footprint: the rows' own theta map E^ per primary row on the columns cols[0..ncol_e] (ncol_e x npr, column-major)",
+            d_m,
+        ),
+        (
+            "d_prim",
+            "small footprint: the primary rows P packed column by column, column c its first col_cnt[c] rows (prim_nnz)",
+            d_prim,
+        ),
         ("gram", "no Gram matrix (small footprint): one 0", vec![0.0]),
-        ("t_mat", "small footprint: the input rows of T, row i its first i + 1 entries (m (m + 1) / 2)", t_rows),
-        ("err_c", "coefficients of the error estimate of a solved step [e_z, e_t, t2, e_d, tol] (used when dims[DIM_ERR_BOUND] = 1)", err_c),
+        (
+            "t_mat",
+            "small footprint: the input rows of T, row i its first i + 1 entries (m (m + 1) / 2)",
+            t_rows,
+        ),
+        (
+            "err_c",
+            "coefficients of the error estimate of a solved step [e_z, e_t, t2, e_d, tol] (used when dims[DIM_ERR_BOUND] = 1)",
+            err_c,
+        ),
     ];
     for (name, doc, values) in docs {
-        if values.iter().any(|v| !v.is_finite() || v.abs() > f64k::THETA_MAX) {
+        if values
+            .iter()
+            .any(|v| !v.is_finite() || v.abs() > f64k::THETA_MAX)
+        {
             return Err(BakeError::NonFinite(name));
         }
         if let Some(a) = baked.reals.iter_mut().find(|a| a.name == name) {
@@ -1392,7 +1435,11 @@ fn to_small(baked: &mut Baked, sp: &SmallParts, scalar: crate::problem::Scalar) 
             _ => {}
         }
     }
-    for w in baked.work_indices.iter_mut().chain(baked.work_reals.iter_mut()) {
+    for w in baked
+        .work_indices
+        .iter_mut()
+        .chain(baked.work_reals.iter_mut())
+    {
         match w.name {
             "tcol" | "tval" => w.len = ncol,
             "z0" => {
@@ -1666,9 +1713,15 @@ mod footprint_tests {
         assert_eq!(npr, fdims[f64k::DIM_NPR]);
         assert_eq!(small.index("row_map"), fast.index("row_map"));
         assert_eq!(small.index("shift_map"), fast.index("shift_map"));
-        assert_eq!(nnz, fast.index("prim_len").expect("len").iter().sum::<usize>());
+        assert_eq!(
+            nnz,
+            fast.index("prim_len").expect("len").iter().sum::<usize>()
+        );
         assert!(nnz < nz * npr, "P has zeros to drop");
-        assert!(ncol_e < ncol, "the rows' own map has fewer columns than the rhs map");
+        assert!(
+            ncol_e < ncol,
+            "the rows' own map has fewer columns than the rhs map"
+        );
         // Every table at its small size.
         assert_eq!(len(&small, "gram"), 1);
         assert_eq!(len(&fast, "gram"), npr * npr);
@@ -1689,8 +1742,14 @@ mod footprint_tests {
         let shrunk = 4 * (len(&fast, "z0_m") + len(&fast, "d_m") + len(&fast, "z0_c"));
         // (Index arrays: the small dims hold ncol_e too; cols holds 2 ncol.)
         let idx = |b: &Baked| 4 * b.indices.iter().map(|a| a.values.len()).sum::<usize>();
-        assert_eq!(idx(&small), idx(&fast) + 4 + 8 * ncol - 8 * fdims[f64k::DIM_NCOL]);
-        assert_eq!(ef.tables + idx(&small) - idx(&fast) - es.tables, saved + shrunk - grown);
+        assert_eq!(
+            idx(&small),
+            idx(&fast) + 4 + 8 * ncol - 8 * fdims[f64k::DIM_NCOL]
+        );
+        assert_eq!(
+            ef.tables + idx(&small) - idx(&fast) - es.tables,
+            saved + shrunk - grown
+        );
         assert!(es.flash < ef.flash);
     }
 
@@ -1744,7 +1803,11 @@ mod footprint_tests {
             for j in 0..nrow {
                 let rm = map[j];
                 let s = e_sp[rm / 2];
-                let d_s = if rm % 2 == 1 { w_hat[j] - s } else { w_hat[j] + s } - py[j];
+                let d_s = if rm % 2 == 1 {
+                    w_hat[j] - s
+                } else {
+                    w_hat[j] + s
+                } - py[j];
                 assert!(
                     (d_s - d_f[j]).abs() <= 1e-8 * (1.0 + d_f[j].abs()),
                     "row {j}: small {d_s}, fast {}",
@@ -1780,12 +1843,20 @@ mod footprint_tests {
             }
             for i in 0..m {
                 let scale = 1.0 + r.z[i].abs();
-                assert!((b.z[i] - r.z[i]).abs() <= 1e-6 * scale, "u{i}: {} vs {}", b.z[i], r.z[i]);
+                assert!(
+                    (b.z[i] - r.z[i]).abs() <= 1e-6 * scale,
+                    "u{i}: {} vs {}",
+                    b.z[i],
+                    r.z[i]
+                );
                 assert!((b.z[i] - a.z[i]).abs() <= 1e-9 * scale);
             }
             // solve leaves only the inputs of z in a small controller.
             assert!(b.z.iter().skip(m).all(|v| *v == 0.0));
         }
-        assert!(active > 5, "the sample exercises the working set ({active})");
+        assert!(
+            active > 5,
+            "the sample exercises the working set ({active})"
+        );
     }
 }

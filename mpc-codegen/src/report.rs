@@ -164,7 +164,10 @@ struct Extras {
 
 /// [`Baked::target_estimate`](crate::bake::Baked::target_estimate) of `problem`'s QP
 /// baked with each footprint (fast, small): what `check` shows before a build.
-fn target_estimates(problem: &Problem, qp: &ParametricQp) -> Option<(TargetEstimate, TargetEstimate)> {
+fn target_estimates(
+    problem: &Problem,
+    qp: &ParametricQp,
+) -> Option<(TargetEstimate, TargetEstimate)> {
     let of = |f: Footprint| {
         let mut pb = problem.clone();
         pb.codegen.footprint = f;
@@ -302,9 +305,7 @@ pub fn json(problem: &Problem, an: &Analysis, qp: &ParametricQp) -> Value {
         }),
     );
     if let Some((fast, small)) = ex.target {
-        let one = |t: TargetEstimate| {
-            json!({"flash_bytes": t.flash, "ram_bytes": t.ram, "tables_bytes": t.tables})
-        };
+        let one = |t: TargetEstimate| json!({"flash_bytes": t.flash, "ram_bytes": t.ram, "tables_bytes": t.tables});
         o.insert(
             "footprint".into(),
             json!({

@@ -12,8 +12,8 @@ use std::collections::BTreeMap;
 use super::error::{Loc, SpecError, Warning, num, shorten};
 use super::yaml::{Node, Value};
 use crate::problem::{
-    Bounds, Codegen, Constraints, DisturbanceModel, Footprint, Interpolate, Polyhedron, Scalar, Soft,
-    StepDisturbance, Terminal, Tracking, TrackingTerminal, Trajectory,
+    Bounds, Codegen, Constraints, DisturbanceModel, Footprint, Interpolate, Polyhedron, Scalar,
+    Soft, StepDisturbance, Terminal, Tracking, TrackingTerminal, Trajectory,
 };
 
 /// Most states n. Dense condensed matrices grow as (nN)²; beyond this a dense
