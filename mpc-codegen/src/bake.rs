@@ -90,6 +90,30 @@ pub enum BakeError {
     Dimension(String),
 }
 
+/// Code of an emitted C controller at `-Os` for a Cortex-M4F (arm-none-eabi-gcc 12.2,
+/// f32): the step, the QP routine and the API functions measured 5.8–5.9 KB on the
+/// quadcopter and oscillating-masses examples in both footprints (the routine's code does
+/// not grow with the problem; the tables do). An estimate: f64 on a processor without a
+/// double-precision unit adds the soft-float calls.
+pub const TARGET_CODE_BYTES: usize = 6 * 1024;
+/// Stack of a step, measured 0.1–0.2 KB on the same examples (bench/cortex_m).
+pub const TARGET_STACK_BYTES: usize = 256;
+
+/// What `check` says about the emitted C controller on a microcontroller before it is
+/// built: flash = the baked tables (real arrays at the scalar's size, index arrays as
+/// 4-byte `int`) + [`TARGET_CODE_BYTES`]; RAM = the workspace struct (reals, `int`
+/// indices, 1-byte flags) + [`TARGET_STACK_BYTES`]. BENCHMARKS.md ("On the target")
+/// compares it with the measured `-Os` sizes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TargetEstimate {
+    /// Bytes of the baked tables.
+    pub tables: usize,
+    /// Expected flash bytes (tables + code).
+    pub flash: usize,
+    /// Expected RAM bytes (workspace + stack).
+    pub ram: usize,
+}
+
 /// The dimensions of a baked controller.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Dims {
@@ -346,6 +370,59 @@ impl Baked {
         bytes.div_ceil(align).saturating_mul(align)
     }
 
+    /// The footprint of the baked tables: [`Footprint::Small`](crate::problem::Footprint)
+    /// when they have the small layout (the kernel's `DIMS_LEN_SMALL` dims; a spec with
+    /// `footprint: small` whose QP has no constraint row bakes the fast layout, which
+    /// then holds nothing to drop).
+    pub fn footprint(&self) -> crate::problem::Footprint {
+        if self.index("dims").map(<[usize]>::len) == Some(f64k::DIMS_LEN_SMALL) {
+            crate::problem::Footprint::Small
+        } else {
+            crate::problem::Footprint::Fast
+        }
+    }
+
+    /// The expected flash and RAM of the emitted C controller on a 32-bit microcontroller
+    /// at `-Os` (see [`TargetEstimate`]), computed from the baked table sizes alone.
+    pub fn target_estimate(&self, scalar: crate::problem::Scalar) -> TargetEstimate {
+        let real = match scalar {
+            crate::problem::Scalar::F64 => 8usize,
+            crate::problem::Scalar::F32 => 4,
+        };
+        let reals = |list: &[BakedArray]| list.iter().map(|a| a.values.len() * real).sum::<usize>();
+        let mut tables = reals(&self.reals)
+            + self
+                .indices
+                .iter()
+                .map(|a| a.values.len() * 4)
+                .sum::<usize>();
+        let d = &self.dims;
+        // The workspace struct: reals, int indices, the per-row flags as unsigned char,
+        // u(k-1).
+        let mut ram = d.nu * real;
+        if !self.unconstrained() {
+            ram += self.work_reals.iter().map(|w| w.len * real).sum::<usize>();
+            ram += self
+                .work_indices
+                .iter()
+                .map(|w| w.len * if w.name == "flags" { 1 } else { 4 })
+                .sum::<usize>();
+        }
+        if self.filter.is_some() || d.nd + d.nv > 0 {
+            ram += (d.nv + d.n_state) * real;
+        }
+        if let Some(f) = &self.filter {
+            tables += reals(&f.reals);
+            ram += f.work_reals.iter().map(|w| w.len * real).sum::<usize>();
+            ram += f.work_indices.iter().map(|w| w.len * 4).sum::<usize>();
+        }
+        TargetEstimate {
+            tables,
+            flash: tables + TARGET_CODE_BYTES,
+            ram: ram.div_ceil(4) * 4 + TARGET_STACK_BYTES,
+        }
+    }
+
     /// True when the QP has no inequality and no equality row: the controller is then
     /// the affine law [`Baked::gain`].
     pub fn unconstrained(&self) -> bool {
@@ -475,15 +552,24 @@ fn key_bits(v: f64) -> u64 {
     if v == 0.0 { 0 } else { v.to_bits() }
 }
 
-fn structure(d_rows: &DMatrix<f64>, d_m: &DMatrix<f64>, z0_m: &DMatrix<f64>) -> Structure {
+fn structure(
+    d_rows: &DMatrix<f64>,
+    d_m: &DMatrix<f64>,
+    z0_m: &DMatrix<f64>,
+    extra: Option<&DMatrix<f64>>,
+) -> Structure {
     use std::collections::HashMap;
     let (nrow, nz, nt) = (d_rows.nrows(), d_rows.ncols(), d_m.ncols());
-    // Rows whose D and d_m rows are exactly the same or exactly negated share a primary.
+    // Rows whose D and d_m rows (and `extra` rows: the small footprint's own θ map) are
+    // exactly the same or exactly negated share a primary.
     let key = |j: usize, sign: f64| -> Vec<u64> {
+        let own: &[f64] = &[];
+        let ex = extra.map(|e| e.row(j).iter().copied().collect::<Vec<f64>>());
         d_rows
             .row(j)
             .iter()
             .chain(d_m.row(j).iter())
+            .chain(ex.as_deref().unwrap_or(own).iter())
             .map(|v| key_bits(sign * v))
             .collect()
     };
@@ -915,20 +1001,36 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
     let mut d_rows = &g_all * &t_mat;
     let mut d_c = &w_all - &g_all * &z0_c;
     let mut d_m = &e_all - &g_all * &z0_m;
+    let small = problem.codegen.footprint == crate::problem::Footprint::Small && nrow > 0;
+    // Small footprint: the rows' own rhs ŵ = w / |row| and θ map Ê = E / |row|, scaled
+    // and orthonormalised as d_c and d_m are (d = ŵ + Ê θ - D y, y = T⁻¹ z0).
+    let (mut w_hat, mut e_hat) = (w_all.clone(), e_all.clone());
     for i in 0..nrow {
         let nrm = d_rows.row(i).norm();
         if nrm > 0.0 {
             d_rows.row_mut(i).scale_mut(1.0 / nrm);
             d_c[i] /= nrm;
             d_m.row_mut(i).scale_mut(1.0 / nrm);
+            if small {
+                w_hat[i] /= nrm;
+                e_hat.row_mut(i).scale_mut(1.0 / nrm);
+            }
         }
+    }
+    if small {
+        orthonormal_equalities(&mut d_rows.clone(), &mut w_hat, &mut e_hat, neq);
     }
     let eq_condition = orthonormal_equalities(&mut d_rows, &mut d_c, &mut d_m, neq);
     // The maps on θ̃ (the reference window as r(0) and its stage-to-stage changes).
     let pairs = window_pairs(qp.n_state() + qp.m, qp.p, nt);
     let d_m = window_tail_sums(&d_m, &pairs);
     let z0_m = window_tail_sums(&z0_m, &pairs);
-    let st = structure(&d_rows, &d_m, &z0_m);
+    let e_hat = if small {
+        window_tail_sums(&e_hat, &pairs)
+    } else {
+        e_hat
+    };
+    let st = structure(&d_rows, &d_m, &z0_m, small.then_some(&e_hat));
     let npr = st.prims.len();
     let max_iter = problem.codegen.max_iter;
     let dims = Dims {
@@ -1101,17 +1203,17 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
         ia(
             "row_map",
             "per row: 2 p + s, p its primary row, s = 1 when the row is -P_p",
-            st.row_map,
+            st.row_map.clone(),
         ),
         ia(
             "col_cnt",
             "per column of z: the primary rows 0..col_cnt that can be nonzero there",
-            st.col_cnt,
+            st.col_cnt.clone(),
         ),
         ia(
             "prim_len",
             "per primary row: its entries from this column on are zero",
-            st.prim_len,
+            st.prim_len.clone(),
         ),
         ia(
             "cols",
@@ -1161,7 +1263,7 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
             "scratch: the theta differences of the columns in tcol",
         ),
     ];
-    Ok(Baked {
+    let mut baked = Baked {
         dims,
         indices,
         reals,
@@ -1173,7 +1275,190 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
         eq_condition,
         basis_condition: qp.u_map.as_ref().map_or(1.0, |m| m.cond_plain),
         filter: bake_filter(problem)?,
-    })
+    };
+    if small {
+        // y = T⁻¹ z0 = -Tᵀ (f0 + F θ) (H⁻¹ = T Tᵀ), on θ̃ like the other maps.
+        let y_all = -(t_mat.transpose() * &rhs);
+        let y_c: DVector<f64> = y_all.column(0).into_owned();
+        let y_m = window_tail_sums(&y_all.columns(1, nt).into_owned(), &pairs);
+        let parts = SmallParts {
+            d_rows: &d_rows,
+            w_hat: &w_hat,
+            e_hat: &e_hat,
+            z0_c: &z0_c,
+            z0_m: &z0_m,
+            y_c: &y_c,
+            y_m: &y_m,
+            t_mat: &t_mat,
+            pairs: &pairs,
+            st: &st,
+        };
+        to_small(&mut baked, &parts, problem.codegen.scalar)?;
+    }
+    Ok(baked)
+}
+
+/// What [`to_small`] reads besides the fast tables.
+struct SmallParts<'a> {
+    d_rows: &'a DMatrix<f64>,
+    w_hat: &'a DVector<f64>,
+    e_hat: &'a DMatrix<f64>,
+    z0_c: &'a DVector<f64>,
+    z0_m: &'a DMatrix<f64>,
+    y_c: &'a DVector<f64>,
+    y_m: &'a DMatrix<f64>,
+    t_mat: &'a DMatrix<f64>,
+    pairs: &'a [(usize, usize)],
+    st: &'a Structure,
+}
+
+/// Replaces the tables of a fast controller by those of a small-footprint one
+/// (`codegen.footprint: small`; the layout is the kernel's `DIMS_LEN_SMALL`): what
+/// a step cannot do without. Dropped: the Gram matrix P Pᵀ (npr² reals; the working-set
+/// products are then row dot products), the zeros of P (packed by the rows' nonzero
+/// extent: P's stored entries `prim_nnz` instead of nz·npr), the dense rhs map d_m
+/// (ncol·npr: the rhs is recomputed each step as ŵ + Ê θ̃ - P y from the constraint rows'
+/// own map Ê, nonzero on few columns, and y = T⁻¹ z0 = -Tᵀ(f0 + Fθ), nz·ncol), and T's
+/// rows past the inputs (a step needs only z's first m entries). Same primary rows, row
+/// map, shift map and warm start: the iterations are those of the fast controller up to
+/// rounding.
+fn to_small(
+    baked: &mut Baked,
+    sp: &SmallParts,
+    scalar: crate::problem::Scalar,
+) -> Result<(), BakeError> {
+    let (m, nz, nt) = (baked.dims.nu, baked.dims.nz, baked.dims.ntheta);
+    let st = sp.st;
+    let npr = st.prims.len();
+    let e_nonzero = |q: usize| st.prims.iter().any(|&r| sp.e_hat[(r, q)] != 0.0);
+    let mut cols: Vec<usize> = (0..nt)
+        .filter(|&q| {
+            e_nonzero(q)
+                || sp.y_m.column(q).iter().any(|&v| v != 0.0)
+                || sp.z0_m.column(q).iter().take(m).any(|&v| v != 0.0)
+        })
+        .collect();
+    if cols.is_empty() {
+        cols.push(0);
+    }
+    let ncol = cols.len();
+    let ncol_e = cols
+        .iter()
+        .rposition(|&q| e_nonzero(q))
+        .map_or(0, |i| i + 1)
+        // (At least one column, zero if need be: no array of a controller is empty.)
+        .max(1);
+    let mut z0_c: Vec<f64> = sp.z0_c.iter().take(m).copied().collect();
+    z0_c.extend(sp.y_c.iter().copied());
+    let mut z0_m = Vec::with_capacity(ncol * (m + nz));
+    for &q in &cols {
+        z0_m.extend(sp.z0_m.column(q).iter().take(m).copied());
+        z0_m.extend(sp.y_m.column(q).iter().copied());
+    }
+    let mut d_m = Vec::with_capacity(ncol_e * npr);
+    for &q in cols.iter().take(ncol_e) {
+        d_m.extend(st.prims.iter().map(|&r| sp.e_hat[(r, q)]));
+    }
+    let mut d_prim = Vec::new();
+    for c in 0..nz {
+        let cnt = st.col_cnt.get(c).copied().unwrap_or(0);
+        d_prim.extend(st.prims.iter().take(cnt).map(|&r| sp.d_rows[(r, c)]));
+    }
+    let mut t_rows = Vec::with_capacity(m * (m + 1) / 2);
+    for i in 0..m {
+        t_rows.extend((0..=i).map(|c| sp.t_mat[(i, c)]));
+    }
+    let mut err_c = error_coefficients(m, ncol, sp.t_mat, scalar);
+    let eps = match scalar {
+        crate::problem::Scalar::F32 => f64::from(f32::EPSILON),
+        crate::problem::Scalar::F64 => f64::EPSILON,
+    };
+    err_c[3] = eps * ((ncol as f64 + 2.0).sqrt() + (nz as f64).sqrt());
+    let d_lo = smallest_rhs(&st.row_map, sp.w_hat, npr);
+    let docs = [
+        (
+            "z0_c",
+            "small footprint: the input rows of z0's constant (m), then y_c of y = T^-1 z0 = -T^T (f0 + F theta) (nz)",
+            z0_c,
+        ),
+        (
+            "z0_m",
+            "small footprint: per stored column (ncol, column-major), z0's input rows (m) then y_m (nz)",
+            z0_m,
+        ),
+        (
+            "d_c",
+            "small footprint: the constraint rows' own rhs constant w^ (neq + nc), unit-row scaled",
+            sp.w_hat.iter().copied().collect(),
+        ),
+        (
+            "d_lo",
+            "per primary row: the smallest w^ over its + rows, then over its - rows (1e15 where none)",
+            d_lo,
+        ),
+        (
+            "d_m",
+            "small footprint: the rows' own theta map E^ per primary row on the columns cols[0..ncol_e] (ncol_e x npr, column-major)",
+            d_m,
+        ),
+        (
+            "d_prim",
+            "small footprint: the primary rows P packed column by column, column c its first col_cnt[c] rows (prim_nnz)",
+            d_prim,
+        ),
+        ("gram", "no Gram matrix (small footprint): one 0", vec![0.0]),
+        (
+            "t_mat",
+            "small footprint: the input rows of T, row i its first i + 1 entries (m (m + 1) / 2)",
+            t_rows,
+        ),
+        (
+            "err_c",
+            "coefficients of the error estimate of a solved step [e_z, e_t, t2, e_d, tol] (used when dims[DIM_ERR_BOUND] = 1)",
+            err_c,
+        ),
+    ];
+    for (name, doc, values) in docs {
+        if values
+            .iter()
+            .any(|v| !v.is_finite() || v.abs() > f64k::THETA_MAX)
+        {
+            return Err(BakeError::NonFinite(name));
+        }
+        if let Some(a) = baked.reals.iter_mut().find(|a| a.name == name) {
+            a.doc = doc;
+            a.values = values;
+        }
+    }
+    let encoded = encode_pairs(&cols, sp.pairs);
+    for a in baked.indices.iter_mut() {
+        match a.name {
+            "dims" => {
+                a.doc = "[n, m, nz, neq, nc, ntheta, max_iter, npr, ncol, gram, prim_nnz, nseed, err_bound, ncol_e] (small footprint)";
+                a.values[f64k::DIM_NCOL] = ncol;
+                a.values[f64k::DIM_GRAM] = 0;
+                a.values.push(ncol_e);
+                debug_assert_eq!(a.values.len(), f64k::DIMS_LEN_SMALL);
+            }
+            "cols" => a.values = encoded.clone(),
+            _ => {}
+        }
+    }
+    for w in baked
+        .work_indices
+        .iter_mut()
+        .chain(baked.work_reals.iter_mut())
+    {
+        match w.name {
+            "tcol" | "tval" => w.len = ncol,
+            "z0" => {
+                w.len = m + nz;
+                w.doc = "z0's input rows, then y = T^-1 z0 (small footprint)";
+            }
+            _ => {}
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -1386,5 +1671,201 @@ mod tests {
             let expect = lt.transpose() * &v; // T⁻ᵀ v
             assert!((grad - expect).abs().max() <= 1e-8);
         }
+    }
+}
+
+#[cfg(test)]
+mod footprint_tests {
+    use super::*;
+    use crate::engine::baked::BakedEngine;
+    use crate::engine::reference::ReferenceEngine;
+    use crate::problem::Footprint;
+    use crate::qp;
+    use crate::qp::testutil::*;
+
+    /// A problem with input, move and state bounds, a previewed window and equality-free
+    /// rows that pair up, baked fast and small.
+    fn both() -> (ParametricQp, Problem, Baked, Baked) {
+        let mut rng = Rng::new(5);
+        let mut pb = random_problem(&mut rng, 3, 2, 2, 8, true, true, true);
+        pb.constraints.u = Some(bounds(&[-1.0, -1.0], &[1.0, 1.0]));
+        pb.constraints.du = Some(bounds(&[-0.5, -0.5], &[0.5, 0.5]));
+        pb.constraints.y = Some(bounds(&[-4.0, -4.0], &[4.0, 4.0]));
+        let q = qp::build(&pb).expect("qp");
+        let fast = bake(&q, &pb).expect("bake fast");
+        let mut ps = pb.clone();
+        ps.codegen.footprint = Footprint::Small;
+        let small = bake(&q, &ps).expect("bake small");
+        (q, ps, fast, small)
+    }
+
+    fn len(b: &Baked, name: &str) -> usize {
+        b.real(name).map_or(usize::MAX, <[f64]>::len)
+    }
+
+    #[test]
+    fn small_drops_the_speed_tables_by_the_expected_amount() {
+        let (_, _, fast, small) = both();
+        assert_eq!(fast.footprint(), Footprint::Fast);
+        assert_eq!(small.footprint(), Footprint::Small);
+        let d = fast.dims;
+        let (m, nz) = (d.nu, d.nz);
+        let dims = small.index("dims").expect("dims");
+        let (npr, ncol, nnz, ncol_e) = (
+            dims[f64k::DIM_NPR],
+            dims[f64k::DIM_NCOL],
+            dims[f64k::DIM_PRIM_NNZ],
+            dims[f64k::DIM_NCOL_E],
+        );
+        let fdims = fast.index("dims").expect("dims");
+        // Same rows, same structure.
+        assert_eq!(npr, fdims[f64k::DIM_NPR]);
+        assert_eq!(small.index("row_map"), fast.index("row_map"));
+        assert_eq!(small.index("shift_map"), fast.index("shift_map"));
+        assert_eq!(
+            nnz,
+            fast.index("prim_len").expect("len").iter().sum::<usize>()
+        );
+        assert!(nnz < nz * npr, "P has zeros to drop");
+        assert!(
+            ncol_e < ncol,
+            "the rows' own map has fewer columns than the rhs map"
+        );
+        // Every table at its small size.
+        assert_eq!(len(&small, "gram"), 1);
+        assert_eq!(len(&fast, "gram"), npr * npr);
+        assert_eq!(len(&small, "d_prim"), nnz);
+        assert_eq!(len(&fast, "d_prim"), nz * npr);
+        assert_eq!(len(&small, "d_m"), ncol_e * npr);
+        assert_eq!(len(&small, "t_mat"), m * (m + 1) / 2);
+        assert_eq!(len(&fast, "t_mat"), nz * nz);
+        assert_eq!(len(&small, "z0_m"), ncol * (m + nz));
+        // The estimate's tables are the sum of the arrays, and small saves at least the
+        // Gram matrix, P's zeros and T's rows past the inputs.
+        let (ef, es) = (
+            fast.target_estimate(crate::problem::Scalar::F32),
+            small.target_estimate(crate::problem::Scalar::F32),
+        );
+        let saved = 4 * ((npr * npr - 1) + (nz * npr - nnz) + (nz * nz - m * (m + 1) / 2));
+        let grown = 4 * (len(&small, "z0_m") + len(&small, "d_m") + len(&small, "z0_c"));
+        let shrunk = 4 * (len(&fast, "z0_m") + len(&fast, "d_m") + len(&fast, "z0_c"));
+        // (Index arrays: the small dims hold ncol_e too; cols holds 2 ncol.)
+        let idx = |b: &Baked| 4 * b.indices.iter().map(|a| a.values.len()).sum::<usize>();
+        assert_eq!(
+            idx(&small),
+            idx(&fast) + 4 + 8 * ncol - 8 * fdims[f64k::DIM_NCOL]
+        );
+        assert_eq!(
+            ef.tables + idx(&small) - idx(&fast) - es.tables,
+            saved + shrunk - grown
+        );
+        assert!(es.flash < ef.flash);
+    }
+
+    #[test]
+    fn small_recomputes_the_fast_rhs() {
+        // d_j(θ) = ŵ_j ± (Ê θ̃ - P y)_p with y = T⁻¹ z0 reproduces the fast d_c + d_m θ̃,
+        // and z0's input rows are the fast ones.
+        let (q, _, fast, small) = both();
+        let (m, nz, nt, nrow) = (fast.dims.nu, fast.dims.nz, fast.dims.ntheta, fast.dims.nrow);
+        let mut rng = Rng::new(9);
+        let t_full = DMatrix::from_row_slice(nz, nz, fast.real("t_mat").expect("t"));
+        let d_fast = fast.d_matrix();
+        let dm_fast = fast.d_m_matrix();
+        let dc_fast = DVector::from_column_slice(fast.real("d_c").expect("d_c"));
+        // Unpack the small tables onto θ.
+        let sdims = small.index("dims").expect("dims");
+        let (ncol, ncol_e) = (sdims[f64k::DIM_NCOL], sdims[f64k::DIM_NCOL_E]);
+        let cols = small.index("cols").expect("cols");
+        let zc = small.real("z0_c").expect("z0_c");
+        let zm = small.real("z0_m").expect("z0_m");
+        let em = small.real("d_m").expect("d_m");
+        let w_hat = small.real("d_c").expect("d_c");
+        let map = small.index("row_map").expect("map");
+        let npr = sdims[f64k::DIM_NPR];
+        for _ in 0..5 {
+            let theta = rng.vector(nt, 2.0);
+            let th = |a: usize| if a < nt { theta[a] } else { 0.0 };
+            let mut zy: Vec<f64> = zc.to_vec();
+            let mut e_sp = vec![0.0; npr];
+            for qq in 0..ncol {
+                let t = th(cols[2 * qq]) - th(cols[2 * qq + 1]);
+                for (i, o) in zy.iter_mut().enumerate() {
+                    *o += zm[qq * (m + nz) + i] * t;
+                }
+                if qq < ncol_e {
+                    for (p, o) in e_sp.iter_mut().enumerate() {
+                        *o += em[qq * npr + p] * t;
+                    }
+                }
+            }
+            let y = DVector::from_column_slice(&zy[m..]);
+            let z0 = &t_full * &y;
+            let z0_fast = DVector::from_column_slice(fast.real("z0_c").expect("z0_c"))
+                + fast.z0_m_matrix() * &theta;
+            for i in 0..m {
+                assert!((zy[i] - z0_fast[i]).abs() <= 1e-9 * (1.0 + z0_fast[i].abs()));
+                assert!((z0[i] - z0_fast[i]).abs() <= 1e-8 * (1.0 + z0_fast[i].abs()));
+            }
+            let d_f = &dc_fast + &dm_fast * &theta;
+            let py = &d_fast * &y;
+            for j in 0..nrow {
+                let rm = map[j];
+                let s = e_sp[rm / 2];
+                let d_s = if rm % 2 == 1 {
+                    w_hat[j] - s
+                } else {
+                    w_hat[j] + s
+                } - py[j];
+                assert!(
+                    (d_s - d_f[j]).abs() <= 1e-8 * (1.0 + d_f[j].abs()),
+                    "row {j}: small {d_s}, fast {}",
+                    d_f[j]
+                );
+            }
+        }
+        let _ = q;
+    }
+
+    #[test]
+    fn small_solves_as_the_reference_does() {
+        let (q, ps, fast, small) = both();
+        let mut ef = BakedEngine::new(&fast).theta_level();
+        let mut es = BakedEngine::new(&small).theta_level();
+        let mut reference = ReferenceEngine::new(q.clone()).expect("reference");
+        let mut rng = Rng::new(17);
+        let m = fast.dims.nu;
+        let mut active = 0;
+        for _ in 0..40 {
+            let theta = q.theta(
+                &rng.vector(fast.dims.nx, 3.0),
+                &rng.vector(m, 1.0),
+                &ps.reference_window(0),
+            );
+            let (a, b, r) = (ef.solve(&theta), es.solve(&theta), reference.solve(&theta));
+            assert_eq!(a.status, b.status);
+            if b.status != status::SOLVED {
+                continue;
+            }
+            if b.iterations > 1 {
+                active += 1;
+            }
+            for i in 0..m {
+                let scale = 1.0 + r.z[i].abs();
+                assert!(
+                    (b.z[i] - r.z[i]).abs() <= 1e-6 * scale,
+                    "u{i}: {} vs {}",
+                    b.z[i],
+                    r.z[i]
+                );
+                assert!((b.z[i] - a.z[i]).abs() <= 1e-9 * scale);
+            }
+            // solve leaves only the inputs of z in a small controller.
+            assert!(b.z.iter().skip(m).all(|v| *v == 0.0));
+        }
+        assert!(
+            active > 5,
+            "the sample exercises the working set ({active})"
+        );
     }
 }
