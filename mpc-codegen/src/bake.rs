@@ -1374,6 +1374,8 @@ fn to_small(
         crate::problem::Scalar::F64 => f64::EPSILON,
     };
     err_c[3] = eps * ((ncol as f64 + 2.0).sqrt() + (nz as f64).sqrt());
+    // √nz: the kernel bounds |s|_2 by min(Σ s_c, √nz max s_c) (see `accuracy_small`).
+    err_c.push((nz as f64).sqrt());
     let d_lo = smallest_rhs(&st.row_map, sp.w_hat, npr);
     let docs = [
         (
@@ -1747,8 +1749,18 @@ mod footprint_tests {
             small.target_estimate(crate::problem::Scalar::F32),
         );
         let saved = 4 * ((npr * npr - 1) + (nz * npr - nnz) + (nz * nz - m * (m + 1) / 2));
-        let grown = 4 * (len(&small, "z0_m") + len(&small, "d_m") + len(&small, "z0_c"));
-        let shrunk = 4 * (len(&fast, "z0_m") + len(&fast, "d_m") + len(&fast, "z0_c"));
+        assert_eq!(
+            len(&small, "err_c"),
+            len(&fast, "err_c") + 1,
+            "small adds √nz"
+        );
+        let grown = 4
+            * (len(&small, "z0_m")
+                + len(&small, "d_m")
+                + len(&small, "z0_c")
+                + len(&small, "err_c"));
+        let shrunk =
+            4 * (len(&fast, "z0_m") + len(&fast, "d_m") + len(&fast, "z0_c") + len(&fast, "err_c"));
         // (Index arrays: the small dims hold ncol_e too; cols holds 2 ncol.)
         let idx = |b: &Baked| 4 * b.indices.iter().map(|a| a.values.len()).sum::<usize>();
         assert_eq!(

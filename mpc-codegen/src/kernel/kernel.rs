@@ -171,6 +171,8 @@ pub const DIM_NCOL_E: usize = 13;
 ///
 /// [`solve`] then leaves only the inputs (the first m entries) of z.
 pub const DIMS_LEN_SMALL: usize = 14;
+/// Length of [`Data::err_c`] of a small-footprint controller: [`ERR_LEN`] and √nz.
+pub const ERR_LEN_SMALL: usize = 6;
 
 /// True for the data of a small-footprint controller (its dims are longer).
 #[inline(always)]
@@ -539,7 +541,7 @@ fn validate_small(data: &Data, work: &mut Work) -> Option<Dm> {
         && data.u_max.len() == m
         && data.du_min.len() == m
         && data.du_max.len() == m
-        && data.err_c.len() == ERR_LEN
+        && data.err_c.len() == ERR_LEN_SMALL
         && err_bound <= 1
         && work.active.len() == nz
         && work.flags.len() == nrow
@@ -1571,8 +1573,9 @@ fn accuracy(data: &Data, work: &Work, dm: Dm, sizes: (usize, usize, usize), res:
 // @small {
 /// [`accuracy`] of a small-footprint controller: the same estimate, with S_z from the
 /// input rows of z0 (stride m + nz), and S_A of a working-set row its own terms
-/// |ŵ_j| + Σ_q |Ê_qp θ̃_q| plus S_y = Σ_c (|y_c,c| + Σ_q |y_m,qc θ̃_q|), which bounds both
-/// the rounding of y and of P y (|P_pc| <= 1); the baked e_d is ε (√(ncol + 2) + √nz).
+/// |ŵ_j| + Σ_q |Ê_qp θ̃_q| plus S_y = min(Σ_c s_c, √nz max_c s_c), s_c = |y_c,c| +
+/// Σ_q |y_m,qc θ̃_q|, which bounds both the rounding of y and of P y (|P_p|_2 = 1, so
+/// Σ_c |P_pc| s_c <= |s|_2); the baked e_d is ε (√(ncol + 2) + √nz), err_c[5] is √nz.
 fn accuracy_small(data: &Data, work: &Work, dm: Dm, sizes: (usize, usize, usize), res: Real, vmax: Real) -> i32 {
     let (k, cnt, nout) = sizes;
     let c = data.err_c;
@@ -1603,12 +1606,21 @@ fn accuracy_small(data: &Data, work: &Work, dm: Dm, sizes: (usize, usize, usize)
         };
     }
     let mut s_y: Real = 0.0;
+    let mut s_max: Real = 0.0;
     for i in m..mz {
         let mut s = absr(at(data.z0_c, i));
         for (q, t) in work.tcol.iter().zip(work.tval.iter()).take(cnt) {
             s += absr(at(data.z0_m, q * mz + i) * *t);
         }
         s_y += s;
+        if s > s_max {
+            s_max = s;
+        }
+    }
+    // |P_j|_2 = 1: sum_c |P_jc| s_c <= |s|_2 <= min(sum_c s_c, sqrt(nz) max_c s_c).
+    let s_rms = at(c, 5) * s_max;
+    if s_rms < s_y {
+        s_y = s_rms;
     }
     let mut dmin = at(work.dl, 0);
     let mut s_a: Real = 0.0;
