@@ -413,6 +413,10 @@ fn main() {
     for spec in &specs {
         println!("cargo:rerun-if-changed={}", spec.display());
         let compiled = mpc_codegen::pipeline::compile_file(spec).expect("example compiles");
+        // A spec's data files (trajectory.file) are part of its controller.
+        for f in &compiled.problem.data_files {
+            println!("cargo:rerun-if-changed={}", f.path.display());
+        }
         let name = compiled.problem.name.clone();
         let has_est = compiled.problem.estimator.is_some();
         let files = emit::generate(

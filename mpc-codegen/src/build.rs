@@ -34,6 +34,9 @@ pub struct Module {
     pub text: String,
     /// What `mpc-gen check` warns, one line each (`key (line l, column c): text`).
     pub warnings: Vec<String>,
+    /// The data files the spec read (`trajectory.file`): the module embeds their
+    /// contents, so a build must be redone when they change.
+    pub files: Vec<PathBuf>,
 }
 
 /// [`rust_module`] with `check`'s warnings (which cost a second bake and the sampled
@@ -48,6 +51,7 @@ pub fn module(spec: &Path) -> Result<Module, String> {
             .map(|w| one_line(w.to_string().trim_start_matches(": ")))
             .collect();
     Ok(Module {
+        files: data_files(&compiled),
         name: compiled.problem.name,
         text,
         warnings,
@@ -66,6 +70,24 @@ pub fn cargo_warning_lines(spec: &Path, warnings: &[String]) -> Vec<String> {
                 one_line(w)
             )
         })
+        .collect()
+}
+
+/// The paths of the data files a compiled spec read, in the order read.
+fn data_files(compiled: &crate::pipeline::Compiled) -> Vec<PathBuf> {
+    compiled
+        .problem
+        .data_files
+        .iter()
+        .map(|f| f.path.clone())
+        .collect()
+}
+
+/// The `cargo:rerun-if-changed=` lines of a spec and the data files it reads.
+pub fn rerun_lines(spec: &Path, files: &[PathBuf]) -> Vec<String> {
+    std::iter::once(spec)
+        .chain(files.iter().map(PathBuf::as_path))
+        .map(|p| format!("cargo:rerun-if-changed={}", p.display()))
         .collect()
 }
 
@@ -97,7 +119,8 @@ fn module_text(spec: &Path, compiled: &crate::pipeline::Compiled) -> Result<Stri
 }
 
 /// Compile `spec` (relative to the crate's manifest folder) into
-/// `$OUT_DIR/<name>.rs`, tell cargo to rerun when the spec changes and print what
+/// `$OUT_DIR/<name>.rs`, tell cargo to rerun when the spec or a data file it reads
+/// (`trajectory.file`) changes and print what
 /// `mpc-gen check` warns about the spec as `cargo:warning=` lines. Returns the path
 /// written.
 pub fn compile(spec: impl AsRef<Path>) -> Result<PathBuf, String> {
@@ -115,6 +138,11 @@ pub fn compile(spec: impl AsRef<Path>) -> Result<PathBuf, String> {
         .map(PathBuf::from)
         .ok_or("OUT_DIR is not set: call mpc_codegen::build::compile from a build script")?;
     let m = module(&full)?;
+    // The spec's line is printed first (also when it fails to compile); its data
+    // files' lines follow.
+    for line in rerun_lines(&full, &m.files).into_iter().skip(1) {
+        println!("{line}");
+    }
     let path = write_module(&m, &out_dir)?;
     for line in cargo_warning_lines(spec, &m.warnings) {
         println!("{line}");
@@ -131,6 +159,7 @@ pub fn compile_to(spec: &Path, out_dir: &Path) -> Result<PathBuf, String> {
             name,
             text,
             warnings: Vec::new(),
+            files: Vec::new(),
         },
         out_dir,
     )

@@ -59,13 +59,20 @@ fn qp_error(problem: &Problem, analysis: &Analysis, e: QpError) -> SpecError {
 
 /// Compile spec bytes into the parametric QP.
 pub fn compile_bytes(bytes: &[u8]) -> Result<Compiled, SpecError> {
-    let (problem, analysis) = spec::load_bytes(bytes)?;
+    compile_bytes_in(bytes, None)
+}
+
+/// [`compile_bytes`] for a spec in the folder `base`, against which its data files
+/// are found (`None`: a data file is an error).
+pub fn compile_bytes_in(bytes: &[u8], base: Option<&Path>) -> Result<Compiled, SpecError> {
+    let (problem, analysis) = spec::load_bytes_in(bytes, base)?;
     finish(problem, analysis)
 }
 
-/// Compile a spec file into the parametric QP (read with [`read_spec_file`]).
+/// Compile a spec file into the parametric QP (read with [`read_spec_file`]); its
+/// data files are found in its folder.
 pub fn compile_file(path: &Path) -> Result<Compiled, SpecError> {
-    compile_bytes(&read_spec_file(path)?)
+    compile_bytes_in(&read_spec_file(path)?, Some(spec::folder_of(path)))
 }
 
 /// Reads a spec file, at most [`spec::MAX_FILE_BYTES`] of it: only a regular file (or

@@ -350,6 +350,9 @@ pub struct Problem {
     pub simulation: Simulation,
     /// Code-generation options.
     pub codegen: Codegen,
+    /// The data files the spec read (REFERENCE §1 `trajectory.file`): their contents are
+    /// part of the controller, so a build that embeds it depends on them.
+    pub data_files: Vec<crate::spec::datafile::DataFile>,
 }
 
 impl Problem {

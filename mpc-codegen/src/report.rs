@@ -570,8 +570,19 @@ fn spec_text(o: &mut String, problem: &Problem, source: &str) {
         Some(t) => {
             let _ = writeln!(
                 o,
-                "trajectory   {} point(s), {} interpolation, preview {}",
+                "trajectory   {} point(s){}, {} interpolation, preview {}",
                 t.points.len(),
+                match problem
+                    .data_files
+                    .iter()
+                    .find(|f| f.key == "trajectory.file")
+                {
+                    Some(f) => format!(
+                        " from {}",
+                        crate::spec::error::escape(&crate::spec::error::shorten(&f.written, 80))
+                    ),
+                    None => String::new(),
+                },
                 if t.interpolate == crate::problem::Interpolate::Linear {
                     "linear"
                 } else {

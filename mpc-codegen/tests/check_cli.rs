@@ -127,7 +127,8 @@ fn check_json_on_every_example_matches_independent_gains() {
         let (nx, nu) = (a.nrows(), b.ncols());
         // The weights as written (read by the front end; only the arithmetic below is independent).
         let raw =
-            mpc_codegen::spec::read_bytes(&std::fs::read(&spec).expect("spec")).expect("valid");
+            mpc_codegen::spec::read_bytes_in(&std::fs::read(&spec).expect("spec"), spec.parent())
+                .expect("valid");
         let (q, r, s, horizon) = (raw.q.clone(), raw.r.clone(), raw.s.clone(), raw.horizon);
         assert_eq!((q.nrows(), r.nrows()), (nx, nu));
         // P: plain Riccati iteration from Q, run to convergence.
@@ -563,10 +564,13 @@ fn row_estimate_counts_only_present_groups_and_matches_the_qp() {
     ] {
         specs.push((label.into(), format!("{PLANT}{cons}")));
     }
+    // The examples' data files are found in their folder.
+    let folder = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
     for (label, text) in specs {
-        let raw = mpc_codegen::spec::read_bytes(text.as_bytes()).expect("reads");
+        let raw = mpc_codegen::spec::read_bytes_in(text.as_bytes(), Some(&folder)).expect("reads");
         let est = estimated_rows(&raw.constraints, raw.a.nrows(), raw.horizon);
-        let c = mpc_codegen::pipeline::compile_bytes(text.as_bytes()).expect("compiles");
+        let c = mpc_codegen::pipeline::compile_bytes_in(text.as_bytes(), Some(&folder))
+            .expect("compiles");
         let actual = c.qp.n_ineq() + c.qp.n_eq();
         if matches!(
             raw.constraints.terminal,

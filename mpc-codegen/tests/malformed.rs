@@ -42,7 +42,7 @@ fn library_rejects_every_malformed_spec_with_its_message() {
     let mut failures = Vec::new();
     for (path, expects) in corpus() {
         let bytes = std::fs::read(&path).expect("readable");
-        match mpc_codegen::pipeline::compile_bytes(&bytes) {
+        match mpc_codegen::pipeline::compile_bytes_in(&bytes, path.parent()) {
             Ok(_) => failures.push(format!("{}: accepted", path.display())),
             Err(e) => {
                 let msg = e.to_string();

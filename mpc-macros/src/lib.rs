@@ -3,7 +3,8 @@
 //! `mpc!("path/to/spec.yaml")` expands to `pub mod <name> { ... }`, the same `no_std`,
 //! allocation-free controller module that `mpc-gen SPEC --lang rust` writes. The path
 //! is relative to the calling crate's manifest folder; the crate rebuilds when the
-//! spec changes; a bad spec becomes a `compile_error!` with the message
+//! spec or a data file it reads (`trajectory.file`, relative to the spec's folder)
+//! changes; a bad spec becomes a `compile_error!` with the message
 //! `mpc-gen check` gives, pointing at the macro call. What `mpc-gen check` warns about
 //! the spec (an ill-conditioned QP in f32, a workspace larger than a thread's stack,
 //! ...) becomes one compiler warning each at the macro call, on stable Rust: the
@@ -38,11 +39,13 @@ pub fn mpc(input: TokenStream) -> TokenStream {
             .text
             .parse::<proc_macro2::TokenStream>()
             .map_err(|e| format!("internal error: the emitted module does not tokenize: {e}"))?;
-        Ok((tokens, m.warnings))
+        Ok((tokens, m.warnings, m.files))
     });
     match result {
-        Ok((module, warnings)) => {
+        Ok((module, warnings, files)) => {
             let tracked = path.display().to_string();
+            // The data files the spec reads (`trajectory.file`) are embedded too.
+            let data = files.iter().map(|f| f.display().to_string());
             let notes = warnings
                 .iter()
                 .map(|w| format!("mpc-gen check: {}: {w}", lit.value()));
@@ -50,6 +53,8 @@ pub fn mpc(input: TokenStream) -> TokenStream {
                 #module
                 // Makes cargo rebuild the crate when the spec changes.
                 const _: &[u8] = include_bytes!(#tracked);
+                // ... and when a data file it reads changes.
+                #( const _: &[u8] = include_bytes!(#data); )*
                 // One compiler warning per `mpc-gen check` warning (stable Rust has no
                 // proc-macro warnings; a deprecated item's note is one).
                 #(

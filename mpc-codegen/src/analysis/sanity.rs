@@ -177,13 +177,18 @@ fn in_range(problem: &Problem, locs: &BTreeMap<String, Loc>) -> Result<(), SpecE
         for (i, pt) in t.points.iter().enumerate() {
             for (j, v) in pt.iter().enumerate() {
                 if v.abs() > limit {
+                    let (site, pre) =
+                        crate::spec::datafile::point_site(&problem.data_files, "trajectory", i);
                     let path = format!("trajectory.points[{i}][{j}]");
-                    let path = if locs.contains_key(&path) {
+                    let path = if !pre.is_empty() {
+                        site
+                    } else if locs.contains_key(&path) {
                         path
                     } else {
                         format!("trajectory.points[{i}]")
                     };
-                    return Err(beyond(path, *v, "the reference is a parameter of the QP"));
+                    let what = format!("{pre}the reference is a parameter of the QP");
+                    return Err(beyond(path, *v, &what));
                 }
             }
         }

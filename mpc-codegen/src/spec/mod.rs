@@ -5,6 +5,7 @@
 //! 2. [`schema`] reads every key of REFERENCE §1 into a shape-checked [`schema::RawSpec`];
 //! 3. [`validate`] runs the theory checks and builds the [`crate::problem::Problem`].
 
+pub mod datafile;
 pub mod error;
 pub mod schema;
 pub mod yaml;
@@ -15,8 +16,19 @@ pub use error::{Loc, SpecError, Warning};
 /// trajectory fits in well under a megabyte; anything larger is a mistake or a bomb.
 pub const MAX_FILE_BYTES: usize = 4 << 20;
 
-/// Read spec bytes (as loaded from a file) into a [`schema::RawSpec`].
+/// Read spec bytes (as loaded from a file) into a [`schema::RawSpec`]. A spec read
+/// this way has no folder, so a data file (`trajectory.file`) is an error: see
+/// [`read_bytes_in`].
 pub fn read_bytes(bytes: &[u8]) -> Result<schema::RawSpec, SpecError> {
+    read_bytes_in(bytes, None)
+}
+
+/// [`read_bytes`] for a spec in the folder `base`, against which its data files
+/// (`trajectory.file`, `simulation.measured.file`) are found.
+pub fn read_bytes_in(
+    bytes: &[u8],
+    base: Option<&std::path::Path>,
+) -> Result<schema::RawSpec, SpecError> {
     if bytes.len() > MAX_FILE_BYTES {
         return Err(SpecError::new(
             "",
@@ -57,7 +69,7 @@ pub fn read_bytes(bytes: &[u8]) -> Result<schema::RawSpec, SpecError> {
         ));
     }
     let root = yaml::parse(text)?;
-    schema::read(&root)
+    schema::read(&root, base)
 }
 
 pub mod validate;
@@ -93,10 +105,23 @@ pub fn load(path: &std::path::Path) -> Result<(crate::problem::Problem, Analysis
             "check the path of the spec file",
         )
     })?;
-    load_bytes(&bytes)
+    load_bytes_in(&bytes, Some(folder_of(path)))
+}
+
+/// The folder of a spec file, against which its data files are found.
+pub fn folder_of(path: &std::path::Path) -> &std::path::Path {
+    path.parent().unwrap_or(std::path::Path::new(""))
 }
 
 /// [`load`] for spec text already in memory (used by `mpc!` and the tests).
 pub fn load_bytes(bytes: &[u8]) -> Result<(crate::problem::Problem, Analysis), SpecError> {
-    validate::validate(read_bytes(bytes)?)
+    load_bytes_in(bytes, None)
+}
+
+/// [`load_bytes`] for a spec in the folder `base` (see [`read_bytes_in`]).
+pub fn load_bytes_in(
+    bytes: &[u8],
+    base: Option<&std::path::Path>,
+) -> Result<(crate::problem::Problem, Analysis), SpecError> {
+    validate::validate(read_bytes_in(bytes, base)?)
 }

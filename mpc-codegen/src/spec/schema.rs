@@ -9,6 +9,7 @@
 use nalgebra::{DMatrix, DVector};
 use std::collections::BTreeMap;
 
+use super::datafile::{self, DataFile};
 use super::error::{Loc, SpecError, Warning, num, shorten};
 use super::yaml::{Node, Value};
 use crate::problem::{
@@ -224,6 +225,8 @@ pub struct RawSpec {
     pub locs: BTreeMap<String, Loc>,
     /// Warnings found while reading.
     pub warnings: Vec<Warning>,
+    /// The data files the spec read (`trajectory.file`, `simulation.measured.file`).
+    pub files: Vec<DataFile>,
 }
 
 /// The disturbance model of `estimator.disturbance` as written.
@@ -395,6 +398,13 @@ fn index(path: &str, i: usize) -> String {
 struct Reader {
     locs: BTreeMap<String, Loc>,
     warnings: Vec<Warning>,
+    /// The spec's folder, against which data files are found (`None`: the spec was
+    /// not read from a file, and a `file` key is an error).
+    base: Option<std::path::PathBuf>,
+    /// The sample time, once read (a time column in seconds needs it).
+    dt: Option<f64>,
+    /// The data files read so far.
+    files: Vec<DataFile>,
 }
 
 type R<T> = Result<T, SpecError>;
@@ -802,7 +812,7 @@ fn required<'n>(
 }
 
 /// Read a located YAML tree into a [`RawSpec`].
-pub fn read(root: &Node) -> R<RawSpec> {
+pub fn read(root: &Node, base: Option<&std::path::Path>) -> R<RawSpec> {
     if matches!(root.value, Value::Null) {
         return Err(SpecError::new(
             "",
@@ -814,6 +824,9 @@ pub fn read(root: &Node) -> R<RawSpec> {
     let mut rd = Reader {
         locs: BTreeMap::new(),
         warnings: Vec::new(),
+        base: base.map(std::path::Path::to_path_buf),
+        dt: None,
+        files: Vec::new(),
     };
     let top = rd.mapping(root, "", TOP_KEYS)?;
 
@@ -1003,6 +1016,7 @@ pub fn read(root: &Node) -> R<RawSpec> {
         }
         None => None,
     };
+    rd.dt = dt;
     if continuous && dt.is_none() {
         let node = top.get("continuous").copied().unwrap_or(root);
         return err(
@@ -1198,6 +1212,7 @@ pub fn read(root: &Node) -> R<RawSpec> {
         measured_signal,
         locs: rd.locs,
         warnings: rd.warnings,
+        files: rd.files,
     })
 }
 
@@ -1769,65 +1784,65 @@ fn read_signal(rd: &mut Reader, node: &Node, kind: &SignalKind, len: usize) -> R
     let path = kind.path;
     let (dim, point) = (kind.dim, kind.point);
     let keys: &[&str] = if kind.preview {
-        &["points", "hold", "times", "interpolate", "preview"]
+        &["points", "file", "hold", "times", "interpolate", "preview"]
     } else {
-        &["points", "hold", "times", "interpolate"]
+        &["points", "file", "hold", "times", "interpolate"]
     };
     let tm = rd.mapping(node, path, keys)?;
     let points_path = join(path, "points");
-    let Some(pn) = tm.get("points") else {
-        return err(
-            &points_path,
-            node,
-            format!("{} needs `points`", kind.a_signal),
-            format!(
-                "add points: [[..], ..], each a list of {dim} = {}",
-                count(len, point)
-            ),
-        );
-    };
-    let items = rd.list(pn, &points_path, &format!("a list of {point}s"))?;
-    if items.is_empty() {
-        return err(
-            &points_path,
-            pn,
-            format!("{} has no points", kind.the_signal),
-            kind.empty_hint,
-        );
-    }
-    if items.len() > MAX_TRAJECTORY_POINTS {
-        return err(
-            &points_path,
-            pn,
-            format!(
-                "{} points is more than the limit of {MAX_TRAJECTORY_POINTS}",
-                items.len()
-            ),
-            "use fewer points (linear interpolation between them)",
-        );
-    }
-    let mut points = Vec::with_capacity(items.len());
-    for (i, it) in items.iter().enumerate() {
-        let ipath = index(&points_path, i);
-        if len == 1 && it.as_f64().is_some() {
-            points.push(rd.vector(it, &ipath, 1, false)?);
-        } else if let Value::Seq(_) = it.value {
-            points.push(rd.vector(it, &ipath, len, false)?);
-        } else {
+    let (points, file_starts) = match (tm.get("points"), tm.get("file")) {
+        (Some(_), Some(f)) => {
             return err(
-                &ipath,
-                it,
-                format!(
-                    "a {point} is a list of {dim} = {}, found {}",
-                    count(len, "number"),
-                    describe(it)
-                ),
-                format!("write e.g. [{}]", vec!["0.0"; len].join(", ")),
+                &join(path, "file"),
+                f,
+                "give either points or file, not both",
+                "remove one of them",
             );
         }
-    }
+        (None, Some(f)) => {
+            let table = read_signal_file(rd, f, kind, len)?;
+            if let Some(tn) = tm.get("times").filter(|_| table.starts.is_some()) {
+                return err(
+                    &join(path, "times"),
+                    tn,
+                    "the file's time column already gives the start of each row",
+                    "remove times (or the file's time column)",
+                );
+            }
+            if let Some(tn) = tm.get("times") {
+                return err(
+                    &join(path, "times"),
+                    tn,
+                    "times cannot be given for the rows of a file",
+                    "add a first column named t (seconds) or step to the file instead, with a header row",
+                );
+            }
+            if let Some(h) = tm.get("hold").filter(|_| table.starts.is_some()) {
+                return err(
+                    &join(path, "hold"),
+                    h,
+                    "the file's time column already gives the start of each row",
+                    "remove hold (or the file's time column)",
+                );
+            }
+            (table.points, table.starts)
+        }
+        (Some(pn), None) => (read_points(rd, pn, kind, len)?, None),
+        (None, None) => {
+            return err(
+                &points_path,
+                node,
+                format!("{} needs `points` (or `file`)", kind.a_signal),
+                format!(
+                    "add points: [[..], ..], each a list of {dim} = {}, or file: <name>.csv",
+                    count(len, point)
+                ),
+            );
+        }
+    };
     let times_path = join(path, "times");
     let starts: Vec<u64> = match (tm.get("hold"), tm.get("times")) {
+        _ if file_starts.is_some() => file_starts.unwrap_or_default(),
         (Some(h), Some(_)) => {
             return err(
                 &times_path,
@@ -1923,6 +1938,109 @@ fn read_signal(rd: &mut Reader, node: &Node, kind: &SignalKind, len: usize) -> R
         interpolate,
         preview,
     })
+}
+
+/// The `points` list of a signal (each of `len` numbers).
+fn read_points(rd: &mut Reader, pn: &Node, kind: &SignalKind, len: usize) -> R<Vec<DVector<f64>>> {
+    let (dim, point) = (kind.dim, kind.point);
+    let points_path = join(kind.path, "points");
+    let items = rd.list(pn, &points_path, &format!("a list of {point}s"))?;
+    if items.is_empty() {
+        return err(
+            &points_path,
+            pn,
+            format!("{} has no points", kind.the_signal),
+            kind.empty_hint,
+        );
+    }
+    if items.len() > MAX_TRAJECTORY_POINTS {
+        return err(
+            &points_path,
+            pn,
+            format!(
+                "{} points is more than the limit of {MAX_TRAJECTORY_POINTS}",
+                items.len()
+            ),
+            "use fewer points (linear interpolation between them)",
+        );
+    }
+    let mut points = Vec::with_capacity(items.len());
+    for (i, it) in items.iter().enumerate() {
+        let ipath = index(&points_path, i);
+        if len == 1 && it.as_f64().is_some() {
+            points.push(rd.vector(it, &ipath, 1, false)?);
+        } else if let Value::Seq(_) = it.value {
+            points.push(rd.vector(it, &ipath, len, false)?);
+        } else {
+            return err(
+                &ipath,
+                it,
+                format!(
+                    "a {point} is a list of {dim} = {}, found {}",
+                    count(len, "number"),
+                    describe(it)
+                ),
+                format!("write e.g. [{}]", vec!["0.0"; len].join(", ")),
+            );
+        }
+    }
+    Ok(points)
+}
+
+/// The `file` of a signal: a CSV file relative to the spec's folder (REFERENCE §1),
+/// read by [`datafile::parse`]; recorded in the reader's files.
+fn read_signal_file(
+    rd: &mut Reader,
+    f: &Node,
+    kind: &SignalKind,
+    len: usize,
+) -> R<datafile::Table> {
+    let key = join(kind.path, "file");
+    rd.note(&key, f);
+    let Some(written) = f.as_str().filter(|s| !s.trim().is_empty()) else {
+        return err(
+            &key,
+            f,
+            format!("expected the name of a CSV file, found {}", describe(f)),
+            "write e.g. file: reference.csv (relative to the spec's folder)",
+        );
+    };
+    let Some(base) = rd.base.clone() else {
+        return err(
+            &key,
+            f,
+            "a data file needs the spec's folder, but this spec was not read from a file",
+            "compile the spec from its file (mpc-gen check spec.yaml), or write the points in the spec",
+        );
+    };
+    let path = base.join(written);
+    let located = |e: datafile::DataError| SpecError::new(&key, f.loc, e.message, e.hint);
+    let text = datafile::read_text(&path, written).map_err(located)?;
+    let entry = if kind.dim == "p" {
+        "output"
+    } else {
+        "measured disturbance"
+    };
+    let table = datafile::parse(
+        &text,
+        &datafile::Shape {
+            name: written,
+            width: len,
+            dim: kind.dim,
+            entry,
+            dt: rd.dt,
+            max_rows: MAX_TRAJECTORY_POINTS,
+            max_step: MAX_STEP_INDEX,
+        },
+    )
+    .map_err(located)?;
+    rd.files.push(DataFile {
+        key,
+        written: written.to_owned(),
+        path,
+        lines: table.lines.clone(),
+    });
+    Ok(table)
 }
 
 /// A step disturbance `{at, value}` of `simulation.disturbance` (`len` values).

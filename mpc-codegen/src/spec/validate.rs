@@ -391,14 +391,14 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
         let mut rhs = DVector::zeros(n + p);
         rhs.rows_mut(n, p).copy_from(r);
         let residual = (&tmat * &z - rhs).norm() / r.norm().max(1.0);
-        let path = format!("trajectory.points[{i}]");
+        let (path, pre) = super::datafile::point_site(&raw.files, "trajectory", i);
         if raw.trajectory.is_some() && i < 1000 {
             if residual > TARGET_RESIDUAL_RTOL {
                 warnings.push(Warning {
                     path: path.clone(),
                     loc: raw.loc(&path),
                     message: format!(
-                        "this setpoint has no exact steady state (relative residual {residual:.2e}): y will settle with an offset"
+                        "{pre}this setpoint has no exact steady state (relative residual {residual:.2e}): y will settle with an offset"
                     ),
                 });
             }
@@ -409,7 +409,7 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
                             path: path.clone(),
                             loc: raw.loc(&path),
                             message: format!(
-                                "this setpoint cannot be held within the input bounds: its steady input u{j} = {} is outside [{}, {}]",
+                                "{pre}this setpoint cannot be held within the input bounds: its steady input u{j} = {} is outside [{}, {}]",
                                 fixed6(us[j]), num(ub.min[j]), num(ub.max[j])
                             ),
                         });
@@ -423,7 +423,7 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
                             path: path.clone(),
                             loc: raw.loc(&path),
                             message: format!(
-                                "this setpoint's steady state x{j} = {} is outside the state bounds [{}, {}]",
+                                "{pre}this setpoint's steady state x{j} = {} is outside the state bounds [{}, {}]",
                                 fixed6(xs[j]), num(xb.min[j]), num(xb.max[j])
                             ),
                         });
@@ -447,7 +447,7 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
                     continue;
                 }
                 let (at, what) = match &raw.trajectory {
-                    Some(_) => (path.clone(), "this setpoint's".to_owned()),
+                    Some(_) => (path.clone(), format!("{pre}this setpoint's")),
                     None => {
                         let side = if ys[j] < yb.min[j] { "min" } else { "max" };
                         (
@@ -574,6 +574,7 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
             measured: raw.measured_signal.clone(),
         },
         codegen: raw.codegen,
+        data_files: raw.files.clone(),
     };
     let analysis = Analysis {
         controllability,
