@@ -6,7 +6,17 @@
 # |roll|, |pitch| <= pi/6 and z >= -1. Weights Q = diag(0, 0, 10, 10, 10, 10, 0, 0, 0,
 # 5, 5, 5), R = 0.1 I, N = 10. Outputs x, y, z and yaw; closed loop: climb by 1 m with
 # a 1 rad yaw turn, then a 2 m sideways move (thrust and attitude limits active).
+# The names and units label check's report, the figures and the emitted comments.
 name: quadcopter
+dt: 0.1
+names:
+  x: [roll, pitch, yaw, x position, y position, height, roll rate, pitch rate, yaw rate,
+      x speed, y speed, climb rate]
+  u: [thrust 1, thrust 2, thrust 3, thrust 4]
+  y: [x position, y position, height, yaw]
+units:
+  x: [rad, rad, rad, m, m, m, rad/s, rad/s, rad/s, m/s, m/s, m/s]
+  y: [m, m, m, rad]
 A: [[1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.1, 0.0, 0.0, 0.0, 0.0, 0.0],
     [0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.1, 0.0, 0.0, 0.0, 0.0],
     [0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.1, 0.0, 0.0, 0.0],

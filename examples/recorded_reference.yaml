@@ -9,6 +9,8 @@
 #   dF/dt = 2 u - 2 F      u: commanded force [kN], first-order actuator lag
 name: recorded_reference
 dt: 0.1
+names: {x: [speed, force], u: [force command], y: [speed]}
+units: {x: [m/s, kN], u: [kN], y: [m/s]}
 continuous: true
 A: [[-0.05, 1.0], [0.0, -2.0]]
 B: [[0.0], [2.0]]

@@ -15,8 +15,16 @@
 //!   step for `output`);
 //! * with measured disturbances (REFERENCE §5), one panel with every component of `v`,
 //!   held over each step as the plant sees it;
+//! * one panel per other state with a finite bound in `constraints.x` (the plant's
+//!   `x_i` under its bounds), so that every constrained state is seen;
 //! * one panel per input `u_i`, drawn as the zero-order hold it is (`u(k)` holds
-//!   from `t_k` to `t_{k+1}`), with finite input bounds;
+//!   from `t_k` to `t_{k+1}`), with finite input bounds; where a move bound
+//!   (`constraints.du`) binds, the step's riser from `u(k-1)` to `u(k)` is drawn thick
+//!   in the bounds' colour;
+//! * bounds are drawn over the signals, so a bound that coincides with a reference
+//!   stays visible; the spec's names and units (REFERENCE §1 `names`, `units`) label
+//!   the panel titles, axes and legends; the title says when the simulated plant
+//!   differs from the model;
 //! * steps whose controller status is not 0 marked with small triangles at the
 //!   foot of the input panels (orange: usable but not optimal, red: error);
 //! * time in seconds on the x axis when the problem has a sample time, else the
@@ -56,8 +64,10 @@ const FAMILY: &str = "sans-serif";
 const WIDTH: u32 = 1100;
 const TITLE_HEIGHT: u32 = 56;
 const PANEL_HEIGHT: u32 = 230;
-/// Room on the right of each panel for its legend.
-const LEGEND_WIDTH: u32 = 170;
+/// Room on the right of each panel for its legend (22 characters of text).
+const LEGEND_WIDTH: u32 = 190;
+/// Longest legend text, in characters (longer ones, from long signal names, are cut).
+const LEGEND_CHARS: usize = 22;
 /// Beyond this many samples the output line carries no per-sample dots.
 const MAX_DOTS: usize = 120;
 /// Plotted magnitudes are clamped to this, so ranges and pixels stay finite.
@@ -274,6 +284,8 @@ enum Kind {
     Output,
     /// Plant states the outputs read against their estimates x̂ (REFERENCE §5).
     Estimate,
+    /// Plant states with finite bounds (`constraints.x`) that no estimate panel shows.
+    State,
     /// The disturbance estimate d̂ (REFERENCE §5), every component in one panel.
     Disturbance,
     /// The measured disturbance v (REFERENCE §5), every component in one panel.
@@ -287,7 +299,7 @@ impl Kind {
     fn symbol(self) -> &'static str {
         match self {
             Kind::Output => "y",
-            Kind::Estimate => "x",
+            Kind::Estimate | Kind::State => "x",
             Kind::Disturbance => "dhat",
             Kind::Measured => "v",
             Kind::Input => "u",
@@ -299,6 +311,7 @@ impl Kind {
         match self {
             Kind::Output | Kind::Estimate => 0,
             Kind::Input => 1,
+            Kind::State => 2,
             Kind::Disturbance => 2,
             Kind::Measured => 4,
         }
@@ -322,6 +335,8 @@ struct Contents {
     /// The states the outputs read (a non-zero column of C), when the problem has an
     /// estimator and the trace carries its estimate; else empty.
     estimated: Vec<usize>,
+    /// The states with a finite bound in `constraints.x` that `estimated` does not hold.
+    constrained: Vec<usize>,
     /// Number of disturbance states nd, when the trace carries the estimate; else 0.
     disturbances: usize,
     /// Number of measured disturbances nv, when the trace carries v; else 0.
@@ -342,9 +357,18 @@ impl Contents {
             .filter(|&j| problem.c.column(j).iter().any(|&c| c != 0.0))
             .collect();
         let has_v = nv > 0 && trace.rows.iter().any(|r| r.v.len() == nv);
+        let estimated: Vec<usize> = if has_estimate { read } else { Vec::new() };
+        let constrained = match &problem.constraints.x {
+            Some(b) => (0..n.min(b.min.len()).min(b.max.len()))
+                .filter(|&i| b.min[i].is_finite() || b.max[i].is_finite())
+                .filter(|i| !estimated.contains(i))
+                .collect(),
+            None => Vec::new(),
+        };
         Contents {
             outputs: problem.ny(),
-            estimated: if has_estimate { read } else { Vec::new() },
+            estimated,
+            constrained,
             disturbances: if has_estimate { nd } else { 0 },
             measured: if has_v { nv } else { 0 },
             inputs: problem.nu(),
@@ -428,10 +452,16 @@ impl<'a> Figure<'a> {
     ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
         root.fill(&WHITE)?;
         let (head, body) = root.split_vertically(TITLE_HEIGHT);
-        let title = self
-            .title
-            .clone()
-            .unwrap_or_else(|| format!("{}: closed loop", self.problem.name));
+        let title = self.title.clone().unwrap_or_else(|| {
+            if self.plant_differs() {
+                format!(
+                    "{}: closed loop, the plant differs from the model",
+                    self.problem.name
+                )
+            } else {
+                format!("{}: closed loop", self.problem.name)
+            }
+        });
         head.draw(&Text::new(
             title,
             (14, 8),
@@ -454,6 +484,25 @@ impl<'a> Figure<'a> {
             self.draw_panel(area, panel, i == last, panel.kind == marks_on)?;
         }
         Ok(())
+    }
+
+    /// Whether the simulated plant (`simulation.plant`) is not the model.
+    fn plant_differs(&self) -> bool {
+        let (p, sim) = (self.problem, &self.problem.simulation);
+        sim.plant_a != p.a || sim.plant_b != p.b
+    }
+
+    /// `y0 speed [m/s]`: signal `i` of the group `sym` with the spec's name and unit.
+    fn text(&self, sym: &str, i: usize) -> String {
+        self.problem.labels.text(sym, i)
+    }
+
+    /// Signal `i` of `sym` in a legend: the spec's name (shortened to fit), else `y0`.
+    fn tag(&self, sym: &str, i: usize) -> String {
+        match self.problem.labels.name(sym, i) {
+            Some(name) => crate::spec::error::shorten(name, 16),
+            None => format!("{sym}{i}"),
+        }
     }
 
     /// Steps, horizon, solver summary and the unmeasured disturbances of the loop.
@@ -509,7 +558,7 @@ impl<'a> Figure<'a> {
         let v = match kind {
             Kind::Output => row.y.get(i).copied(),
             Kind::Input => row.u.get(i).copied(),
-            Kind::Estimate => row.x.get(i).copied(),
+            Kind::Estimate | Kind::State => row.x.get(i).copied(),
             Kind::Disturbance => self
                 .estimate(k)
                 .and_then(|e| e.get(self.problem.nx() + i))
@@ -530,7 +579,7 @@ impl<'a> Figure<'a> {
                 let on = self.trace.rows[k].k >= w.at;
                 w.value.get(i).map(|&v| if on { v } else { 0.0 })
             }),
-            Kind::Measured | Kind::Input => None,
+            Kind::Measured | Kind::Input | Kind::State => None,
         };
         v.filter(|v| v.is_finite()).map(clamp)
     }
@@ -555,7 +604,7 @@ impl<'a> Figure<'a> {
         let group = match kind {
             Kind::Output => self.problem.constraints.y.as_ref(),
             Kind::Input => self.problem.constraints.u.as_ref(),
-            Kind::Estimate => self.problem.constraints.x.as_ref(),
+            Kind::Estimate | Kind::State => self.problem.constraints.x.as_ref(),
             Kind::Disturbance | Kind::Measured => None,
         };
         let Some(b) = group else {
@@ -620,14 +669,18 @@ impl<'a> Figure<'a> {
                     "input"
                 };
                 match signals {
-                    [i] => format!("{what} {sym}{i}"),
+                    [i] => format!("{what} {}", self.text(sym, *i)),
                     [first, .., last] if panel.shared => {
                         format!("{what}s {sym}{first}..{sym}{last} {shared}")
                     }
                     _ => format!("{what}s"),
                 }
             }
-            (Kind::Estimate, [i]) => format!("state x{i}: plant and estimate"),
+            (Kind::Estimate, [i]) => format!("state {}: plant and estimate", self.text(sym, *i)),
+            (Kind::State, [i]) => format!("state {} (constrained)", self.text(sym, *i)),
+            (Kind::State, signals) => {
+                format!("constrained states {} {shared}", names(sym, signals))
+            }
             (Kind::Estimate, signals) => {
                 format!("states {} and estimates {shared}", names(sym, signals))
             }
@@ -649,12 +702,20 @@ impl<'a> Figure<'a> {
         }
     }
 
-    /// The label of the panel's y axis.
-    fn y_desc(panel: &Panel) -> String {
+    /// The label of the panel's y axis: the signal with its name and unit, or the
+    /// group's symbol with the unit its signals share.
+    fn y_desc(&self, panel: &Panel) -> String {
         let sym = panel.kind.symbol();
+        let labels = &self.problem.labels;
         match (panel.kind, panel.signals.as_slice()) {
             (Kind::Disturbance | Kind::Measured, [_, _, ..]) => String::from(sym),
-            (_, [i]) => format!("{sym}{i}"),
+            (_, [i]) => self.text(sym, *i),
+            (_, [first, rest @ ..]) => match labels.unit(sym, *first) {
+                Some(u) if rest.iter().all(|&i| labels.unit(sym, i) == Some(u)) => {
+                    format!("{sym} [{u}]")
+                }
+                _ => String::from(sym),
+            },
             _ => String::from(sym),
         }
     }
@@ -691,9 +752,11 @@ impl<'a> Figure<'a> {
         let (y_lo, y_hi) = self.y_range(panel);
         let mut chart = self.draw_axes(area, panel, bottom, (y_lo, y_hi))?;
         let mut legend = Vec::new();
-        let bounds = self.draw_bounds(&mut chart, panel)?;
+        // The signals first, the bounds over them: a bound that coincides with a
+        // reference (or an output resting on it) stays visible.
         let steady = self.draw_steady(&mut chart, panel)?;
         self.draw_signals(&mut chart, panel, &mut legend)?;
+        let bounds = self.draw_bounds(&mut chart, panel)?;
         legend.extend(bounds);
         legend.extend(steady);
         if marks {
@@ -742,7 +805,7 @@ impl<'a> Figure<'a> {
         let span = y_hi - y_lo;
         let y_fmt = move |v: &f64| tick(snap_zero(*v, span));
         let mut mesh = chart.configure_mesh();
-        mesh.y_desc(Self::y_desc(panel))
+        mesh.y_desc(self.y_desc(panel))
             .x_labels(12)
             .y_labels(6)
             .light_line_style(RGBColor(240, 240, 240))
@@ -772,6 +835,7 @@ impl<'a> Figure<'a> {
             match panel.kind {
                 Kind::Output => self.draw_output(chart, i, color, single, legend)?,
                 Kind::Estimate => self.draw_estimate(chart, i, color, legend)?,
+                Kind::State => self.draw_state(chart, i, color, legend)?,
                 Kind::Disturbance => self.draw_disturbance(chart, i, color, single, legend)?,
                 Kind::Measured => self.draw_measured(chart, i, color, legend)?,
                 Kind::Input => self.draw_input(chart, i, color, legend)?,
@@ -811,7 +875,7 @@ impl<'a> Figure<'a> {
         };
         chart.draw_series(segments.into_iter().map(|s| PathElement::new(s, style)))?;
         chart.draw_series(dots.into_iter().map(|p| Circle::new(p, 2, color.filled())))?;
-        legend.push(Entry::Line(format!("y{i} (output)"), style));
+        legend.push(Entry::Line(format!("{} (output)", self.tag("y", i)), style));
         legend.push(Entry::Dashed(format!("r{i} (reference)"), ref_style));
         Ok(())
     }
@@ -835,7 +899,7 @@ impl<'a> Figure<'a> {
                 .into_iter()
                 .map(|s| DashedPathElement::new(s, 8, 5, estimate)),
         )?;
-        legend.push(Entry::Line(format!("x{i} (plant)"), plant));
+        legend.push(Entry::Line(format!("{} (plant)", self.tag("x", i)), plant));
         legend.push(Entry::Dashed(format!("xhat{i} (estimate)"), estimate));
         Ok(())
     }
@@ -902,7 +966,65 @@ impl<'a> Figure<'a> {
         let style = color.stroke_width(2);
         let segments = self.staircase(|k| self.value(Kind::Input, i, k));
         chart.draw_series(segments.into_iter().map(|s| PathElement::new(s, style)))?;
-        legend.push(Entry::Line(format!("u{i} (held)"), style));
+        legend.push(Entry::Line(format!("{} (held)", self.tag("u", i)), style));
+        // Where a move bound binds, the step's riser from u(k-1) to u(k) is drawn over
+        // the staircase in the bounds' colour.
+        let risers = self.binding_moves(i);
+        if !risers.is_empty() {
+            let limit = BOUND_COLOR.stroke_width(3);
+            chart.draw_series(
+                risers
+                    .into_iter()
+                    .map(|(x, a, b)| PathElement::new(vec![(x, a), (x, b)], limit)),
+            )?;
+            legend.push(Entry::Line(
+                format!("{} move at limit", self.tag("u", i)),
+                limit,
+            ));
+        }
+        Ok(())
+    }
+
+    /// The steps at which input `i`'s move u(k) - u(k-1) lies on a finite bound of
+    /// `constraints.du` (within 1e-6 relative): (x_k, u(k-1), u(k)), clamped, for the
+    /// moves that are not zero. u(-1) is `simulation.u_prev`.
+    fn binding_moves(&self, i: usize) -> Vec<(f64, f64, f64)> {
+        let Some(du) = self.problem.constraints.du.as_ref() else {
+            return Vec::new();
+        };
+        let (Some(&lo), Some(&hi)) = (du.min.get(i), du.max.get(i)) else {
+            return Vec::new();
+        };
+        let on = |delta: f64, b: f64| b.is_finite() && (delta - b).abs() <= 1e-6 * b.abs().max(1.0);
+        let mut prev = self.problem.simulation.u_prev.get(i).copied();
+        let mut out = Vec::new();
+        for (k, row) in self.trace.rows.iter().enumerate() {
+            let cur = row.u.get(i).copied();
+            if let (Some(a), Some(b)) = (prev, cur)
+                && a.is_finite()
+                && b.is_finite()
+                && b != a
+                && (on(b - a, hi) || on(b - a, lo))
+            {
+                out.push((self.xs[k], clamp(a), clamp(b)));
+            }
+            prev = cur;
+        }
+        out
+    }
+
+    /// A constrained state x_i of the plant (solid), under its bounds.
+    fn draw_state<DB: DrawingBackend>(
+        &self,
+        chart: &mut Chart<'_, DB>,
+        i: usize,
+        color: RGBColor,
+        legend: &mut Vec<Entry>,
+    ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+        let style = color.stroke_width(2);
+        let segments = self.line(|k| self.value(Kind::State, i, k));
+        chart.draw_series(segments.into_iter().map(|s| PathElement::new(s, style)))?;
+        legend.push(Entry::Line(format!("{} (plant)", self.tag("x", i)), style));
         Ok(())
     }
 
@@ -930,7 +1052,7 @@ impl<'a> Figure<'a> {
         )?;
         let sym = panel.kind.symbol();
         let label = match panel.signals.as_slice() {
-            [i] => format!("{sym}{i} bounds"),
+            [i] => format!("{} bounds", self.tag(sym, *i)),
             _ => format!("{sym} bounds"),
         };
         Ok(Some(Entry::Line(label, style)))
@@ -1094,7 +1216,7 @@ fn draw_legend<DB: DrawingBackend>(
             }
         };
         area.draw(&Text::new(
-            label.as_str(),
+            crate::spec::error::shorten(label, LEGEND_CHARS),
             (tx, y),
             font.pos(Pos::new(HPos::Left, VPos::Center)),
         ))?;
@@ -1118,22 +1240,28 @@ type Chart<'a, DB> = ChartContext<
 >;
 
 /// The panels for `contents`, top to bottom: outputs, the states the outputs read
-/// with their estimates, the disturbance estimate, the measured disturbances, inputs.
+/// with their estimates, the other constrained states, the disturbance estimate, the
+/// measured disturbances, inputs.
 ///
 /// At most [`MAX_PANELS`]: d̂ and v take one panel each (all their components), every
-/// other group with signals at least one; the rest goes to outputs and inputs in turn
-/// (outputs first), then to the state estimates. A group with more signals than
+/// other group with signals at least one; the rest goes to outputs, constrained states
+/// and inputs in turn (in that order), then to the state estimates. A group with more signals than
 /// panels carries the rest on its last panel. Without REFERENCE §5 signals this is one
 /// panel per output and input while they fit, else at least half the panels for the
 /// inputs they need and the rest for the outputs.
 fn layout(contents: &Contents) -> Vec<Panel> {
     let singles = usize::from(contents.disturbances > 0) + usize::from(contents.measured > 0);
-    let wants = [contents.outputs, contents.estimated.len(), contents.inputs];
+    let wants = [
+        contents.outputs,
+        contents.estimated.len(),
+        contents.inputs,
+        contents.constrained.len(),
+    ];
     let mut got = wants.map(|w| w.min(1));
     let mut left = MAX_PANELS.saturating_sub(singles + got.iter().sum::<usize>());
     while left > 0 {
         let before = left;
-        for g in [0, 2] {
+        for g in [0, 3, 2] {
             if left > 0 && got[g] < wants[g] {
                 got[g] += 1;
                 left -= 1;
@@ -1149,6 +1277,7 @@ fn layout(contents: &Contents) -> Vec<Panel> {
     let inputs: Vec<usize> = (0..contents.inputs).collect();
     let mut panels = group(Kind::Output, &outputs, got[0]);
     panels.extend(group(Kind::Estimate, &contents.estimated, got[1]));
+    panels.extend(group(Kind::State, &contents.constrained, got[3]));
     for (kind, n) in [
         (Kind::Disturbance, contents.disturbances),
         (Kind::Measured, contents.measured),
@@ -1320,6 +1449,7 @@ mod tests {
                 max_iter: 50,
             },
             data_files: Vec::new(),
+            labels: Default::default(),
         }
     }
 
@@ -1397,6 +1527,83 @@ mod tests {
             "u0",
             "r0 (reference)",
             "u0 bounds",
+        ] {
+            assert!(svg.contains(text), "SVG lacks {text:?}");
+        }
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    /// Issue 17, item 7: names and units label titles, axes and legends; a panel for
+    /// every constrained state; binding move limits drawn; bounds over the reference;
+    /// the title says when the plant is not the model.
+    #[test]
+    fn figures_explain_themselves() {
+        use crate::problem::{Label, Labels};
+        let dir = temp_dir("explain");
+        let mut p = problem(Some(0.1));
+        let svg_of = |p: &Problem, t: &Trace, name: &str| {
+            String::from_utf8(plot_ok(p, t, &dir.join(name))).unwrap()
+        };
+        let t = trace(&p, 50);
+        // The plant of `problem` is the model: no mention.
+        let plain = svg_of(&p, &t, "plain.svg");
+        assert!(!plain.contains("plant differs"), "plain title");
+        // Bounds are drawn over the reference: the first bound-coloured stroke comes
+        // after the first reference-coloured one in the output panel.
+        let (bound, reference) = ("#C81E1E", "#282828");
+        let first = |s: &str, c: &str| s.find(c).unwrap_or(usize::MAX);
+        assert!(
+            first(&plain, reference) < first(&plain, bound),
+            "the bounds are drawn under the reference"
+        );
+        p.labels = Labels {
+            x: vec![Label {
+                name: "speed".into(),
+                unit: "m/s".into(),
+            }],
+            u: vec![Label {
+                name: "throttle".into(),
+                unit: String::new(),
+            }],
+            y: vec![Label {
+                name: "speed".into(),
+                unit: "m/s".into(),
+            }],
+        };
+        p.simulation.plant_a = DMatrix::from_element(1, 1, 0.8);
+        p.constraints.x = Some(Bounds {
+            min: DVector::from_element(1, -0.5),
+            max: DVector::from_element(1, f64::INFINITY),
+        });
+        p.constraints.du = Some(Bounds {
+            min: DVector::from_element(1, -0.05),
+            max: DVector::from_element(1, 0.05),
+        });
+        // A trace whose input ramps at the move limit for a few steps.
+        let mut t = trace(&p, 50);
+        p.simulation.u_prev = DVector::from_element(1, 0.0);
+        for (k, row) in t.rows.iter_mut().enumerate().take(6) {
+            row.u[0] = 0.05 * (k as f64 + 1.0);
+        }
+        let c = Contents::of(&p, &t);
+        assert_eq!(c.constrained, [0]);
+        assert_eq!(
+            layout(&c).iter().map(|p| p.kind).collect::<Vec<_>>(),
+            [Kind::Output, Kind::State, Kind::Input]
+        );
+        let f = Figure::new(&p, &t);
+        assert_eq!(f.binding_moves(0).len(), 6);
+        let svg = svg_of(&p, &t, "labelled.svg");
+        for text in [
+            "closed loop, the plant differs from the model",
+            "output y0 speed [m/s]",
+            "y0 speed [m/s]",
+            "speed (output)",
+            "state x0 speed [m/s] (constrained)",
+            "input u0 throttle",
+            "throttle (held)",
+            "throttle move at limit",
+            "throttle bounds",
         ] {
             assert!(svg.contains(text), "SVG lacks {text:?}");
         }
@@ -1539,7 +1746,8 @@ mod tests {
 
     /// The SVGs of specs without REFERENCE §5 keys are byte for byte the figures drawn
     /// before §5 was added to the plot (hashes taken from that version). A deliberate
-    /// change of the figure updates these numbers.
+    /// change of the figure updates these numbers (last: issue 17, item 7, bounds drawn
+    /// over the signals and a wider legend).
     #[test]
     fn figures_without_section5_are_byte_identical() {
         let dir = temp_dir("pinned");
@@ -1552,9 +1760,9 @@ mod tests {
         assert_eq!(
             [fnv(&a), fnv(&b), fnv(&c)],
             [
-                0x41c2_f5ff_2eac_5388,
-                0x0a3c_b6fd_bca0_bd11,
-                0xe44e_177e_e86d_6737
+                0x00b5_ab0b_6905_e9b2,
+                0x3a0f_1c81_8cef_81db,
+                0x4beb_50e4_06a5_ac15
             ]
         );
         std::fs::remove_dir_all(dir).unwrap();
@@ -1629,6 +1837,7 @@ mod tests {
         assert_eq!(
             c,
             Contents {
+                constrained: Vec::new(),
                 outputs: 1,
                 estimated: vec![0],
                 disturbances: 1,
@@ -1679,6 +1888,7 @@ mod tests {
     fn section5_layout_stays_within_the_panel_budget() {
         use Kind::*;
         let big = Contents {
+            constrained: Vec::new(),
             outputs: 6,
             estimated: vec![0, 2, 3, 5, 7, 8],
             disturbances: 6,
@@ -1711,6 +1921,7 @@ mod tests {
         assert!(l[2].shared && l[3].shared && l[7].shared && !l[1].shared && !l[6].shared);
         // Outputs and inputs are served before the state estimates.
         let l = layout(&Contents {
+            constrained: Vec::new(),
             outputs: 2,
             estimated: vec![0, 1, 2, 3, 4],
             disturbances: 2,

@@ -353,6 +353,90 @@ pub struct Problem {
     /// The data files the spec read (REFERENCE §1 `trajectory.file`): their contents are
     /// part of the controller, so a build that embeds it depends on them.
     pub data_files: Vec<crate::spec::datafile::DataFile>,
+    /// Names and units of the states, inputs and outputs (REFERENCE §1 `names`, `units`):
+    /// for `check`, the figures and the comments of the emitted code only.
+    pub labels: Labels,
+}
+
+/// The name and unit of one state, input or output; empty when the spec gives none.
+/// Validated text (REFERENCE §1 `names`): no control or invisible format characters, at
+/// most [`Label::MAX_CHARS`] characters. Emitters still pass it through their own
+/// comment sanitiser.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Label {
+    /// The name, e.g. `speed`.
+    pub name: String,
+    /// The unit, e.g. `m/s`.
+    pub unit: String,
+}
+
+impl Label {
+    /// Longest name or unit, in characters.
+    pub const MAX_CHARS: usize = 40;
+
+    /// ` speed [m/s]`, ` speed`, ` [m/s]` or empty: what follows the symbol.
+    pub fn suffix(&self) -> String {
+        match (self.name.is_empty(), self.unit.is_empty()) {
+            (true, true) => String::new(),
+            (false, true) => format!(" {}", self.name),
+            (true, false) => format!(" [{}]", self.unit),
+            (false, false) => format!(" {} [{}]", self.name, self.unit),
+        }
+    }
+}
+
+/// Names and units of the signals (REFERENCE §1 `names`, `units`). Each list is empty
+/// when the spec names none of that group, else one entry per signal.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Labels {
+    /// One per state.
+    pub x: Vec<Label>,
+    /// One per input.
+    pub u: Vec<Label>,
+    /// One per output.
+    pub y: Vec<Label>,
+}
+
+impl Labels {
+    /// The group of the symbol `x`, `u` or `y` (empty for any other).
+    pub fn group(&self, sym: &str) -> &[Label] {
+        match sym {
+            "x" => &self.x,
+            "u" => &self.u,
+            "y" => &self.y,
+            _ => &[],
+        }
+    }
+
+    /// Signal `i` of the group `sym` (`x`, `u`, `y`), when the spec labels it.
+    pub fn get(&self, sym: &str, i: usize) -> Option<&Label> {
+        self.group(sym).get(i)
+    }
+
+    /// The name of signal `i`, when the spec gives one.
+    pub fn name(&self, sym: &str, i: usize) -> Option<&str> {
+        self.get(sym, i)
+            .map(|l| l.name.as_str())
+            .filter(|n| !n.is_empty())
+    }
+
+    /// The unit of signal `i`, when the spec gives one.
+    pub fn unit(&self, sym: &str, i: usize) -> Option<&str> {
+        self.get(sym, i)
+            .map(|l| l.unit.as_str())
+            .filter(|n| !n.is_empty())
+    }
+
+    /// `x0 speed [m/s]`: the symbol with the signal's name and unit, as given.
+    pub fn text(&self, sym: &str, i: usize) -> String {
+        let suffix = self.get(sym, i).map(Label::suffix).unwrap_or_default();
+        format!("{sym}{i}{suffix}")
+    }
+
+    /// Whether the spec labels nothing.
+    pub fn is_empty(&self) -> bool {
+        self.x.is_empty() && self.u.is_empty() && self.y.is_empty()
+    }
 }
 
 impl Problem {

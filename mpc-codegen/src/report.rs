@@ -292,6 +292,28 @@ pub fn json(problem: &Problem, an: &Analysis, qp: &ParametricQp) -> Value {
     o.insert("N".into(), json!(problem.horizon));
     o.insert("dt".into(), problem.dt.map_or(Value::Null, jnum));
     o.insert("continuous".into(), json!(problem.continuous));
+    // The spec's names and units (REFERENCE §1): only the groups it labels, one string
+    // per signal ("" where a name or unit is not given).
+    let l = &problem.labels;
+    if !l.is_empty() {
+        let mut names = serde_json::Map::new();
+        let mut units = serde_json::Map::new();
+        for (sym, group) in [("x", &l.x), ("u", &l.u), ("y", &l.y)] {
+            if group.is_empty() {
+                continue;
+            }
+            names.insert(
+                sym.into(),
+                json!(group.iter().map(|g| &g.name).collect::<Vec<_>>()),
+            );
+            units.insert(
+                sym.into(),
+                json!(group.iter().map(|g| &g.unit).collect::<Vec<_>>()),
+            );
+        }
+        o.insert("names".into(), Value::Object(names));
+        o.insert("units".into(), Value::Object(units));
+    }
     o.insert(
         "controllable".into(),
         json!(an.controllability.rank == an.controllability.full),
@@ -521,6 +543,21 @@ fn spec_text(o: &mut String, problem: &Problem, source: &str) {
         "\nmodel        n = {n} state(s), m = {m} input(s), p = {p} output(s), horizon N = {}{time}",
         problem.horizon
     );
+    // The spec's names and units (REFERENCE §1), one line per group that has them.
+    for (sym, what) in [("x", "states"), ("u", "inputs"), ("y", "outputs")] {
+        let group = problem.labels.group(sym);
+        if group.is_empty() {
+            continue;
+        }
+        let all: Vec<String> = (0..group.len())
+            .map(|i| problem.labels.text(sym, i))
+            .collect();
+        let _ = writeln!(
+            o,
+            "{what:<12} {}",
+            crate::spec::error::escape(&all.join(", "))
+        );
+    }
     let c = &problem.constraints;
     let mut groups = Vec::new();
     if c.u.as_ref().is_some_and(|b| !b.is_void()) {

@@ -522,6 +522,10 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<(String, String), EmitEr
     ctx.insert("nx", &d.nx);
     ctx.insert("nu", &d.nu);
     ctx.insert("ny", &d.ny);
+    // The spec's names and units (REFERENCE §1), made safe for a C comment.
+    ctx.insert("x_names", &super::signal_lines(problem, "x"));
+    ctx.insert("u_names", &super::signal_lines(problem, "u"));
+    ctx.insert("y_names", &super::signal_lines(problem, "y"));
     ctx.insert("horizon", &d.horizon);
     ctx.insert("window", &d.window);
     ctx.insert("nz", &d.nz);

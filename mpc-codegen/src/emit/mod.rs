@@ -110,6 +110,43 @@ pub enum GenerateError {
     C(String),
 }
 
+/// `text` safe inside a comment of the emitted code: a C block comment (`/* ... */`)
+/// and a Rust line comment. Spec labels are validated (no control characters), but
+/// every emitted comment that carries user text passes through here too: control
+/// characters become `?`, and `*/` and `/*` (which would end or open a C comment) get
+/// a space between their characters, repeatedly, until neither is left.
+pub fn comment_text(text: &str) -> String {
+    let mut out: String = text
+        .chars()
+        .map(|c| if c.is_control() { '?' } else { c })
+        .collect();
+    while out.contains("*/") || out.contains("/*") {
+        out = out.replace("*/", "* /").replace("/*", "/ *");
+    }
+    out
+}
+
+/// The lines naming each signal of the group `sym` (`x`, `u`, `y`) of `problem`, e.g.
+/// `x[0]: speed (m/s)`, made safe by [`comment_text`]; empty when the spec labels none
+/// of the group (REFERENCE §1 `names`, `units`).
+pub fn signal_lines(problem: &crate::problem::Problem, sym: &str) -> Vec<String> {
+    problem
+        .labels
+        .group(sym)
+        .iter()
+        .enumerate()
+        .map(|(i, l)| {
+            let name = if l.name.is_empty() { "-" } else { &l.name };
+            let unit = if l.unit.is_empty() {
+                String::new()
+            } else {
+                format!(" ({})", l.unit)
+            };
+            comment_text(&format!("{sym}[{i}]: {name}{unit}"))
+        })
+        .collect()
+}
+
 /// Bake the compiled problem and emit the requested files (in a fixed order).
 pub fn generate(
     compiled: &crate::pipeline::Compiled,

@@ -266,7 +266,7 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<String, EmitError> {
         },
     );
 
-    let prelude = module_prelude(&doc_top, &real_ty, [nx, nu, ny, horizon, window]);
+    let prelude = module_prelude(problem, &doc_top, &real_ty, [nx, nu, ny, horizon, window]);
     let fe = frontend_parts(problem, baked)?;
     let FrontendParts {
         consts: fe_consts,
@@ -533,8 +533,30 @@ fn step_shape(active: bool, takes_y: bool) -> (TokenStream, TokenStream, TokenSt
 
 /// The head both module kinds share: the module doc and lints, `Real` and the
 /// dimensions `[NX, NU, NY, N, WINDOW]`.
-fn module_prelude(doc_top: &str, real_ty: &TokenStream, dims: [usize; 5]) -> TokenStream {
+fn module_prelude(
+    problem: &Problem,
+    doc_top: &str,
+    real_ty: &TokenStream,
+    dims: [usize; 5],
+) -> TokenStream {
     let [nx_l, nu_l, ny_l, n_l, win_l] = dims.map(usize_lit);
+    // The spec's names and units (REFERENCE §1), one doc line per signal.
+    let docs = [
+        ("x", "Number of states."),
+        ("u", "Number of inputs."),
+        ("y", "Number of outputs."),
+    ]
+    .map(|(sym, head)| {
+        let lines = super::signal_lines(problem, sym);
+        let mut doc = vec![format!(" {head}")];
+        if !lines.is_empty() {
+            doc[0] = format!(" {}:", head.trim_end_matches('.'));
+            doc.push(String::new());
+            doc.extend(lines.iter().map(|l| format!(" * {l}")));
+        }
+        doc
+    });
+    let [x_doc, u_doc, y_doc] = docs;
     quote! {
         #![doc = #doc_top]
         #![forbid(unsafe_code)]
@@ -542,11 +564,11 @@ fn module_prelude(doc_top: &str, real_ty: &TokenStream, dims: [usize; 5]) -> Tok
 
         /// The scalar type of this controller.
         pub type Real = #real_ty;
-        /// Number of states.
+        #(#[doc = #x_doc])*
         pub const NX: usize = #nx_l;
-        /// Number of inputs.
+        #(#[doc = #u_doc])*
         pub const NU: usize = #nu_l;
-        /// Number of outputs.
+        #(#[doc = #y_doc])*
         pub const NY: usize = #ny_l;
         /// Prediction horizon.
         pub const N: usize = #n_l;
@@ -605,7 +627,7 @@ fn emit_gain_law(
          The module is `no_std`, allocates nothing, has no `unsafe` and cannot panic.",
         env!("CARGO_PKG_VERSION"),
     );
-    let prelude = module_prelude(&doc_top, &real_ty, [nx, nu, ny, horizon, window]);
+    let prelude = module_prelude(problem, &doc_top, &real_ty, [nx, nu, ny, horizon, window]);
     let fe = frontend_parts(problem, baked)?;
     let FrontendParts {
         consts: fe_consts,

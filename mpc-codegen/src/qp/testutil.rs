@@ -166,6 +166,7 @@ pub(crate) fn make_problem(
             max_iter: 100,
         },
         data_files: Vec::new(),
+        labels: Default::default(),
     }
 }
 

@@ -13,8 +13,8 @@ use super::datafile::{self, DataFile};
 use super::error::{Loc, SpecError, Warning, num, shorten};
 use super::yaml::{Node, Value};
 use crate::problem::{
-    Bounds, Codegen, Constraints, DisturbanceModel, Interpolate, Polyhedron, Scalar, Soft,
-    StepDisturbance, Terminal, Tracking, TrackingTerminal, Trajectory,
+    Bounds, Codegen, Constraints, DisturbanceModel, Interpolate, Label, Labels, Polyhedron, Scalar,
+    Soft, StepDisturbance, Terminal, Tracking, TrackingTerminal, Trajectory,
 };
 
 /// Most states n. Dense condensed matrices grow as (nN)²; beyond this a dense
@@ -227,6 +227,8 @@ pub struct RawSpec {
     pub warnings: Vec<Warning>,
     /// The data files the spec read (`trajectory.file`, `simulation.measured.file`).
     pub files: Vec<DataFile>,
+    /// `names` and `units` of the states, inputs and outputs.
+    pub labels: Labels,
 }
 
 /// The disturbance model of `estimator.disturbance` as written.
@@ -320,6 +322,8 @@ const TOP_KEYS: &[&str] = &[
     "estimator",
     "measured_disturbance",
     "tracking",
+    "names",
+    "units",
 ];
 
 /// Edit distance (Levenshtein) between two short strings.
@@ -1052,6 +1056,7 @@ pub fn read(root: &Node, base: Option<&std::path::Path>) -> R<RawSpec> {
             "shorten the horizon N, or bound fewer entries (.inf bounds give no rows)",
         );
     }
+    let labels = read_labels(&mut rd, top.get("names"), top.get("units"), [n, m, p])?;
     let mut trajectory = match traj {
         Some(tn) if !matches!(tn.value, Value::Null) => {
             Some(read_signal(&mut rd, tn, &REFERENCE, p)?)
@@ -1213,6 +1218,7 @@ pub fn read(root: &Node, base: Option<&std::path::Path>) -> R<RawSpec> {
         locs: rd.locs,
         warnings: rd.warnings,
         files: rd.files,
+        labels,
     })
 }
 
@@ -1938,6 +1944,135 @@ fn read_signal(rd: &mut Reader, node: &Node, kind: &SignalKind, len: usize) -> R
         interpolate,
         preview,
     })
+}
+
+/// `names` and `units` (REFERENCE §1): per group `x`, `u`, `y` a list of one string per
+/// signal (`dims` = [n, m, p]). A name is not empty; a unit may be (`""`: none). Both
+/// are at most [`Label::MAX_CHARS`] characters of visible text: a line break, a control
+/// character or an invisible format character (bidirectional overrides, zero-width
+/// characters) is an error, so that a label prints as written in a terminal, a figure
+/// or a comment of the emitted code.
+fn read_labels(
+    rd: &mut Reader,
+    names: Option<&&Node>,
+    units: Option<&&Node>,
+    dims: [usize; 3],
+) -> R<Labels> {
+    const GROUPS: [(&str, &str); 3] = [("x", "n = "), ("u", "m = "), ("y", "p = ")];
+    let mut labels = Labels::default();
+    for (key, node) in [("names", names), ("units", units)] {
+        let Some(node) = node else { continue };
+        if matches!(node.value, Value::Null) {
+            continue;
+        }
+        let groups = rd.mapping(node, key, &["x", "u", "y"])?;
+        for (g, (sym, dim)) in GROUPS.iter().enumerate() {
+            let Some(list) = groups.get(*sym) else {
+                continue;
+            };
+            let path = join(key, sym);
+            let what = if key == "names" {
+                "a list of names"
+            } else {
+                "a list of units"
+            };
+            let items = rd.list(list, &path, what)?;
+            if items.len() != dims[g] {
+                return err(
+                    &path,
+                    list,
+                    format!(
+                        "has {}, but the model has {dim}{}",
+                        count(items.len(), "entry"),
+                        dims[g]
+                    ),
+                    format!("give one entry per {}", ["state", "input", "output"][g]),
+                );
+            }
+            let target = match g {
+                0 => &mut labels.x,
+                1 => &mut labels.u,
+                _ => &mut labels.y,
+            };
+            target.resize(dims[g], Label::default());
+            for (i, it) in items.iter().enumerate() {
+                let ipath = index(&path, i);
+                rd.note(&ipath, it);
+                let text = match &it.value {
+                    Value::Str(s) => s.trim().to_owned(),
+                    Value::Int(_) | Value::Float(_) | Value::Bool(_) if key == "units" => {
+                        return err(
+                            &ipath,
+                            it,
+                            format!("expected a unit as text, found {}", describe(it)),
+                            "quote it, e.g. \"1\" (or write \"\" for no unit)",
+                        );
+                    }
+                    _ => {
+                        return err(
+                            &ipath,
+                            it,
+                            format!("expected a name as text, found {}", describe(it)),
+                            "write a short name such as speed, or quote it",
+                        );
+                    }
+                };
+                if key == "names" && text.is_empty() {
+                    return err(
+                        &ipath,
+                        it,
+                        "the name is empty",
+                        "write a short name such as speed",
+                    );
+                }
+                if let Some(c) = text.chars().find(|&c| invisible(c)) {
+                    return err(
+                        &ipath,
+                        it,
+                        format!(
+                            "contains the control or invisible character U+{:04X} (a line break, a tab, a bidirectional or zero-width character)",
+                            c as u32
+                        ),
+                        "write the name on one line, with visible characters only",
+                    );
+                }
+                let chars = text.chars().count();
+                if chars > Label::MAX_CHARS {
+                    return err(
+                        &ipath,
+                        it,
+                        format!(
+                            "is {chars} characters long, more than the limit of {}",
+                            Label::MAX_CHARS
+                        ),
+                        "use a shorter name (it labels axes, legends and comments)",
+                    );
+                }
+                if key == "names" {
+                    target[i].name = text;
+                } else {
+                    target[i].unit = text;
+                }
+            }
+        }
+    }
+    Ok(labels)
+}
+
+/// A character a label may not hold: a control character (C0, DEL, C1) or an invisible
+/// format character (zero-width, bidirectional embedding and isolate controls, BOM).
+fn invisible(c: char) -> bool {
+    c.is_control()
+        || matches!(
+            c,
+            '\u{200b}'..='\u{200f}'
+                | '\u{202a}'..='\u{202e}'
+                | '\u{2060}'..='\u{2069}'
+                | '\u{feff}'
+                | '\u{2028}'
+                | '\u{2029}'
+                | '\u{00ad}'
+        )
 }
 
 /// The `points` list of a signal (each of `len` numbers).

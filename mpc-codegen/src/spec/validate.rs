@@ -575,6 +575,7 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
         },
         codegen: raw.codegen,
         data_files: raw.files.clone(),
+        labels: raw.labels.clone(),
     };
     let analysis = Analysis {
         controllability,
