@@ -790,7 +790,7 @@ constraints:
         for path in &paths {
             let text = std::fs::read_to_string(path).expect("readable");
             for scalar in ["f64", "f32"] {
-                let Ok(c) = crate::pipeline::compile_bytes(text.as_bytes()) else {
+                let Ok(c) = crate::pipeline::compile_bytes_in(text.as_bytes(), Some(&dir)) else {
                     panic!("{} compiles", path.display());
                 };
                 let mut problem = c.problem.clone();
