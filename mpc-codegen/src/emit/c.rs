@@ -527,6 +527,10 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<(String, String), EmitEr
     ctx.insert("nx", &d.nx);
     ctx.insert("nu", &d.nu);
     ctx.insert("ny", &d.ny);
+    // The spec's names and units (REFERENCE §1), made safe for a C comment.
+    ctx.insert("x_names", &super::signal_lines(problem, "x"));
+    ctx.insert("u_names", &super::signal_lines(problem, "u"));
+    ctx.insert("y_names", &super::signal_lines(problem, "y"));
     ctx.insert("horizon", &d.horizon);
     ctx.insert("window", &d.window);
     ctx.insert("nz", &d.nz);
@@ -796,7 +800,7 @@ constraints:
         for path in &paths {
             let text = std::fs::read_to_string(path).expect("readable");
             for scalar in ["f64", "f32"] {
-                let Ok(c) = crate::pipeline::compile_bytes(text.as_bytes()) else {
+                let Ok(c) = crate::pipeline::compile_bytes_in(text.as_bytes(), Some(&dir)) else {
                     panic!("{} compiles", path.display());
                 };
                 let mut problem = c.problem.clone();

@@ -166,6 +166,8 @@ pub(crate) fn make_problem(
             max_iter: 100,
             footprint: Default::default(),
         },
+        data_files: Vec::new(),
+        labels: Default::default(),
     }
 }
 

@@ -9,11 +9,12 @@
 use nalgebra::{DMatrix, DVector};
 use std::collections::BTreeMap;
 
+use super::datafile::{self, DataFile};
 use super::error::{Loc, SpecError, Warning, num, shorten};
 use super::yaml::{Node, Value};
 use crate::problem::{
-    Bounds, Codegen, Constraints, DisturbanceModel, Footprint, Interpolate, Polyhedron, Scalar,
-    Soft, StepDisturbance, Terminal, Tracking, TrackingTerminal, Trajectory,
+    Bounds, Codegen, Constraints, DisturbanceModel, Footprint, Interpolate, Label, Labels,
+    Polyhedron, Scalar, Soft, StepDisturbance, Terminal, Tracking, TrackingTerminal, Trajectory,
 };
 
 /// Most states n. Dense condensed matrices grow as (nN)²; beyond this a dense
@@ -224,6 +225,10 @@ pub struct RawSpec {
     pub locs: BTreeMap<String, Loc>,
     /// Warnings found while reading.
     pub warnings: Vec<Warning>,
+    /// The data files the spec read (`trajectory.file`, `simulation.measured.file`).
+    pub files: Vec<DataFile>,
+    /// `names` and `units` of the states, inputs and outputs.
+    pub labels: Labels,
 }
 
 /// The disturbance model of `estimator.disturbance` as written.
@@ -317,6 +322,8 @@ const TOP_KEYS: &[&str] = &[
     "estimator",
     "measured_disturbance",
     "tracking",
+    "names",
+    "units",
 ];
 
 /// Edit distance (Levenshtein) between two short strings.
@@ -395,6 +402,13 @@ fn index(path: &str, i: usize) -> String {
 struct Reader {
     locs: BTreeMap<String, Loc>,
     warnings: Vec<Warning>,
+    /// The spec's folder, against which data files are found (`None`: the spec was
+    /// not read from a file, and a `file` key is an error).
+    base: Option<std::path::PathBuf>,
+    /// The sample time, once read (a time column in seconds needs it).
+    dt: Option<f64>,
+    /// The data files read so far.
+    files: Vec<DataFile>,
 }
 
 type R<T> = Result<T, SpecError>;
@@ -802,7 +816,7 @@ fn required<'n>(
 }
 
 /// Read a located YAML tree into a [`RawSpec`].
-pub fn read(root: &Node) -> R<RawSpec> {
+pub fn read(root: &Node, base: Option<&std::path::Path>) -> R<RawSpec> {
     if matches!(root.value, Value::Null) {
         return Err(SpecError::new(
             "",
@@ -814,6 +828,9 @@ pub fn read(root: &Node) -> R<RawSpec> {
     let mut rd = Reader {
         locs: BTreeMap::new(),
         warnings: Vec::new(),
+        base: base.map(std::path::Path::to_path_buf),
+        dt: None,
+        files: Vec::new(),
     };
     let top = rd.mapping(root, "", TOP_KEYS)?;
 
@@ -1003,6 +1020,7 @@ pub fn read(root: &Node) -> R<RawSpec> {
         }
         None => None,
     };
+    rd.dt = dt;
     if continuous && dt.is_none() {
         let node = top.get("continuous").copied().unwrap_or(root);
         return err(
@@ -1038,6 +1056,7 @@ pub fn read(root: &Node) -> R<RawSpec> {
             "shorten the horizon N, or bound fewer entries (.inf bounds give no rows)",
         );
     }
+    let labels = read_labels(&mut rd, top.get("names"), top.get("units"), [n, m, p])?;
     let mut trajectory = match traj {
         Some(tn) if !matches!(tn.value, Value::Null) => {
             Some(read_signal(&mut rd, tn, &REFERENCE, p)?)
@@ -1214,6 +1233,8 @@ pub fn read(root: &Node) -> R<RawSpec> {
         measured_signal,
         locs: rd.locs,
         warnings: rd.warnings,
+        files: rd.files,
+        labels,
     })
 }
 
@@ -1785,65 +1806,65 @@ fn read_signal(rd: &mut Reader, node: &Node, kind: &SignalKind, len: usize) -> R
     let path = kind.path;
     let (dim, point) = (kind.dim, kind.point);
     let keys: &[&str] = if kind.preview {
-        &["points", "hold", "times", "interpolate", "preview"]
+        &["points", "file", "hold", "times", "interpolate", "preview"]
     } else {
-        &["points", "hold", "times", "interpolate"]
+        &["points", "file", "hold", "times", "interpolate"]
     };
     let tm = rd.mapping(node, path, keys)?;
     let points_path = join(path, "points");
-    let Some(pn) = tm.get("points") else {
-        return err(
-            &points_path,
-            node,
-            format!("{} needs `points`", kind.a_signal),
-            format!(
-                "add points: [[..], ..], each a list of {dim} = {}",
-                count(len, point)
-            ),
-        );
-    };
-    let items = rd.list(pn, &points_path, &format!("a list of {point}s"))?;
-    if items.is_empty() {
-        return err(
-            &points_path,
-            pn,
-            format!("{} has no points", kind.the_signal),
-            kind.empty_hint,
-        );
-    }
-    if items.len() > MAX_TRAJECTORY_POINTS {
-        return err(
-            &points_path,
-            pn,
-            format!(
-                "{} points is more than the limit of {MAX_TRAJECTORY_POINTS}",
-                items.len()
-            ),
-            "use fewer points (linear interpolation between them)",
-        );
-    }
-    let mut points = Vec::with_capacity(items.len());
-    for (i, it) in items.iter().enumerate() {
-        let ipath = index(&points_path, i);
-        if len == 1 && it.as_f64().is_some() {
-            points.push(rd.vector(it, &ipath, 1, false)?);
-        } else if let Value::Seq(_) = it.value {
-            points.push(rd.vector(it, &ipath, len, false)?);
-        } else {
+    let (points, file_starts) = match (tm.get("points"), tm.get("file")) {
+        (Some(_), Some(f)) => {
             return err(
-                &ipath,
-                it,
-                format!(
-                    "a {point} is a list of {dim} = {}, found {}",
-                    count(len, "number"),
-                    describe(it)
-                ),
-                format!("write e.g. [{}]", vec!["0.0"; len].join(", ")),
+                &join(path, "file"),
+                f,
+                "give either points or file, not both",
+                "remove one of them",
             );
         }
-    }
+        (None, Some(f)) => {
+            let table = read_signal_file(rd, f, kind, len)?;
+            if let Some(tn) = tm.get("times").filter(|_| table.starts.is_some()) {
+                return err(
+                    &join(path, "times"),
+                    tn,
+                    "the file's time column already gives the start of each row",
+                    "remove times (or the file's time column)",
+                );
+            }
+            if let Some(tn) = tm.get("times") {
+                return err(
+                    &join(path, "times"),
+                    tn,
+                    "times cannot be given for the rows of a file",
+                    "add a first column named t (seconds) or step to the file instead, with a header row",
+                );
+            }
+            if let Some(h) = tm.get("hold").filter(|_| table.starts.is_some()) {
+                return err(
+                    &join(path, "hold"),
+                    h,
+                    "the file's time column already gives the start of each row",
+                    "remove hold (or the file's time column)",
+                );
+            }
+            (table.points, table.starts)
+        }
+        (Some(pn), None) => (read_points(rd, pn, kind, len)?, None),
+        (None, None) => {
+            return err(
+                &points_path,
+                node,
+                format!("{} needs `points` (or `file`)", kind.a_signal),
+                format!(
+                    "add points: [[..], ..], each a list of {dim} = {}, or file: <name>.csv",
+                    count(len, point)
+                ),
+            );
+        }
+    };
     let times_path = join(path, "times");
     let starts: Vec<u64> = match (tm.get("hold"), tm.get("times")) {
+        _ if file_starts.is_some() => file_starts.unwrap_or_default(),
         (Some(h), Some(_)) => {
             return err(
                 &times_path,
@@ -1939,6 +1960,238 @@ fn read_signal(rd: &mut Reader, node: &Node, kind: &SignalKind, len: usize) -> R
         interpolate,
         preview,
     })
+}
+
+/// `names` and `units` (REFERENCE §1): per group `x`, `u`, `y` a list of one string per
+/// signal (`dims` = [n, m, p]). A name is not empty; a unit may be (`""`: none). Both
+/// are at most [`Label::MAX_CHARS`] characters of visible text: a line break, a control
+/// character or an invisible format character (bidirectional overrides, zero-width
+/// characters) is an error, so that a label prints as written in a terminal, a figure
+/// or a comment of the emitted code.
+fn read_labels(
+    rd: &mut Reader,
+    names: Option<&&Node>,
+    units: Option<&&Node>,
+    dims: [usize; 3],
+) -> R<Labels> {
+    const GROUPS: [(&str, &str); 3] = [("x", "n = "), ("u", "m = "), ("y", "p = ")];
+    let mut labels = Labels::default();
+    for (key, node) in [("names", names), ("units", units)] {
+        let Some(node) = node else { continue };
+        if matches!(node.value, Value::Null) {
+            continue;
+        }
+        let groups = rd.mapping(node, key, &["x", "u", "y"])?;
+        for (g, (sym, dim)) in GROUPS.iter().enumerate() {
+            let Some(list) = groups.get(*sym) else {
+                continue;
+            };
+            let path = join(key, sym);
+            let what = if key == "names" {
+                "a list of names"
+            } else {
+                "a list of units"
+            };
+            let items = rd.list(list, &path, what)?;
+            if items.len() != dims[g] {
+                return err(
+                    &path,
+                    list,
+                    format!(
+                        "has {}, but the model has {dim}{}",
+                        count(items.len(), "entry"),
+                        dims[g]
+                    ),
+                    format!("give one entry per {}", ["state", "input", "output"][g]),
+                );
+            }
+            let target = match g {
+                0 => &mut labels.x,
+                1 => &mut labels.u,
+                _ => &mut labels.y,
+            };
+            target.resize(dims[g], Label::default());
+            for (i, it) in items.iter().enumerate() {
+                let ipath = index(&path, i);
+                rd.note(&ipath, it);
+                let text = match &it.value {
+                    Value::Str(s) => s.trim().to_owned(),
+                    Value::Int(_) | Value::Float(_) | Value::Bool(_) if key == "units" => {
+                        return err(
+                            &ipath,
+                            it,
+                            format!("expected a unit as text, found {}", describe(it)),
+                            "quote it, e.g. \"1\" (or write \"\" for no unit)",
+                        );
+                    }
+                    _ => {
+                        return err(
+                            &ipath,
+                            it,
+                            format!("expected a name as text, found {}", describe(it)),
+                            "write a short name such as speed, or quote it",
+                        );
+                    }
+                };
+                if key == "names" && text.is_empty() {
+                    return err(
+                        &ipath,
+                        it,
+                        "the name is empty",
+                        "write a short name such as speed",
+                    );
+                }
+                if let Some(c) = text.chars().find(|&c| invisible(c)) {
+                    return err(
+                        &ipath,
+                        it,
+                        format!(
+                            "contains the control or invisible character U+{:04X} (a line break, a tab, a bidirectional or zero-width character)",
+                            c as u32
+                        ),
+                        "write the name on one line, with visible characters only",
+                    );
+                }
+                let chars = text.chars().count();
+                if chars > Label::MAX_CHARS {
+                    return err(
+                        &ipath,
+                        it,
+                        format!(
+                            "is {chars} characters long, more than the limit of {}",
+                            Label::MAX_CHARS
+                        ),
+                        "use a shorter name (it labels axes, legends and comments)",
+                    );
+                }
+                if key == "names" {
+                    target[i].name = text;
+                } else {
+                    target[i].unit = text;
+                }
+            }
+        }
+    }
+    Ok(labels)
+}
+
+/// A character a label may not hold: a control character (C0, DEL, C1) or an invisible
+/// format character (zero-width, bidirectional embedding and isolate controls, BOM).
+fn invisible(c: char) -> bool {
+    c.is_control()
+        || matches!(
+            c,
+            '\u{200b}'..='\u{200f}'
+                | '\u{202a}'..='\u{202e}'
+                | '\u{2060}'..='\u{2069}'
+                | '\u{feff}'
+                | '\u{2028}'
+                | '\u{2029}'
+                | '\u{00ad}'
+        )
+}
+
+/// The `points` list of a signal (each of `len` numbers).
+fn read_points(rd: &mut Reader, pn: &Node, kind: &SignalKind, len: usize) -> R<Vec<DVector<f64>>> {
+    let (dim, point) = (kind.dim, kind.point);
+    let points_path = join(kind.path, "points");
+    let items = rd.list(pn, &points_path, &format!("a list of {point}s"))?;
+    if items.is_empty() {
+        return err(
+            &points_path,
+            pn,
+            format!("{} has no points", kind.the_signal),
+            kind.empty_hint,
+        );
+    }
+    if items.len() > MAX_TRAJECTORY_POINTS {
+        return err(
+            &points_path,
+            pn,
+            format!(
+                "{} points is more than the limit of {MAX_TRAJECTORY_POINTS}",
+                items.len()
+            ),
+            "use fewer points (linear interpolation between them)",
+        );
+    }
+    let mut points = Vec::with_capacity(items.len());
+    for (i, it) in items.iter().enumerate() {
+        let ipath = index(&points_path, i);
+        if len == 1 && it.as_f64().is_some() {
+            points.push(rd.vector(it, &ipath, 1, false)?);
+        } else if let Value::Seq(_) = it.value {
+            points.push(rd.vector(it, &ipath, len, false)?);
+        } else {
+            return err(
+                &ipath,
+                it,
+                format!(
+                    "a {point} is a list of {dim} = {}, found {}",
+                    count(len, "number"),
+                    describe(it)
+                ),
+                format!("write e.g. [{}]", vec!["0.0"; len].join(", ")),
+            );
+        }
+    }
+    Ok(points)
+}
+
+/// The `file` of a signal: a CSV file relative to the spec's folder (REFERENCE §1),
+/// read by [`datafile::parse`]; recorded in the reader's files.
+fn read_signal_file(
+    rd: &mut Reader,
+    f: &Node,
+    kind: &SignalKind,
+    len: usize,
+) -> R<datafile::Table> {
+    let key = join(kind.path, "file");
+    rd.note(&key, f);
+    let Some(written) = f.as_str().filter(|s| !s.trim().is_empty()) else {
+        return err(
+            &key,
+            f,
+            format!("expected the name of a CSV file, found {}", describe(f)),
+            "write e.g. file: reference.csv (relative to the spec's folder)",
+        );
+    };
+    let Some(base) = rd.base.clone() else {
+        return err(
+            &key,
+            f,
+            "a data file needs the spec's folder, but this spec was not read from a file",
+            "compile the spec from its file (mpc-gen check spec.yaml), or write the points in the spec",
+        );
+    };
+    let path = base.join(written);
+    let located = |e: datafile::DataError| SpecError::new(&key, f.loc, e.message, e.hint);
+    let text = datafile::read_text(&path, written).map_err(located)?;
+    let entry = if kind.dim == "p" {
+        "output"
+    } else {
+        "measured disturbance"
+    };
+    let table = datafile::parse(
+        &text,
+        &datafile::Shape {
+            name: written,
+            width: len,
+            dim: kind.dim,
+            entry,
+            dt: rd.dt,
+            max_rows: MAX_TRAJECTORY_POINTS,
+            max_step: MAX_STEP_INDEX,
+        },
+    )
+    .map_err(located)?;
+    rd.files.push(DataFile {
+        key,
+        written: written.to_owned(),
+        path,
+        lines: table.lines.clone(),
+    });
+    Ok(table)
 }
 
 /// A step disturbance `{at, value}` of `simulation.disturbance` (`len` values).
