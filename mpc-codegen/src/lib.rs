@@ -31,6 +31,7 @@
 pub mod analysis;
 pub mod bake;
 pub mod build;
+pub mod certify;
 pub mod emit;
 pub mod engine;
 pub mod kernel;

@@ -16,7 +16,8 @@ const USAGE: &str = "\
 mpc-gen SPEC -o DIR [--lang rust,c] [--force]
        mpc-gen check SPEC [--json]
        mpc-gen simulate SPEC [--steps K] [--engine reference|rust|c] [-o FILE.csv] [--plot FILE.svg|FILE.png] [--force]
-       mpc-gen verify SPEC [--samples S] [--seed X] [--engines rust,c] [--json]";
+       mpc-gen verify SPEC [--samples S] [--seed X] [--engines rust,c] [--json]
+       mpc-gen certify SPEC [--json] [--regions FILE.json] [--max-regions R] [--max-seconds T]";
 
 /// The exit codes (docs/REFERENCE.md §3), shown at the end of `--help`.
 const EXIT_CODES: &str = "\
@@ -26,6 +27,8 @@ Exit codes:
      verify: the engines disagree, or the loop violates a constraint or fails
   2  a usage, file or tool problem (a flag, -o, a missing rustc or cc)
   3  simulate: some step ended with an error status (< 0); the CSV is still written
+  (certify: 1 also when a limit stopped it; it then reports the regions so far and a
+  lower bound)
 
 A step fails when no input satisfies every hard constraint (status -1): soften the
 state or output bounds (constraints.soft), start from a feasible simulation.x0, or use
@@ -117,6 +120,24 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Certify the largest number of QP iterations the generated routine needs, cold
+    /// started, over the parameter box of the spec (docs/REFERENCE.md, "certify").
+    Certify {
+        /// The spec file (YAML).
+        spec: PathBuf,
+        /// Print one JSON object on stdout instead of the report.
+        #[arg(long)]
+        json: bool,
+        /// Also write every region (iterations, updates, centre, steps) to this JSON file.
+        #[arg(long)]
+        regions: Option<PathBuf>,
+        /// Stop after this many regions (the answer is then a lower bound; exit 1).
+        #[arg(long, default_value_t = mpc_codegen::certify::DEFAULT_MAX_REGIONS)]
+        max_regions: usize,
+        /// Stop after this many seconds (the answer is then a lower bound; exit 1).
+        #[arg(long, default_value_t = mpc_codegen::certify::DEFAULT_MAX_SECONDS)]
+        max_seconds: f64,
+    },
 }
 
 /// A language to emit, or a compiled engine of `verify`.
@@ -195,7 +216,78 @@ fn main() -> ExitCode {
             engines,
             json,
         }) => verify(&spec, samples, seed, &engines, json),
+        Some(Command::Certify {
+            spec,
+            json,
+            regions,
+            max_regions,
+            max_seconds,
+        }) => certify(&spec, json, regions.as_deref(), max_regions, max_seconds),
         None => generate(cli.generate),
+    }
+}
+
+fn certify(
+    path: &std::path::Path,
+    as_json: bool,
+    regions: Option<&std::path::Path>,
+    max_regions: usize,
+    max_seconds: f64,
+) -> ExitCode {
+    use mpc_codegen::certify as c;
+    let compiled = match mpc_codegen::pipeline::compile_file(path) {
+        Ok(c) => c,
+        Err(e) => return fail_json(&e, path, as_json),
+    };
+    let opts = c::Options {
+        max_regions,
+        max_seconds,
+        keep_regions: regions.is_some(),
+        ..c::Options::default()
+    };
+    let cert = match c::certify(&compiled, &opts) {
+        Ok(v) => v,
+        Err(e) => return fail_json(&e, path, as_json),
+    };
+    if let Some(file) = regions {
+        let list: Vec<serde_json::Value> = cert
+            .region_list
+            .iter()
+            .map(|r| {
+                serde_json::json!({
+                    "iterations": r.iterations,
+                    "factor_updates": r.updates,
+                    "end": r.end,
+                    "theta": r.theta,
+                    "radius": r.radius,
+                    "steps": r.steps,
+                })
+            })
+            .collect();
+        let text = serde_json::json!({ "regions": list }).to_string();
+        if let Err(e) = std::fs::write(file, text + "\n") {
+            eprintln!("error: cannot write {}: {e}", file.display());
+            return ExitCode::from(2);
+        }
+    }
+    let mut stdout = std::io::stdout().lock();
+    let written = if as_json {
+        writeln!(stdout, "{}", c::json(&compiled, &cert))
+    } else {
+        write!(stdout, "{}", c::text(&compiled, &cert))
+    };
+    let _ = written.and_then(|_| stdout.flush());
+    if cert.complete {
+        ExitCode::SUCCESS
+    } else {
+        eprintln!(
+            "error: {}: certify stopped at its limit after {} regions ({:.1} s): the region count explodes; {} iterations is a lower bound (attained at the point reported), not a certificate; raise --max-regions / --max-seconds, shrink the certify box or the horizon",
+            path.display(),
+            cert.regions,
+            cert.seconds,
+            cert.max_iterations
+        );
+        ExitCode::from(1)
     }
 }
 

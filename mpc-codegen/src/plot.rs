@@ -1319,6 +1319,7 @@ mod tests {
                 scalar: Scalar::F64,
                 max_iter: 50,
             },
+            certify: Default::default(),
         }
     }
 

@@ -32,6 +32,23 @@ impl Bounds {
     }
 }
 
+/// The boxes of the `certify` key (REFERENCE §7): parameter ranges for `mpc-gen certify`
+/// where the constraints leave a part of θ unbounded. Every group is optional; nothing
+/// but `certify` reads them.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct CertifyBoxes {
+    /// `certify.x`: the states (n).
+    pub x: Option<Bounds>,
+    /// `certify.u`: u(k-1) (m), where the input bounds leave it unbounded.
+    pub u: Option<Bounds>,
+    /// `certify.r`: every reference of the window (p).
+    pub r: Option<Bounds>,
+    /// `certify.d`: the estimated disturbance d̂ (nd, REFERENCE §5).
+    pub d: Option<Bounds>,
+    /// `certify.v`: the measured disturbance v (nv, REFERENCE §5).
+    pub v: Option<Bounds>,
+}
+
 /// A polyhedron `{ v : P v <= q }`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Polyhedron {
@@ -350,6 +367,8 @@ pub struct Problem {
     pub simulation: Simulation,
     /// Code-generation options.
     pub codegen: Codegen,
+    /// The parameter boxes of `mpc-gen certify` (`certify`; empty without it).
+    pub certify: CertifyBoxes,
 }
 
 impl Problem {

@@ -114,6 +114,13 @@ macro_rules! baked_engine {
                 self.frontend.reset();
             }
 
+            /// The factor up- and downdates of the last solve (`nact[1]`: counted from
+            /// the last time the working set was factored from scratch, which a cold or
+            /// fresh solve does first).
+            pub fn factor_updates(&self) -> usize {
+                self.w_idx[2].get(1).copied().unwrap_or(0)
+            }
+
             /// The number of rows in the current working set.
             pub fn active_rows(&self) -> usize {
                 self.w_idx[1].iter().filter(|v| **v != 0).count()

@@ -220,6 +220,8 @@ pub struct RawSpec {
     pub output_disturbance: Option<StepDisturbance>,
     /// `simulation.measured`: the signal v(k), points of length nv (`preview` unused).
     pub measured_signal: Option<Trajectory>,
+    /// The parameter boxes of `certify` (REFERENCE §7).
+    pub certify: crate::problem::CertifyBoxes,
     /// Where each key path was written, for later errors.
     pub locs: BTreeMap<String, Loc>,
     /// Warnings found while reading.
@@ -317,6 +319,7 @@ const TOP_KEYS: &[&str] = &[
     "estimator",
     "measured_disturbance",
     "tracking",
+    "certify",
 ];
 
 /// Edit distance (Levenshtein) between two short strings.
@@ -1170,7 +1173,29 @@ pub fn read(root: &Node) -> R<RawSpec> {
         }
     }
 
+    // certify (REFERENCE §7): boxes for `mpc-gen certify`, read by nothing else.
+    let mut certify = crate::problem::CertifyBoxes::default();
+    if let Some(cn) = top.get("certify") {
+        if !matches!(cn.value, Value::Null) {
+            let nd = estimator.as_ref().map_or(0, |e| e.nd);
+            let nv = measured.as_ref().map_or(0, |mv| mv.bv.ncols());
+            let cm = rd.mapping(cn, "certify", &["x", "u", "r", "d", "v"])?;
+            for (key, len, slot) in [
+                ("x", n, &mut certify.x),
+                ("u", m, &mut certify.u),
+                ("r", p, &mut certify.r),
+                ("d", nd, &mut certify.d),
+                ("v", nv, &mut certify.v),
+            ] {
+                if let Some(v) = cm.get(key) {
+                    *slot = read_bounds(&mut rd, v, &format!("certify.{key}"), len, &[])?.0;
+                }
+            }
+        }
+    }
+
     Ok(RawSpec {
+        certify,
         name,
         dt,
         continuous,

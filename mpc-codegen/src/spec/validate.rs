@@ -574,6 +574,7 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
             measured: raw.measured_signal.clone(),
         },
         codegen: raw.codegen,
+        certify: raw.certify.clone(),
     };
     let analysis = Analysis {
         controllability,

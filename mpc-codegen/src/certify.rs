@@ -1,0 +1,1285 @@
+//! `mpc-gen certify` (REFERENCE §7): the largest number of iterations (and of factor
+//! updates) the generated QP routine needs, cold-started, over a box Θ of parameters.
+//!
+//! The routine ([`crate::kernel`]) is a dual active-set method on the least-distance
+//! problem `min ½‖v‖², D v <= d(θ)` with `d(θ) = d_c + d_m θ`. Everything it decides is
+//! decided by the signs of functions that are affine in θ as long as the sequence of
+//! working sets is fixed (Arnström and Axehill, "A unifying complexity certification
+//! framework for active-set methods for convex quadratic programming", IEEE TAC 67(6),
+//! 2022, its dual instance):
+//!
+//! * the dual minimiser on a working set A, `λ*(θ) = -M_A⁻¹ d_A(θ)`, and the primal
+//!   `v = -D_Aᵀ λ*`, hence every row's violation `D_j v - d_j(θ)`;
+//! * after a row j was added the iterate λ lies on the segment from the last full step
+//!   towards `λ*` of the new set, `λ* - λ = c(θ) w` with w constant (the rows of A other
+//!   than j stay tight along it) and c(θ) > 0 affine, so the ratio test's comparisons
+//!   `λ_p / (λ_p - λ*_p) < λ_q / (λ_q - λ*_q)` reduce to `λ_p / |w_p| < λ_q / |w_q|`:
+//!   linear again, and the partial step leaves λ affine;
+//! * a dependent add moves λ along a constant null-space direction, its ratio test
+//!   compares affine functions too;
+//! * the pivot tests (`δ > EPS_ZERO`) depend on the working set only.
+//!
+//! So Θ splits into polyhedra ("regions") on each of which the routine takes the same
+//! steps. [`certify`] explores them depth first: a node is a region (a list of
+//! half-spaces in the normalised parameters φ ∈ [-1, 1]^nf) with the routine's state
+//! at some point of its run; at each decision (which rows leave in the warm-start
+//! pruning, which multiplier blocks, which row is the most violated, which row blocks
+//! a dependent add) the node splits into one child per outcome, and a child is kept
+//! when an LP (Clarabel) finds a ball of radius at least [`MIN_RADIUS`] in it (its
+//! Chebyshev centre is then the region's witness point). The decisions are the
+//! routine's: the most violated row, the lowest index on ties (a tie between two rows
+//! whose violations are the same affine function goes to the lower index; a tie on a
+//! set of measure zero is not a region), the lowest position on ties of the ratio
+//! tests, the same pivot threshold, the same cap. The feasibility tolerance is taken
+//! as zero (a row counts as violated when its violation is positive): the routine's
+//! tolerance, 1e-10 relative in f64, moves the boundaries of the regions by that much,
+//! and f64 rounding decides the routine's path within about that distance of any
+//! boundary anyway; the certificate is exact for every point farther than that from a
+//! boundary, which the tests check by replaying points through the routine.
+
+use std::time::Instant;
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus,
+};
+use nalgebra::{DMatrix, DVector};
+
+use crate::bake::Baked;
+use crate::engine::baked::BakedEngine;
+use crate::kernel::f64k;
+use crate::pipeline::Compiled;
+use crate::spec::SpecError;
+
+/// A region is kept when it holds a ball of this radius in the normalised parameters
+/// (each free parameter scaled to [-1, 1]): below it the LP's own accuracy (1e-9) and
+/// the routine's rounding decide, and the witness would not replay.
+pub const MIN_RADIUS: f64 = 1e-7;
+
+/// Default limit on the number of regions explored (`--max-regions`).
+pub const DEFAULT_MAX_REGIONS: usize = 200_000;
+
+/// Default limit on the time spent, in seconds (`--max-seconds`).
+pub const DEFAULT_MAX_SECONDS: f64 = 600.0;
+
+/// A coefficient vector below this (relative to the size of the functions compared) is
+/// zero: the comparison is decided by its constant alone.
+const DEGENERATE: f64 = 1e-10;
+
+/// An entry of a ratio test's direction (w or the null-space direction, both built
+/// from unit rows, entries of order 1) above -1e-10 is zero: its exact value is 0 up to
+/// rounding (an infeasible QP's dependent rows), and which sign the routine's rounding
+/// gives it is not a property of the parameters. Only the factor updates of a path
+/// that ends infeasible can depend on it.
+const NEG_DIRECTION: f64 = 1e-10;
+
+/// The pivot rule the certifier follows. [`PivotRule::MostViolated`] is the routine's;
+/// [`PivotRule::FirstViolated`] exists for the test that plants a different rule and
+/// shows that the certificate then disagrees with the routine.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PivotRule {
+    /// The most violated row, lowest index on ties (the generated routine).
+    MostViolated,
+    /// The first violated row (not the routine: for a test only).
+    FirstViolated,
+}
+
+/// Options of [`certify`].
+#[derive(Debug, Clone, Copy)]
+pub struct Options {
+    /// Stop after this many regions (the answer is then a lower bound).
+    pub max_regions: usize,
+    /// Stop after this many seconds (the answer is then a lower bound).
+    pub max_seconds: f64,
+    /// The pivot rule followed.
+    pub rule: PivotRule,
+    /// Keep every region (for the regions file).
+    pub keep_regions: bool,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Options {
+            max_regions: DEFAULT_MAX_REGIONS,
+            max_seconds: DEFAULT_MAX_SECONDS,
+            rule: PivotRule::MostViolated,
+            keep_regions: false,
+        }
+    }
+}
+
+/// The parameter box Θ, per entry of θ = (x, d̂, v, u(k-1), r(k..k+N)).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParamBox {
+    /// Lower ends (nθ).
+    pub lo: Vec<f64>,
+    /// Upper ends (nθ).
+    pub hi: Vec<f64>,
+    /// Whether the entry enters the routine at all (its column of d_m is not zero):
+    /// an entry that does not is fixed at its box's centre (or, for a window entry
+    /// without preview, at r(k)).
+    pub relevant: Vec<bool>,
+}
+
+/// One explored region (a leaf of the exploration).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Region {
+    /// Iterations the routine takes in it.
+    pub iterations: usize,
+    /// Factor up- and downdates.
+    pub updates: usize,
+    /// Its Chebyshev centre, as θ.
+    pub theta: Vec<f64>,
+    /// The radius of its largest ball, in the normalised parameters.
+    pub radius: f64,
+    /// The working-set changes in order: `+j` row j added, `-j` row j removed.
+    pub steps: Vec<i64>,
+    /// How the routine ends: "solved", "cap", "infeasible", "error".
+    pub end: &'static str,
+}
+
+/// The certificate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Certificate {
+    /// The largest iteration count found (the maximum over Θ when `complete`).
+    pub max_iterations: usize,
+    /// A parameter point (θ) of a region attaining it.
+    pub worst_theta: Vec<f64>,
+    /// The largest number of factor updates found.
+    pub max_updates: usize,
+    /// A point attaining it.
+    pub worst_updates_theta: Vec<f64>,
+    /// Number of regions explored.
+    pub regions: usize,
+    /// Children smaller than [`MIN_RADIUS`] (slivers along boundaries) left out.
+    pub slivers: usize,
+    /// LPs solved.
+    pub lps: usize,
+    /// Seconds taken.
+    pub seconds: f64,
+    /// True when every region was explored (else a limit stopped it).
+    pub complete: bool,
+    /// The box Θ.
+    pub param_box: ParamBox,
+    /// The iteration cap of the routine.
+    pub max_iter: usize,
+    /// Every region, when [`Options::keep_regions`].
+    pub region_list: Vec<Region>,
+    /// Points where the affine model disagreed with itself (should be 0; reported).
+    pub model_warnings: usize,
+}
+
+/// Builds Θ from the spec (REFERENCE §7): x from `certify.x`, else the state bounds;
+/// u(k-1) from `certify.u`, else the input bounds; every reference of the window from
+/// `certify.r`, else the trajectory's range (zero without one); d̂ and v from
+/// `certify.d` and `certify.v`. An entry that enters the routine and has no finite
+/// range is an error naming the key.
+pub fn param_box(compiled: &Compiled, baked: &Baked) -> Result<ParamBox, SpecError> {
+    let pb = &compiled.problem;
+    let (n, nd, nv, m, p) = (pb.nx(), pb.nd(), pb.nv(), pb.nu(), pb.ny());
+    let nt = baked.dims.ntheta;
+    let dm = baked.d_m_matrix();
+    let relevant: Vec<bool> = (0..nt)
+        .map(|i| dm.column(i).iter().any(|v| *v != 0.0))
+        .collect();
+    let mut lo = vec![0.0; nt];
+    let mut hi = vec![0.0; nt];
+    let cb = &pb.certify;
+    let side = |b: &Option<crate::problem::Bounds>, i: usize| -> (f64, f64) {
+        b.as_ref().map_or((f64::NEG_INFINITY, f64::INFINITY), |b| {
+            (
+                b.min.get(i).copied().unwrap_or(f64::NEG_INFINITY),
+                b.max.get(i).copied().unwrap_or(f64::INFINITY),
+            )
+        })
+    };
+    let pick = |a: (f64, f64), b: (f64, f64)| -> (f64, f64) {
+        (
+            if a.0.is_finite() { a.0 } else { b.0 },
+            if a.1.is_finite() { a.1 } else { b.1 },
+        )
+    };
+    let traj_range = |i: usize| -> (f64, f64) {
+        match &pb.trajectory {
+            Some(t) if !t.points.is_empty() => {
+                let vals = t.points.iter().map(|pt| pt[i]);
+                (
+                    vals.clone().fold(f64::INFINITY, f64::min),
+                    vals.fold(f64::NEG_INFINITY, f64::max),
+                )
+            }
+            _ => (0.0, 0.0),
+        }
+    };
+    let missing = |i: usize, path: &str, what: String, hint: String| -> SpecError {
+        let _ = i;
+        SpecError::new(path, compiled.analysis.loc(path), what, hint)
+    };
+    for i in 0..nt {
+        let (l, h, path, what, hint) = if i < n {
+            let (l, h) = pick(side(&cb.x, i), side(&pb.constraints.x, i));
+            (
+                l,
+                h,
+                "certify.x",
+                format!("state x[{i}] has no finite bound in constraints.x and no certify.x box, so the parameter box of `certify` is unbounded"),
+                format!("add `certify: {{x: {{min: [..], max: [..]}}}}` with a finite range for each of the {n} states (the states the controller will meet)"),
+            )
+        } else if i < n + nd {
+            let (l, h) = side(&cb.d, i - n);
+            (
+                l,
+                h,
+                "certify.d",
+                format!("the estimated disturbance d[{}] needs a range for `certify`", i - n),
+                format!("add `certify: {{d: {{min: [..], max: [..]}}}}` with {nd} entries"),
+            )
+        } else if i < n + nd + nv {
+            let (l, h) = side(&cb.v, i - n - nd);
+            (
+                l,
+                h,
+                "certify.v",
+                format!("the measured disturbance v[{}] needs a range for `certify`", i - n - nd),
+                format!("add `certify: {{v: {{min: [..], max: [..]}}}}` with {nv} entries"),
+            )
+        } else if i < n + nd + nv + m {
+            let j = i - n - nd - nv;
+            let (l, h) = pick(side(&cb.u, j), side(&pb.constraints.u, j));
+            (
+                l,
+                h,
+                "certify.u",
+                format!("u(k-1)[{j}] has no finite bound in constraints.u and no certify.u box"),
+                format!("add `certify: {{u: {{min: [..], max: [..]}}}}` with {m} entries, or bounds in constraints.u"),
+            )
+        } else {
+            let j = (i - n - nd - nv - m) % p.max(1);
+            let (l, h) = match &cb.r {
+                Some(_) => pick(side(&cb.r, j), traj_range(j)),
+                None => traj_range(j),
+            };
+            (
+                l,
+                h,
+                "certify.r",
+                format!("the reference r[{j}] has no finite range"),
+                format!("add `certify: {{r: {{min: [..], max: [..]}}}}` with {p} entries"),
+            )
+        };
+        if relevant[i] && !(l.is_finite() && h.is_finite()) {
+            return Err(missing(i, path, what, hint));
+        }
+        let (l, h) = if l.is_finite() && h.is_finite() {
+            (l, h)
+        } else {
+            (0.0, 0.0)
+        };
+        lo[i] = l;
+        hi[i] = h;
+    }
+    Ok(ParamBox { lo, hi, relevant })
+}
+
+/// An affine function of φ: `coef·φ + c`, stored as nf coefficients then c.
+type Aff = DVector<f64>;
+
+/// A condition on the region.
+enum Cond {
+    True,
+    False,
+    /// `a·φ <= b`, `a` of unit length.
+    Half(DVector<f64>, f64),
+}
+
+/// `f <= 0` (or `f < 0` when `strict`: differs only when f is constant).
+fn le0(f: &Aff, strict: bool, scale: f64) -> Cond {
+    let nf = f.len() - 1;
+    let a = f.rows(0, nf).into_owned();
+    let c = f[nf];
+    let nrm = a.norm();
+    let tiny = DEGENERATE * scale.max(1.0);
+    if nrm <= tiny {
+        let holds = if strict { c < -tiny } else { c <= tiny };
+        return if holds { Cond::True } else { Cond::False };
+    }
+    // Over the box φ ∈ [-1, 1]^nf.
+    let l1: f64 = a.iter().map(|v| v.abs()).sum();
+    if c + l1 <= 0.0 {
+        return Cond::True;
+    }
+    if c - l1 > 0.0 {
+        return Cond::False;
+    }
+    Cond::Half(a / nrm, -c / nrm)
+}
+
+/// `f > 0` (strict) or `f >= 0`.
+fn gt0(f: &Aff, strict: bool, scale: f64) -> Cond {
+    le0(&(-f), strict, scale)
+}
+
+fn fmax_box(f: &Aff) -> f64 {
+    let nf = f.len() - 1;
+    f[nf] + f.rows(0, nf).iter().map(|v| v.abs()).sum::<f64>()
+}
+
+fn fmin_box(f: &Aff) -> f64 {
+    let nf = f.len() - 1;
+    f[nf] - f.rows(0, nf).iter().map(|v| v.abs()).sum::<f64>()
+}
+
+fn size(f: &Aff) -> f64 {
+    f.amax()
+}
+
+/// Where a node is in the routine's run.
+#[derive(Clone)]
+enum Stage {
+    /// The warm-start pruning pass (λ = 0): positions `pending` (descending) still to
+    /// be decided against `lam_star`, `drop` those decided to leave.
+    Prune {
+        lam_star: DMatrix<f64>,
+        pending: Vec<usize>,
+        drop: Vec<usize>,
+    },
+    /// The start of an iteration.
+    Iter,
+    /// Step 3 after a full step: the scan for the most violated row.
+    Scan,
+    /// Adding row `row` with multiplier `lam_j` (after dependent attempts).
+    Add { row: usize, lam_j: Aff },
+    /// Solved: no row violated.
+    Solved,
+}
+
+#[derive(Clone)]
+struct Node {
+    halves: Vec<(DVector<f64>, f64)>,
+    center: DVector<f64>,
+    radius: f64,
+    act: Vec<usize>,
+    /// Multipliers by position: k rows of nf + 1.
+    lam: DMatrix<f64>,
+    /// The row added last whose multiplier has not reached its full step.
+    partial: Option<usize>,
+    iter: usize,
+    updates: usize,
+    stage: Stage,
+    steps: Vec<i64>,
+}
+
+struct Model {
+    nf: usize,
+    /// d(φ), nrow × (nf + 1).
+    d: DMatrix<f64>,
+    /// D Dᵀ.
+    gram: DMatrix<f64>,
+    neq: usize,
+    nrow: usize,
+    nz: usize,
+    seed_from: usize,
+    max_iter: usize,
+    rule: PivotRule,
+}
+
+struct Explorer<'a> {
+    model: &'a Model,
+    /// Past it, `split` returns nothing and sets `stopped`.
+    deadline: Instant,
+    stopped: bool,
+    lps: usize,
+    slivers: usize,
+    warnings: usize,
+}
+
+impl Model {
+    fn m_of(&self, act: &[usize]) -> DMatrix<f64> {
+        DMatrix::from_fn(act.len(), act.len(), |a, b| self.gram[(act[a], act[b])])
+    }
+
+    fn g_of(&self, act: &[usize], j: usize) -> DVector<f64> {
+        DVector::from_fn(act.len(), |a, _| self.gram[(act[a], j)])
+    }
+
+    /// M_A⁻¹ X (None when M_A is not positive definite).
+    fn solve(&self, act: &[usize], x: &DMatrix<f64>) -> Option<DMatrix<f64>> {
+        if act.is_empty() {
+            return Some(x.clone());
+        }
+        let ch = nalgebra::Cholesky::new(self.m_of(act))?;
+        Some(ch.solve(x))
+    }
+
+    /// λ*(φ) = -M_A⁻¹ d_A(φ).
+    fn lam_star(&self, act: &[usize]) -> Option<DMatrix<f64>> {
+        let nf1 = self.nf + 1;
+        let rhs = DMatrix::from_fn(act.len(), nf1, |a, c| -self.d[(act[a], c)]);
+        self.solve(act, &rhs)
+    }
+
+    /// The pivot `D_j D_jᵀ - gᵀ M_A⁻¹ g` of adding j to A.
+    fn pivot(&self, act: &[usize], j: usize) -> f64 {
+        let g = self.g_of(act, j);
+        let gm = DMatrix::from_column_slice(g.len(), 1, g.as_slice());
+        match self.solve(act, &gm) {
+            Some(s) => self.gram[(j, j)] - g.dot(&s.column(0)),
+            None => 0.0,
+        }
+    }
+
+    fn is_ineq(&self, row: usize) -> bool {
+        row >= self.neq
+    }
+}
+
+fn row_of(m: &DMatrix<f64>, i: usize) -> Aff {
+    m.row(i).transpose()
+}
+
+fn remove_row(m: &DMatrix<f64>, i: usize) -> DMatrix<f64> {
+    m.clone().remove_row(i)
+}
+
+fn eval(f: &Aff, phi: &DVector<f64>) -> f64 {
+    let nf = phi.len();
+    f.rows(0, nf).dot(phi) + f[nf]
+}
+
+impl Explorer<'_> {
+    /// Chebyshev centre and radius of the region `halves` ∩ [-1, 1]^nf, from the
+    /// feasible start `(x0, r0)` (r0 may be negative): by [`cheb_active_set`], with
+    /// Clarabel when that does not converge. None when both fail.
+    fn chebyshev(
+        &mut self,
+        halves: &[(DVector<f64>, f64)],
+        x0: &DVector<f64>,
+    ) -> Option<(DVector<f64>, f64)> {
+        self.lps += 1;
+        if let Some(v) = cheb_active_set(halves, x0) {
+            return Some(v);
+        }
+        self.chebyshev_clarabel(halves)
+    }
+
+    fn chebyshev_clarabel(&mut self, halves: &[(DVector<f64>, f64)]) -> Option<(DVector<f64>, f64)> {
+        let nf = self.model.nf;
+        let nv = nf + 1;
+        let rows = halves.len() + 2 * nf + 1;
+        // Column-major dense, then CSC.
+        let mut a = DMatrix::<f64>::zeros(rows, nv);
+        let mut b = vec![0.0; rows];
+        for (i, (h, c)) in halves.iter().enumerate() {
+            for k in 0..nf {
+                a[(i, k)] = h[k];
+            }
+            a[(i, nf)] = 1.0;
+            b[i] = *c;
+        }
+        let base = halves.len();
+        for k in 0..nf {
+            a[(base + 2 * k, k)] = 1.0;
+            a[(base + 2 * k, nf)] = 1.0;
+            b[base + 2 * k] = 1.0;
+            a[(base + 2 * k + 1, k)] = -1.0;
+            a[(base + 2 * k + 1, nf)] = 1.0;
+            b[base + 2 * k + 1] = 1.0;
+        }
+        a[(rows - 1, nf)] = -1.0;
+        b[rows - 1] = 1.0;
+        let acsc = crate::qp::lp::dense_to_csc(&a, false);
+        let mut q = vec![0.0; nv];
+        q[nf] = -1.0;
+        let p = CscMatrix::zeros((nv, nv));
+        let settings = DefaultSettingsBuilder::default()
+            .verbose(false)
+            .tol_gap_abs(1e-9)
+            .tol_gap_rel(1e-9)
+            .tol_feas(1e-9)
+            .max_iter(200)
+            .presolve_enable(false)
+            .build()
+            .ok()?;
+        let cones = [NonnegativeConeT(rows)];
+        let mut solver = DefaultSolver::new(&p, &q, &acsc, &b, &cones, settings).ok()?;
+        solver.solve();
+        match solver.solution.status {
+            SolverStatus::Solved | SolverStatus::AlmostSolved => {
+                let x = &solver.solution.x;
+                Some((DVector::from_fn(nf, |k, _| x[k]), x[nf]))
+            }
+            _ => None,
+        }
+    }
+
+    /// The children of `node` for the given outcomes (each a list of conditions):
+    /// the ones whose region holds a ball of [`MIN_RADIUS`], with their tag.
+    fn split<T>(&mut self, node: &Node, outcomes: Vec<(Vec<Cond>, T)>) -> Vec<(Node, T)> {
+        let mut out = Vec::new();
+        if self.stopped || Instant::now() > self.deadline {
+            self.stopped = true;
+            return out;
+        }
+        let live: Vec<(Vec<(DVector<f64>, f64)>, T)> = outcomes
+            .into_iter()
+            .filter_map(|(conds, tag)| {
+                let mut hs = Vec::new();
+                for c in conds {
+                    match c {
+                        Cond::True => {}
+                        Cond::False => return None,
+                        Cond::Half(a, b) => hs.push((a, b)),
+                    }
+                }
+                Some((hs, tag))
+            })
+            .collect();
+        let single = live.len() == 1;
+        for (hs, tag) in live {
+            let mut child = node.clone();
+            if single {
+                // The only outcome possible: the region as it is (the others are
+                // empty on the whole box).
+                child.halves.extend(hs);
+                out.push((child, tag));
+                continue;
+            }
+            // The parent's inscribed ball inside every new half-space: the child keeps it.
+            let ball_in = hs
+                .iter()
+                .all(|(a, b)| a.dot(&node.center) + node.radius <= *b);
+            // A feasible start: the parent's centre with the radius it has left.
+            let r0 = hs
+                .iter()
+                .map(|(a, b)| b - a.dot(&node.center))
+                .fold(node.radius, f64::min);
+            child.halves.extend(hs);
+            if !ball_in {
+                let mut x0 = node.center.clone().insert_row(node.center.len(), 0.0);
+                x0[node.center.len()] = r0;
+                match self.chebyshev(&child.halves, &x0) {
+                    Some((c, r)) if r >= MIN_RADIUS => {
+                        child.center = c;
+                        child.radius = r;
+                    }
+                    Some((_, r)) if r > 0.0 => {
+                        self.slivers += 1;
+                        continue;
+                    }
+                    _ => continue,
+                }
+            }
+            out.push((child, tag));
+        }
+        out
+    }
+}
+
+enum Step {
+    Children(Vec<Node>),
+    Leaf(Node, &'static str),
+}
+
+/// Runs the routine on `node` until its next decision (children) or its end (leaf).
+fn advance(ex: &mut Explorer, mut node: Node) -> Step {
+    let md = ex.model;
+    let nf1 = md.nf + 1;
+    loop {
+        match node.stage.clone() {
+            Stage::Prune {
+                lam_star,
+                mut pending,
+                mut drop,
+            } => {
+                let Some(p) = pending.pop() else {
+                    // Every position decided: the rows leave (highest position first).
+                    if drop.is_empty() {
+                        node.stage = Stage::Iter;
+                        continue;
+                    }
+                    drop.sort_unstable_by(|a, b| b.cmp(a));
+                    for p in drop {
+                        node.steps.push(-(node.act[p] as i64));
+                        node.act.remove(p);
+                        node.lam = remove_row(&node.lam, p);
+                        node.updates += 1;
+                    }
+                    let Some(ls) = md.lam_star(&node.act) else {
+                        return Step::Leaf(node, "error");
+                    };
+                    let pend = prune_positions(md, &node.act);
+                    node.stage = Stage::Prune {
+                        lam_star: ls,
+                        pending: pend,
+                        drop: Vec::new(),
+                    };
+                    continue;
+                };
+                let f = row_of(&lam_star, p);
+                let sc = size(&f);
+                let neg = gt0(&(-&f), true, sc);
+                let nonneg = gt0(&f, false, sc);
+                let mut kids = Vec::new();
+                for (conds, leave) in [(vec![neg], true), (vec![nonneg], false)] {
+                    kids.push((conds, leave));
+                }
+                let split = ex.split(&node, kids);
+                let children = split
+                    .into_iter()
+                    .map(|(mut c, leave)| {
+                        let mut d2 = drop.clone();
+                        if leave {
+                            d2.push(p);
+                        }
+                        c.stage = Stage::Prune {
+                            lam_star: lam_star.clone(),
+                            pending: pending.clone(),
+                            drop: d2,
+                        };
+                        c
+                    })
+                    .collect();
+                return Step::Children(children);
+            }
+            Stage::Iter => {
+                if node.iter >= md.max_iter {
+                    return Step::Leaf(node, "cap");
+                }
+                node.iter += 1;
+                let Some(ls) = md.lam_star(&node.act) else {
+                    return Step::Leaf(node, "error");
+                };
+                let k = node.act.len();
+                // 2. The ratio test, when a row was added and not yet fully stepped to.
+                if let Some(j) = node.partial {
+                    let pj = node.act.iter().position(|r| *r == j).unwrap_or(k);
+                    let others: Vec<usize> =
+                        node.act.iter().copied().filter(|r| *r != j).collect();
+                    let g = md.g_of(&others, j);
+                    let gm = DMatrix::from_column_slice(g.len(), 1, g.as_slice());
+                    let Some(nn) = md.solve(&others, &gm) else {
+                        return Step::Leaf(node, "error");
+                    };
+                    let mut w = DVector::zeros(k);
+                    let mut o = 0;
+                    for p in 0..k {
+                        if p == pj {
+                            w[p] = 1.0;
+                        } else {
+                            w[p] = -nn[(o, 0)];
+                            o += 1;
+                        }
+                    }
+                    let c = row_of(&ls, pj) - row_of(&node.lam, pj);
+                    // λ* = λ + c w (a check of the model at the region's centre).
+                    for p in 0..k {
+                        let lhs = eval(&row_of(&ls, p), &node.center);
+                        let rhs = eval(&row_of(&node.lam, p), &node.center)
+                            + w[p] * eval(&c, &node.center);
+                        if (lhs - rhs).abs() > 1e-6 * (1.0 + lhs.abs()) {
+                            ex.warnings += 1;
+                            break;
+                        }
+                    }
+                    let cand: Vec<usize> = (0..k)
+                        .filter(|p| {
+                            md.is_ineq(node.act[*p])
+                                && w[*p] < -NEG_DIRECTION
+                                && fmin_box(&row_of(&ls, *p)) < 0.0
+                        })
+                        .collect();
+                    if !cand.is_empty() {
+                        let ratio = |p: usize| row_of(&node.lam, p) / -w[p];
+                        let mut outcomes: Vec<(Vec<Cond>, Option<usize>)> = Vec::new();
+                        // None blocks.
+                        outcomes.push((
+                            cand.iter()
+                                .map(|q| {
+                                    let f = row_of(&ls, *q);
+                                    gt0(&f, false, size(&f))
+                                })
+                                .collect(),
+                            None,
+                        ));
+                        for &p in &cand {
+                            let fp = row_of(&ls, p);
+                            let mut conds = vec![gt0(&(-&fp), true, size(&fp))];
+                            let rp = ratio(p);
+                            for &q in &cand {
+                                if q == p {
+                                    continue;
+                                }
+                                let rq = ratio(q);
+                                let diff = &rq - &rp;
+                                let sc = size(&rq).max(size(&rp));
+                                conds.push(gt0(&diff, q < p, sc));
+                            }
+                            outcomes.push((conds, Some(p)));
+                        }
+                        let split = ex.split(&node, outcomes);
+                        let children = split
+                            .into_iter()
+                            .map(|(mut ch, blk)| {
+                                match blk {
+                                    Some(p) => {
+                                        let t = ratio(p);
+                                        let mut lam = ch.lam.clone();
+                                        for q in 0..k {
+                                            let nr = row_of(&lam, q) + &t * w[q];
+                                            lam.set_row(q, &nr.transpose());
+                                        }
+                                        lam.set_row(p, &DVector::zeros(nf1).transpose());
+                                        ch.steps.push(-(ch.act[p] as i64));
+                                        ch.act.remove(p);
+                                        ch.lam = remove_row(&lam, p);
+                                        ch.updates += 1;
+                                        ch.stage = Stage::Iter;
+                                    }
+                                    None => {
+                                        full_step(&mut ch, &ls);
+                                        ch.stage = Stage::Scan;
+                                    }
+                                }
+                                ch
+                            })
+                            .collect();
+                        return Step::Children(children);
+                    }
+                }
+                full_step(&mut node, &ls);
+                node.stage = Stage::Scan;
+                continue;
+            }
+            Stage::Solved => return Step::Leaf(node, "solved"),
+            Stage::Scan => {
+                // 3. After a full step: the most violated row (or the optimum).
+                let viol = violations(md, &node);
+                let cand: Vec<usize> = (md.neq..md.nrow)
+                    .filter(|j| !node.act.contains(j) && fmax_box(&viol[*j]) > 0.0)
+                    .collect();
+                let mut outcomes: Vec<(Vec<Cond>, Option<usize>)> = Vec::new();
+                outcomes.push((
+                    cand.iter()
+                        .map(|j| le0(&viol[*j], false, size(&viol[*j])))
+                        .collect(),
+                    None,
+                ));
+                for &j in &cand {
+                    let fj = &viol[j];
+                    let mut conds = vec![gt0(fj, true, size(fj))];
+                    for &i in &cand {
+                        if i == j {
+                            continue;
+                        }
+                        let fi = &viol[i];
+                        match md.rule {
+                            PivotRule::MostViolated => {
+                                let diff = fj - fi;
+                                conds.push(gt0(&diff, i < j, size(fj).max(size(fi))));
+                            }
+                            PivotRule::FirstViolated => {
+                                if i < j {
+                                    conds.push(le0(fi, false, size(fi)));
+                                }
+                            }
+                        }
+                    }
+                    outcomes.push((conds, Some(j)));
+                }
+                let split = ex.split(&node, outcomes);
+                let mut kids = Vec::new();
+                for (mut ch, add) in split {
+                    ch.stage = match add {
+                        None => Stage::Solved,
+                        Some(j) => Stage::Add {
+                            row: j,
+                            lam_j: DVector::zeros(nf1),
+                        },
+                    };
+                    kids.push(ch);
+                }
+                return Step::Children(kids);
+            }
+            Stage::Add { row, lam_j } => {
+                let k = node.act.len();
+                let delta = md.pivot(&node.act, row);
+                if k < md.nz && delta > f64k::EPS_ZERO {
+                    node.act.push(row);
+                    node.lam = node.lam.clone().insert_row(k, 0.0);
+                    node.lam.set_row(k, &lam_j.transpose());
+                    node.partial = Some(row);
+                    node.updates += 1;
+                    node.steps.push(row as i64);
+                    node.stage = Stage::Iter;
+                    continue;
+                }
+                if delta > f64k::EPS_ZERO {
+                    return Step::Leaf(node, "error");
+                }
+                // Dependent: the null-space direction (constant) and its ratio test.
+                let g = md.g_of(&node.act, row);
+                let gm = DMatrix::from_column_slice(g.len(), 1, g.as_slice());
+                let Some(s) = md.solve(&node.act, &gm) else {
+                    return Step::Leaf(node, "error");
+                };
+                let dir: Vec<f64> = (0..k).map(|p| -s[(p, 0)]).collect();
+                let cand: Vec<usize> = (0..k)
+                    .filter(|p| md.is_ineq(node.act[*p]) && dir[*p] < -NEG_DIRECTION)
+                    .collect();
+                if cand.is_empty() {
+                    return Step::Leaf(node, "infeasible");
+                }
+                let ratio = |p: usize| row_of(&node.lam, p) / -dir[p];
+                let mut outcomes: Vec<(Vec<Cond>, usize)> = Vec::new();
+                for &p in &cand {
+                    let rp = ratio(p);
+                    let mut conds = Vec::new();
+                    for &q in &cand {
+                        if q != p {
+                            let rq = ratio(q);
+                            conds.push(gt0(&(&rq - &rp), q < p, size(&rq).max(size(&rp))));
+                        }
+                    }
+                    outcomes.push((conds, p));
+                }
+                let split = ex.split(&node, outcomes);
+                let children = split
+                    .into_iter()
+                    .map(|(mut ch, p)| {
+                        let t = ratio(p);
+                        let mut lam = ch.lam.clone();
+                        for q in 0..k {
+                            let nr = row_of(&lam, q) + &t * dir[q];
+                            lam.set_row(q, &nr.transpose());
+                        }
+                        ch.steps.push(-(ch.act[p] as i64));
+                        ch.act.remove(p);
+                        ch.lam = remove_row(&lam, p);
+                        ch.updates += 1;
+                        ch.stage = Stage::Add {
+                            row,
+                            lam_j: &lam_j + &t,
+                        };
+                        ch
+                    })
+                    .collect();
+                return Step::Children(children);
+            }
+        }
+    }
+}
+
+/// λ = λ* (the full step of step 3).
+fn full_step(node: &mut Node, ls: &DMatrix<f64>) {
+    node.lam = ls.clone();
+    node.partial = None;
+}
+
+/// The violation `D_j v - d_j` of every row at v = -D_Aᵀ λ (affine; rows of the
+/// working set too, unused).
+fn violations(md: &Model, node: &Node) -> Vec<Aff> {
+    let k = node.act.len();
+    (0..md.nrow)
+        .map(|j| {
+            let mut f = -row_of(&md.d, j);
+            for p in 0..k {
+                f -= row_of(&node.lam, p) * md.gram[(j, node.act[p])];
+            }
+            f
+        })
+        .collect()
+}
+
+/// The inequality positions of the pruning pass, in the order they are popped (the
+/// kernel scans from the last position down).
+fn prune_positions(md: &Model, act: &[usize]) -> Vec<usize> {
+    (0..act.len()).filter(|p| md.is_ineq(act[*p])).collect()
+}
+
+/// The cold start's working set (REFERENCE §7: `<name>_init`, then one step): every
+/// independent equality row, then the seed rows (soft constraints' slack bounds).
+fn initial_set(md: &Model) -> Vec<usize> {
+    let mut act = Vec::new();
+    for i in 0..md.nrow {
+        if i >= md.neq && i < md.seed_from {
+            continue;
+        }
+        if act.len() < md.nz && md.pivot(&act, i) > f64k::EPS_ZERO {
+            act.push(i);
+        }
+    }
+    act
+}
+
+/// Certifies the baked routine of `compiled` over `bx`.
+pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate {
+    let t0 = Instant::now();
+    let nt = baked.dims.ntheta;
+    let free: Vec<usize> = (0..nt)
+        .filter(|i| bx.relevant[*i] && bx.hi[*i] > bx.lo[*i])
+        .collect();
+    let nf = free.len();
+    let center: Vec<f64> = (0..nt).map(|i| 0.5 * (bx.lo[i] + bx.hi[i])).collect();
+    let half: Vec<f64> = (0..nt).map(|i| 0.5 * (bx.hi[i] - bx.lo[i])).collect();
+    let dmat = baked.d_matrix();
+    let dm = baked.d_m_matrix();
+    let dc = baked.real("d_c").unwrap_or(&[]);
+    let nrow = baked.dims.nrow;
+    let mut d = DMatrix::zeros(nrow, nf + 1);
+    for j in 0..nrow {
+        for (k, &i) in free.iter().enumerate() {
+            d[(j, k)] = dm[(j, i)] * half[i];
+        }
+        let mut c = dc.get(j).copied().unwrap_or(0.0);
+        for i in 0..nt {
+            c += dm[(j, i)] * center[i];
+        }
+        d[(j, nf)] = c;
+    }
+    let dims = baked.index("dims").unwrap_or(&[]);
+    let nseed = dims.get(f64k::DIM_NSEED).copied().unwrap_or(0);
+    let model = Model {
+        nf,
+        d,
+        gram: &dmat * dmat.transpose(),
+        neq: baked.dims.neq,
+        nrow,
+        nz: baked.dims.nz,
+        seed_from: nrow.saturating_sub(nseed),
+        max_iter: baked.max_iter,
+        rule: opts.rule,
+    };
+    let deadline = t0 + std::time::Duration::from_secs_f64(opts.max_seconds.clamp(0.0, 1e7));
+    let mut ex = Explorer {
+        model: &model,
+        deadline,
+        stopped: false,
+        lps: 0,
+        slivers: 0,
+        warnings: 0,
+    };
+    let to_theta = |phi: &DVector<f64>| -> Vec<f64> {
+        let mut th = center.clone();
+        for (k, &i) in free.iter().enumerate() {
+            th[i] = center[i] + half[i] * phi[k];
+        }
+        th
+    };
+    let mut cert = Certificate {
+        max_iterations: 0,
+        worst_theta: center.clone(),
+        max_updates: 0,
+        worst_updates_theta: center.clone(),
+        regions: 0,
+        slivers: 0,
+        lps: 0,
+        seconds: 0.0,
+        complete: true,
+        param_box: bx.clone(),
+        max_iter: baked.max_iter,
+        region_list: Vec::new(),
+        model_warnings: 0,
+    };
+    if nrow == 0 {
+        cert.seconds = t0.elapsed().as_secs_f64();
+        return cert;
+    }
+    let act = initial_set(&model);
+    let k = act.len();
+    let stage = if act.iter().any(|r| *r >= model.neq) {
+        match model.lam_star(&act) {
+            Some(ls) => Stage::Prune {
+                lam_star: ls,
+                pending: prune_positions(&model, &act),
+                drop: Vec::new(),
+            },
+            None => Stage::Iter,
+        }
+    } else {
+        Stage::Iter
+    };
+    let root = Node {
+        halves: Vec::new(),
+        center: DVector::zeros(nf),
+        radius: 1.0,
+        act,
+        lam: DMatrix::zeros(k, nf + 1),
+        partial: None,
+        iter: 0,
+        updates: 0,
+        stage,
+        steps: Vec::new(),
+    };
+    let mut best_radius = 0.0;
+    let mut best_upd_radius = 0.0;
+    let mut stack = vec![root];
+    // Any node is a lower bound: the routine takes at least its iterations so far at
+    // every point of its region (used when a limit stops the exploration early).
+    let mut lower = (0usize, 0.0f64, center.clone());
+    while let Some(node) = stack.pop() {
+        if cert.regions >= opts.max_regions || ex.stopped {
+            cert.complete = false;
+            break;
+        }
+        if node.iter > lower.0 || (node.iter == lower.0 && node.radius > lower.1) {
+            lower = (node.iter, node.radius, to_theta(&node.center));
+        }
+        let (leaf, end) = match advance(&mut ex, node) {
+            Step::Children(c) => {
+                if ex.stopped {
+                    cert.complete = false;
+                    break;
+                }
+                stack.extend(c);
+                continue;
+            }
+            Step::Leaf(n, e) => (n, e),
+        };
+        cert.regions += 1;
+        let th = to_theta(&leaf.center);
+        if leaf.iter > cert.max_iterations
+            || (leaf.iter == cert.max_iterations && leaf.radius > best_radius)
+        {
+            cert.max_iterations = leaf.iter;
+            cert.worst_theta = th.clone();
+            best_radius = leaf.radius;
+        }
+        if leaf.updates > cert.max_updates
+            || (leaf.updates == cert.max_updates && leaf.radius > best_upd_radius)
+        {
+            cert.max_updates = leaf.updates;
+            cert.worst_updates_theta = th.clone();
+            best_upd_radius = leaf.radius;
+        }
+        if opts.keep_regions {
+            cert.region_list.push(Region {
+                iterations: leaf.iter,
+                updates: leaf.updates,
+                theta: th,
+                radius: leaf.radius,
+                steps: leaf.steps.clone(),
+                end,
+            });
+        }
+    }
+    if !cert.complete && lower.0 > cert.max_iterations {
+        cert.max_iterations = lower.0;
+        cert.worst_theta = lower.2;
+    }
+    cert.lps = ex.lps;
+    cert.slivers = ex.slivers;
+    cert.model_warnings = ex.warnings;
+    cert.seconds = t0.elapsed().as_secs_f64();
+    cert
+}
+
+/// [`param_box`] then [`certify_box`].
+pub fn certify(compiled: &Compiled, opts: &Options) -> Result<Certificate, SpecError> {
+    let baked = crate::bake::bake(&compiled.qp, &compiled.problem).map_err(|e| {
+        SpecError::new("", None, e.to_string(), "check the scaling of the model and weights")
+    })?;
+    let bx = param_box(compiled, &baked)?;
+    let mut cert = certify_box(&baked, &bx, opts);
+    present_window(compiled, &mut cert.worst_theta);
+    present_window(compiled, &mut cert.worst_updates_theta);
+    Ok(cert)
+}
+
+/// Without preview the routine reads r(k) only: the window's later entries (fixed at
+/// their box's centre) are shown as r(k), the window the controller would be given.
+pub fn present_window(compiled: &Compiled, theta: &mut [f64]) {
+    let pb = &compiled.problem;
+    if pb.preview() {
+        return;
+    }
+    let base = pb.nx() + pb.nd() + pb.nv() + pb.nu();
+    let p = pb.ny();
+    for i in base + p..theta.len() {
+        theta[i] = theta[base + (i - base) % p];
+    }
+}
+
+/// The cold-started routine at θ, as generated: a fresh controller (zeroed work, as
+/// after `<name>_init`) and one solve. Returns (status, iterations, factor updates).
+pub fn replay(baked: &Baked, theta: &[f64]) -> (i32, u32, usize) {
+    let mut e = BakedEngine::new(baked).theta_level();
+    let s = e.solve(&DVector::from_column_slice(theta));
+    (s.status, s.iterations, e.factor_updates())
+}
+
+/// The certificate as the JSON object of `certify --json`.
+pub fn json(compiled: &Compiled, cert: &Certificate) -> serde_json::Value {
+    use serde_json::json;
+    let pb = &compiled.problem;
+    let (n, nd, nv, m) = (pb.nx(), pb.nd(), pb.nv(), pb.nu());
+    let split = |th: &[f64]| {
+        let mut o = serde_json::Map::new();
+        o.insert("x".into(), json!(th[..n]));
+        if nd > 0 {
+            o.insert("d".into(), json!(th[n..n + nd]));
+        }
+        if nv > 0 {
+            o.insert("v".into(), json!(th[n + nd..n + nd + nv]));
+        }
+        let b = n + nd + nv;
+        o.insert("u_prev".into(), json!(th[b..b + m]));
+        o.insert("r".into(), json!(th[b + m..]));
+        serde_json::Value::Object(o)
+    };
+    let bx = &cert.param_box;
+    json!({
+        "name": pb.name,
+        "complete": cert.complete,
+        "max_iterations": cert.max_iterations,
+        "max_factor_updates": cert.max_updates,
+        "lower_bound": cert.max_iterations,
+        "worst_point": split(&cert.worst_theta),
+        "worst_point_factor_updates": split(&cert.worst_updates_theta),
+        "regions": cert.regions,
+        "seconds": cert.seconds,
+        "lps": cert.lps,
+        "slivers": cert.slivers,
+        "model_warnings": cert.model_warnings,
+        "iteration_cap": cert.max_iter,
+        "box": {
+            "min": split(&bx.lo),
+            "max": split(&bx.hi),
+            "relevant": bx.relevant,
+        },
+    })
+}
+
+/// The certificate as the text report of `certify`.
+pub fn text(compiled: &Compiled, cert: &Certificate) -> String {
+    use std::fmt::Write;
+    let pb = &compiled.problem;
+    let mut o = String::new();
+    let what = if cert.complete {
+        "certified maximum"
+    } else {
+        "LOWER BOUND only (a limit stopped the exploration)"
+    };
+    let _ = writeln!(o, "certify {}: the cold-started QP routine over the box Θ", pb.name);
+    let _ = writeln!(
+        o,
+        "  iterations:     {} ({what}; cap {})",
+        cert.max_iterations, cert.max_iter
+    );
+    let _ = writeln!(o, "  factor updates: {}", cert.max_updates);
+    let _ = writeln!(
+        o,
+        "  regions:        {}{} ({} LPs, {} slivers below radius {:e} left out)",
+        cert.regions,
+        if cert.complete { "" } else { " so far" },
+        cert.lps,
+        cert.slivers,
+        MIN_RADIUS
+    );
+    let _ = writeln!(o, "  time:           {:.2} s", cert.seconds);
+    let (n, m) = (pb.nx() + pb.nd() + pb.nv(), pb.nu());
+    let th = &cert.worst_theta;
+    let fmt = |v: &[f64]| {
+        v.iter()
+            .map(|x| format!("{x:.6}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let _ = writeln!(o, "  worst point:    x = [{}]", fmt(&th[..n]));
+    let _ = writeln!(o, "                  u_prev = [{}]", fmt(&th[n..n + m]));
+    let _ = writeln!(o, "                  r = [{}]", fmt(&th[n + m..]));
+    if cert.model_warnings > 0 {
+        let _ = writeln!(
+            o,
+            "  warning: the affine model disagreed with itself at {} region centres",
+            cert.model_warnings
+        );
+    }
+    o
+}
+
+/// The Chebyshev LP `max r  s.t.  a_i·φ + r <= b_i (unit a_i),  |φ_k| + r <= 1,  r >= r_lo`
+/// by a primal active-set method from the feasible point `x0 = (φ0, r0)`: the
+/// gradient projected on the working set's null space until a constraint blocks, a
+/// constraint with a negative multiplier dropped (the lowest index first, Bland's rule
+/// against cycling), the lowest index on ratio ties. Dense, for the few parameters of a
+/// certification (nf + 1 unknowns). None when it does not converge in its budget.
+fn cheb_active_set(halves: &[(DVector<f64>, f64)], x0: &DVector<f64>) -> Option<(DVector<f64>, f64)> {
+    let n = x0.len();
+    let nf = n - 1;
+    let r_lo = x0[nf].min(0.0) - 1.0;
+    // Constraint i: rows 0..h the half-spaces, then the box (+φ_k, -φ_k), then -r <= -r_lo.
+    let h = halves.len();
+    let m = h + 2 * nf + 1;
+    let row = |i: usize| -> (DVector<f64>, f64) {
+        if i < h {
+            let (a, b) = &halves[i];
+            let mut v = a.clone().insert_row(nf, 1.0);
+            v[nf] = 1.0;
+            (v, *b)
+        } else if i < h + 2 * nf {
+            let k = (i - h) / 2;
+            let mut v = DVector::zeros(n);
+            v[k] = if (i - h) % 2 == 0 { 1.0 } else { -1.0 };
+            v[nf] = 1.0;
+            (v, 1.0)
+        } else {
+            let mut v = DVector::zeros(n);
+            v[nf] = -1.0;
+            (v, -r_lo)
+        }
+    };
+    let rows: Vec<(DVector<f64>, f64)> = (0..m).map(row).collect();
+    let mut x = x0.clone();
+    let mut c = DVector::zeros(n);
+    c[nf] = 1.0;
+    let mut work: Vec<usize> = Vec::new();
+    for _ in 0..(20 * n + 50) {
+        // Projection of c on the null space of the working rows, and the multipliers.
+        let k = work.len();
+        let (p, mu) = if k == 0 {
+            (c.clone(), DVector::zeros(0))
+        } else {
+            let aw = DMatrix::from_fn(n, k, |r, q| rows[work[q]].0[r]);
+            let qr = aw.clone().qr();
+            let qm = qr.q();
+            let rm = qr.r();
+            let qc = qm.transpose() * &c;
+            let p = &c - &qm * &qc;
+            // R μ = Qᵀ c.
+            let mu = rm.solve_upper_triangular(&qc)?;
+            (p, mu)
+        };
+        if p.norm() > 1e-11 {
+            // Step along p until a constraint outside the working set blocks.
+            let mut t = f64::INFINITY;
+            let mut hit = m;
+            for (i, (a, b)) in rows.iter().enumerate() {
+                if work.contains(&i) {
+                    continue;
+                }
+                let ap = a.dot(&p);
+                if ap > 1e-12 {
+                    let ti = ((b - a.dot(&x)) / ap).max(0.0);
+                    if ti < t {
+                        t = ti;
+                        hit = i;
+                    }
+                }
+            }
+            if hit == m {
+                return None;
+            }
+            x += &p * t;
+            work.push(hit);
+            continue;
+        }
+        // c is in the span of the working rows: optimal unless a multiplier is negative.
+        match (0..k).find(|q| mu[*q] < -1e-12) {
+            None => return Some((x.rows(0, nf).into_owned(), x[nf])),
+            Some(q) => {
+                work.remove(q);
+            }
+        }
+    }
+    None
+}

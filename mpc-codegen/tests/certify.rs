@@ -1,0 +1,360 @@
+//! `mpc-gen certify` (REFERENCE §7): the certified worst-case iteration count is
+//! attained (its worst point replays to it through the baked routine and the emitted
+//! C), never exceeded (random points of Θ, the examples' closed loops run cold), and a
+//! planted change of the pivot rule makes certificate and routine disagree.
+
+use std::io::Write;
+use std::path::Path;
+use std::process::{Command, Stdio};
+
+use mpc_codegen::bake::bake;
+use mpc_codegen::certify::{self, Options, PivotRule};
+use mpc_codegen::emit::{self, Langs};
+use mpc_codegen::engine::baked::BakedEngine;
+use mpc_codegen::engine::compiled::{have_tool, optional_tool};
+use mpc_codegen::pipeline::{self, Compiled};
+use mpc_codegen::sim::simulate;
+
+/// A double integrator with state and input bounds: small enough to certify in a
+/// second, with infeasible corners, dependent adds and long paths.
+const DI: &str = "\
+name: di_cert
+A: [[1.0, 1.0], [0.0, 1.0]]
+B: [[0.5], [1.0]]
+C: [[1.0, 0.0]]
+Q: 1.0
+R: 0.1
+S: 0.05
+N: 6
+constraints:
+  u: {min: [-1.0], max: [1.0]}
+  x: {min: [-8.0, -2.0], max: [8.0, 2.0]}
+";
+
+fn compile(text: &str) -> Compiled {
+    pipeline::compile_bytes(text.as_bytes()).expect("compiles")
+}
+
+/// A tiny deterministic generator (xorshift), uniform in [0, 1).
+struct Rng(u64);
+impl Rng {
+    fn next(&mut self) -> f64 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        (self.0 >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+/// `count` uniform points of Θ (entries that do not enter the routine at their centre,
+/// the window as the controller is given it).
+fn samples(c: &Compiled, bx: &certify::ParamBox, count: usize, seed: u64) -> Vec<Vec<f64>> {
+    let mut rng = Rng(seed | 1);
+    (0..count)
+        .map(|_| {
+            let mut th: Vec<f64> = (0..bx.lo.len())
+                .map(|i| {
+                    if bx.relevant[i] {
+                        bx.lo[i] + (bx.hi[i] - bx.lo[i]) * rng.next()
+                    } else {
+                        0.5 * (bx.lo[i] + bx.hi[i])
+                    }
+                })
+                .collect();
+            certify::present_window(c, &mut th);
+            th
+        })
+        .collect()
+}
+
+fn certify_all(c: &Compiled, rule: PivotRule) -> certify::Certificate {
+    let opts = Options {
+        rule,
+        keep_regions: true,
+        ..Options::default()
+    };
+    certify::certify(c, &opts).expect("certifies")
+}
+
+#[test]
+fn the_worst_point_replays_and_no_sample_exceeds_the_certificate() {
+    let c = compile(DI);
+    let baked = bake(&c.qp, &c.problem).expect("bakes");
+    let cert = certify_all(&c, PivotRule::MostViolated);
+    assert!(cert.complete, "{cert:?}");
+    assert!(cert.regions > 10, "a nontrivial partition: {}", cert.regions);
+    assert!(cert.max_iterations >= 3, "{}", cert.max_iterations);
+    assert_eq!(cert.model_warnings, 0);
+    // Attained, iterations and factor updates alike.
+    let (_, it, _) = certify::replay(&baked, &cert.worst_theta);
+    assert_eq!(it as usize, cert.max_iterations);
+    let (_, _, up) = certify::replay(&baked, &cert.worst_updates_theta);
+    assert_eq!(up, cert.max_updates);
+    // Every region's centre takes exactly the region's path length.
+    let mut off = 0;
+    for r in &cert.region_list {
+        let (_, it, up) = certify::replay(&baked, &r.theta);
+        // (Factor updates of a path that ends infeasible depend on rounding: see
+        // `certify::NEG_DIRECTION`.)
+        if it as usize != r.iterations || (up != r.updates && r.end != "infeasible") {
+            eprintln!("MISMATCH model {} {} {} r={:e} {:?} vs replay {it} {up}; theta {:?}", r.iterations, r.updates, r.end, r.radius, r.steps, r.theta);
+            off += 1;
+        }
+    }
+    assert_eq!(off, 0, "region centres that do not replay, of {}", cert.regions);
+    // Never exceeded on 10 000 random points of Θ.
+    let bx = &cert.param_box;
+    let mut worst = 0;
+    for th in samples(&c, bx, 10_000, 7) {
+        let (st, it, up) = certify::replay(&baked, &th);
+        assert!(
+            it as usize <= cert.max_iterations && (st < 0 || up <= cert.max_updates),
+            "{th:?}: {it} iterations, {up} updates > {} / {}",
+            cert.max_iterations,
+            cert.max_updates
+        );
+        worst = worst.max(it as usize);
+    }
+    assert!(worst >= 2, "the samples reach the constrained regions");
+}
+
+#[test]
+fn a_planted_pivot_rule_disagrees_with_the_routine() {
+    let c = compile(DI);
+    let baked = bake(&c.qp, &c.problem).expect("bakes");
+    let planted = certify_all(&c, PivotRule::FirstViolated);
+    assert!(planted.complete);
+    // Under the planted rule (first violated row instead of the most violated) the
+    // certifier's regions are not the routine's: some centre replays differently.
+    let off = planted
+        .region_list
+        .iter()
+        .filter(|r| certify::replay(&baked, &r.theta).1 as usize != r.iterations)
+        .count();
+    assert!(off > 0, "the planted rule must be seen by the replay");
+    let true_cert = certify_all(&c, PivotRule::MostViolated);
+    assert_ne!(
+        (planted.regions, planted.max_iterations, planted.max_updates),
+        (true_cert.regions, true_cert.max_iterations, true_cert.max_updates)
+    );
+}
+
+#[test]
+fn an_unbounded_state_without_a_certify_box_is_a_located_error() {
+    let text = "\
+name: no_box
+A: [[1.0, 1.0], [0.0, 1.0]]
+B: [[0.5], [1.0]]
+C: [[1.0, 0.0]]
+Q: 1.0
+R: 0.1
+N: 4
+constraints:
+  u: {min: [-1.0], max: [1.0]}
+  x: {min: [-.inf, -2.0], max: [.inf, 2.0]}
+";
+    let e = certify::certify(&compile(text), &Options::default()).expect_err("no box");
+    let msg = e.to_string();
+    assert!(msg.contains("certify.x") && msg.contains("x[0]"), "{msg}");
+    // With a box it certifies; a box of the wrong length is a schema error.
+    let boxed = format!("{text}certify:\n  x: {{min: [-3.0, -.inf], max: [3.0, .inf]}}\n");
+    let cert = certify::certify(&compile(&boxed), &Options::default()).expect("boxed");
+    assert!(cert.complete && cert.max_iterations >= 1);
+    assert_eq!(cert.param_box.lo[0], -3.0);
+    assert_eq!(cert.param_box.lo[1], -2.0);
+    let bad = format!("{text}certify:\n  x: {{min: [-3.0], max: [3.0, 1.0]}}\n");
+    let e = pipeline::compile_bytes(bad.as_bytes()).expect_err("length");
+    assert!(e.to_string().contains("certify.x.min"), "{e}");
+}
+
+#[test]
+fn a_region_limit_stops_with_a_lower_bound() {
+    let c = compile(DI);
+    let full = certify::certify(&c, &Options::default()).expect("full");
+    let opts = Options {
+        max_regions: 5,
+        ..Options::default()
+    };
+    let part = certify::certify(&c, &opts).expect("part");
+    assert!(!part.complete);
+    assert_eq!(part.regions, 5);
+    assert!(part.max_iterations <= full.max_iterations);
+    // The lower bound is attained where reported.
+    let baked = bake(&c.qp, &c.problem).expect("bakes");
+    assert_eq!(
+        certify::replay(&baked, &part.worst_theta).1 as usize,
+        part.max_iterations
+    );
+    // The command line says so and exits 1.
+    let dir = std::env::temp_dir().join(format!("mpc-certify-limit-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let spec = dir.join("di.yaml");
+    std::fs::write(&spec, DI).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_mpc-gen"))
+        .args(["certify", "--json", "--max-regions", "5"])
+        .arg(&spec)
+        .output()
+        .expect("runs");
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("lower bound") && err.contains("5 regions"), "{err}");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    assert_eq!(v["complete"], false);
+    assert_eq!(v["regions"], 5);
+    // Without the limit: exit 0, the object of REFERENCE §7, and the regions file.
+    let regions = dir.join("regions.json");
+    let out = Command::new(env!("CARGO_BIN_EXE_mpc-gen"))
+        .args(["certify", "--json", "--regions"])
+        .arg(&regions)
+        .arg(&spec)
+        .output()
+        .expect("runs");
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    assert_eq!(v["max_iterations"], full.max_iterations);
+    assert_eq!(v["regions"], full.regions);
+    assert!(v["seconds"].is_number() && v["box"].is_object());
+    let wp = &v["worst_point"];
+    assert_eq!(wp["x"].as_array().map(Vec::len), Some(2));
+    assert_eq!(wp["u_prev"].as_array().map(Vec::len), Some(1));
+    assert_eq!(wp["r"].as_array().map(Vec::len), Some(7));
+    let rf: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&regions).unwrap()).expect("regions json");
+    assert_eq!(rf["regions"].as_array().map(Vec::len), Some(full.regions));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The emitted C, `<name>_init`, `u_prev` set, one `<name>_step` per point (read from
+/// stdin as x, u_prev, r): its `ws.iterations`, one a line.
+fn c_iterations(c: &Compiled, points: &[Vec<f64>]) -> Option<Vec<usize>> {
+    if !optional_tool(have_tool("cc"), "cc", "the C replay of the worst point") {
+        return None;
+    }
+    let pb = &c.problem;
+    let (name, n, m, p, nh) = (&pb.name, pb.nx(), pb.nu(), pb.ny(), pb.horizon);
+    let dir = std::env::temp_dir().join(format!("mpc-certify-c-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let files = emit::generate(c, Langs { rust: false, c: true }).expect("emits");
+    for f in &files {
+        std::fs::write(dir.join(&f.name), &f.contents).unwrap();
+    }
+    let upper = name.to_uppercase();
+    let main = format!(
+        "#include <stdio.h>\n#include <stdlib.h>\n#include \"{name}.h\"\n\
+int main(void) {{\n  double v;\n  for (;;) {{\n    {name}_workspace ws;\n    {name}_real x[{n}], r[{w}], u[{m}];\n\
+    {name}_init(&ws);\n\
+    for (int i = 0; i < {n}; i++) {{ if (scanf(\"%lf\", &v) != 1) return 0; x[i] = ({name}_real)v; }}\n\
+    for (int i = 0; i < {m}; i++) {{ if (scanf(\"%lf\", &v) != 1) return 1; ws.u_prev[i] = ({name}_real)v; }}\n\
+    for (int i = 0; i < {w}; i++) {{ if (scanf(\"%lf\", &v) != 1) return 1; r[i] = ({name}_real)v; }}\n\
+    (void){upper}_NX;\n    {name}_step(&ws, x, r, u);\n    printf(\"%d\\n\", ws.iterations);\n  }}\n}}\n",
+        w = p * (nh + 1),
+    );
+    std::fs::write(dir.join("main.c"), main).unwrap();
+    let exe = dir.join("replay");
+    let st = Command::new("cc")
+        .args(["-std=c99", "-O2", "-o"])
+        .arg(&exe)
+        .arg(dir.join("main.c"))
+        .arg(dir.join(format!("{name}.c")))
+        .arg("-lm")
+        .status()
+        .expect("cc runs");
+    assert!(st.success());
+    let mut child = Command::new(&exe)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut input = String::new();
+    for th in points {
+        for v in th {
+            input.push_str(&format!("{v:e} "));
+        }
+        input.push('\n');
+    }
+    child.stdin.take().unwrap().write_all(input.as_bytes()).unwrap();
+    let out = child.wait_with_output().unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    Some(
+        String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .map(|l| l.trim().parse().expect("a count"))
+            .collect(),
+    )
+}
+
+#[test]
+fn the_emitted_c_replays_the_worst_point_exactly() {
+    let c = compile(DI);
+    let cert = certify_all(&c, PivotRule::MostViolated);
+    let mut points = vec![cert.worst_theta.clone()];
+    points.extend(samples(&c, &cert.param_box, 2000, 11));
+    let Some(its) = c_iterations(&c, &points) else {
+        return;
+    };
+    assert_eq!(its.len(), points.len());
+    assert_eq!(its[0], cert.max_iterations);
+    assert!(its.iter().all(|i| *i <= cert.max_iterations));
+}
+
+/// A variant of an example: `preview: false` added to its trajectory.
+fn without_preview(text: &str) -> String {
+    text.replace("trajectory:\n", "trajectory:\n  preview: false\n")
+}
+
+fn example(name: &str) -> String {
+    std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples").join(name))
+        .expect("example")
+}
+
+/// The examples the issue names, within a minute each: certified, attained, and not
+/// exceeded by the closed loop run cold (the steps whose θ lies in Θ) nor by random
+/// points of Θ.
+#[test]
+fn the_examples_certify_within_a_minute() {
+    for (file, text) in [
+        ("dc_servo.yaml", example("dc_servo.yaml")),
+        ("afti16.yaml", example("afti16.yaml")),
+        ("quadcopter.yaml", without_preview(&example("quadcopter.yaml"))),
+    ] {
+        let c = compile(&text);
+        let baked = bake(&c.qp, &c.problem).expect("bakes");
+        let opts = Options {
+            max_seconds: 60.0,
+            ..Options::default()
+        };
+        let cert = certify::certify(&c, &opts).expect("certifies");
+        eprintln!(
+            "{file}: {} iterations, {} updates, {} regions, {:.1} s, complete {}",
+            cert.max_iterations, cert.max_updates, cert.regions, cert.seconds, cert.complete
+        );
+        assert!(cert.complete, "{file}: stopped after {} regions", cert.regions);
+        assert_eq!(
+            certify::replay(&baked, &cert.worst_theta).1 as usize,
+            cert.max_iterations,
+            "{file}"
+        );
+        let bx = &cert.param_box;
+        for th in samples(&c, bx, 2000, 3) {
+            assert!(certify::replay(&baked, &th).1 as usize <= cert.max_iterations, "{file}");
+        }
+        // The closed loop, each step's θ solved cold.
+        let mut engine = BakedEngine::new(&baked);
+        let trace = simulate(&c.problem, c.problem.simulation.steps, &mut engine);
+        let mut inside = 0;
+        let mut u_prev = c.problem.simulation.u_prev.clone();
+        for (k, row) in trace.rows.iter().enumerate() {
+            let w = c.problem.reference_window(k as u64);
+            let th = c.qp.theta(&row.x, &u_prev, &w);
+            u_prev = row.u.clone();
+            let in_box = (0..th.len())
+                .all(|i| !bx.relevant[i] || (bx.lo[i] <= th[i] && th[i] <= bx.hi[i]));
+            if in_box {
+                inside += 1;
+                let it = certify::replay(&baked, th.as_slice()).1 as usize;
+                assert!(it <= cert.max_iterations, "{file} step {k}: {it}");
+            }
+        }
+        assert!(inside > 0, "{file}: the closed loop stays in Θ somewhere");
+    }
+}
