@@ -31,3 +31,5 @@ trajectory:
   times: [0, 10, 90]
 simulation:
   steps: 160
+certify:                 # the box of `mpc-gen certify` (states have no bounds here)
+  x: {min: [-2000.0, -4.0, -35.0, -1.0], max: [100.0, 4.0, 35.0, 11.0]}

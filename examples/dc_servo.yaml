@@ -30,3 +30,5 @@ trajectory:
   times: [0, 5, 70]
 simulation:
   steps: 140
+certify:                 # the box of `mpc-gen certify` (states have no bounds here)
+  x: {min: [-2.0, -1.5, -40.0, -25.0], max: [3.5, 1.5, 70.0, 25.0]}

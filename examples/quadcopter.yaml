@@ -47,3 +47,6 @@ trajectory:
   times: [0, 60]
 simulation:
   steps: 120
+certify:                 # the box of `mpc-gen certify` where the constraints leave states unbounded
+  x: {min: [-.inf, -.inf, -0.5, -0.5, -0.5, -.inf, -1.0, -4.0, -0.5, -0.5, -0.5, -0.5],
+      max: [.inf, .inf, 1.5, 0.5, 2.5, 1.5, 1.0, 3.0, 4.0, 0.5, 2.0, 1.5]}

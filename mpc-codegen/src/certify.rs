@@ -85,7 +85,7 @@ pub enum PivotRule {
 }
 
 /// Options of [`certify`].
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct Options {
     /// Stop after this many regions (the answer is then a lower bound).
     pub max_regions: usize,
@@ -95,6 +95,10 @@ pub struct Options {
     pub rule: PivotRule,
     /// Keep every region (for the regions file).
     pub keep_regions: bool,
+    /// Follow this one parameter point (θ) through the model instead of exploring Θ:
+    /// the certificate then has the one region the point lies in (for tests and
+    /// diagnosis: the model's path at a point, to compare with the routine's).
+    pub point: Option<Vec<f64>>,
 }
 
 impl Default for Options {
@@ -104,6 +108,7 @@ impl Default for Options {
             max_seconds: DEFAULT_MAX_SECONDS,
             rule: PivotRule::MostViolated,
             keep_regions: false,
+            point: None,
         }
     }
 }
@@ -155,6 +160,8 @@ pub struct Certificate {
     pub slivers: usize,
     /// LPs solved.
     pub lps: usize,
+    /// Of them, the ones the fast active-set LP got wrong (then solved by Clarabel).
+    pub lp_fallbacks: usize,
     /// Seconds taken.
     pub seconds: f64,
     /// True when every region was explored (else a limit stopped it).
@@ -353,9 +360,27 @@ enum Stage {
     Solved,
 }
 
+/// The half-spaces of a region: the parent's (shared) and the ones its last split added,
+/// each a row `a_1..a_nf, b` (a of unit length) of `rows`.
+struct Chunk {
+    parent: Option<std::rc::Rc<Chunk>>,
+    rows: Vec<f64>,
+}
+
+impl Chunk {
+    /// Every row of the chain, flat.
+    fn gather(&self, out: &mut Vec<f64>) {
+        let mut c = Some(self);
+        while let Some(ch) = c {
+            out.extend_from_slice(&ch.rows);
+            c = ch.parent.as_deref();
+        }
+    }
+}
+
 #[derive(Clone)]
 struct Node {
-    halves: Vec<(DVector<f64>, f64)>,
+    halves: Option<std::rc::Rc<Chunk>>,
     center: DVector<f64>,
     radius: f64,
     act: Vec<usize>,
@@ -375,6 +400,8 @@ struct Model {
     d: DMatrix<f64>,
     /// D Dᵀ.
     gram: DMatrix<f64>,
+    /// D (nrow × nz).
+    dmat: DMatrix<f64>,
     neq: usize,
     nrow: usize,
     nz: usize,
@@ -387,8 +414,12 @@ struct Explorer<'a> {
     model: &'a Model,
     /// Past it, `split` returns nothing and sets `stopped`.
     deadline: Instant,
+    /// Follow one point instead of exploring (`split` keeps the outcome that holds there).
+    point: Option<DVector<f64>>,
     stopped: bool,
     lps: usize,
+    /// LPs the active-set method got wrong and Clarabel solved.
+    fallbacks: usize,
     slivers: usize,
     warnings: usize,
 }
@@ -428,6 +459,16 @@ impl Model {
         }
     }
 
+    /// max_i |v_i| at φ, v = -D_Aᵀ λ(φ) (0 on an empty working set, as the routine).
+    fn vmax_at(&self, node: &Node, phi: &DVector<f64>) -> f64 {
+        let mut v = DVector::<f64>::zeros(self.nz);
+        for (p, r) in node.act.iter().enumerate() {
+            let l = eval(&row_of(&node.lam, p), phi);
+            v -= self.dmat.row(*r).transpose() * l;
+        }
+        v.amax()
+    }
+
     fn is_ineq(&self, row: usize) -> bool {
         row >= self.neq
     }
@@ -450,33 +491,41 @@ impl Explorer<'_> {
     /// Chebyshev centre and radius of the region `halves` ∩ [-1, 1]^nf, from the
     /// feasible start `(x0, r0)` (r0 may be negative): by [`cheb_active_set`], with
     /// Clarabel when that does not converge. None when both fail.
-    fn chebyshev(
-        &mut self,
-        halves: &[(DVector<f64>, f64)],
-        x0: &DVector<f64>,
-    ) -> Option<(DVector<f64>, f64)> {
+    fn chebyshev(&mut self, halves: &[f64], x0: &DVector<f64>) -> Option<(DVector<f64>, f64)> {
         self.lps += 1;
-        if let Some(v) = cheb_active_set(halves, x0) {
-            return Some(v);
+        if let Some((c, r)) = cheb_active_set(halves, x0) {
+            // Checked: a centre whose ball leaves the region (it should not happen;
+            // rounding in degenerate vertices can) goes to Clarabel instead.
+            let st = self.model.nf + 1;
+            let tol = 1e-10;
+            let inside = halves
+                .chunks(st)
+                .all(|row| row[..st - 1].iter().zip(c.iter()).map(|(a, x)| a * x).sum::<f64>() + r <= row[st - 1] + tol)
+                && c.iter().all(|v| v.abs() + r <= 1.0 + tol);
+            if inside {
+                return Some((c, r));
+            }
+            self.fallbacks += 1;
         }
         self.chebyshev_clarabel(halves)
     }
 
-    fn chebyshev_clarabel(&mut self, halves: &[(DVector<f64>, f64)]) -> Option<(DVector<f64>, f64)> {
+    fn chebyshev_clarabel(&mut self, halves: &[f64]) -> Option<(DVector<f64>, f64)> {
         let nf = self.model.nf;
         let nv = nf + 1;
-        let rows = halves.len() + 2 * nf + 1;
+        let nh = halves.len() / nv;
+        let rows = nh + 2 * nf + 1;
         // Column-major dense, then CSC.
         let mut a = DMatrix::<f64>::zeros(rows, nv);
         let mut b = vec![0.0; rows];
-        for (i, (h, c)) in halves.iter().enumerate() {
+        for i in 0..nh {
             for k in 0..nf {
-                a[(i, k)] = h[k];
+                a[(i, k)] = halves[i * nv + k];
             }
             a[(i, nf)] = 1.0;
-            b[i] = *c;
+            b[i] = halves[i * nv + nf];
         }
-        let base = halves.len();
+        let base = nh;
         for k in 0..nf {
             a[(base + 2 * k, k)] = 1.0;
             a[(base + 2 * k, nf)] = 1.0;
@@ -520,6 +569,22 @@ impl Explorer<'_> {
             self.stopped = true;
             return out;
         }
+        if let Some(pt) = &self.point {
+            for (conds, tag) in outcomes {
+                let holds = conds.iter().all(|c| match c {
+                    Cond::True => true,
+                    Cond::False => false,
+                    Cond::Half(a, b) => a.dot(pt) <= *b,
+                });
+                if holds {
+                    let mut child = node.clone();
+                    child.center = pt.clone();
+                    out.push((child, tag));
+                    return out;
+                }
+            }
+            return out;
+        }
         let live: Vec<(Vec<(DVector<f64>, f64)>, T)> = outcomes
             .into_iter()
             .filter_map(|(conds, tag)| {
@@ -535,12 +600,12 @@ impl Explorer<'_> {
             })
             .collect();
         let single = live.len() == 1;
+        let mut parent_rows: Option<Vec<f64>> = None;
         for (hs, tag) in live {
             let mut child = node.clone();
             if single {
                 // The only outcome possible: the region as it is (the others are
-                // empty on the whole box).
-                child.halves.extend(hs);
+                // empty on the whole box), its conditions hold on all of it.
                 out.push((child, tag));
                 continue;
             }
@@ -553,11 +618,28 @@ impl Explorer<'_> {
                 .iter()
                 .map(|(a, b)| b - a.dot(&node.center))
                 .fold(node.radius, f64::min);
-            child.halves.extend(hs);
+            let mut flat = Vec::with_capacity(hs.len() * (self.model.nf + 1));
+            for (a, b) in &hs {
+                flat.extend(a.iter());
+                flat.push(*b);
+            }
+            child.halves = Some(std::rc::Rc::new(Chunk {
+                parent: node.halves.clone(),
+                rows: flat.clone(),
+            }));
             if !ball_in {
+                let pr = parent_rows.get_or_insert_with(|| {
+                    let mut v = Vec::new();
+                    if let Some(h) = &node.halves {
+                        h.gather(&mut v);
+                    }
+                    v
+                });
+                let mut all = flat;
+                all.extend_from_slice(pr);
                 let mut x0 = node.center.clone().insert_row(node.center.len(), 0.0);
                 x0[node.center.len()] = r0;
-                match self.chebyshev(&child.halves, &x0) {
+                match self.chebyshev(&all, &x0) {
                     Some((c, r)) if r >= MIN_RADIUS => {
                         child.center = c;
                         child.radius = r;
@@ -753,7 +835,16 @@ fn advance(ex: &mut Explorer, mut node: Node) -> Step {
             Stage::Solved => return Step::Leaf(node, "solved"),
             Stage::Scan => {
                 // 3. After a full step: the most violated row (or the optimum).
-                let viol = violations(md, &node);
+                // The violations less the routine's tolerance EPS_FEAS (1 + |d_j| + max|v|),
+                // its value at the region's centre (it varies by EPS_FEAS times the
+                // variation of |d_j| + max|v| across the region: a shift of the
+                // boundary far below the rounding of the violations themselves).
+                let mut viol = violations(md, &node);
+                let vmax = md.vmax_at(&node, &node.center);
+                for (j, f) in viol.iter_mut().enumerate() {
+                    let dj = eval(&row_of(&md.d, j), &node.center).abs();
+                    f[md.nf] -= f64k::EPS_FEAS * (1.0 + dj + vmax);
+                }
                 let cand: Vec<usize> = (md.neq..md.nrow)
                     .filter(|j| !node.act.contains(j) && fmax_box(&viol[*j]) > 0.0)
                     .collect();
@@ -764,14 +855,16 @@ fn advance(ex: &mut Explorer, mut node: Node) -> Step {
                         .collect(),
                     None,
                 ));
+                // (Which row is the most violated compares the violations themselves.)
+                let raw = violations(md, &node);
                 for &j in &cand {
-                    let fj = &viol[j];
-                    let mut conds = vec![gt0(fj, true, size(fj))];
+                    let fj = &raw[j];
+                    let mut conds = vec![gt0(&viol[j], true, size(fj))];
                     for &i in &cand {
                         if i == j {
                             continue;
                         }
-                        let fi = &viol[i];
+                        let fi = &raw[i];
                         match md.rule {
                             PivotRule::MostViolated => {
                                 let diff = fj - fi;
@@ -779,7 +872,7 @@ fn advance(ex: &mut Explorer, mut node: Node) -> Step {
                             }
                             PivotRule::FirstViolated => {
                                 if i < j {
-                                    conds.push(le0(fi, false, size(fi)));
+                                    conds.push(le0(&viol[i], false, size(fi)));
                                 }
                             }
                         }
@@ -942,6 +1035,7 @@ pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate 
         nf,
         d,
         gram: &dmat * dmat.transpose(),
+        dmat: dmat.clone(),
         neq: baked.dims.neq,
         nrow,
         nz: baked.dims.nz,
@@ -953,8 +1047,15 @@ pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate 
     let mut ex = Explorer {
         model: &model,
         deadline,
+        point: opts.point.as_ref().map(|th| {
+            DVector::from_fn(nf, |k, _| {
+                let i = free[k];
+                (th[i] - center[i]) / half[i]
+            })
+        }),
         stopped: false,
         lps: 0,
+        fallbacks: 0,
         slivers: 0,
         warnings: 0,
     };
@@ -973,6 +1074,7 @@ pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate 
         regions: 0,
         slivers: 0,
         lps: 0,
+        lp_fallbacks: 0,
         seconds: 0.0,
         complete: true,
         param_box: bx.clone(),
@@ -999,7 +1101,7 @@ pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate 
         Stage::Iter
     };
     let root = Node {
-        halves: Vec::new(),
+        halves: None,
         center: DVector::zeros(nf),
         radius: 1.0,
         act,
@@ -1067,6 +1169,7 @@ pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate 
         cert.worst_theta = lower.2;
     }
     cert.lps = ex.lps;
+    cert.lp_fallbacks = ex.fallbacks;
     cert.slivers = ex.slivers;
     cert.model_warnings = ex.warnings;
     cert.seconds = t0.elapsed().as_secs_f64();
@@ -1138,6 +1241,7 @@ pub fn json(compiled: &Compiled, cert: &Certificate) -> serde_json::Value {
         "regions": cert.regions,
         "seconds": cert.seconds,
         "lps": cert.lps,
+        "lp_fallbacks": cert.lp_fallbacks,
         "slivers": cert.slivers,
         "model_warnings": cert.model_warnings,
         "iteration_cap": cert.max_iter,
@@ -1200,47 +1304,75 @@ pub fn text(compiled: &Compiled, cert: &Certificate) -> String {
 /// The Chebyshev LP `max r  s.t.  a_i·φ + r <= b_i (unit a_i),  |φ_k| + r <= 1,  r >= r_lo`
 /// by a primal active-set method from the feasible point `x0 = (φ0, r0)`: the
 /// gradient projected on the working set's null space until a constraint blocks, a
-/// constraint with a negative multiplier dropped (the lowest index first, Bland's rule
-/// against cycling), the lowest index on ratio ties. Dense, for the few parameters of a
-/// certification (nf + 1 unknowns). None when it does not converge in its budget.
-fn cheb_active_set(halves: &[(DVector<f64>, f64)], x0: &DVector<f64>) -> Option<(DVector<f64>, f64)> {
+/// constraint with a negative multiplier dropped (the first one in the working set),
+/// the lowest index on ratio ties. Dense, for the few parameters of a certification
+/// (nf + 1 unknowns). `hs` holds the half-spaces as rows `a_1..a_nf, b`. None when it
+/// does not converge in its budget.
+fn cheb_active_set(hs: &[f64], x0: &DVector<f64>) -> Option<(DVector<f64>, f64)> {
     let n = x0.len();
     let nf = n - 1;
+    let st = nf + 1;
+    let h = hs.len() / st;
     let r_lo = x0[nf].min(0.0) - 1.0;
-    // Constraint i: rows 0..h the half-spaces, then the box (+φ_k, -φ_k), then -r <= -r_lo.
-    let h = halves.len();
     let m = h + 2 * nf + 1;
-    let row = |i: usize| -> (DVector<f64>, f64) {
+    // Row i of the constraint matrix, dotted with v, and its right-hand side.
+    let dot = |i: usize, v: &DVector<f64>| -> f64 {
         if i < h {
-            let (a, b) = &halves[i];
-            let mut v = a.clone().insert_row(nf, 1.0);
-            v[nf] = 1.0;
-            (v, *b)
+            let a = &hs[i * st..i * st + nf];
+            a.iter().zip(v.iter()).map(|(x, y)| x * y).sum::<f64>() + v[nf]
         } else if i < h + 2 * nf {
             let k = (i - h) / 2;
-            let mut v = DVector::zeros(n);
-            v[k] = if (i - h) % 2 == 0 { 1.0 } else { -1.0 };
-            v[nf] = 1.0;
-            (v, 1.0)
+            let s = if (i - h) % 2 == 0 { 1.0 } else { -1.0 };
+            s * v[k] + v[nf]
         } else {
-            let mut v = DVector::zeros(n);
-            v[nf] = -1.0;
-            (v, -r_lo)
+            -v[nf]
         }
     };
-    let rows: Vec<(DVector<f64>, f64)> = (0..m).map(row).collect();
+    let rhs = |i: usize| -> f64 {
+        if i < h {
+            hs[i * st + nf]
+        } else if i < h + 2 * nf {
+            1.0
+        } else {
+            -r_lo
+        }
+    };
+    let col = |i: usize| -> DVector<f64> {
+        let mut v = DVector::zeros(n);
+        if i < h {
+            v.rows_mut(0, nf).copy_from_slice(&hs[i * st..i * st + nf]);
+            v[nf] = 1.0;
+        } else if i < h + 2 * nf {
+            let k = (i - h) / 2;
+            v[k] = if (i - h) % 2 == 0 { 1.0 } else { -1.0 };
+            v[nf] = 1.0;
+        } else {
+            v[nf] = -1.0;
+        }
+        v
+    };
+    // The half-spaces as one matrix (h × (nf + 1), the last column b) and their slacks
+    // b - a·φ - r at x, kept up to date by each step.
+    let full = DMatrix::from_row_slice(h, st, hs);
+    let amat = full.columns(0, nf);
+    let mut slack: DVector<f64> =
+        full.column(nf) - amat * x0.rows(0, nf) - DVector::from_element(h, x0[nf]);
     let mut x = x0.clone();
     let mut c = DVector::zeros(n);
     c[nf] = 1.0;
     let mut work: Vec<usize> = Vec::new();
+    let mut in_work = vec![false; m];
     for _ in 0..(20 * n + 50) {
         // Projection of c on the null space of the working rows, and the multipliers.
         let k = work.len();
         let (p, mu) = if k == 0 {
             (c.clone(), DVector::zeros(0))
         } else {
-            let aw = DMatrix::from_fn(n, k, |r, q| rows[work[q]].0[r]);
-            let qr = aw.clone().qr();
+            let mut aw = DMatrix::zeros(n, k);
+            for (q, i) in work.iter().enumerate() {
+                aw.set_column(q, &col(*i));
+            }
+            let qr = aw.qr();
             let qm = qr.q();
             let rm = qr.r();
             let qc = qm.transpose() * &c;
@@ -1251,15 +1383,25 @@ fn cheb_active_set(halves: &[(DVector<f64>, f64)], x0: &DVector<f64>) -> Option<
         };
         if p.norm() > 1e-11 {
             // Step along p until a constraint outside the working set blocks.
+            let ap: DVector<f64> = amat * p.rows(0, nf) + DVector::from_element(h, p[nf]);
             let mut t = f64::INFINITY;
             let mut hit = m;
-            for (i, (a, b)) in rows.iter().enumerate() {
-                if work.contains(&i) {
+            for i in 0..h {
+                if !in_work[i] && ap[i] > 1e-12 {
+                    let ti = (slack[i] / ap[i]).max(0.0);
+                    if ti < t {
+                        t = ti;
+                        hit = i;
+                    }
+                }
+            }
+            for i in h..m {
+                if in_work[i] {
                     continue;
                 }
-                let ap = a.dot(&p);
-                if ap > 1e-12 {
-                    let ti = ((b - a.dot(&x)) / ap).max(0.0);
+                let api = dot(i, &p);
+                if api > 1e-12 {
+                    let ti = ((rhs(i) - dot(i, &x)) / api).max(0.0);
                     if ti < t {
                         t = ti;
                         hit = i;
@@ -1270,13 +1412,16 @@ fn cheb_active_set(halves: &[(DVector<f64>, f64)], x0: &DVector<f64>) -> Option<
                 return None;
             }
             x += &p * t;
+            slack -= ap * t;
             work.push(hit);
+            in_work[hit] = true;
             continue;
         }
         // c is in the span of the working rows: optimal unless a multiplier is negative.
         match (0..k).find(|q| mu[*q] < -1e-12) {
             None => return Some((x.rows(0, nf).into_owned(), x[nf])),
             Some(q) => {
+                in_work[work[q]] = false;
                 work.remove(q);
             }
         }

@@ -358,3 +358,33 @@ fn the_examples_certify_within_a_minute() {
         assert!(inside > 0, "{file}: the closed loop stays in Θ somewhere");
     }
 }
+
+#[test]
+#[ignore]
+fn debug_dc_servo_np_regions() {
+    let c = compile(&without_preview(&example("dc_servo.yaml")));
+    let baked = bake(&c.qp, &c.problem).expect("bakes");
+    let opts = Options { max_seconds: 20.0, keep_regions: true, ..Options::default() };
+    let cert = certify::certify(&c, &opts).expect("certifies");
+    let mut off = 0;
+    let mut hist = std::collections::BTreeMap::new();
+    for r in &cert.region_list {
+        let (st, it, _) = certify::replay(&baked, &r.theta);
+        *hist.entry((r.iterations, r.end)).or_insert(0) += 1;
+        if it as usize != r.iterations {
+            off += 1;
+            if off < 2 {
+                eprintln!("MISMATCH model {} {} r={:e} {:?} vs replay {it} st {st}", r.iterations, r.end, r.radius, r.steps);
+                let o = Options { point: Some(r.theta.clone()), ..Options::default() };
+                let one = certify::certify(&c, &o).expect("point");
+                eprintln!("point mode: {} its", one.max_iterations);
+                for cap in 1..=4 {
+                    let mut e = BakedEngine::new(&baked).theta_level();
+                    let s = e.solve_capped(&nalgebra::DVector::from_column_slice(&r.theta), cap);
+                    eprintln!("kernel cap {cap}: st {} it {} active {}", s.status, s.iterations, e.active_rows());
+                }
+            }
+        }
+    }
+    eprintln!("regions {} off {off} max {} hist {hist:?}", cert.regions, cert.max_iterations);
+}
