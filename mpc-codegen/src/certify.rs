@@ -229,8 +229,12 @@ pub fn param_box(compiled: &Compiled, baked: &Baked) -> Result<ParamBox, SpecErr
                 l,
                 h,
                 "certify.x",
-                format!("state x[{i}] has no finite bound in constraints.x and no certify.x box, so the parameter box of `certify` is unbounded"),
-                format!("add `certify: {{x: {{min: [..], max: [..]}}}}` with a finite range for each of the {n} states (the states the controller will meet)"),
+                format!(
+                    "state x[{i}] has no finite bound in constraints.x and no certify.x box, so the parameter box of `certify` is unbounded"
+                ),
+                format!(
+                    "add `certify: {{x: {{min: [..], max: [..]}}}}` with a finite range for each of the {n} states (the states the controller will meet)"
+                ),
             )
         } else if i < n + nd {
             let (l, h) = side(&cb.d, i - n);
@@ -238,7 +242,10 @@ pub fn param_box(compiled: &Compiled, baked: &Baked) -> Result<ParamBox, SpecErr
                 l,
                 h,
                 "certify.d",
-                format!("the estimated disturbance d[{}] needs a range for `certify`", i - n),
+                format!(
+                    "the estimated disturbance d[{}] needs a range for `certify`",
+                    i - n
+                ),
                 format!("add `certify: {{d: {{min: [..], max: [..]}}}}` with {nd} entries"),
             )
         } else if i < n + nd + nv {
@@ -247,7 +254,10 @@ pub fn param_box(compiled: &Compiled, baked: &Baked) -> Result<ParamBox, SpecErr
                 l,
                 h,
                 "certify.v",
-                format!("the measured disturbance v[{}] needs a range for `certify`", i - n - nd),
+                format!(
+                    "the measured disturbance v[{}] needs a range for `certify`",
+                    i - n - nd
+                ),
                 format!("add `certify: {{v: {{min: [..], max: [..]}}}}` with {nv} entries"),
             )
         } else if i < n + nd + nv + m {
@@ -258,7 +268,9 @@ pub fn param_box(compiled: &Compiled, baked: &Baked) -> Result<ParamBox, SpecErr
                 h,
                 "certify.u",
                 format!("u(k-1)[{j}] has no finite bound in constraints.u and no certify.u box"),
-                format!("add `certify: {{u: {{min: [..], max: [..]}}}}` with {m} entries, or bounds in constraints.u"),
+                format!(
+                    "add `certify: {{u: {{min: [..], max: [..]}}}}` with {m} entries, or bounds in constraints.u"
+                ),
             )
         } else {
             let j = (i - n - nd - nv - m) % p.max(1);
@@ -498,10 +510,15 @@ impl Explorer<'_> {
             // rounding in degenerate vertices can) goes to Clarabel instead.
             let st = self.model.nf + 1;
             let tol = 1e-10;
-            let inside = halves
-                .chunks(st)
-                .all(|row| row[..st - 1].iter().zip(c.iter()).map(|(a, x)| a * x).sum::<f64>() + r <= row[st - 1] + tol)
-                && c.iter().all(|v| v.abs() + r <= 1.0 + tol);
+            let inside = halves.chunks(st).all(|row| {
+                row[..st - 1]
+                    .iter()
+                    .zip(c.iter())
+                    .map(|(a, x)| a * x)
+                    .sum::<f64>()
+                    + r
+                    <= row[st - 1] + tol
+            }) && c.iter().all(|v| v.abs() + r <= 1.0 + tol);
             if inside {
                 return Some((c, r));
             }
@@ -735,8 +752,7 @@ fn advance(ex: &mut Explorer, mut node: Node) -> Step {
                 // 2. The ratio test, when a row was added and not yet fully stepped to.
                 if let Some(j) = node.partial {
                     let pj = node.act.iter().position(|r| *r == j).unwrap_or(k);
-                    let others: Vec<usize> =
-                        node.act.iter().copied().filter(|r| *r != j).collect();
+                    let others: Vec<usize> = node.act.iter().copied().filter(|r| *r != j).collect();
                     let g = md.g_of(&others, j);
                     let gm = DMatrix::from_column_slice(g.len(), 1, g.as_slice());
                     let Some(nn) = md.solve(&others, &gm) else {
@@ -1179,7 +1195,12 @@ pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate 
 /// [`param_box`] then [`certify_box`].
 pub fn certify(compiled: &Compiled, opts: &Options) -> Result<Certificate, SpecError> {
     let baked = crate::bake::bake(&compiled.qp, &compiled.problem).map_err(|e| {
-        SpecError::new("", None, e.to_string(), "check the scaling of the model and weights")
+        SpecError::new(
+            "",
+            None,
+            e.to_string(),
+            "check the scaling of the model and weights",
+        )
     })?;
     let bx = param_box(compiled, &baked)?;
     let mut cert = certify_box(&baked, &bx, opts);
@@ -1263,7 +1284,11 @@ pub fn text(compiled: &Compiled, cert: &Certificate) -> String {
     } else {
         "LOWER BOUND only (a limit stopped the exploration)"
     };
-    let _ = writeln!(o, "certify {}: the cold-started QP routine over the box Θ", pb.name);
+    let _ = writeln!(
+        o,
+        "certify {}: the cold-started QP routine over the box Θ",
+        pb.name
+    );
     let _ = writeln!(
         o,
         "  iterations:     {} ({what}; cap {})",
