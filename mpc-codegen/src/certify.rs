@@ -352,6 +352,9 @@ fn size(f: &Aff) -> f64 {
     f.amax()
 }
 
+/// Half-spaces `a·φ <= b` (a of unit length).
+type Halves = Vec<(DVector<f64>, f64)>;
+
 /// Where a node is in the routine's run.
 #[derive(Clone)]
 enum Stage {
@@ -602,7 +605,7 @@ impl Explorer<'_> {
             }
             return out;
         }
-        let live: Vec<(Vec<(DVector<f64>, f64)>, T)> = outcomes
+        let live: Vec<(Halves, T)> = outcomes
             .into_iter()
             .filter_map(|(conds, tag)| {
                 let mut hs = Vec::new();
@@ -676,7 +679,7 @@ impl Explorer<'_> {
 
 enum Step {
     Children(Vec<Node>),
-    Leaf(Node, &'static str),
+    Leaf(Box<Node>, &'static str),
 }
 
 /// Runs the routine on `node` until its next decision (children) or its end (leaf).
@@ -704,7 +707,7 @@ fn advance(ex: &mut Explorer, mut node: Node) -> Step {
                         node.updates += 1;
                     }
                     let Some(ls) = md.lam_star(&node.act) else {
-                        return Step::Leaf(node, "error");
+                        return Step::Leaf(Box::new(node), "error");
                     };
                     let pend = prune_positions(md, &node.act);
                     node.stage = Stage::Prune {
@@ -742,11 +745,11 @@ fn advance(ex: &mut Explorer, mut node: Node) -> Step {
             }
             Stage::Iter => {
                 if node.iter >= md.max_iter {
-                    return Step::Leaf(node, "cap");
+                    return Step::Leaf(Box::new(node), "cap");
                 }
                 node.iter += 1;
                 let Some(ls) = md.lam_star(&node.act) else {
-                    return Step::Leaf(node, "error");
+                    return Step::Leaf(Box::new(node), "error");
                 };
                 let k = node.act.len();
                 // 2. The ratio test, when a row was added and not yet fully stepped to.
@@ -756,7 +759,7 @@ fn advance(ex: &mut Explorer, mut node: Node) -> Step {
                     let g = md.g_of(&others, j);
                     let gm = DMatrix::from_column_slice(g.len(), 1, g.as_slice());
                     let Some(nn) = md.solve(&others, &gm) else {
-                        return Step::Leaf(node, "error");
+                        return Step::Leaf(Box::new(node), "error");
                     };
                     let mut w = DVector::zeros(k);
                     let mut o = 0;
@@ -848,7 +851,7 @@ fn advance(ex: &mut Explorer, mut node: Node) -> Step {
                 node.stage = Stage::Scan;
                 continue;
             }
-            Stage::Solved => return Step::Leaf(node, "solved"),
+            Stage::Solved => return Step::Leaf(Box::new(node), "solved"),
             Stage::Scan => {
                 // 3. After a full step: the most violated row (or the optimum).
                 // The violations less the routine's tolerance EPS_FEAS (1 + |d_j| + max|v|),
@@ -923,20 +926,20 @@ fn advance(ex: &mut Explorer, mut node: Node) -> Step {
                     continue;
                 }
                 if delta > f64k::EPS_ZERO {
-                    return Step::Leaf(node, "error");
+                    return Step::Leaf(Box::new(node), "error");
                 }
                 // Dependent: the null-space direction (constant) and its ratio test.
                 let g = md.g_of(&node.act, row);
                 let gm = DMatrix::from_column_slice(g.len(), 1, g.as_slice());
                 let Some(s) = md.solve(&node.act, &gm) else {
-                    return Step::Leaf(node, "error");
+                    return Step::Leaf(Box::new(node), "error");
                 };
                 let dir: Vec<f64> = (0..k).map(|p| -s[(p, 0)]).collect();
                 let cand: Vec<usize> = (0..k)
                     .filter(|p| md.is_ineq(node.act[*p]) && dir[*p] < -NEG_DIRECTION)
                     .collect();
                 if cand.is_empty() {
-                    return Step::Leaf(node, "infeasible");
+                    return Step::Leaf(Box::new(node), "infeasible");
                 }
                 let ratio = |p: usize| row_of(&node.lam, p) / -dir[p];
                 let mut outcomes: Vec<(Vec<Cond>, usize)> = Vec::new();
@@ -957,8 +960,8 @@ fn advance(ex: &mut Explorer, mut node: Node) -> Step {
                     .map(|(mut ch, p)| {
                         let t = ratio(p);
                         let mut lam = ch.lam.clone();
-                        for q in 0..k {
-                            let nr = row_of(&lam, q) + &t * dir[q];
+                        for (q, dq) in dir.iter().enumerate() {
+                            let nr = row_of(&lam, q) + &t * *dq;
                             lam.set_row(q, &nr.transpose());
                         }
                         ch.steps.push(-(ch.act[p] as i64));
@@ -1151,7 +1154,7 @@ pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate 
                 stack.extend(c);
                 continue;
             }
-            Step::Leaf(n, e) => (n, e),
+            Step::Leaf(n, e) => (*n, e),
         };
         cert.regions += 1;
         let th = to_theta(&leaf.center);
@@ -1347,7 +1350,7 @@ fn cheb_active_set(hs: &[f64], x0: &DVector<f64>) -> Option<(DVector<f64>, f64)>
             a.iter().zip(v.iter()).map(|(x, y)| x * y).sum::<f64>() + v[nf]
         } else if i < h + 2 * nf {
             let k = (i - h) / 2;
-            let s = if (i - h) % 2 == 0 { 1.0 } else { -1.0 };
+            let s = if (i - h).is_multiple_of(2) { 1.0 } else { -1.0 };
             s * v[k] + v[nf]
         } else {
             -v[nf]
@@ -1369,7 +1372,7 @@ fn cheb_active_set(hs: &[f64], x0: &DVector<f64>) -> Option<(DVector<f64>, f64)>
             v[nf] = 1.0;
         } else if i < h + 2 * nf {
             let k = (i - h) / 2;
-            v[k] = if (i - h) % 2 == 0 { 1.0 } else { -1.0 };
+            v[k] = if (i - h).is_multiple_of(2) { 1.0 } else { -1.0 };
             v[nf] = 1.0;
         } else {
             v[nf] = -1.0;
@@ -1420,8 +1423,8 @@ fn cheb_active_set(hs: &[f64], x0: &DVector<f64>) -> Option<(DVector<f64>, f64)>
                     }
                 }
             }
-            for i in h..m {
-                if in_work[i] {
+            for (i, w) in in_work.iter().enumerate().skip(h) {
+                if *w {
                     continue;
                 }
                 let api = dot(i, &p);

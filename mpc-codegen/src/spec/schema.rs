@@ -1175,21 +1175,21 @@ pub fn read(root: &Node) -> R<RawSpec> {
 
     // certify (REFERENCE §7): boxes for `mpc-gen certify`, read by nothing else.
     let mut certify = crate::problem::CertifyBoxes::default();
-    if let Some(cn) = top.get("certify") {
-        if !matches!(cn.value, Value::Null) {
-            let nd = estimator.as_ref().map_or(0, |e| e.nd);
-            let nv = measured.as_ref().map_or(0, |mv| mv.bv.ncols());
-            let cm = rd.mapping(cn, "certify", &["x", "u", "r", "d", "v"])?;
-            for (key, len, slot) in [
-                ("x", n, &mut certify.x),
-                ("u", m, &mut certify.u),
-                ("r", p, &mut certify.r),
-                ("d", nd, &mut certify.d),
-                ("v", nv, &mut certify.v),
-            ] {
-                if let Some(v) = cm.get(key) {
-                    *slot = read_bounds(&mut rd, v, &format!("certify.{key}"), len, &[])?.0;
-                }
+    if let Some(cn) = top.get("certify")
+        && !matches!(cn.value, Value::Null)
+    {
+        let nd = estimator.as_ref().map_or(0, |e| e.nd);
+        let nv = measured.as_ref().map_or(0, |mv| mv.bv.ncols());
+        let cm = rd.mapping(cn, "certify", &["x", "u", "r", "d", "v"])?;
+        for (key, len, slot) in [
+            ("x", n, &mut certify.x),
+            ("u", m, &mut certify.u),
+            ("r", p, &mut certify.r),
+            ("d", nd, &mut certify.d),
+            ("v", nv, &mut certify.v),
+        ] {
+            if let Some(v) = cm.get(key) {
+                *slot = read_bounds(&mut rd, v, &format!("certify.{key}"), len, &[])?.0;
             }
         }
     }
