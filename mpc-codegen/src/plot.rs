@@ -1451,6 +1451,7 @@ mod tests {
             },
             data_files: Vec::new(),
             labels: Default::default(),
+            certify: Default::default(),
         }
     }
 

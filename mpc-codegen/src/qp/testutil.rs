@@ -168,6 +168,7 @@ pub(crate) fn make_problem(
         },
         data_files: Vec::new(),
         labels: Default::default(),
+        certify: Default::default(),
     }
 }
 

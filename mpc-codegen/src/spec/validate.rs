@@ -576,6 +576,7 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
         codegen: raw.codegen,
         data_files: raw.files.clone(),
         labels: raw.labels.clone(),
+        certify: raw.certify.clone(),
     };
     let analysis = Analysis {
         controllability,
