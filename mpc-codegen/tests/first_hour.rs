@@ -357,7 +357,7 @@ fn subcommands() -> Vec<String> {
 #[test]
 fn the_usage_lines_list_every_subcommand() {
     let subs = subcommands();
-    assert_eq!(subs, ["check", "simulate", "verify"], "{subs:?}");
+    assert_eq!(subs, ["check", "simulate", "verify", "certify"], "{subs:?}");
     let help = out(&run(&["--help"]));
     let usage = help
         .split("Usage:")
