@@ -1501,24 +1501,8 @@ fn accuracy(data: &Data, work: &Work, dm: Dm, sizes: (usize, usize, usize), res:
     // @small }
     let (k, cnt, nout) = sizes;
     let c = data.err_c;
-    let (nz, npr) = (dm.nz, dm.npr);
-    let mut sz: Real = 0.0;
-    let mut um: Real = 0.0;
-    for i in 0..nout {
-        let mut s = absr(at(data.z0_c, i));
-        for (q, t) in work.tcol.iter().zip(work.tval.iter()).take(cnt) {
-            s += absr(at(data.z0_m, q * nz + i) * *t);
-        }
-        if s > sz {
-            sz = s;
-        }
-        let a = absr(at(work.z, i));
-        if a > um {
-            um = a;
-        }
-    }
-    // What the estimate may spend on δv: tol (1 + max|u|) less the z0 and T v terms.
-    let budget = at(c, 4) * (1.0 + um) - at(c, 0) * sz - at(c, 1) * vmax;
+    let npr = dm.npr;
+    let budget = error_budget(data, work, dm.nz, (cnt, nout), vmax);
     if k == 0 {
         // An empty working set: v = 0 is the exact solution of the QP with the rows moved
         // by their largest violation `res` (0 when none is violated), and δv <= res.
@@ -1546,7 +1530,36 @@ fn accuracy(data: &Data, work: &Work, dm: Dm, sizes: (usize, usize, usize), res:
             s_a = s;
         }
     }
-    // ρ: the rows outside the working set, from P v of the last scan.
+    verdict(c, k, dmin, outside_violation(data, work, dm) + res, s_a, budget)
+}
+
+/// The budget of the error estimate: tol (1 + max|u|) less the z0 and T v terms, with
+/// S_z the largest |z0_c,i| + Σ_q |z0_m,qi θ̃_q| over the `nout` inputs (`stride` the
+/// rows of z0_m per column).
+#[inline(always)]
+fn error_budget(data: &Data, work: &Work, stride: usize, (cnt, nout): (usize, usize), vmax: Real) -> Real {
+    let c = data.err_c;
+    let mut sz: Real = 0.0;
+    let mut um: Real = 0.0;
+    for i in 0..nout {
+        let mut s = absr(at(data.z0_c, i));
+        for (q, t) in work.tcol.iter().zip(work.tval.iter()).take(cnt) {
+            s += absr(at(data.z0_m, q * stride + i) * *t);
+        }
+        if s > sz {
+            sz = s;
+        }
+        let a = absr(at(work.z, i));
+        if a > um {
+            um = a;
+        }
+    }
+    at(c, 4) * (1.0 + um) - at(c, 0) * sz - at(c, 1) * vmax
+}
+
+/// ρ: the largest violation of a row outside the working set, from P v of the last scan.
+#[inline(always)]
+fn outside_violation(data: &Data, work: &Work, dm: Dm) -> Real {
     let mut rho: Real = 0.0;
     for j in dm.neq..dm.nrow {
         if ati(work.flags, j) != 0 {
@@ -1559,10 +1572,16 @@ fn accuracy(data: &Data, work: &Work, dm: Dm, sizes: (usize, usize, usize), res:
             rho = viol;
         }
     }
+    rho
+}
+
+/// The test of the estimate: t2 √κ X <= budget with κ = k / min Δ and
+/// X = `viol` + e_d S_A, squared (no square root): both sides are >= 0 when it holds. A
+/// pivot that is not positive, or a NaN anywhere, fails the test.
+#[inline(always)]
+fn verdict(c: &[Real], k: usize, dmin: Real, viol: Real, s_a: Real, budget: Real) -> i32 {
     let kappa = k as Real / dmin;
-    // t2 √κ X <= budget, squared (no square root): both sides are >= 0 when it holds.
-    // A pivot that is not positive, or a NaN anywhere, fails the test.
-    let x = at(c, 2) * (rho + res + at(c, 3) * s_a);
+    let x = at(c, 2) * (viol + at(c, 3) * s_a);
     if kappa >= 1.0 && budget >= 0.0 && kappa * (x * x) <= budget * budget {
         STATUS_SOLVED
     } else {
@@ -1582,22 +1601,7 @@ fn accuracy_small(data: &Data, work: &Work, dm: Dm, sizes: (usize, usize, usize)
     let (m, npr) = (dm.m, dm.npr);
     let mz = m + dm.nz;
     let ncol_e = ati(data.dims, DIM_NCOL_E);
-    let mut sz: Real = 0.0;
-    let mut um: Real = 0.0;
-    for i in 0..nout {
-        let mut s = absr(at(data.z0_c, i));
-        for (q, t) in work.tcol.iter().zip(work.tval.iter()).take(cnt) {
-            s += absr(at(data.z0_m, q * mz + i) * *t);
-        }
-        if s > sz {
-            sz = s;
-        }
-        let a = absr(at(work.z, i));
-        if a > um {
-            um = a;
-        }
-    }
-    let budget = at(c, 4) * (1.0 + um) - at(c, 0) * sz - at(c, 1) * vmax;
+    let budget = error_budget(data, work, mz, (cnt, nout), vmax);
     if k == 0 {
         return if at(c, 2) * res <= budget {
             STATUS_SOLVED
@@ -1641,25 +1645,7 @@ fn accuracy_small(data: &Data, work: &Work, dm: Dm, sizes: (usize, usize, usize)
             s_a = s;
         }
     }
-    let mut rho: Real = 0.0;
-    for j in dm.neq..dm.nrow {
-        if ati(work.flags, j) != 0 {
-            continue;
-        }
-        let rm = ati(data.row_map, j);
-        let sv = at(work.sp, rm / 2);
-        let viol = if rm % 2 == 1 { -sv } else { sv } - at(work.d, j);
-        if viol > rho {
-            rho = viol;
-        }
-    }
-    let kappa = k as Real / dmin;
-    let x = at(c, 2) * (rho + res + at(c, 3) * s_a);
-    if kappa >= 1.0 && budget >= 0.0 && kappa * (x * x) <= budget * budget {
-        STATUS_SOLVED
-    } else {
-        STATUS_INACCURATE
-    }
+    verdict(c, k, dmin, outside_violation(data, work, dm) + res, s_a, budget)
 }
 
 // @small }
