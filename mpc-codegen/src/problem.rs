@@ -467,6 +467,16 @@ impl Labels {
         format!("{sym}{i}{suffix}")
     }
 
+    /// `u0 (thrust)`: the symbol, then the signal's name in parentheses when the spec
+    /// gives one (`u0` otherwise). Every message of `check` (its warnings and errors, and
+    /// so those of `mpc!` and the build-script API) names a signal this way.
+    pub fn named(&self, sym: &str, i: usize) -> String {
+        match self.name(sym, i) {
+            Some(name) => format!("{sym}{i} ({name})"),
+            None => format!("{sym}{i}"),
+        }
+    }
+
     /// Whether the spec labels nothing.
     pub fn is_empty(&self) -> bool {
         self.x.is_empty() && self.u.is_empty() && self.y.is_empty()

@@ -86,7 +86,7 @@ fn tracking_json(qp: &ParametricQp) -> Option<Value> {
 }
 
 /// The tracking lines of the readable report (REFERENCE §6).
-fn tracking_text(o: &mut String, qp: &ParametricQp) {
+fn tracking_text(o: &mut String, qp: &ParametricQp, labels: &crate::problem::Labels) {
     let Some(t) = &qp.tracking else {
         return;
     };
@@ -136,7 +136,8 @@ fn tracking_text(o: &mut String, qp: &ParametricQp) {
     for (i, (lo, hi)) in t.output_range.iter().enumerate() {
         let _ = writeln!(
             o,
-            "    admissible steady output y{i} in [{lo:.6}, {hi:.6}] (setpoints outside settle on the nearest admissible one)"
+            "    admissible steady output {} in [{lo:.6}, {hi:.6}] (setpoints outside settle on the nearest admissible one)",
+            labels.named("y", i)
         );
     }
 }
@@ -563,7 +564,7 @@ pub fn text_verdict(
     feedback_text(&mut o, problem, an);
     targets_text(&mut o, an);
     qp_text(&mut o, qp);
-    tracking_text(&mut o, qp);
+    tracking_text(&mut o, qp, &problem.labels);
     let ok = extras_text(&mut o, problem, an, qp);
     (o, ok)
 }
@@ -1328,6 +1329,12 @@ fn row_key(problem: &Problem, kind: crate::qp::RowKind) -> (String, String, Opti
     use crate::qp::RowKind as K;
     use crate::spec::error::num as n;
     let c = &problem.constraints;
+    let lab = |sym: &str, i: usize| problem.labels.named(sym, i);
+    // `, of u0 (force)` after a bound written on the symbol alone, when it has a name.
+    let of = |sym: &str, i: usize| match problem.labels.name(sym, i) {
+        Some(_) => format!(", of {}", lab(sym, i)),
+        None => String::new(),
+    };
     let bound = |b: &Option<crate::problem::Bounds>, lower: bool, i: usize| {
         b.as_ref()
             .map_or(f64::NAN, |b| if lower { b.min[i] } else { b.max[i] })
@@ -1335,32 +1342,40 @@ fn row_key(problem: &Problem, kind: crate::qp::RowKind) -> (String, String, Opti
     match kind {
         K::UMin { stage, i } => (
             format!("constraints.u.min[{i}]"),
-            format!("u{i} >= {}", n(bound(&c.u, true, i))),
+            format!("{} >= {}", lab("u", i), n(bound(&c.u, true, i))),
             Some(stage),
         ),
         K::UMax { stage, i } => (
             format!("constraints.u.max[{i}]"),
-            format!("u{i} <= {}", n(bound(&c.u, false, i))),
+            format!("{} <= {}", lab("u", i), n(bound(&c.u, false, i))),
             Some(stage),
         ),
         K::DuMin { stage, i } => (
             format!("constraints.du.min[{i}]"),
-            format!("u{i}(j) - u{i}(j-1) >= {}", n(bound(&c.du, true, i))),
+            format!(
+                "u{i}(j) - u{i}(j-1) >= {}{}",
+                n(bound(&c.du, true, i)),
+                of("u", i)
+            ),
             Some(stage),
         ),
         K::DuMax { stage, i } => (
             format!("constraints.du.max[{i}]"),
-            format!("u{i}(j) - u{i}(j-1) <= {}", n(bound(&c.du, false, i))),
+            format!(
+                "u{i}(j) - u{i}(j-1) <= {}{}",
+                n(bound(&c.du, false, i)),
+                of("u", i)
+            ),
             Some(stage),
         ),
         K::XMin { stage, i } => (
             format!("constraints.x.min[{i}]"),
-            format!("x{i} >= {}", n(bound(&c.x, true, i))),
+            format!("{} >= {}", lab("x", i), n(bound(&c.x, true, i))),
             Some(stage),
         ),
         K::XMax { stage, i } => (
             format!("constraints.x.max[{i}]"),
-            format!("x{i} <= {}", n(bound(&c.x, false, i))),
+            format!("{} <= {}", lab("x", i), n(bound(&c.x, false, i))),
             Some(stage),
         ),
         K::XPoly { stage, i } => (
@@ -1373,17 +1388,17 @@ fn row_key(problem: &Problem, kind: crate::qp::RowKind) -> (String, String, Opti
         ),
         K::YMin { stage, i } => (
             format!("constraints.y.min[{i}]"),
-            format!("y{i} >= {}", n(bound(&c.y, true, i))),
+            format!("{} >= {}", lab("y", i), n(bound(&c.y, true, i))),
             Some(stage),
         ),
         K::YMax { stage, i } => (
             format!("constraints.y.max[{i}]"),
-            format!("y{i} <= {}", n(bound(&c.y, false, i))),
+            format!("{} <= {}", lab("y", i), n(bound(&c.y, false, i))),
             Some(stage),
         ),
         K::TermEq { i } => (
             "constraints.terminal".into(),
-            format!("the terminal equality x{i}(N) = xs{i}"),
+            format!("the terminal equality x{i}(N) = xs{i}{}", of("x", i)),
             None,
         ),
         K::TermPoly { i } => (
@@ -1399,7 +1414,8 @@ fn row_key(problem: &Problem, kind: crate::qp::RowKind) -> (String, String, Opti
         K::TermDuMin { i } => (
             format!("constraints.du.min[{i}]"),
             format!(
-                "the hand-over move of u{i} after stage N >= {} (invariant terminal set)",
+                "the hand-over move of {} after stage N >= {} (invariant terminal set)",
+                lab("u", i),
                 n(bound(&c.du, true, i))
             ),
             None,
@@ -1407,7 +1423,8 @@ fn row_key(problem: &Problem, kind: crate::qp::RowKind) -> (String, String, Opti
         K::TermDuMax { i } => (
             format!("constraints.du.max[{i}]"),
             format!(
-                "the hand-over move of u{i} after stage N <= {} (invariant terminal set)",
+                "the hand-over move of {} after stage N <= {} (invariant terminal set)",
+                lab("u", i),
                 n(bound(&c.du, false, i))
             ),
             None,

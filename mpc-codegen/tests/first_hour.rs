@@ -6,6 +6,10 @@
 //! violations of the steps that failed; a setpoint whose steady output is outside the
 //! hard output bounds is flagged.
 //!
+//! Item 7, names in messages: where the spec names its states, inputs and outputs,
+//! every warning and error of `check` (and so of `mpc!` and the build-script API) says
+//! `x1 (speed)`, the symbol and then the name.
+//!
 //! Item 9, the command line's rough edges: the usage line, `--lang` and `--engines`
 //! checked first and in any case, a missing compiler, JSON errors and `verify --json`,
 //! no warning without a key, "did you mean `interpolate`", the plural of a count, and
@@ -100,6 +104,181 @@ simulation:
   x0: [0.0, 0.0]
   steps: 300
 ";
+
+/// A heater: the room's temperature x0 follows the element's x1, which follows the
+/// power u0; at steady state y = x0 = x1 = u0. The setpoint 3 needs u0 = 3 (above its
+/// bound 2), x1 = 3 (above 2.5) and y0 = 3 (above 2.8); the element starts at 4 (above
+/// 2.5) and u(-1) = 5 (above 2).
+const HEATER: &str = "\
+name: heater
+A: [[0.9, 0.1], [0.0, 0.5]]
+B: [[0.0], [0.5]]
+C: [[1.0, 0.0]]
+Q: {diag: [1.0, 0.0]}
+R: 0.1
+N: 10
+names: {x: [room, element], u: [power], y: [room temperature]}
+constraints:
+  u: {min: [-2.0], max: [2.0]}
+  x: {min: [-10.0, -10.0], max: [10.0, 2.5]}
+  y: {max: [2.8]}
+trajectory:
+  points: [[0.0], [3.0]]
+  hold: 20
+simulation:
+  x0: [0.0, 4.0]
+  u_prev: [5.0]
+  steps: 40
+";
+
+/// Every mention of a signal in `text` (`x1`, `u0`, `y0` followed by a space and not part
+/// of a longer word) that is not followed by ` (`: a symbol shown without its name.
+fn bare_symbols(text: &str) -> Vec<String> {
+    let b = text.as_bytes();
+    let mut out = Vec::new();
+    for i in 0..b.len() {
+        let starts = (i == 0 || !(b[i - 1].is_ascii_alphanumeric() || b[i - 1] == b'_'))
+            && matches!(b[i], b'x' | b'u' | b'y');
+        if !starts {
+            continue;
+        }
+        let mut j = i + 1;
+        while j < b.len() && b[j].is_ascii_digit() {
+            j += 1;
+        }
+        if j == i + 1 || j >= b.len() || b[j] != b' ' {
+            continue;
+        }
+        if !text[j..].starts_with(" (") {
+            out.push(text[i..(j + 12).min(text.len())].to_owned());
+        }
+    }
+    out
+}
+
+// ---- item 7 --------------------------------------------------------------------------
+
+#[test]
+fn check_names_the_signals_in_its_warnings_and_errors() {
+    let c = compile(HEATER);
+    let shown: Vec<String> = c.analysis.warnings.iter().map(|w| w.to_string()).collect();
+    let all = shown.join("\n");
+    for want in [
+        "its steady input u0 (power) = 3.000000 is outside [-2, 2]",
+        "this setpoint's steady state x1 (element) = 3.000000 is outside the state bounds",
+        "this setpoint's steady output y0 (room temperature) = 3.000000 is outside the hard output bounds",
+        "the initial state x1 (element) = 4 violates its bounds",
+        "u(-1) of u0 (power) = 5 is outside the input bounds",
+    ] {
+        assert!(all.contains(want), "no {want:?} in\n{all}");
+    }
+    assert_eq!(bare_symbols(&all), Vec::<String>::new(), "{all}");
+    // What `mpc!` and the build-script API print: the same texts.
+    let mac = mpc_codegen::report::check_warnings(&c.problem, &c.analysis, &c.qp)
+        .iter()
+        .map(|w| w.to_string())
+        .collect::<Vec<_>>()
+        .join("\n");
+    assert!(mac.contains("steady input u0 (power) = 3"), "{mac}");
+    assert_eq!(bare_symbols(&mac), Vec::<String>::new(), "{mac}");
+    let dir = tmp("names");
+    let path = spec_file(&dir, "heater", HEATER);
+    let m = mpc_codegen::build::module(&path).expect("module");
+    let lines = mpc_codegen::build::cargo_warning_lines(&path, &m.warnings).join("\n");
+    assert!(
+        lines.contains("the initial state x1 (element) = 4"),
+        "{lines}"
+    );
+
+    // Without names: the symbols alone, as before.
+    let plain = HEATER.replace(
+        "names: {x: [room, element], u: [power], y: [room temperature]}\n",
+        "",
+    );
+    let all = compile(&plain)
+        .analysis
+        .warnings
+        .iter()
+        .map(|w| w.to_string())
+        .collect::<Vec<_>>()
+        .join("\n");
+    assert!(all.contains("steady input u0 = 3.000000"), "{all}");
+    assert!(all.contains("the initial state x1 = 4 violates"), "{all}");
+
+    // The error section of a failing loop: the bounds that cannot hold, by name, in the
+    // text and in the JSON.
+    let named = FAST_START.replace(
+        "simulation:",
+        "names: {x: [position, speed], u: [force]}\nsimulation:",
+    );
+    let spec = spec_file(&dir, "fast_start", &named);
+    let spec_s = spec.to_str().expect("utf-8");
+    let o = run(&["check", spec_s]);
+    let text = out(&o);
+    assert_eq!(o.status.code(), Some(1), "{text}");
+    assert!(
+        text.contains("- constraints.x.max[1] (line 11, column 39): x1 (speed) <= 2 at stages 1.."),
+        "{text}"
+    );
+    assert!(text.contains("u0 (force) >= -1"), "{text}");
+    assert!(
+        text.contains("the initial state x1 (speed) = 3 violates"),
+        "{text}"
+    );
+    let errors = &text[text.find("error:").expect("an error section")..];
+    assert_eq!(bare_symbols(errors), Vec::<String>::new(), "{errors}");
+    let o = run(&["check", "--json", spec_s]);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("one JSON object");
+    let conflict = v["closed_loop"]["first_failure"]["conflict"]
+        .as_array()
+        .expect("conflict");
+    assert!(
+        conflict.iter().any(|g| g["bound"] == "x1 (speed) <= 2"),
+        "{conflict:?}"
+    );
+    // A move bound names its input too.
+    let moves = named.replace(
+        "  u: {min: [-1.0], max: [1.0]}\n",
+        "  u: {min: [-1.0], max: [1.0]}\n  du: {min: [-0.5], max: [0.5]}\n",
+    );
+    let c = compile(&moves);
+    let v = mpc_codegen::report::closed_loop(&c).expect("bakes");
+    let f = v.first.expect("a failure");
+    let bounds: Vec<&str> = f.conflict.iter().map(|g| g.bound.as_str()).collect();
+    assert!(
+        bounds.iter().any(|b| b.contains("x1 (speed) <= 2")),
+        "{bounds:?}"
+    );
+    // |du| <= 0.5 from u(-1) = 0 is tighter than u >= -1 at the first stage.
+    assert!(
+        bounds.contains(&"u0(j) - u0(j-1) >= -0.5, of u0 (force)"),
+        "{bounds:?}"
+    );
+    for b in &bounds {
+        assert_eq!(bare_symbols(b), Vec::<String>::new(), "{bounds:?}");
+    }
+    // The terminal equality names its states too.
+    let terminal = named
+        .replace(
+            "  x: {min: [-10.0, -2.0], max: [10.0, 2.0]}\n",
+            "  terminal: equality\n",
+        )
+        .replace("x0: [0.0, 3.0]", "x0: [5.0, 0.0]")
+        .replace("N: 20", "N: 5");
+    let v = mpc_codegen::report::closed_loop(&compile(&terminal)).expect("bakes");
+    let f = v.first.expect("a failure");
+    let bounds: Vec<&str> = f.conflict.iter().map(|g| g.bound.as_str()).collect();
+    assert!(
+        bounds
+            .iter()
+            .any(|b| b.starts_with("the terminal equality x") && b.contains(", of x")),
+        "{bounds:?}"
+    );
+    for b in &bounds {
+        assert_eq!(bare_symbols(b), Vec::<String>::new(), "{bounds:?}");
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
 
 // ---- item 1 --------------------------------------------------------------------------
 

@@ -409,8 +409,8 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
                             path: path.clone(),
                             loc: raw.loc(&path),
                             message: format!(
-                                "{pre}this setpoint cannot be held within the input bounds: its steady input u{j} = {} is outside [{}, {}]",
-                                fixed6(us[j]), num(ub.min[j]), num(ub.max[j])
+                                "{pre}this setpoint cannot be held within the input bounds: its steady input {} = {} is outside [{}, {}]",
+                                raw.labels.named("u", j), fixed6(us[j]), num(ub.min[j]), num(ub.max[j])
                             ),
                         });
                     }
@@ -423,8 +423,8 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
                             path: path.clone(),
                             loc: raw.loc(&path),
                             message: format!(
-                                "{pre}this setpoint's steady state x{j} = {} is outside the state bounds [{}, {}]",
-                                fixed6(xs[j]), num(xb.min[j]), num(xb.max[j])
+                                "{pre}this setpoint's steady state {} = {} is outside the state bounds [{}, {}]",
+                                raw.labels.named("x", j), fixed6(xs[j]), num(xb.min[j]), num(xb.max[j])
                             ),
                         });
                     }
@@ -460,8 +460,8 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
                     loc: raw.loc(&at),
                     path: at,
                     message: format!(
-                        "{what} steady output y{j} = {} is outside the hard output bounds [{}, {}]: the output can never settle there, and steps at which the bound cannot be met fail (status -1); soften it (constraints.soft: {{y: 1.0e4}}) or move the setpoint inside",
-                        fixed6(ys[j]), num(yb.min[j]), num(yb.max[j])
+                        "{what} steady output {} = {} is outside the hard output bounds [{}, {}]: the output can never settle there, and steps at which the bound cannot be met fail (status -1); soften it (constraints.soft: {{y: 1.0e4}}) or move the setpoint inside",
+                        raw.labels.named("y", j), fixed6(ys[j]), num(yb.min[j]), num(yb.max[j])
                     ),
                 });
             }
@@ -486,8 +486,8 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
                     path: format!("simulation.x0[{j}]"),
                     loc: raw.loc(&format!("simulation.x0[{j}]")),
                     message: format!(
-                        "the initial state x{j} = {} violates its bounds [{}, {}] (the constraints apply from step 1 on)",
-                        num(x0[j]), num(xb.min[j]), num(xb.max[j])
+                        "the initial state {} = {} violates its bounds [{}, {}] (the constraints apply from step 1 on)",
+                        raw.labels.named("x", j), num(x0[j]), num(xb.min[j]), num(xb.max[j])
                     ),
                 });
             }
@@ -516,7 +516,8 @@ pub fn validate(mut raw: RawSpec) -> Result<(Problem, Analysis), SpecError> {
                     path: format!("simulation.u_prev[{j}]"),
                     loc: raw.loc(&format!("simulation.u_prev[{j}]")),
                     message: format!(
-                        "u(-1) = {} is outside the input bounds [{}, {}]",
+                        "u(-1) of {} = {} is outside the input bounds [{}, {}]",
+                        raw.labels.named("u", j),
                         num(raw.u_prev[j]),
                         num(ub.min[j]),
                         num(ub.max[j])
