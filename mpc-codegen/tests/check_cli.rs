@@ -755,7 +755,12 @@ fn check_json_reports_the_tracking_data() {
         for want in [
             format!("artificial steady state θ_s of dimension {ns}"),
             format!("t* = {tstar}, {rows} rows"),
-            String::from("admissible steady output y0 in ["),
+            // With the spec's names where it gives them (the quadcopter names its outputs).
+            if label.contains("quadcopter") {
+                String::from("admissible steady output y0 (x position) in [")
+            } else {
+                String::from("admissible steady output y0 in [")
+            },
         ] {
             assert!(text.contains(&want), "{label}: no {want:?} in\n{text}");
         }
