@@ -748,6 +748,49 @@ constraints:
     assert_eq!(w.to_string(), "spec: about everything");
 }
 
+// ---- item 6 --------------------------------------------------------------------------
+
+/// What a new user looks for in the README before anything else: the minimum Rust
+/// version (the workspace's `rust-version`, read here, not copied), how to install the
+/// binary, the `Cargo.toml` lines for `mpc!`, that `hold` and `times` count steps, that
+/// a continuous plant is discretised like the model, and one meaning per status code.
+#[test]
+fn the_readme_says_what_a_new_user_needs_first() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let readme = std::fs::read_to_string(root.join("README.md")).expect("README.md");
+    let flat = readme.split_whitespace().collect::<Vec<_>>().join(" ");
+    let cargo = std::fs::read_to_string(root.join("Cargo.toml")).expect("Cargo.toml");
+    let msrv = cargo
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("rust-version = "))
+        .expect("the workspace's rust-version")
+        .trim_matches('"');
+    assert!(
+        flat.contains(&format!("needs Rust {msrv} or newer")),
+        "the README does not give the minimum Rust version {msrv}"
+    );
+    assert!(flat.contains("cargo install --path mpc-codegen"));
+    assert!(
+        flat.contains("mpc-macros = { path = "),
+        "the Cargo.toml lines for mpc!"
+    );
+    assert!(flat.contains("(hold and times count steps, not seconds)"));
+    assert!(
+        flat.contains(
+            "# optional model mismatch (continuous: true # discretises it like the model)"
+        )
+    );
+    assert!(
+        !flat.contains("1 almost solved,"),
+        "status 1 has one meaning"
+    );
+    assert!(flat.contains("one meaning for every engine in the CSV's `status` column"));
+    // The README's citations point at the reference in the repository, never at a SPEC
+    // file that is not there.
+    assert!(!readme.contains("SPEC §"));
+    assert!(root.join("docs/REFERENCE.md").is_file());
+}
+
 #[test]
 fn the_messages_read_right() {
     let base = "\
