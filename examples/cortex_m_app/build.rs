@@ -26,7 +26,11 @@ fn main() {
     println!("cargo:rerun-if-changed={}", ctrl.display());
     std::fs::write(
         out.join("controller.rs"),
-        format!("#[path = {:?}]\nmod servo;\n", ctrl.display().to_string()),
+        // The module's whole API is public; an application uses part of it.
+        format!(
+            "#[allow(dead_code)]\n#[path = {:?}]\nmod servo;\n",
+            ctrl.display().to_string()
+        ),
     )
     .expect("write controller.rs");
 }

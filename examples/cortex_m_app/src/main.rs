@@ -14,6 +14,8 @@
 //! (`.cargo/config.toml`).
 #![no_std]
 #![no_main]
+// The loops are app.c's, index for index (the same sums in the same order).
+#![allow(clippy::needless_range_loop)]
 
 use core::panic::PanicInfo;
 
