@@ -88,6 +88,9 @@ pub enum BakeError {
     /// The QP's matrices do not have consistent dimensions.
     #[error("inconsistent QP dimensions: {0}")]
     Dimension(String),
+    /// `codegen.iteration_bound: certified` without a complete certificate: (what, hint).
+    #[error("{0}")]
+    Certify(String, String),
 }
 
 /// Code of an emitted C controller at `-Os` for a Cortex-M4F (arm-none-eabi-gcc 12.2,
@@ -449,6 +452,24 @@ impl Baked {
             k.extend(zm.row(i).iter().copied());
         }
         (k, zc.iter().take(m).copied().collect())
+    }
+
+    /// `codegen.iteration_bound: certified`: the warm solve's cap C (the certified cold
+    /// count), baked as `dims[DIM_ERR_BOUND] >> 1` (bit 0 stays the error-bound flag; 0
+    /// means no restart, the dims of every controller without the key).
+    pub fn set_warm_cap(&mut self, cap: usize) {
+        if let Some(a) = self.indices.iter_mut().find(|a| a.name == "dims")
+            && let Some(v) = a.values.get_mut(f64k::DIM_ERR_BOUND)
+        {
+            *v = (*v & 1) | (cap.min(self.max_iter) << 1);
+        }
+    }
+
+    /// The warm cap of [`Baked::set_warm_cap`] (0 without one).
+    pub fn warm_cap(&self) -> usize {
+        self.index("dims")
+            .and_then(|d| d.get(f64k::DIM_ERR_BOUND))
+            .map_or(0, |v| v >> 1)
     }
 
     /// The index array of `Data` with this name.
@@ -1294,6 +1315,10 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
             st: &st,
         };
         to_small(&mut baked, &parts, problem.codegen.scalar)?;
+    }
+    if problem.codegen.iteration_bound == crate::problem::IterationBound::Certified {
+        let cap = crate::certify::certified_cold_count(&baked, problem)?;
+        baked.set_warm_cap(cap);
     }
     Ok(baked)
 }

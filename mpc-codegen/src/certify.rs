@@ -174,6 +174,11 @@ pub struct Certificate {
     pub region_list: Vec<Region>,
     /// Points where the affine model disagreed with itself (should be 0; reported).
     pub model_warnings: usize,
+    /// Under `codegen.iteration_bound: certified`: iterations per step at most
+    /// (warm cap + cold count = 2 × `max_iterations`; [`per_step_bound`]).
+    pub per_step_iterations: usize,
+    /// The Cortex-M4F instruction estimate of that worst step ([`per_step_bound`]).
+    pub per_step_m4f_instructions: f64,
 }
 
 /// Builds Θ from the spec (REFERENCE §7): x from `certify.x`, else the state bounds;
@@ -182,7 +187,15 @@ pub struct Certificate {
 /// `certify.d` and `certify.v`. An entry that enters the routine and has no finite
 /// range is an error naming the key.
 pub fn param_box(compiled: &Compiled, baked: &Baked) -> Result<ParamBox, SpecError> {
-    let pb = &compiled.problem;
+    param_box_of(&compiled.problem, baked)
+        .map_err(|(path, what, hint)| SpecError::new(path, compiled.analysis.loc(path), what, hint))
+}
+
+/// [`param_box`] on the validated problem; an error is (key, what, hint).
+fn param_box_of(
+    pb: &crate::problem::Problem,
+    baked: &Baked,
+) -> Result<ParamBox, (&'static str, String, String)> {
     let (n, nd, nv, m, p) = (pb.nx(), pb.nd(), pb.nv(), pb.nu(), pb.ny());
     let nt = baked.dims.ntheta;
     let dm = baked.d_m_matrix();
@@ -217,10 +230,6 @@ pub fn param_box(compiled: &Compiled, baked: &Baked) -> Result<ParamBox, SpecErr
             }
             _ => (0.0, 0.0),
         }
-    };
-    let missing = |i: usize, path: &str, what: String, hint: String| -> SpecError {
-        let _ = i;
-        SpecError::new(path, compiled.analysis.loc(path), what, hint)
     };
     for i in 0..nt {
         let (l, h, path, what, hint) = if i < n {
@@ -287,7 +296,7 @@ pub fn param_box(compiled: &Compiled, baked: &Baked) -> Result<ParamBox, SpecErr
             )
         };
         if relevant[i] && !(l.is_finite() && h.is_finite()) {
-            return Err(missing(i, path, what, hint));
+            return Err((path, what, hint));
         }
         let (l, h) = if l.is_finite() && h.is_finite() {
             (l, h)
@@ -338,19 +347,48 @@ fn gt0(f: &Aff, strict: bool, scale: f64) -> Cond {
     le0(&(-f), strict, scale)
 }
 
-fn fmax_box(f: &Aff) -> f64 {
+/// The largest value of the affine `f` over the box `[lo, hi]`.
+fn fmax_in(f: &Aff, lo: &[f64], hi: &[f64]) -> f64 {
     let nf = f.len() - 1;
-    f[nf] + f.rows(0, nf).iter().map(|v| v.abs()).sum::<f64>()
+    f[nf]
+        + (0..nf)
+            .map(|k| (f[k] * lo[k]).max(f[k] * hi[k]))
+            .sum::<f64>()
 }
 
-fn fmin_box(f: &Aff) -> f64 {
+/// The smallest value of the affine `f` over the box `[lo, hi]`.
+fn fmin_in(f: &Aff, lo: &[f64], hi: &[f64]) -> f64 {
     let nf = f.len() - 1;
-    f[nf] - f.rows(0, nf).iter().map(|v| v.abs()).sum::<f64>()
+    f[nf]
+        + (0..nf)
+            .map(|k| (f[k] * lo[k]).min(f[k] * hi[k]))
+            .sum::<f64>()
 }
+
+/// `a·φ` over the box `[lo, hi]`: (min, max).
+fn dot_range(a: &[f64], lo: &[f64], hi: &[f64]) -> (f64, f64) {
+    let (mut mn, mut mx) = (0.0, 0.0);
+    for k in 0..a.len() {
+        let (p, q) = (a[k] * lo[k], a[k] * hi[k]);
+        mn += p.min(q);
+        mx += p.max(q);
+    }
+    (mn, mx)
+}
+
+/// A half-space whose largest value over a box containing the region is this far inside
+/// is dropped as redundant (exactly redundant up to rounding: the box is padded).
+const BOX_PAD: f64 = 1e-9;
 
 fn size(f: &Aff) -> f64 {
     f.amax()
 }
+
+/// A region's half-spaces are compacted (its box tightened, the rows that hold on all
+/// of it dropped) once it has gained this many times nf + 1 rows since the last time
+/// (measured: 4 explores about 1.2 to 1.6 times the regions of 1 in the same time on
+/// the DC servo and AFTI-16, fewer LPs spent on boxes).
+const COMPACT_EVERY: usize = 4;
 
 /// Half-spaces `a·φ <= b` (a of unit length).
 type Halves = Vec<(DVector<f64>, f64)>;
@@ -396,6 +434,14 @@ impl Chunk {
 #[derive(Clone)]
 struct Node {
     halves: Option<std::rc::Rc<Chunk>>,
+    /// Rows in `halves`, and how many of them were there at the last compaction.
+    nh: usize,
+    nh_compact: usize,
+    /// A box containing the region (lower and upper ends per normalised parameter):
+    /// the root's [-1, 1]^nf, tightened by LPs at compactions. Half-spaces that hold
+    /// on all of it are never stored, outcomes that fail on all of it are empty.
+    lo: std::rc::Rc<Vec<f64>>,
+    hi: std::rc::Rc<Vec<f64>>,
     center: DVector<f64>,
     radius: f64,
     act: Vec<usize>,
@@ -508,7 +554,8 @@ impl Explorer<'_> {
     /// Clarabel when that does not converge. None when both fail.
     fn chebyshev(&mut self, halves: &[f64], x0: &DVector<f64>) -> Option<(DVector<f64>, f64)> {
         self.lps += 1;
-        if let Some((c, r)) = cheb_active_set(halves, x0) {
+        let (c, r, optimal) = cheb_active_set(halves, x0);
+        {
             // Checked: a centre whose ball leaves the region (it should not happen;
             // rounding in degenerate vertices can) goes to Clarabel instead.
             let st = self.model.nf + 1;
@@ -522,12 +569,56 @@ impl Explorer<'_> {
                     + r
                     <= row[st - 1] + tol
             }) && c.iter().all(|v| v.abs() + r <= 1.0 + tol);
-            if inside {
+            // A ball in the region that is not the largest (the method stopped at
+            // its budget) still shows the region is not a sliver: kept.
+            if inside && (optimal || r >= MIN_RADIUS) {
                 return Some((c, r));
             }
             self.fallbacks += 1;
         }
         self.chebyshev_clarabel(halves)
+    }
+
+    /// Tightens the child's box by LPs (the largest and smallest value of each
+    /// parameter over the region, padded by [`BOX_PAD`]; a coordinate whose LP fails
+    /// keeps the old end), then stores its half-spaces `all` as one chunk without the
+    /// ones that hold on all of the new box (redundant: the region is unchanged).
+    fn compact(&mut self, child: &mut Node, all: &[f64]) {
+        let nf = self.model.nf;
+        let st = nf + 1;
+        let mut lo = (*child.lo).clone();
+        let mut hi = (*child.hi).clone();
+        let x0 = child.center.clone().insert_row(nf, 0.0);
+        for k in 0..nf {
+            for s in [1.0, -1.0] {
+                let mut c = DVector::zeros(st);
+                c[k] = s;
+                self.lps += 1;
+                let (x, _, optimal) = lp_active_set(all, &x0, &c, 0.0);
+                // (Only an optimum bounds the region.)
+                if optimal {
+                    let v = x[k];
+                    let pad = BOX_PAD * (1.0 + v.abs());
+                    if s > 0.0 {
+                        hi[k] = hi[k].min(v + pad);
+                    } else {
+                        lo[k] = lo[k].max(v - pad);
+                    }
+                }
+            }
+        }
+        let mut rows = Vec::with_capacity(all.len());
+        for row in all.chunks(st) {
+            let (_, mx) = dot_range(&row[..nf], &lo, &hi);
+            if mx > row[nf] {
+                rows.extend_from_slice(row);
+            }
+        }
+        child.nh = rows.len() / st;
+        child.nh_compact = child.nh;
+        child.halves = Some(std::rc::Rc::new(Chunk { parent: None, rows }));
+        child.lo = std::rc::Rc::new(lo);
+        child.hi = std::rc::Rc::new(hi);
     }
 
     fn chebyshev_clarabel(&mut self, halves: &[f64]) -> Option<(DVector<f64>, f64)> {
@@ -605,6 +696,7 @@ impl Explorer<'_> {
             }
             return out;
         }
+        let (lo, hi) = (node.lo.clone(), node.hi.clone());
         let live: Vec<(Halves, T)> = outcomes
             .into_iter()
             .filter_map(|(conds, tag)| {
@@ -613,7 +705,17 @@ impl Explorer<'_> {
                     match c {
                         Cond::True => {}
                         Cond::False => return None,
-                        Cond::Half(a, b) => hs.push((a, b)),
+                        Cond::Half(a, b) => {
+                            // Decided on the box that contains the region?
+                            let (mn, mx) = dot_range(a.as_slice(), &lo, &hi);
+                            if mx <= b {
+                                continue;
+                            }
+                            if mn > b {
+                                return None;
+                            }
+                            hs.push((a, b))
+                        }
                     }
                 }
                 Some((hs, tag))
@@ -647,6 +749,7 @@ impl Explorer<'_> {
                 parent: node.halves.clone(),
                 rows: flat.clone(),
             }));
+            child.nh = node.nh + hs.len();
             if !ball_in {
                 let pr = parent_rows.get_or_insert_with(|| {
                     let mut v = Vec::new();
@@ -663,6 +766,9 @@ impl Explorer<'_> {
                     Some((c, r)) if r >= MIN_RADIUS => {
                         child.center = c;
                         child.radius = r;
+                        if child.nh - child.nh_compact > COMPACT_EVERY * (self.model.nf + 1) {
+                            self.compact(&mut child, &all);
+                        }
                     }
                     Some((_, r)) if r > 0.0 => {
                         self.slivers += 1;
@@ -786,7 +892,7 @@ fn advance(ex: &mut Explorer, mut node: Node) -> Step {
                         .filter(|p| {
                             md.is_ineq(node.act[*p])
                                 && w[*p] < -NEG_DIRECTION
-                                && fmin_box(&row_of(&ls, *p)) < 0.0
+                                && fmin_in(&row_of(&ls, *p), &node.lo, &node.hi) < 0.0
                         })
                         .collect();
                     if !cand.is_empty() {
@@ -858,45 +964,81 @@ fn advance(ex: &mut Explorer, mut node: Node) -> Step {
                 // its value at the region's centre (it varies by EPS_FEAS times the
                 // variation of |d_j| + max|v| across the region: a shift of the
                 // boundary far below the rounding of the violations themselves).
-                let mut viol = violations(md, &node);
-                let vmax = md.vmax_at(&node, &node.center);
-                for (j, f) in viol.iter_mut().enumerate() {
-                    let dj = eval(&row_of(&md.d, j), &node.center).abs();
-                    f[md.nf] -= f64k::EPS_FEAS * (1.0 + dj + vmax);
-                }
-                let cand: Vec<usize> = (md.neq..md.nrow)
-                    .filter(|j| !node.act.contains(j) && fmax_box(&viol[*j]) > 0.0)
-                    .collect();
-                let mut outcomes: Vec<(Vec<Cond>, Option<usize>)> = Vec::new();
-                outcomes.push((
-                    cand.iter()
-                        .map(|j| le0(&viol[*j], false, size(&viol[*j])))
-                        .collect(),
-                    None,
-                ));
-                // (Which row is the most violated compares the violations themselves.)
                 let raw = violations(md, &node);
-                for &j in &cand {
-                    let fj = &raw[j];
-                    let mut conds = vec![gt0(&viol[j], true, size(fj))];
-                    for &i in &cand {
+                let vmax = md.vmax_at(&node, &node.center);
+                let (lo, hi) = (&node.lo[..], &node.hi[..]);
+                let mut cand: Vec<usize> = Vec::new();
+                let mut viol: Vec<Aff> = Vec::new();
+                let mut rawc: Vec<Aff> = Vec::new();
+                for j in md.neq..md.nrow {
+                    if node.act.contains(&j) {
+                        continue;
+                    }
+                    let fr = row_of(&raw, j);
+                    let mut fv = fr.clone();
+                    let dj = eval(&row_of(&md.d, j), &node.center).abs();
+                    fv[md.nf] -= f64k::EPS_FEAS * (1.0 + dj + vmax);
+                    if fmax_in(&fv, lo, hi) > 0.0 {
+                        cand.push(j);
+                        viol.push(fv);
+                        rawc.push(fr);
+                    }
+                }
+                let mut outcomes: Vec<(Vec<Cond>, Option<usize>)> = Vec::new();
+                outcomes.push((viol.iter().map(|f| le0(f, false, size(f))).collect(), None));
+                // (Which row is the most violated compares the violations themselves.)
+                // A row whose violation stays below another's everywhere on the box
+                // that contains the region is never the most violated, and comparing
+                // with it is implied by comparing with that other row: both drop out
+                // (by a margin far above the degenerate-comparison tolerance).
+                let top = rawc
+                    .iter()
+                    .map(|f| fmin_in(f, lo, hi))
+                    .fold(f64::NEG_INFINITY, f64::max);
+                let big = rawc.iter().map(size).fold(1.0, f64::max);
+                let margin = 4.0 * DEGENERATE * big;
+                let contenders: Vec<usize> = match md.rule {
+                    PivotRule::MostViolated => (0..cand.len())
+                        .filter(|c| fmax_in(&rawc[*c], lo, hi) >= top - margin)
+                        .collect(),
+                    PivotRule::FirstViolated => (0..cand.len()).collect(),
+                };
+                for &cj in &contenders {
+                    let j = cand[cj];
+                    let fj = &rawc[cj];
+                    let mut conds = vec![gt0(&viol[cj], true, size(fj))];
+                    let mut dead = false;
+                    for &ci in &contenders {
+                        let i = cand[ci];
                         if i == j {
                             continue;
                         }
-                        let fi = &raw[i];
+                        let fi = &rawc[ci];
                         match md.rule {
                             PivotRule::MostViolated => {
                                 let diff = fj - fi;
-                                conds.push(gt0(&diff, i < j, size(fj).max(size(fi))));
+                                let sc = size(fj).max(size(fi));
+                                let tiny = 2.0 * DEGENERATE * sc.max(1.0);
+                                // Decided on the region's box, away from ties.
+                                if fmin_in(&diff, lo, hi) > tiny {
+                                    continue;
+                                }
+                                if fmax_in(&diff, lo, hi) < -tiny {
+                                    dead = true;
+                                    break;
+                                }
+                                conds.push(gt0(&diff, i < j, sc));
                             }
                             PivotRule::FirstViolated => {
                                 if i < j {
-                                    conds.push(le0(&viol[i], false, size(fi)));
+                                    conds.push(le0(&viol[ci], false, size(fi)));
                                 }
                             }
                         }
                     }
-                    outcomes.push((conds, Some(j)));
+                    if !dead {
+                        outcomes.push((conds, Some(j)));
+                    }
                 }
                 let split = ex.split(&node, outcomes);
                 let mut kids = Vec::new();
@@ -989,17 +1131,10 @@ fn full_step(node: &mut Node, ls: &DMatrix<f64>) {
 
 /// The violation `D_j v - d_j` of every row at v = -D_Aᵀ λ (affine; rows of the
 /// working set too, unused).
-fn violations(md: &Model, node: &Node) -> Vec<Aff> {
+fn violations(md: &Model, node: &Node) -> DMatrix<f64> {
     let k = node.act.len();
-    (0..md.nrow)
-        .map(|j| {
-            let mut f = -row_of(&md.d, j);
-            for p in 0..k {
-                f -= row_of(&node.lam, p) * md.gram[(j, node.act[p])];
-            }
-            f
-        })
-        .collect()
+    let ga = DMatrix::from_fn(md.nrow, k, |j, p| md.gram[(j, node.act[p])]);
+    -(&md.d + ga * &node.lam)
 }
 
 /// The inequality positions of the pruning pass, in the order they are popped (the
@@ -1100,6 +1235,8 @@ pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate 
         max_iter: baked.max_iter,
         region_list: Vec::new(),
         model_warnings: 0,
+        per_step_iterations: 0,
+        per_step_m4f_instructions: 0.0,
     };
     if nrow == 0 {
         cert.seconds = t0.elapsed().as_secs_f64();
@@ -1121,6 +1258,10 @@ pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate 
     };
     let root = Node {
         halves: None,
+        nh: 0,
+        nh_compact: 0,
+        lo: std::rc::Rc::new(vec![-1.0; nf]),
+        hi: std::rc::Rc::new(vec![1.0; nf]),
         center: DVector::zeros(nf),
         radius: 1.0,
         act,
@@ -1195,6 +1336,74 @@ pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate 
     cert
 }
 
+/// Seconds the certification of `codegen.iteration_bound: certified` may take at
+/// generation before it gives up (the spec is then rejected).
+pub const BAKE_MAX_SECONDS: f64 = 120.0;
+
+/// `codegen.iteration_bound: certified` (REFERENCE §7): the certified cold iteration
+/// count of `baked`, the warm cap the generated step is baked with. An error when Θ is
+/// unbounded or the exploration does not complete within [`BAKE_MAX_SECONDS`].
+pub fn certified_cold_count(
+    baked: &Baked,
+    problem: &crate::problem::Problem,
+) -> Result<usize, crate::bake::BakeError> {
+    use crate::bake::BakeError;
+    let bx = param_box_of(problem, baked).map_err(|(path, what, _)| {
+        BakeError::Certify(
+            format!("iteration_bound: certified needs the parameter box of `certify`, and {what} ({path})"),
+            format!("give {path} a finite box (REFERENCE §7), or remove codegen.iteration_bound"),
+        )
+    })?;
+    let opts = Options {
+        max_seconds: BAKE_MAX_SECONDS,
+        ..Options::default()
+    };
+    let cert = certify_box(baked, &bx, &opts);
+    if !cert.complete {
+        return Err(BakeError::Certify(
+            format!(
+                "iteration_bound: certified needs a complete certificate, and the exploration stopped after {} regions ({:.0} s; at least {} iterations)",
+                cert.regions, cert.seconds, cert.max_iterations
+            ),
+            "shrink the certify box (REFERENCE §7) or the horizon, or remove codegen.iteration_bound (run `mpc-gen certify` to see how far it gets)".into(),
+        ));
+    }
+    Ok(cert.max_iterations.max(1))
+}
+
+/// Instructions of one QP iteration of the f32 C controller on the Cortex-M4F
+/// (arm-none-eabi-gcc -Os, qemu's instruction count; BENCHMARKS.md "On the target"),
+/// modelled as `a + b·nc·nz` (nc constraint rows, nz variables): the upper envelope of
+/// the measured (max − median) / (iterations − 1) of the DC servo (nc·nz = 20·10,
+/// 3475), AFTI-16 (20·20, 5326) and the quadcopter (70·40, 6467), the line through the
+/// last two. An estimate from three specs, not a measurement of this one.
+pub const M4F_ITER_BASE: f64 = 5150.0;
+/// See [`M4F_ITER_BASE`]: instructions per (row × variable) of one iteration.
+pub const M4F_ITER_PER_ROW_VAR: f64 = 0.48;
+/// Instructions of a one-iteration step on the Cortex-M4F (the θ maps, the set-up, the
+/// input clip), `c + d·nc·nz`: above the measured medians 2040, 2560, 9000 of the same
+/// three specs.
+pub const M4F_STEP_BASE: f64 = 1600.0;
+/// See [`M4F_STEP_BASE`].
+pub const M4F_STEP_PER_ROW_VAR: f64 = 2.7;
+
+/// The worst case per step under `codegen.iteration_bound: certified`: the warm solve
+/// capped at the certified count C, then the cold restart, 2 C iterations; and its
+/// instruction estimate on the Cortex-M4F: two step set-ups ([`M4F_STEP_BASE`]), 2 C
+/// iterations ([`M4F_ITER_BASE`]) and the warm start's refactored working set (at most
+/// min(nz, nc) rows, each counted as one iteration: BENCHMARKS.md measures 17.7k
+/// instructions for the DC servo's 10 rows against 1.9k for an empty set).
+pub fn per_step_bound(baked: &Baked, certified: usize) -> (usize, f64) {
+    let iters = 2 * certified;
+    let nc = (baked.dims.nrow - baked.dims.neq) as f64;
+    let nz = baked.dims.nz as f64;
+    let per_iter = M4F_ITER_BASE + M4F_ITER_PER_ROW_VAR * nc * nz;
+    let base = M4F_STEP_BASE + M4F_STEP_PER_ROW_VAR * nc * nz;
+    let refactor = nz.min(baked.dims.nrow as f64);
+    let instr = 2.0 * base + (iters as f64 + refactor) * per_iter;
+    (iters, instr)
+}
+
 /// [`param_box`] then [`certify_box`].
 pub fn certify(compiled: &Compiled, opts: &Options) -> Result<Certificate, SpecError> {
     let baked = crate::bake::bake(&compiled.qp, &compiled.problem).map_err(|e| {
@@ -1207,6 +1416,9 @@ pub fn certify(compiled: &Compiled, opts: &Options) -> Result<Certificate, SpecE
     })?;
     let bx = param_box(compiled, &baked)?;
     let mut cert = certify_box(&baked, &bx, opts);
+    let (it, ins) = per_step_bound(&baked, cert.max_iterations);
+    cert.per_step_iterations = it;
+    cert.per_step_m4f_instructions = ins;
     present_window(compiled, &mut cert.worst_theta);
     present_window(compiled, &mut cert.worst_updates_theta);
     Ok(cert)
@@ -1269,6 +1481,9 @@ pub fn json(compiled: &Compiled, cert: &Certificate) -> serde_json::Value {
         "slivers": cert.slivers,
         "model_warnings": cert.model_warnings,
         "iteration_cap": cert.max_iter,
+        "iteration_bound_certified": pb.codegen.iteration_bound == crate::problem::IterationBound::Certified,
+        "per_step_iterations": cert.per_step_iterations,
+        "per_step_m4f_instructions_estimate": cert.per_step_m4f_instructions.round(),
         "box": {
             "min": split(&bx.lo),
             "max": split(&bx.hi),
@@ -1300,14 +1515,28 @@ pub fn text(compiled: &Compiled, cert: &Certificate) -> String {
     let _ = writeln!(o, "  factor updates: {}", cert.max_updates);
     let _ = writeln!(
         o,
-        "  regions:        {}{} ({} LPs, {} slivers below radius {:e} left out)",
+        "  regions:        {}{} ({} LPs, {} of them by Clarabel, {} slivers below radius {:e} left out)",
         cert.regions,
         if cert.complete { "" } else { " so far" },
         cert.lps,
+        cert.lp_fallbacks,
         cert.slivers,
         MIN_RADIUS
     );
     let _ = writeln!(o, "  time:           {:.2} s", cert.seconds);
+    let _ = writeln!(
+        o,
+        "  per step:       {} iterations at most under codegen.iteration_bound: certified ({}; warm cap {} + cold {}), about {:.0} instructions on the Cortex-M4F (estimate, REFERENCE §7)",
+        cert.per_step_iterations,
+        if pb.codegen.iteration_bound == crate::problem::IterationBound::Certified {
+            "this spec sets it"
+        } else {
+            "not set in this spec: its warm steps are capped by max_iter alone"
+        },
+        cert.max_iterations,
+        cert.max_iterations,
+        cert.per_step_m4f_instructions
+    );
     let (n, m) = (pb.nx() + pb.nd() + pb.nv(), pb.nu());
     let th = &cert.worst_theta;
     let fmt = |v: &[f64]| {
@@ -1336,12 +1565,27 @@ pub fn text(compiled: &Compiled, cert: &Certificate) -> String {
 /// the lowest index on ratio ties. Dense, for the few parameters of a certification
 /// (nf + 1 unknowns). `hs` holds the half-spaces as rows `a_1..a_nf, b`. None when it
 /// does not converge in its budget.
-fn cheb_active_set(hs: &[f64], x0: &DVector<f64>) -> Option<(DVector<f64>, f64)> {
+fn cheb_active_set(hs: &[f64], x0: &DVector<f64>) -> (DVector<f64>, f64, bool) {
+    let n = x0.len();
+    let mut c = DVector::zeros(n);
+    c[n - 1] = 1.0;
+    lp_active_set(hs, x0, &c, x0[n - 1].min(0.0) - 1.0)
+}
+
+/// `max c·(φ, r)` over the constraints of [`cheb_active_set`] (with `r >= r_lo`), from
+/// the feasible point `x0`, by the same primal active-set method. With `c = (±e_k, 0)`
+/// and `r_lo = 0` its optimum is the region's extent along φ_k (r = 0 is feasible for
+/// every point of the region).
+fn lp_active_set(
+    hs: &[f64],
+    x0: &DVector<f64>,
+    c: &DVector<f64>,
+    r_lo: f64,
+) -> (DVector<f64>, f64, bool) {
     let n = x0.len();
     let nf = n - 1;
     let st = nf + 1;
     let h = hs.len() / st;
-    let r_lo = x0[nf].min(0.0) - 1.0;
     let m = h + 2 * nf + 1;
     // Row i of the constraint matrix, dotted with v, and its right-hand side.
     let dot = |i: usize, v: &DVector<f64>| -> f64 {
@@ -1386,11 +1630,12 @@ fn cheb_active_set(hs: &[f64], x0: &DVector<f64>) -> Option<(DVector<f64>, f64)>
     let mut slack: DVector<f64> =
         full.column(nf) - amat * x0.rows(0, nf) - DVector::from_element(h, x0[nf]);
     let mut x = x0.clone();
-    let mut c = DVector::zeros(n);
-    c[nf] = 1.0;
     let mut work: Vec<usize> = Vec::new();
     let mut in_work = vec![false; m];
-    for _ in 0..(20 * n + 50) {
+    // Every iterate is feasible: when the method stops early (budget, a singular
+    // working set, no blocking row) it returns its iterate, not optimal.
+    let stop = |x: &DVector<f64>| (x.rows(0, nf).into_owned(), x[nf], false);
+    for _ in 0..(50 * n + 100) {
         // Projection of c on the null space of the working rows, and the multipliers.
         let k = work.len();
         let (p, mu) = if k == 0 {
@@ -1403,10 +1648,12 @@ fn cheb_active_set(hs: &[f64], x0: &DVector<f64>) -> Option<(DVector<f64>, f64)>
             let qr = aw.qr();
             let qm = qr.q();
             let rm = qr.r();
-            let qc = qm.transpose() * &c;
-            let p = &c - &qm * &qc;
+            let qc = qm.transpose() * c;
+            let p = c - &qm * &qc;
             // R μ = Qᵀ c.
-            let mu = rm.solve_upper_triangular(&qc)?;
+            let Some(mu) = rm.solve_upper_triangular(&qc) else {
+                return stop(&x);
+            };
             (p, mu)
         };
         if p.norm() > 1e-11 {
@@ -1437,7 +1684,7 @@ fn cheb_active_set(hs: &[f64], x0: &DVector<f64>) -> Option<(DVector<f64>, f64)>
                 }
             }
             if hit == m {
-                return None;
+                return stop(&x);
             }
             x += &p * t;
             slack -= ap * t;
@@ -1446,13 +1693,15 @@ fn cheb_active_set(hs: &[f64], x0: &DVector<f64>) -> Option<(DVector<f64>, f64)>
             continue;
         }
         // c is in the span of the working rows: optimal unless a multiplier is negative.
-        match (0..k).find(|q| mu[*q] < -1e-12) {
-            None => return Some((x.rows(0, nf).into_owned(), x[nf])),
+        // Bland's rule against cycling at degenerate vertices: the negative multiplier
+        // of the lowest constraint index leaves.
+        match (0..k).filter(|q| mu[*q] < -1e-12).min_by_key(|q| work[*q]) {
+            None => return (x.rows(0, nf).into_owned(), x[nf], true),
             Some(q) => {
                 in_work[work[q]] = false;
                 work.remove(q);
             }
         }
     }
-    None
+    stop(&x)
 }

@@ -402,6 +402,10 @@ fn check_bakeable(
                 "exceed the range the generated QP routine can carry (|value| <= 1e100)".into(),
             ));
         }
+        Err(BakeError::Certify(what, hint)) => {
+            let key = "codegen.iteration_bound";
+            return Err(SpecError::new(key, analysis.loc(key), what, hint));
+        }
         Err(BakeError::HessianNotPositiveDefinite) => {
             return Err(qp_error(
                 problem,

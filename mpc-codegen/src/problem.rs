@@ -315,6 +315,19 @@ pub struct Codegen {
     pub max_iter: usize,
     /// Which baked tables the controller keeps (`codegen.footprint`).
     pub footprint: Footprint,
+    /// How a warm-started step's iterations are bounded (`codegen.iteration_bound`).
+    pub iteration_bound: IterationBound,
+}
+
+/// `codegen.iteration_bound` (REFERENCE §7).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum IterationBound {
+    /// The cap `codegen.max_iter` alone (the default).
+    #[default]
+    Cap,
+    /// The cold start is certified (`mpc-gen certify`) at generation; a warm solve that
+    /// reaches the certified count C unsolved restarts cold: at most 2 C per step.
+    Certified,
 }
 
 /// What the baked controller trades: speed for flash or flash for speed

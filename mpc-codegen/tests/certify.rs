@@ -431,3 +431,200 @@ fn a_hundred_thousand_points_never_exceed_the_certificate() {
         cert.max_iterations
     );
 }
+
+/// `codegen.iteration_bound: certified` on the double integrator.
+fn di_certified() -> String {
+    format!("{DI}codegen:\n  iteration_bound: certified\n")
+}
+
+/// The steps of a warm-started closed sequence: (status, iterations, u) per θ.
+fn warm_steps(baked: &mpc_codegen::bake::Baked, points: &[Vec<f64>]) -> Vec<(i32, u32, Vec<f64>)> {
+    use mpc_codegen::sim::StepEngine;
+    use nalgebra::DVector;
+    let mut e = BakedEngine::new(baked);
+    points
+        .iter()
+        .map(|th| {
+            let (x, up, r) = (&th[..2], &th[2..3], &th[3..]);
+            let (u, s, i) = e.step(
+                &DVector::from_column_slice(x),
+                &DVector::from_column_slice(up),
+                &DVector::from_column_slice(r),
+            );
+            (s, i, u.iter().copied().collect())
+        })
+        .collect()
+}
+
+#[test]
+fn iteration_bound_certified_bakes_the_cold_count_and_restarts_a_capped_warm_solve_cold() {
+    let plain_c = compile(DI);
+    let plain = bake(&plain_c.qp, &plain_c.problem).expect("bakes");
+    // Without the key nothing is baked (the dims every controller had before).
+    assert_eq!(plain.warm_cap(), 0);
+    let c = compile(&di_certified());
+    let mut baked = bake(&c.qp, &c.problem).expect("bakes");
+    let cert = certify::certify(&plain_c, &Options::default()).expect("certifies");
+    assert!(cert.complete);
+    assert_eq!(baked.warm_cap(), cert.max_iterations);
+    assert_eq!(cert.per_step_iterations, 2 * cert.max_iterations);
+    // Force the warm solve to its cap: a warm cap of 1 at the worst point (after a step
+    // elsewhere, so that the warm start is a real one). The step must restart cold and
+    // return the cold answer, bit for bit, after 1 + (cold count) iterations.
+    baked.set_warm_cap(1);
+    let mut far = cert.worst_theta.clone();
+    far[0] = -far[0];
+    far[1] = -far[1];
+    let seq = vec![far, cert.worst_theta.clone()];
+    let got = warm_steps(&baked, &seq);
+    let mut cold = BakedEngine::new(&plain);
+    cold.set_cold(true);
+    let want = {
+        use mpc_codegen::sim::StepEngine;
+        use nalgebra::DVector;
+        let th = &cert.worst_theta;
+        cold.step(
+            &DVector::from_column_slice(&th[..2]),
+            &DVector::from_column_slice(&th[2..3]),
+            &DVector::from_column_slice(&th[3..]),
+        )
+    };
+    let (st, it, u) = &got[1];
+    assert_eq!(*st, 0, "the restarted step is solved, not capped");
+    assert_eq!(want.1, 0);
+    assert_eq!(*it as usize, 1 + want.2 as usize);
+    assert_eq!(want.2 as usize, cert.max_iterations);
+    assert_eq!(u[0].to_bits(), want.0[0].to_bits());
+    // The same steps through the emitted C (its WARM_CAP set to 1 likewise).
+    let Some(c_out) = c_warm_steps(&c, &seq, 1) else {
+        return;
+    };
+    for (k, ((s, i, u), (cs, ci, cu))) in got.iter().zip(&c_out).enumerate() {
+        assert_eq!((s, i), (cs, ci), "step {k}");
+        assert_eq!(u[0].to_bits(), cu.to_bits(), "step {k}");
+    }
+}
+
+#[test]
+fn a_bad_iteration_bound_is_a_located_error() {
+    let text = format!("{DI}codegen:\n  iteration_bound: sometimes\n");
+    let e = pipeline::compile_bytes(text.as_bytes()).expect_err("bad value");
+    let msg = e.to_string();
+    assert!(
+        msg.contains("codegen.iteration_bound")
+            && msg.contains("line 13")
+            && msg.contains("certified"),
+        "{msg}"
+    );
+    // A spec whose box is unbounded cannot be certified at generation: rejected, named.
+    let open = "\
+name: open
+A: [[1.0, 1.0], [0.0, 1.0]]
+B: [[0.5], [1.0]]
+C: [[1.0, 0.0]]
+Q: 1.0
+R: 0.1
+N: 4
+constraints:
+  u: {min: [-1.0], max: [1.0]}
+codegen:
+  iteration_bound: certified
+";
+    let e = pipeline::compile_bytes(open.as_bytes()).expect_err("no box");
+    let msg = e.to_string();
+    assert!(
+        msg.contains("codegen.iteration_bound") && msg.contains("certify.x"),
+        "{msg}"
+    );
+}
+
+/// The emitted C of `c` with `<NAME>_WARM_CAP` replaced by `cap`, one workspace stepped
+/// warm through `points`: (status, iterations, u[0]) per step.
+fn c_warm_steps(c: &Compiled, points: &[Vec<f64>], cap: usize) -> Option<Vec<(i32, u32, f64)>> {
+    if !optional_tool(
+        have_tool("cc"),
+        "cc",
+        "the C steps of iteration_bound: certified",
+    ) {
+        return None;
+    }
+    let pb = &c.problem;
+    let (name, n, m, p, nh) = (&pb.name, pb.nx(), pb.nu(), pb.ny(), pb.horizon);
+    let upper = name.to_uppercase();
+    let dir = std::env::temp_dir().join(format!("mpc-certify-warm-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let files = emit::generate(
+        c,
+        Langs {
+            rust: false,
+            c: true,
+        },
+    )
+    .expect("emits");
+    let mut seen = false;
+    for f in &files {
+        let mut text = f.contents.clone();
+        let key = format!("#define {upper}_WARM_CAP ");
+        if let Some(at) = text.find(&key) {
+            let end = at + text[at..].find('\n').unwrap();
+            text.replace_range(at..end, &format!("{key}{cap}"));
+            seen = true;
+        }
+        std::fs::write(dir.join(&f.name), text).unwrap();
+    }
+    assert!(seen, "the emitted C bakes {upper}_WARM_CAP");
+    let main = format!(
+        "#include <stdio.h>\n#include \"{name}.h\"\n\
+int main(void) {{\n  double v;\n  {name}_workspace ws;\n  {name}_init(&ws);\n  for (;;) {{\n    {name}_real x[{n}], r[{w}], u[{m}];\n\
+    int st;\n\
+    for (int i = 0; i < {n}; i++) {{ if (scanf(\"%lf\", &v) != 1) return 0; x[i] = ({name}_real)v; }}\n\
+    for (int i = 0; i < {m}; i++) {{ if (scanf(\"%lf\", &v) != 1) return 1; ws.u_prev[i] = ({name}_real)v; }}\n\
+    for (int i = 0; i < {w}; i++) {{ if (scanf(\"%lf\", &v) != 1) return 1; r[i] = ({name}_real)v; }}\n\
+    st = {name}_step(&ws, x, r, u);\n    printf(\"%d %d %.17g\\n\", st, ws.iterations, (double)u[0]);\n  }}\n}}\n",
+        w = p * (nh + 1),
+    );
+    std::fs::write(dir.join("main.c"), main).unwrap();
+    let exe = dir.join("warm");
+    let st = Command::new("cc")
+        .args(["-std=c99", "-O2", "-ffp-contract=off", "-o"])
+        .arg(&exe)
+        .arg(dir.join("main.c"))
+        .arg(dir.join(format!("{name}.c")))
+        .arg("-lm")
+        .status()
+        .expect("cc runs");
+    assert!(st.success());
+    let mut child = Command::new(&exe)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut input = String::new();
+    for th in points {
+        for v in th {
+            input.push_str(&format!("{v:e} "));
+        }
+        input.push('\n');
+    }
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(input.as_bytes())
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    Some(
+        String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .map(|l| {
+                let f: Vec<&str> = l.split_whitespace().collect();
+                (
+                    f[0].parse().unwrap(),
+                    f[1].parse().unwrap(),
+                    f[2].parse().unwrap(),
+                )
+            })
+            .collect(),
+    )
+}

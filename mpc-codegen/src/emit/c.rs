@@ -563,7 +563,8 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<(String, String), EmitEr
     ctx.insert("gram", &dim(kernel::f64k::DIM_GRAM));
     ctx.insert("prim_nnz", &dim(kernel::f64k::DIM_PRIM_NNZ));
     ctx.insert("nseed", &dim(kernel::f64k::DIM_NSEED));
-    ctx.insert("err_bound", &dim(kernel::f64k::DIM_ERR_BOUND));
+    ctx.insert("err_bound", &(dim(kernel::f64k::DIM_ERR_BOUND) & 1));
+    ctx.insert("warm_cap", &(dim(kernel::f64k::DIM_ERR_BOUND) >> 1));
     ctx.insert(
         "small",
         &(baked.footprint() == crate::problem::Footprint::Small),

@@ -316,8 +316,12 @@ struct Dm {
     prim_nnz: usize,
     /// The first seed row (`nrow - nseed`; nrow when there is none).
     seed_from: usize,
-    /// Solved steps are checked against the error bound (`dims[DIM_ERR_BOUND]`).
+    /// Solved steps are checked against the error bound (`dims[DIM_ERR_BOUND]` & 1).
     err_bound: bool,
+    /// `codegen.iteration_bound: certified`: the certified cold iteration count C
+    /// (`dims[DIM_ERR_BOUND] >> 1`, 0 without the key). A warm [`step`] is capped at C
+    /// and, when it reaches C unsolved, restarts cold (at most C + C iterations).
+    warm_cap: usize,
 }
 
 #[inline(always)]
@@ -445,7 +449,7 @@ fn validate(data: &Data, work: &mut Work) -> Option<Dm> {
         && data.du_min.len() == m
         && data.du_max.len() == m
         && data.err_c.len() == ERR_LEN
-        && err_bound <= 1
+        && err_bound >> 1 <= max_iter
         && work.active.len() == nz
         && work.flags.len() == nrow
         && work.nact.len() == 3
@@ -492,7 +496,8 @@ fn validate(data: &Data, work: &mut Work) -> Option<Dm> {
         gram: gram == 1,
         prim_nnz,
         seed_from: nrow.saturating_sub(nseed),
-        err_bound: err_bound == 1,
+        err_bound: (err_bound & 1) == 1,
+        warm_cap: err_bound >> 1,
     })
 }
 
@@ -542,7 +547,7 @@ fn validate_small(data: &Data, work: &mut Work) -> Option<Dm> {
         && data.du_min.len() == m
         && data.du_max.len() == m
         && data.err_c.len() == ERR_LEN_SMALL
-        && err_bound <= 1
+        && err_bound >> 1 <= max_iter
         && work.active.len() == nz
         && work.flags.len() == nrow
         && work.nact.len() == 3
@@ -594,7 +599,8 @@ fn validate_small(data: &Data, work: &mut Work) -> Option<Dm> {
         gram: false,
         prim_nnz,
         seed_from: nrow.saturating_sub(nseed),
-        err_bound: err_bound == 1,
+        err_bound: (err_bound & 1) == 1,
+        warm_cap: err_bound >> 1,
     })
 }
 
@@ -1986,7 +1992,16 @@ pub fn step(
         fallback(data, u_prev, u);
         return (STATUS_BAD_DIMENSION, 0);
     }
-    let (st, it) = solve_parts(data, work, dm, (x, u_prev, r), dm.max_iter, cold, dm.m);
+    let warm_cap = if cold { 0 } else { dm.warm_cap };
+    let cap = if warm_cap > 0 { warm_cap } else { dm.max_iter };
+    let (mut st, mut it) = solve_parts(data, work, dm, (x, u_prev, r), cap, cold, dm.m);
+    if warm_cap > 0 && st == STATUS_MAX_ITERATIONS {
+        // codegen.iteration_bound: certified: the warm solve reached the certified cold
+        // count unsolved; the cold start is certified to need at most that many.
+        let (s2, i2) = solve_parts(data, work, dm, (x, u_prev, r), dm.max_iter, true, dm.m);
+        st = s2;
+        it = it.saturating_add(i2);
+    }
     if st < 0 {
         fallback(data, u_prev, u);
         return (st, it);

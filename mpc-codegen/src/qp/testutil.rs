@@ -165,6 +165,7 @@ pub(crate) fn make_problem(
             scalar: Scalar::F64,
             max_iter: 100,
             footprint: Default::default(),
+            iteration_bound: Default::default(),
         },
         data_files: Vec::new(),
         labels: Default::default(),

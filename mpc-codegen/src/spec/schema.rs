@@ -1170,9 +1170,14 @@ pub fn read(root: &Node, base: Option<&std::path::Path>) -> R<RawSpec> {
         scalar: Scalar::F64,
         max_iter: 100,
         footprint: Footprint::Fast,
+        iteration_bound: crate::problem::IterationBound::Cap,
     };
     if let Some(cg) = top.get("codegen") {
-        let cm = rd.mapping(cg, "codegen", &["scalar", "max_iter", "footprint"])?;
+        let cm = rd.mapping(
+            cg,
+            "codegen",
+            &["scalar", "max_iter", "footprint", "iteration_bound"],
+        )?;
         if let Some(v) = cm.get("scalar") {
             rd.note("codegen.scalar", v);
             codegen.scalar = match v.as_str() {
@@ -1190,6 +1195,21 @@ pub fn read(root: &Node, base: Option<&std::path::Path>) -> R<RawSpec> {
         }
         if let Some(v) = cm.get("max_iter") {
             codegen.max_iter = rd.integer(v, "codegen.max_iter", 1, MAX_QP_ITER)? as usize;
+        }
+        if let Some(v) = cm.get("iteration_bound") {
+            rd.note("codegen.iteration_bound", v);
+            codegen.iteration_bound = match v.as_str() {
+                Some("cap") => crate::problem::IterationBound::Cap,
+                Some("certified") => crate::problem::IterationBound::Certified,
+                _ => {
+                    return err(
+                        "codegen.iteration_bound",
+                        v,
+                        format!("{} is not an iteration bound", describe(v)),
+                        "write certified (the cold start is certified at generation, as by `mpc-gen certify`, and a warm step that reaches that count restarts cold) or cap (codegen.max_iter alone, the default)",
+                    );
+                }
+            };
         }
         if let Some(v) = cm.get("footprint") {
             rd.note("codegen.footprint", v);
