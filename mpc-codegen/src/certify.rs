@@ -556,23 +556,29 @@ impl Explorer<'_> {
         self.lps += 1;
         let (c, r, optimal) = cheb_active_set(halves, x0);
         {
-            // Checked: a centre whose ball leaves the region (it should not happen;
-            // rounding in degenerate vertices can) goes to Clarabel instead.
+            // Checked: the ball's largest excess over the region's half-spaces and the
+            // box (rounding at degenerate vertices can leave one slightly outside);
+            // the ball shrunk by it lies inside.
             let st = self.model.nf + 1;
-            let tol = 1e-10;
-            let inside = halves.chunks(st).all(|row| {
-                row[..st - 1]
-                    .iter()
-                    .zip(c.iter())
-                    .map(|(a, x)| a * x)
-                    .sum::<f64>()
-                    + r
-                    <= row[st - 1] + tol
-            }) && c.iter().all(|v| v.abs() + r <= 1.0 + tol);
-            // A ball in the region that is not the largest (the method stopped at
-            // its budget) still shows the region is not a sliver: kept.
-            if inside && (optimal || r >= MIN_RADIUS) {
-                return Some((c, r));
+            let excess = halves
+                .chunks(st)
+                .map(|row| {
+                    row[..st - 1]
+                        .iter()
+                        .zip(c.iter())
+                        .map(|(a, x)| a * x)
+                        .sum::<f64>()
+                        + r
+                        - row[st - 1]
+                })
+                .chain(c.iter().map(|v| v.abs() + r - 1.0))
+                .fold(0.0, f64::max);
+            let inner = r - excess;
+            // A ball in the region, the largest or not (the method stopped at its
+            // budget), shows the region is not a sliver: kept. An optimum whose ball
+            // is below the threshold with or without the excess is a sliver (or empty).
+            if inner >= MIN_RADIUS || (optimal && r < MIN_RADIUS && excess <= 1e-10) {
+                return Some((c, inner));
             }
             self.fallbacks += 1;
         }
@@ -1416,7 +1422,11 @@ pub fn certify(compiled: &Compiled, opts: &Options) -> Result<Certificate, SpecE
     })?;
     let bx = param_box(compiled, &baked)?;
     let mut cert = certify_box(&baked, &bx, opts);
-    let (it, ins) = per_step_bound(&baked, cert.max_iterations);
+    let (it, ins) = if cert.complete {
+        per_step_bound(&baked, cert.max_iterations)
+    } else {
+        (0, 0.0)
+    };
     cert.per_step_iterations = it;
     cert.per_step_m4f_instructions = ins;
     present_window(compiled, &mut cert.worst_theta);
@@ -1524,19 +1534,26 @@ pub fn text(compiled: &Compiled, cert: &Certificate) -> String {
         MIN_RADIUS
     );
     let _ = writeln!(o, "  time:           {:.2} s", cert.seconds);
-    let _ = writeln!(
-        o,
-        "  per step:       {} iterations at most under codegen.iteration_bound: certified ({}; warm cap {} + cold {}), about {:.0} instructions on the Cortex-M4F (estimate, REFERENCE §7)",
-        cert.per_step_iterations,
-        if pb.codegen.iteration_bound == crate::problem::IterationBound::Certified {
-            "this spec sets it"
-        } else {
-            "not set in this spec: its warm steps are capped by max_iter alone"
-        },
-        cert.max_iterations,
-        cert.max_iterations,
-        cert.per_step_m4f_instructions
-    );
+    if !cert.complete {
+        let _ = writeln!(
+            o,
+            "  per step:       no bound (codegen.iteration_bound: certified needs a complete certificate)"
+        );
+    } else {
+        let _ = writeln!(
+            o,
+            "  per step:       {} iterations at most under codegen.iteration_bound: certified ({}; warm cap {} + cold {}), about {:.0} instructions on the Cortex-M4F (estimate, REFERENCE §7)",
+            cert.per_step_iterations,
+            if pb.codegen.iteration_bound == crate::problem::IterationBound::Certified {
+                "this spec sets it"
+            } else {
+                "not set in this spec: its warm steps are capped by max_iter alone"
+            },
+            cert.max_iterations,
+            cert.max_iterations,
+            cert.per_step_m4f_instructions
+        );
+    }
     let (n, m) = (pb.nx() + pb.nd() + pb.nv(), pb.nu());
     let th = &cert.worst_theta;
     let fmt = |v: &[f64]| {
