@@ -368,8 +368,8 @@ fn fmin_in(f: &Aff, lo: &[f64], hi: &[f64]) -> f64 {
 /// `a·φ` over the box `[lo, hi]`: (min, max).
 fn dot_range(a: &[f64], lo: &[f64], hi: &[f64]) -> (f64, f64) {
     let (mut mn, mut mx) = (0.0, 0.0);
-    for k in 0..a.len() {
-        let (p, q) = (a[k] * lo[k], a[k] * hi[k]);
+    for ((ak, l), h) in a.iter().zip(lo).zip(hi) {
+        let (p, q) = (ak * l, ak * h);
         mn += p.min(q);
         mx += p.max(q);
     }
