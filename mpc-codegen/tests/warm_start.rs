@@ -75,3 +75,47 @@ fn shifted_warm_start_needs_one_iteration_on_nominal_loops() {
         );
     }
 }
+
+#[test]
+fn a_moved_warm_start_updates_the_kept_factor() {
+    // At step 1 of the oscillating masses the shifted working set (32 rows) differs from
+    // the last one: the kept factor is updated for the rows the shift dropped and added
+    // (`factor_updates` counts them since the factor was last built) instead of being
+    // factored again from scratch (which would leave the count at 0), and the step's
+    // solution is the cold-started one.
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/oscillating_masses.yaml");
+    let c = pipeline::compile_file(&path).expect("compiles");
+    let b = bake(&c.qp, &c.problem).expect("bakes");
+    let mut warm = BakedEngine::new(&b);
+    let mut cold = BakedEngine::new(&b);
+    cold.set_cold(true);
+    let sim = &c.problem.simulation;
+    let (mut x, mut u_prev) = (sim.x0.clone(), sim.u_prev.clone());
+    let mut updated = 0;
+    // (Steps 1 and 2: then the count of updates since the cold start's factor reaches
+    // REFRESH_UPDATES and the warm start refactors by design.)
+    for k in 0..3u64 {
+        let window = c.problem.reference_window(k);
+        let before = warm.active_rows();
+        let (u, status, it) = warm.step(&x, &u_prev, &window);
+        let (uc, status_c, _) = cold.step(&x, &u_prev, &window);
+        assert_eq!((status, status_c), (0, 0), "step {k}");
+        let err = (&u - &uc).amax();
+        assert!(
+            err < 1e-8 * (1.0 + uc.amax()),
+            "step {k}: warm and cold differ by {err}"
+        );
+        if k > 0 && before > 0 && it == 1 {
+            let upd = warm.factor_updates();
+            println!("step {k}: {before} rows kept, {upd} factor updates, {it} iteration");
+            assert!(
+                upd > 0,
+                "step {k}: the moved working set was factored from scratch"
+            );
+            updated += 1;
+        }
+        x = &sim.plant_a * &x + &sim.plant_b * &u;
+        u_prev = u;
+    }
+    assert!(updated >= 2, "only {updated} warm steps kept a moved set");
+}

@@ -58,7 +58,11 @@
 //      a rank-one update of the trailing block, Gill-Golub-Murray-Saunders C1).
 //   3. Else λ = λ*, v = -D_Aᵀλ. If no inequality row outside A is violated by more than
 //      EPS_FEAS (1 + |d_i| + max|v|), v is optimal (then refined in the primal on the
-//      kept factor, `refine`: up to four passes that correct v in place). Else the
+//      kept factor, `refine`: up to four passes that correct v in place, while each
+//      halves the residual). The scan passes over a row with d_j > 0 and
+//      d_j² > FAR_ROW |v|² (a unit row is violated by at most |v| - d_j < 0 there)
+//      without forming its product P_p v, unless the Gram matrix gives all of them at
+//      once. Else the
 //      most violated row j (lowest index on ties) is added: append a row to L_A; if
 //      its pivot is <= EPS_ZERO (D_j depends on D_A) follow the null-space direction
 //      p (D_{A+j}ᵀ p = 0, p_j = 1) of the
@@ -82,11 +86,14 @@
 // to the same constraint at stage s - 1, the last stage of each kind stays), with
 // λ = 0; rows with negative multipliers then leave through step 2. M_A does not depend
 // on θ, so when the shift leaves the set as it was (a constraint active over the whole
-// horizon, or none active) the kept factor is reused as it is (`nact` holds its size).
-// Otherwise (the set moved, an equality row is dependent, the flags were reset, or
-// REFRESH_UPDATES up/downdates have accumulated since the factor was last built) the
-// working set is refactored from scratch from `flags` (rows added in index order, a row
-// that is linearly dependent is dropped).
+// horizon, or none active) the kept factor is reused as it is (`nact` holds its size);
+// when the shift moved the set, the kept factor is updated (`shift_factor`: the rows
+// the shift dropped leave by downdates, the rows it added enter by appends, O(k²) each
+// instead of O(k³) for a new factor). Only without a usable kept factor (an equality
+// row is dependent, the flags were reset, or REFRESH_UPDATES up/downdates have
+// accumulated since the factor was last built) is the working set refactored from
+// scratch from `flags` (rows added in index order, a row that is linearly dependent is
+// dropped).
 //
 // Cold start: the equality rows and the seed rows, the last `dims[DIM_NSEED]` inequality
 // rows, which the baker sets to the slack bounds s >= 0 of soft constraints (0 without
@@ -999,106 +1006,75 @@ fn ldl_solve_in_place(work: &mut Work, dm: Dm, k: usize) {
 /// cancels, so a v formed from λ carries an error of ε·|λ| that no refinement of λ
 /// removes. At most `REFINE_PASSES` passes, each skipped when every |res_p| is at most
 /// `EPS_FEAS / 100 · (1 + |d_p|)` (f64: 1e-12; residuals of well-conditioned problems
-/// are ~1e-14).
+/// are ~1e-14), and stopped once a pass has not halved the largest residual: it is
+/// then at the rounding floor of the products (in f32 it usually is after one pass),
+/// and further passes would only move v by their own rounding. Returns the largest
+/// residual of the v it leaves (or of the v before the last pass, when all ran).
 ///
-/// `sp_is_pv`: `sp` holds P v by the direct product (`prim_times_v` returned true), the
-/// same sums in the same order as the row products here, so the first pass reads them.
+/// `sp_is_pv`: `sp` holds P v by the direct product ([`prim_times_v`]), the same sums
+/// in the same order as [`prim_row_v`], so the first pass reads them.
 fn refine(data: &Data, work: &mut Work, dm: Dm, k: usize, sp_is_pv: bool) -> Real {
+    let mut rmax: Real = 0.0;
+    let mut prev: Real = 0.0;
+    for pass in 0..REFINE_PASSES {
+        let mut needed = false;
+        rmax = 0.0;
+        for p in 0..k {
+            let j = ati(work.active, p);
+            let rm = ati(data.row_map, j);
+            let s = if pass == 0 && sp_is_pv {
+                at(work.sp, rm / 2)
+            } else {
+                prim_row_v(data, work, dm, rm / 2)
+            };
+            let dv = if rm % 2 == 1 { -s } else { s };
+            let dj = at(work.d, j);
+            let res = dv - dj;
+            put(work.lam_star, p, res);
+            let a = absr(res);
+            if a > rmax {
+                rmax = a;
+            }
+            if a > EPS_FEAS * 0.01 * (1.0 + absr(dj)) {
+                needed = true;
+            }
+        }
+        if !needed || (pass > 0 && rmax + rmax > prev) {
+            return rmax;
+        }
+        prev = rmax;
+        ldl_solve_in_place(work, dm, k);
+        for p in 0..k {
+            put(work.lam, p, at(work.lam, p) + at(work.lam_star, p));
+        }
+        sub_rows(data, work, dm, k, true);
+    }
+    rmax
+}
+
+/// `P_pr · v`: the primary row's product with v over its nonzero columns, in column
+/// order (the sum `prim_times_v`'s direct product forms for that row).
+fn prim_row_v(data: &Data, work: &Work, dm: Dm, pr: usize) -> Real {
+    let len = ati(data.prim_len, pr);
+    let mut s: Real = 0.0;
     // @small {
     if is_small(data) {
-        return refine_small(data, work, dm, k, sp_is_pv);
+        let mut off = 0usize;
+        for (c, vc) in work.v.iter().enumerate().take(len) {
+            s += at(data.d_prim, off + pr) * *vc;
+            off += ati(data.col_cnt, c);
+        }
+        return s;
     }
     // @small }
     let npr = dm.npr;
-    let mut rmax: Real = 0.0;
-    for pass in 0..REFINE_PASSES {
-        let mut needed = false;
-        rmax = 0.0;
-        for p in 0..k {
-            let j = ati(work.active, p);
-            let rm = ati(data.row_map, j);
-            let pr = rm / 2;
-            let s = if pass == 0 && sp_is_pv {
-                at(work.sp, pr)
-            } else {
-                let len = ati(data.prim_len, pr);
-                let mut s: Real = 0.0;
-                for (c, vc) in work.v.iter().enumerate().take(len) {
-                    s += at(data.d_prim, c * npr + pr) * *vc;
-                }
-                s
-            };
-            let dv = if rm % 2 == 1 { -s } else { s };
-            let dj = at(work.d, j);
-            let res = dv - dj;
-            put(work.lam_star, p, res);
-            let a = absr(res);
-            if a > rmax {
-                rmax = a;
-            }
-            if a > EPS_FEAS * 0.01 * (1.0 + absr(dj)) {
-                needed = true;
-            }
-        }
-        if !needed {
-            return rmax;
-        }
-        ldl_solve_in_place(work, dm, k);
-        for p in 0..k {
-            put(work.lam, p, at(work.lam, p) + at(work.lam_star, p));
-        }
-        sub_rows(data, work, dm, k, true);
+    for (c, vc) in work.v.iter().enumerate().take(len) {
+        s += at(data.d_prim, c * npr + pr) * *vc;
     }
-    rmax
+    s
 }
 
 // @small {
-/// [`refine`] on the packed rows of a small-footprint controller.
-fn refine_small(data: &Data, work: &mut Work, dm: Dm, k: usize, sp_is_pv: bool) -> Real {
-    let mut rmax: Real = 0.0;
-    for pass in 0..REFINE_PASSES {
-        let mut needed = false;
-        rmax = 0.0;
-        for p in 0..k {
-            let j = ati(work.active, p);
-            let rm = ati(data.row_map, j);
-            let pr = rm / 2;
-            let s = if pass == 0 && sp_is_pv {
-                at(work.sp, pr)
-            } else {
-                let len = ati(data.prim_len, pr);
-                let mut s: Real = 0.0;
-                let mut off = 0usize;
-                for (c, vc) in work.v.iter().enumerate().take(len) {
-                    s += at(data.d_prim, off + pr) * *vc;
-                    off += ati(data.col_cnt, c);
-                }
-                s
-            };
-            let dv = if rm % 2 == 1 { -s } else { s };
-            let dj = at(work.d, j);
-            let res = dv - dj;
-            put(work.lam_star, p, res);
-            let a = absr(res);
-            if a > rmax {
-                rmax = a;
-            }
-            if a > EPS_FEAS * 0.01 * (1.0 + absr(dj)) {
-                needed = true;
-            }
-        }
-        if !needed {
-            return rmax;
-        }
-        ldl_solve_in_place(work, dm, k);
-        for p in 0..k {
-            put(work.lam, p, at(work.lam, p) + at(work.lam_star, p));
-        }
-        sub_rows(data, work, dm, k, true);
-    }
-    rmax
-}
-
 /// [`sub_rows`] on the packed rows of a small-footprint controller.
 fn sub_rows_small(data: &Data, work: &mut Work, k: usize, delta: bool) {
     for p in 0..k {
@@ -1117,22 +1093,6 @@ fn sub_rows_small(data: &Data, work: &mut Work, k: usize, delta: bool) {
             off += ati(data.col_cnt, c);
         }
     }
-}
-
-/// [`prim_times_v`] on the packed rows of a small-footprint controller (no Gram
-/// matrix: always the direct product, which `refine` reuses).
-fn prim_times_v_small(data: &Data, work: &mut Work) -> bool {
-    fill(work.sp, 0.0);
-    let mut off = 0usize;
-    for (c, vc) in work.v.iter().enumerate() {
-        let cnt = ati(data.col_cnt, c);
-        let col = seg(data.d_prim, off, cnt);
-        for (s, a) in work.sp.iter_mut().zip(col.iter()) {
-            *s += a * *vc;
-        }
-        off += cnt;
-    }
-    true
 }
 
 /// [`primal_z`] of a small-footprint controller: T's input rows packed, and at most the
@@ -1162,6 +1122,15 @@ fn primal_z_small(data: &Data, work: &mut Work, dm: Dm, nout: usize) -> bool {
 // @small }
 /// Passes of [`refine`] at most (each only when the residual asks for it).
 const REFINE_PASSES: usize = 4;
+
+/// The violation scan skips row j (`d_j > 0`, `d_j² > FAR_ROW |v|²`) without forming
+/// its product: a row of unit length is violated by at most |v| - d_j < 0 there, by a
+/// margin (3 % of |v|) far above the rounding of |v|² and of the product.
+const FAR_ROW: Real = 1.0625;
+
+/// See [`lazy_rows`]: below this average row length the test costs more than the
+/// products it saves.
+const LAZY_LEN: usize = 16;
 
 /// `v = -D_Aᵀ λ` over the first k positions (each row over its nonzero columns).
 fn primal_v(data: &Data, work: &mut Work, dm: Dm, k: usize) {
@@ -1196,32 +1165,40 @@ fn sub_rows(data: &Data, work: &mut Work, dm: Dm, k: usize, delta: bool) {
     }
 }
 
-/// `sp = P v` for every primary row, with v = -D_Aᵀλ of the k working-set rows (true
-/// when by the direct product, which `refine` can then reuse): from
-/// the Gram matrix (`sp = Σ_p c_p (P P_pᵀ)`, c_p = -λ_p with the row's sign, the
-/// coefficients of `primal_v`) when it is stored and k·npr is below the nonzeros of P,
-/// else column by column over the rows that can be nonzero there (per row the same
-/// sum as a dot product in column order).
-fn prim_times_v(data: &Data, work: &mut Work, dm: Dm, k: usize) -> bool {
+/// `sp = P v` for every primary row from the Gram matrix, with v = -D_Aᵀλ of the k
+/// working-set rows (`sp = Σ_p c_p (P P_pᵀ)`, c_p = -λ_p with the row's sign, the
+/// coefficients of `primal_v`), when it is stored and k·npr is below the nonzeros of P;
+/// false (and `sp` untouched) otherwise, when the scan forms the products by
+/// [`prim_times_v`] or, row by row where they are needed, by [`prim_row_v`].
+fn prim_times_v_gram(data: &Data, work: &mut Work, dm: Dm, k: usize) -> bool {
+    let npr = dm.npr;
+    if !(dm.gram && k * npr < dm.prim_nnz) {
+        return false;
+    }
+    fill(work.sp, 0.0);
+    for p in 0..k {
+        let lp = at(work.lam, p);
+        let rm = ati(data.row_map, ati(work.active, p));
+        let coef = if rm % 2 == 1 { lp } else { -lp };
+        let col = seg(data.gram, (rm / 2) * npr, npr);
+        for (s, g) in work.sp.iter_mut().zip(col.iter()) {
+            *s += coef * g;
+        }
+    }
+    true
+}
+
+/// `sp = P v` for every primary row by the direct product, column by column over the
+/// rows that can be nonzero there (per row the same sum as [`prim_row_v`]).
+fn prim_times_v(data: &Data, work: &mut Work, dm: Dm) {
     // @small {
     if is_small(data) {
-        return prim_times_v_small(data, work);
+        prim_times_v_small(data, work);
+        return;
     }
     // @small }
     let npr = dm.npr;
     fill(work.sp, 0.0);
-    if dm.gram && k * npr < dm.prim_nnz {
-        for p in 0..k {
-            let lp = at(work.lam, p);
-            let rm = ati(data.row_map, ati(work.active, p));
-            let coef = if rm % 2 == 1 { lp } else { -lp };
-            let col = seg(data.gram, (rm / 2) * npr, npr);
-            for (s, g) in work.sp.iter_mut().zip(col.iter()) {
-                *s += coef * g;
-            }
-        }
-        return false;
-    }
     for (c, vc) in work.v.iter().enumerate() {
         let cnt = ati(data.col_cnt, c);
         let col = seg(data.d_prim, c * npr, cnt);
@@ -1229,7 +1206,53 @@ fn prim_times_v(data: &Data, work: &mut Work, dm: Dm, k: usize) -> bool {
             *s += a * *vc;
         }
     }
-    true
+}
+
+// @small {
+/// [`prim_times_v`] on the packed rows of a small-footprint controller.
+fn prim_times_v_small(data: &Data, work: &mut Work) {
+    fill(work.sp, 0.0);
+    let mut off = 0usize;
+    for (c, vc) in work.v.iter().enumerate() {
+        let cnt = ati(data.col_cnt, c);
+        let col = seg(data.d_prim, off, cnt);
+        for (s, a) in work.sp.iter_mut().zip(col.iter()) {
+            *s += a * *vc;
+        }
+        off += cnt;
+    }
+}
+
+// @small }
+
+/// Rows of P long enough on average (`prim_nnz >= LAZY_LEN · npr`) that the scan
+/// forms the products of the rows it needs one by one rather than P v whole.
+#[inline(always)]
+fn lazy_rows(dm: Dm) -> bool {
+    dm.prim_nnz >= LAZY_LEN * dm.npr
+}
+
+/// ρ: the largest violation of a row outside the working set, from P v of the last scan
+/// (which, `lazy`, formed it for every row but those it passed over as too far to be
+/// violated: their violation is negative, and they are passed over here too).
+fn outside_violation(data: &Data, work: &Work, dm: Dm, lazy: bool, vn2: Real) -> Real {
+    let mut rho: Real = 0.0;
+    for j in dm.neq..dm.nrow {
+        if ati(work.flags, j) != 0 {
+            continue;
+        }
+        let dj = at(work.d, j);
+        if lazy && dj > 0.0 && dj * dj > FAR_ROW * vn2 {
+            continue;
+        }
+        let rm = ati(data.row_map, j);
+        let sv = at(work.sp, rm / 2);
+        let viol = if rm % 2 == 1 { -sv } else { sv } - dj;
+        if viol > rho {
+            rho = viol;
+        }
+    }
+    rho
 }
 
 /// The first `nout` entries of `z = z0 + T v` (T lower triangular), the rest of z zero; false when z is not
@@ -1266,9 +1289,12 @@ fn primal_z(data: &Data, work: &mut Work, dm: Dm, nout: usize) -> bool {
 /// fill of v and the products by it, which are a tenth of an empty-set step.
 fn z_of_z0(work: &mut Work, nout: usize) -> bool {
     let mut finite = true;
-    for (i, (zi, z0i)) in work.z.iter_mut().zip(work.z0.iter()).enumerate() {
-        *zi = if i < nout { *z0i } else { 0.0 };
+    for (zi, z0i) in work.z.iter_mut().zip(work.z0.iter()).take(nout) {
+        *zi = *z0i;
         finite &= zi.is_finite();
+    }
+    for zi in work.z.iter_mut().skip(nout) {
+        *zi = 0.0;
     }
     if !finite {
         fill(work.z, 0.0);
@@ -1350,6 +1376,46 @@ fn kept_factor_usable(work: &Work, dm: Dm) -> bool {
     }
     let set = work.flags.iter().filter(|f| **f != 0).count();
     eq == dm.neq && set == k
+}
+
+/// The kept factor (`nact[0]` rows, which `flags` marked before [`shift_flags`]) updated
+/// to the shifted set that `flags` marks now, instead of factored again: the rows the
+/// shift dropped leave (downdates, highest position first), then the rows it added
+/// enter in index order (a row that is linearly dependent is dropped, as in
+/// [`build_working_set`]). Each change is O(k²), against O(k³) for a new factor; the
+/// changes count towards `REFRESH_UPDATES`. Returns the new size.
+fn shift_factor(data: &Data, work: &mut Work, dm: Dm) -> usize {
+    let mut k = ati(work.nact, 0);
+    let mut p = k;
+    while p > 0 {
+        p -= 1;
+        if ati(work.flags, ati(work.active, p)) == 0 {
+            remove(work, dm, k, p);
+            aged(work);
+            k -= 1;
+        }
+    }
+    for p in 0..k {
+        puti(work.flags, ati(work.active, p), 2);
+    }
+    for i in dm.neq..dm.nrow {
+        if ati(work.flags, i) != 1 {
+            continue;
+        }
+        let delta = new_row(data, work, dm, k, i);
+        if k < dm.nz && delta > EPS_ZERO {
+            append(work, k, i, delta, 0.0);
+            aged(work);
+            k += 1;
+        } else {
+            puti(work.flags, i, 0);
+        }
+    }
+    for p in 0..k {
+        puti(work.flags, ati(work.active, p), 1);
+    }
+    puti(work.nact, 0, k);
+    k
 }
 
 /// Builds the initial working set from scratch: every independent equality row, then
@@ -1449,11 +1515,15 @@ fn solve_parts(
         return (STATUS_SOLVER_ERROR, 0);
     }
     // The initial working set: the last solve's, shifted by one stage; its kept factor
-    // when the shift left the set as it was (M_A does not depend on θ), else the set
-    // factored from scratch.
+    // (M_A does not depend on θ) as it is when the shift left the set as it was, else
+    // updated for the rows the shift dropped and added; factored from scratch when
+    // there is no usable kept factor.
+    let usable = !cold && kept_factor_usable(work, dm);
     let moved = !cold && shift_flags(data, work, dm);
-    let k = if !cold && !moved && kept_factor_usable(work, dm) {
+    let k = if usable && !moved {
         ati(work.nact, 0)
+    } else if usable {
+        shift_factor(data, work, dm)
     } else {
         match build_working_set(data, work, dm, cold) {
             Some(k) => k,
@@ -1487,7 +1557,8 @@ fn solve_parts(
 /// (e_t), and an error δv of v through T's input rows (t2 = their largest 2-norm):
 /// from ρ, from the working-set residual `refine` leaves (at most EPS_FEAS/100 (1 +
 /// |d_j|)) and from the rounding of d on the working set, amplified by 1/σ_min(D_A) ≈
-/// √κ (`res`: the residual `refine` returned). With an empty working set v = 0 and
+/// √κ (`res`: ρ, which the scan measured, plus the residual `refine` returned). With
+/// an empty working set v = 0 and
 /// δv = res, the largest violation at v = 0. See
 /// `mpc_codegen::bake::error_coefficients` and docs/FAULTS.md.
 fn accuracy(data: &Data, work: &Work, dm: Dm, sizes: (usize, usize, usize), res: Real, vmax: Real) -> i32 {
@@ -1530,7 +1601,7 @@ fn accuracy(data: &Data, work: &Work, dm: Dm, sizes: (usize, usize, usize), res:
             s_a = s;
         }
     }
-    verdict(c, k, dmin, outside_violation(data, work, dm) + res, s_a, budget)
+    verdict(c, k, dmin, res, s_a, budget)
 }
 
 /// The budget of the error estimate: tol (1 + max|u|) less the z0 and T v terms, with
@@ -1555,24 +1626,6 @@ fn error_budget(data: &Data, work: &Work, stride: usize, (cnt, nout): (usize, us
         }
     }
     at(c, 4) * (1.0 + um) - at(c, 0) * sz - at(c, 1) * vmax
-}
-
-/// ρ: the largest violation of a row outside the working set, from P v of the last scan.
-#[inline(always)]
-fn outside_violation(data: &Data, work: &Work, dm: Dm) -> Real {
-    let mut rho: Real = 0.0;
-    for j in dm.neq..dm.nrow {
-        if ati(work.flags, j) != 0 {
-            continue;
-        }
-        let rm = ati(data.row_map, j);
-        let sv = at(work.sp, rm / 2);
-        let viol = if rm % 2 == 1 { -sv } else { sv } - at(work.d, j);
-        if viol > rho {
-            rho = viol;
-        }
-    }
-    rho
 }
 
 /// The test of the estimate: t2 √κ X <= budget with κ = k / min Δ and
@@ -1645,7 +1698,7 @@ fn accuracy_small(data: &Data, work: &Work, dm: Dm, sizes: (usize, usize, usize)
             s_a = s;
         }
     }
-    verdict(c, k, dmin, outside_violation(data, work, dm) + res, s_a, budget)
+    verdict(c, k, dmin, res, s_a, budget)
 }
 
 // @small }
@@ -1736,6 +1789,8 @@ fn iterate(
         let mut vmax: Real = 0.0;
         let mut add = nrow;
         let mut worst: Real = 0.0;
+        let mut vn2: Real = 0.0;
+        let mut lazy = false;
         let mut sp_is_pv = false;
         let mut rho0: Real = 0.0;
         if k == 0 {
@@ -1763,6 +1818,7 @@ fn iterate(
                 if a > vmax {
                     vmax = a;
                 }
+                vn2 += *vi * *vi;
             }
             // Multipliers so large that their rounding (ε·max|λ|) swamps the violation test
             // at the scale of v: the dual is diverging (an infeasible or numerically
@@ -1778,14 +1834,36 @@ fn iterate(
                 fill(work.z, 0.0);
                 return (STATUS_SOLVER_ERROR, iter_u32(iter), k);
             }
-            sp_is_pv = prim_times_v(data, work, dm, k);
+            // P v for every row at once from the Gram matrix (when stored and k·npr is
+            // below P's nonzeros) or by the direct product; with long rows and no Gram
+            // product (`lazy_rows`), each row's product only where the row can be
+            // violated.
+            let gram_pv = prim_times_v_gram(data, work, dm, k);
+            lazy = !gram_pv && lazy_rows(dm);
+            if !gram_pv && !lazy {
+                prim_times_v(data, work, dm);
+                sp_is_pv = true;
+            }
+            let mut last = dm.npr;
             for j in neq..nrow {
                 if ati(work.flags, j) != 0 {
                     continue;
                 }
                 let dj = at(work.d, j);
                 let rm = ati(data.row_map, j);
-                let s = at(work.sp, rm / 2);
+                let pr = rm / 2;
+                if lazy {
+                    // A row of unit length is violated by at most |v| - d_j: none when d_j
+                    // exceeds |v| by a margin far above the rounding of either side.
+                    if dj > 0.0 && dj * dj > FAR_ROW * vn2 {
+                        continue;
+                    }
+                    if pr != last {
+                        put(work.sp, pr, prim_row_v(data, work, dm, pr));
+                        last = pr;
+                    }
+                }
+                let s = at(work.sp, pr);
                 let viol = if rm % 2 == 1 { -s - dj } else { s - dj };
                 // `worst` starts at 0 and every tolerance is positive, so this is "violated
                 // beyond the tolerance and the worst so far", with the cheap test first.
@@ -1796,9 +1874,13 @@ fn iterate(
             }
         }
         if add == nrow {
-            // k > 0: the working-set residual `refine` leaves; k = 0: the largest
-            // violation at v = 0.
-            let res = if k == 0 { rho0 } else { refine(data, work, dm, k, sp_is_pv) };
+            // k = 0: the largest violation at v = 0; k > 0: the largest violation of a
+            // row outside the working set plus the working-set residual `refine` leaves.
+            let res = if k == 0 {
+                rho0
+            } else {
+                outside_violation(data, work, dm, lazy, vn2) + refine(data, work, dm, k, sp_is_pv)
+            };
             if primal_z(data, work, dm, nout) {
                 let st = accuracy(data, work, dm, (k, cnt, nout), res, vmax);
                 return (st, iter_u32(iter), k);
