@@ -1,22 +1,36 @@
 //! The emitted C against compilers and engines, for every example in `examples/`:
 //!
-//! * strict builds: gcc and clang (each when present) at `-std=c99` (`-O2`, an object)
-//!   and `-std=c11` (`-fsyntax-only`) with
+//! * strict builds: gcc at `-std=c99` (`-O2`, an object) and `-std=c11`
+//!   (`-fsyntax-only`), clang the same, with
 //!   `-Wall -Wextra -Werror -pedantic -Wshadow -Wconversion` (+ `-Wdouble-promotion`),
 //!   g++ as C++ (`-x c++ -Wall -Wextra -Werror -fsyntax-only`), the header alone included twice, no
 //!   allocation symbol and no unprefixed exported symbol (`nm`; functions `<name>_`, the
 //!   model arrays `<NAME>_`), byte-identical text on
-//!   a second emission; the same for an f32 build of every example;
+//!   a second emission; the same for an f32 build of every example. The default run
+//!   builds every example in f64 and f32 with gcc (both standards, the object, `nm`) and
+//!   each example once with clang (both standards) and once with g++, alternating the
+//!   scalar ([`Matrix::Representative`]: every compiler, flag, standard and example, both
+//!   scalars per compiler); `emitted_c_builds_strictly_full_matrix` (`--ignored`) runs
+//!   every compiler on every example in both scalars;
 //! * closed loops: the C engine (`engine::compiled_c`, built with
 //!   `-fsanitize=address,undefined`) in `sim::simulate` against the in-process baked
-//!   engine (1e-9) and the reference engine (1e-6); the f32 build against the f32 baked
-//!   engine;
+//!   engine (1e-9, same statuses and iterations) and the reference engine's closed loop
+//!   (1e-6), read from `tests/golden/<name>.csv`, which `golden.rs` holds to the
+//!   reference engine within 1e-7 (so Clarabel does not run here again); the f32 build
+//!   against the f32 baked engine;
 //! * two different controllers linked into one program (`tests/c/two_controllers.c`),
-//!   both loops interleaved, against the baked engine and the trajectory;
+//!   both loops interleaved, against the baked engine and the trajectory: every example
+//!   in one pair, each pair built with one of the compilers in turn (every pair with
+//!   every compiler: `two_controllers_with_every_compiler`, `--ignored`);
 //! * the f32 build for Cortex-M4F with `arm-none-eabi-gcc`, with its size figures;
 //! * a problem without constraints, which compiles to the gain law.
 //!
 //! A missing optional tool (clang, g++, arm-none-eabi-gcc, nm) prints a skip line.
+//!
+//! The examples are independent, so each test spreads them over the cores
+//! (`reuse::par_map`; `MPC_TEST_THREADS=1` runs them one after the other).
+
+mod reuse;
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -27,11 +41,12 @@ use mpc_codegen::emit::{self, c};
 use mpc_codegen::engine::baked::{BakedEngine, BakedEngineF32};
 use mpc_codegen::engine::compiled::{has_c_library, have_tool, optional_tool};
 use mpc_codegen::engine::compiled_c;
-use mpc_codegen::engine::reference::ReferenceEngine;
 use mpc_codegen::pipeline::{self, Compiled};
 use mpc_codegen::problem::{Constraints, Problem, Scalar, Soft, Terminal};
 use mpc_codegen::sim::simulate;
 use mpc_codegen::trace::Trace;
+
+use reuse::{golden_diff, golden_xu, par_map};
 
 /// The C engine against the in-process baked engine.
 const TOL_BAKED: f64 = 1e-9;
@@ -292,66 +307,130 @@ fn strict_builds(g: &Generated, dir: &Path, compilers: &[&str], gxx: bool) -> Ve
     failures
 }
 
-#[test]
-fn emitted_c_builds_strictly_in_f64_and_f32() {
+/// Which strict builds run.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Matrix {
+    /// Every example in both scalars with gcc; clang and g++ on each example once, in
+    /// alternating scalars (example i: clang in f64 and g++ in f32 when i is even, the
+    /// other way round when i is odd), so every compiler sees both scalars.
+    Representative,
+    /// Every compiler on every example in both scalars.
+    Full,
+}
+
+fn strict_matrix(matrix: Matrix) {
     let compilers = c_compilers();
     let gxx = optional_tool(have_tool("g++"), "g++", "the C++ builds; Debian: g++");
     optional_tool(have_tool("nm"), "nm", "the symbol checks; Debian: binutils");
-    let mut failures = Vec::new();
-    for (label, compiled) in examples() {
-        for scalar in [Scalar::F64, Scalar::F32] {
-            let g = generate(&compiled, scalar);
-            let first_h = g.header.lines().next().unwrap_or("");
-            let first_c = g.source.lines().next().unwrap_or("");
-            assert!(first_h.contains(emit::MARKER), "{label}: {first_h}");
-            assert!(first_c.contains(emit::MARKER), "{label}: {first_c}");
-            let again = generate(&compiled, scalar);
-            assert_eq!(
-                g.header, again.header,
-                "{label}: the header is deterministic"
-            );
-            assert_eq!(
-                g.source, again.source,
-                "{label}: the source is deterministic"
-            );
-            assert!(!g.source.contains("malloc"), "{label}");
-            let dir = Scratch::new(&format!("strict-{label}-{scalar:?}"));
-            let f = strict_builds(&g, &dir.0, &compilers, gxx);
-            println!(
-                "{label} {scalar:?}: {} strict builds {}",
-                compilers.len() * 4 + if gxx { 2 } else { 0 },
-                if f.is_empty() { "passed" } else { "FAILED" }
-            );
-            failures.extend(f.into_iter().map(|e| format!("{label} {scalar:?}: {e}")));
+    let mut jobs = Vec::new();
+    for (i, (label, compiled)) in examples().into_iter().enumerate() {
+        for (s, scalar) in [Scalar::F64, Scalar::F32].into_iter().enumerate() {
+            let (clang, cxx) = match matrix {
+                Matrix::Full => (true, true),
+                Matrix::Representative => ((i + s) % 2 == 0, (i + s) % 2 == 1),
+            };
+            let ccs: Vec<&str> = compilers
+                .iter()
+                .copied()
+                .filter(|cc| *cc == "gcc" || clang)
+                .collect();
+            jobs.push((label.clone(), compiled.clone(), scalar, ccs, gxx && cxx));
         }
     }
+    let results = par_map(&jobs, |(label, compiled, scalar, ccs, gxx)| {
+        let scalar = *scalar;
+        let g = generate(compiled, scalar);
+        let first_h = g.header.lines().next().unwrap_or("");
+        let first_c = g.source.lines().next().unwrap_or("");
+        assert!(first_h.contains(emit::MARKER), "{label}: {first_h}");
+        assert!(first_c.contains(emit::MARKER), "{label}: {first_c}");
+        let again = generate(compiled, scalar);
+        assert_eq!(
+            g.header, again.header,
+            "{label}: the header is deterministic"
+        );
+        assert_eq!(
+            g.source, again.source,
+            "{label}: the source is deterministic"
+        );
+        assert!(!g.source.contains("malloc"), "{label}");
+        let dir = Scratch::new(&format!("strict-{label}-{scalar:?}"));
+        let f = strict_builds(&g, &dir.0, ccs, *gxx);
+        println!(
+            "{label} {scalar:?}: {} strict builds ({}{}) {}",
+            ccs.len() * 4 + if *gxx { 2 } else { 0 },
+            ccs.join(", "),
+            if *gxx { ", g++" } else { "" },
+            if f.is_empty() { "passed" } else { "FAILED" }
+        );
+        f.into_iter()
+            .map(|e| format!("{label} {scalar:?}: {e}"))
+            .collect::<Vec<_>>()
+    });
+    // What the run covered: a representative run that lost a compiler, a scalar or an
+    // example would pass while proving less.
+    let used = |cc: &str, scalar: Scalar| {
+        jobs.iter()
+            .any(|j| j.2 == scalar && (j.3.contains(&cc) || (cc == "g++" && j.4)))
+    };
+    let mut all = compilers.clone();
+    if gxx {
+        all.push("g++");
+    }
+    for cc in all {
+        for scalar in [Scalar::F64, Scalar::F32] {
+            assert!(
+                used(cc, scalar),
+                "{cc} never builds an {scalar:?} controller"
+            );
+        }
+    }
+    for (label, _) in examples() {
+        for cc in &compilers {
+            assert!(
+                jobs.iter().any(|j| j.0 == label && j.3.contains(cc)),
+                "{label} is never built with {cc}"
+            );
+        }
+    }
+    let failures: Vec<String> = results.into_iter().flatten().collect();
     assert!(failures.is_empty(), "{}", failures.join("\n\n"));
+}
+
+#[test]
+fn emitted_c_builds_strictly_in_f64_and_f32() {
+    strict_matrix(Matrix::Representative);
+}
+
+#[test]
+#[ignore = "the full matrix (every compiler on every example in both scalars): cargo test --release -p mpc-codegen --test c_matrix -- --ignored"]
+fn emitted_c_builds_strictly_full_matrix() {
+    strict_matrix(Matrix::Full);
 }
 
 #[test]
 fn c_closed_loops_match_the_baked_and_reference_engines() {
     assert!(have_tool("gcc"), "gcc is required for the C tests");
-    let mut failures = Vec::new();
-    for (label, compiled) in examples() {
+    let all = examples();
+    let results = par_map(&all, |(label, compiled)| {
+        let mut failures = Vec::new();
         let problem = &compiled.problem;
         let steps = problem.simulation.steps;
 
-        // f64: C (sanitized) vs baked vs reference.
-        let g = generate(&compiled, Scalar::F64);
+        // f64: C (sanitized) vs baked vs the reference engine's loop (golden CSV).
+        let g = generate(compiled, Scalar::F64);
         let mut c_eng = compiled_c::start_c_with(&g.problem, &g.header, &g.source, "gcc", SANITIZE)
             .expect("the sanitized C driver builds");
         let tc = simulate(&g.problem, steps, &mut c_eng.engine);
         if let Some(f) = c_eng.engine.failure() {
             failures.push(format!("{label}: the C driver stopped answering: {f}"));
-            continue;
+            return (String::new(), failures);
         }
         let mut baked = BakedEngine::new(&g.baked);
         let tb = simulate(&g.problem, steps, &mut baked);
-        let mut reference =
-            ReferenceEngine::controller(compiled.qp.clone(), &compiled.problem).expect("reference");
-        let tr = simulate(&g.problem, steps, &mut reference);
+        let golden = golden_xu(&problem.name, problem.nx(), problem.nu());
         let d_baked = trace_diff(&tc, &tb);
-        let d_ref = trace_diff(&tc, &tr);
+        let d_ref = golden_diff(&tc, &golden, true);
         let status_diff = tc
             .rows
             .iter()
@@ -359,21 +438,21 @@ fn c_closed_loops_match_the_baked_and_reference_engines() {
             .filter(|(a, b)| a.status != b.status || a.iterations != b.iterations)
             .count();
         let not_solved = tc.rows.iter().filter(|r| r.status != 0).count();
-        println!(
+        let mut out = format!(
             "{label} f64, {steps} steps: C vs baked {d_baked:.1e}, C vs reference {d_ref:.1e}, \
-             {status_diff} status/iteration differences, {not_solved} steps not solved"
+             {status_diff} status/iteration differences, {not_solved} steps not solved\n"
         );
         if d_baked > TOL_BAKED || status_diff > 0 {
             failures.push(format!(
                 "{label}: C vs baked {d_baked:e}, {status_diff} status differences"
             ));
         }
-        if d_ref > TOL_REFERENCE {
+        if d_ref.is_nan() || d_ref > TOL_REFERENCE {
             failures.push(format!("{label}: C vs reference {d_ref:e}"));
         }
 
         // f32: C vs the f32 baked engine.
-        let g32 = generate(&compiled, Scalar::F32);
+        let g32 = generate(compiled, Scalar::F32);
         let mut c32 =
             compiled_c::start_c_with(&g32.problem, &g32.header, &g32.source, "gcc", SANITIZE)
                 .expect("the sanitized f32 C driver builds");
@@ -381,11 +460,19 @@ fn c_closed_loops_match_the_baked_and_reference_engines() {
         let mut b32 = BakedEngineF32::new(&g32.baked);
         let tb32 = simulate(&g32.problem, steps, &mut b32);
         let d32 = trace_diff(&tc32, &tb32);
-        let d32_ref = trace_diff(&tc32, &tr);
-        println!("{label} f32: C vs f32 baked {d32:.1e} (vs the f64 reference {d32_ref:.1e})");
+        let d32_ref = golden_diff(&tc32, &golden, true);
+        out.push_str(&format!(
+            "{label} f32: C vs f32 baked {d32:.1e} (vs the f64 reference {d32_ref:.1e})"
+        ));
         if c32.engine.failure().is_some() || d32 > TOL_F32 {
             failures.push(format!("{label}: f32 C vs f32 baked {d32:e}"));
         }
+        (out, failures)
+    });
+    let mut failures = Vec::new();
+    for (out, f) in results {
+        println!("{out}");
+        failures.extend(f);
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
@@ -466,8 +553,10 @@ fn check_loop(out: &str, tag: &str, g: &Generated) -> Result<(f64, f64), String>
     Ok((dxu, dr))
 }
 
-#[test]
-fn two_controllers_link_into_one_program() {
+/// Two controllers linked into one program, for the pairs (0, 1), (2, 3), ... of the
+/// examples (an odd one out pairs with the first); pair i is built with compiler
+/// i mod (number of compilers), or with every compiler when `every_compiler`.
+fn two_controllers(every_compiler: bool) {
     let compilers = c_compilers();
     let all: Vec<Generated> = examples()
         .iter()
@@ -475,20 +564,35 @@ fn two_controllers_link_into_one_program() {
         .collect();
     assert!(all.len() >= 2, "two examples are needed");
     let tests_c = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/c");
-    let mut failures = Vec::new();
     // Pairs (0, 1), (2, 3), ...; an odd one out pairs with the first.
     let mut pairs: Vec<(usize, usize)> = (0..all.len() / 2).map(|i| (2 * i, 2 * i + 1)).collect();
     if all.len() % 2 == 1 {
         pairs.push((all.len() - 1, 0));
     }
-    for (ia, ib) in pairs {
+    let mut jobs: Vec<(usize, usize, &str)> = Vec::new();
+    for (i, &(ia, ib)) in pairs.iter().enumerate() {
+        if every_compiler {
+            jobs.extend(compilers.iter().map(|cc| (ia, ib, *cc)));
+        } else {
+            jobs.push((ia, ib, compilers[i % compilers.len()]));
+        }
+    }
+    for cc in &compilers {
+        assert!(
+            jobs.iter().any(|j| j.2 == *cc),
+            "no pair is built with {cc}"
+        );
+    }
+    let results = par_map(&jobs, |&(ia, ib, cc)| {
+        let mut failures = Vec::new();
+        let mut out = String::new();
         let (a, b) = (&all[ia], &all[ib]);
         let (na, nb) = (&a.problem.name, &b.problem.name);
-        let dir = Scratch::new(&format!("two-{na}-{nb}"));
+        let dir = Scratch::new(&format!("two-{na}-{nb}-{cc}"));
         let sa = write_pair(&dir.0, a);
         let sb = write_pair(&dir.0, b);
         let input = format!("{}{}", loop_input(&a.problem), loop_input(&b.problem));
-        for cc in &compilers {
+        {
             let exe = dir.0.join(format!("two-{cc}"));
             let build = run(Command::new(cc)
                 .args(SANITIZE)
@@ -510,7 +614,7 @@ fn two_controllers_link_into_one_program() {
                 .arg(&exe));
             if let Err(e) = build {
                 failures.push(e);
-                continue;
+                return (out, failures);
             }
             let mut child = Command::new(&exe)
                 .stdin(Stdio::piped())
@@ -524,23 +628,23 @@ fn two_controllers_link_into_one_program() {
                 .expect("stdin")
                 .write_all(input.as_bytes())
                 .expect("input");
-            let out = child.wait_with_output().expect("runs");
-            if !out.status.success() {
+            let res = child.wait_with_output().expect("runs");
+            if !res.status.success() {
                 failures.push(format!(
                     "{na} + {nb} [{cc}]: {}\n{}",
-                    out.status,
-                    String::from_utf8_lossy(&out.stderr)
+                    res.status,
+                    String::from_utf8_lossy(&res.stderr)
                 ));
-                continue;
+                return (out, failures);
             }
-            let text = String::from_utf8_lossy(&out.stdout);
+            let text = String::from_utf8_lossy(&res.stdout);
             for (tag, g) in [("A", a), ("B", b)] {
                 match check_loop(&text, tag, g) {
                     Ok((dxu, dr)) => {
-                        println!(
-                            "{na} + {nb} [{cc}]: {} vs baked {dxu:.1e}, reference window {dr:.1e}",
+                        out.push_str(&format!(
+                            "{na} + {nb} [{cc}]: {} vs baked {dxu:.1e}, reference window {dr:.1e}\n",
                             g.problem.name
-                        );
+                        ));
                         if dxu > TOL_BAKED || dr > 1e-12 {
                             failures.push(format!(
                                 "{na} + {nb} [{cc}]: {} differs: {dxu:e}, window {dr:e}",
@@ -552,8 +656,25 @@ fn two_controllers_link_into_one_program() {
                 }
             }
         }
+        (out, failures)
+    });
+    let mut failures = Vec::new();
+    for (out, f) in results {
+        print!("{out}");
+        failures.extend(f);
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+#[test]
+fn two_controllers_link_into_one_program() {
+    two_controllers(false);
+}
+
+#[test]
+#[ignore = "every pair with every compiler: cargo test --release -p mpc-codegen --test c_matrix -- --ignored"]
+fn two_controllers_with_every_compiler() {
+    two_controllers(true);
 }
 
 #[test]
@@ -576,9 +697,11 @@ fn f32_builds_for_cortex_m4f() {
         return;
     }
     let size = have_tool("arm-none-eabi-size");
-    let mut failures = Vec::new();
-    for (label, compiled) in examples() {
-        let g = generate(&compiled, Scalar::F32);
+    let all = examples();
+    let results = par_map(&all, |(label, compiled)| {
+        let mut failures = Vec::new();
+        let mut line = String::new();
+        let g = generate(compiled, Scalar::F32);
         let dir = Scratch::new(&format!("m4f-{label}"));
         let src = write_pair(&dir.0, &g);
         let obj = dir.0.join("m4f.o");
@@ -595,7 +718,7 @@ fn f32_builds_for_cortex_m4f() {
             .arg(&obj));
         if let Err(e) = r {
             failures.push(format!("{label}: {e}"));
-            continue;
+            return (line, failures);
         }
         if size {
             match run(Command::new("arm-none-eabi-size").arg(&obj)) {
@@ -608,7 +731,7 @@ fn f32_builds_for_cortex_m4f() {
                         .collect::<Vec<_>>();
                     let ws = g.baked.work_reals.iter().map(|w| w.len * 4).sum::<usize>()
                         + g.baked.work_indices.iter().map(|w| w.len).sum::<usize>();
-                    println!(
+                    line = format!(
                         "{label} f32 Cortex-M4F -Os: text {} data {} bss {} (workspace ~{ws} bytes, on the caller's side)",
                         fig.first().unwrap_or(&"?"),
                         fig.get(1).unwrap_or(&"?"),
@@ -618,10 +741,16 @@ fn f32_builds_for_cortex_m4f() {
                 Err(e) => failures.push(e),
             }
         } else {
-            println!(
+            line = format!(
                 "{label}: built for Cortex-M4F; skipping the size figures: arm-none-eabi-size not found"
             );
         }
+        (line, failures)
+    });
+    let mut failures = Vec::new();
+    for (line, f) in results {
+        println!("{line}");
+        failures.extend(f);
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
@@ -751,9 +880,13 @@ fn code_paths_the_examples_miss_match_the_baked_engine() {
     }
     p.simulation.steps = 300;
     variants.push(("speed_tracking, preview false", p));
-    let mut failures = Vec::new();
-    for (label, p) in variants {
-        for scalar in [Scalar::F64, Scalar::F32] {
+    let jobs: Vec<(&str, Problem, Scalar)> = variants
+        .into_iter()
+        .flat_map(|(label, p)| [Scalar::F64, Scalar::F32].map(|s| (label, p.clone(), s)))
+        .collect();
+    let results = par_map(&jobs, |(label, p, scalar)| {
+        let scalar = *scalar;
+        {
             let mut p = p.clone();
             p.codegen.scalar = scalar;
             let g = generate_problem(&p);
@@ -778,7 +911,7 @@ fn code_paths_the_examples_miss_match_the_baked_engine() {
                 .iter()
                 .zip(&tb.rows)
                 .all(|(a, b)| a.status == b.status && a.iterations == b.iterations);
-            println!(
+            let line = format!(
                 "{label} {scalar:?}: C vs baked {d:.1e}, statuses {:?}, identical statuses and iterations: {same}",
                 statuses(&tc)
             );
@@ -787,10 +920,17 @@ fn code_paths_the_examples_miss_match_the_baked_engine() {
             } else {
                 TOL_F32
             };
-            if ce.engine.failure().is_some() || d > tol || !same {
-                failures.push(format!("{label} {scalar:?}: {d:e}, same statuses {same}"));
-            }
+            let failed = ce.engine.failure().is_some() || d > tol || !same;
+            (
+                line,
+                failed.then(|| format!("{label} {scalar:?}: {d:e}, same statuses {same}")),
+            )
         }
+    });
+    let mut failures = Vec::new();
+    for (line, f) in results {
+        println!("{line}");
+        failures.extend(f);
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }

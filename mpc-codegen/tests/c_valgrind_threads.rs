@@ -12,6 +12,7 @@ use mpc_codegen::engine::compiled::optional_tool;
 use mpc_codegen::pipeline::{self, Compiled};
 
 mod common;
+mod reuse;
 use common::examples;
 
 fn have(tool: &str) -> bool {
@@ -126,9 +127,10 @@ fn emitted_c_runs_clean_under_valgrind_on_every_example() {
         return;
     }
     let dir = tmp("valgrind");
-    let mut failures = Vec::new();
-    for spec in examples() {
-        let c = pipeline::compile_file(&spec).expect("example compiles");
+    // The examples are independent (each writes and builds files of its own name in
+    // `dir`): valgrind's slow runs go side by side on the machine's cores.
+    let results = reuse::par_map(&examples(), |spec| {
+        let c = pipeline::compile_file(spec).expect("example compiles");
         generate(&c, &dir);
         let name = &c.problem.name;
         let steps = c.problem.simulation.steps.min(60);
@@ -152,11 +154,10 @@ fn emitted_c_runs_clean_under_valgrind_on_every_example() {
             .output()
             .expect("cc runs");
         if !build.status.success() {
-            failures.push(format!(
+            return Err(format!(
                 "{name}: build failed: {}",
                 String::from_utf8_lossy(&build.stderr)
             ));
-            continue;
         }
         let run = Command::new("valgrind")
             .args([
@@ -169,15 +170,22 @@ fn emitted_c_runs_clean_under_valgrind_on_every_example() {
             .output()
             .expect("valgrind runs");
         if !run.status.success() {
-            failures.push(format!(
+            Err(format!(
                 "{name}: valgrind: {}",
                 String::from_utf8_lossy(&run.stderr)
-            ));
+            ))
         } else {
-            println!("{name}: valgrind clean over {steps} steps");
+            Ok(format!("{name}: valgrind clean over {steps} steps"))
+        }
+    });
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut failures = Vec::new();
+    for r in results {
+        match r {
+            Ok(line) => println!("{line}"),
+            Err(e) => failures.push(e),
         }
     }
-    let _ = std::fs::remove_dir_all(&dir);
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
 

@@ -28,7 +28,9 @@
 //! θ, its estimate must follow the REFERENCE §5 filter replayed in the test to 1e-9, and the
 //! compiled C and Rust are given y and v and answer the estimate too (bit-identical).
 //!
-//! `cargo test --release --test differential` runs `CI_PROBLEMS` problems; the large
+//! `cargo test --release --test differential` runs `CI_PROBLEMS` problems, drawn as one
+//! seeded sequence and checked in two tests that run side by side (the even-numbered
+//! problems and the odd-numbered ones: `run`'s `shard`); the large
 //! run is `MPC_DIFF_COUNT=20000 cargo test --release --test differential -- --ignored
 //! --nocapture` (also `MPC_DIFF_SEED`, `MPC_DIFF_COMPILED_EVERY`, and `MPC_DIFF_DUMP=<dir>`
 //! to keep the specs of the problems that fail, `MPC_DIFF_S5_SHARE` for the share of
@@ -252,7 +254,16 @@ fn rel_diff(a: &DVector<f64>, b: &DVector<f64>) -> f64 {
         .fold(0.0, f64::max)
 }
 
-fn run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes) -> (Stats, Vec<Batch>) {
+/// Draws `count` problems (every one compiled, so that the sequence and the numbering do
+/// not depend on `shard`) and checks those whose number `idx` has `idx % shard.1 ==
+/// shard.0`.
+fn run(
+    count: usize,
+    seed: u64,
+    compiled_every: usize,
+    sizes: Sizes,
+    shard: (usize, usize),
+) -> (Stats, Vec<Batch>) {
     let mut st = Stats::default();
     let mut batches = Vec::new();
     let mut rng = Rng::new(seed);
@@ -283,6 +294,9 @@ fn run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes) -> (Stats, 
             Plant::Marginal => 1,
             Plant::Unstable => 2,
         }] += 1;
+        if idx % shard.1 != shard.0 {
+            continue;
+        }
         let tag = format!("problem {idx} [{}]", drawn.features);
         let t_problem = std::time::Instant::now();
         let failures_before = st.failures.len() + st.kkt_over.len() + st.ill_wrong.len();
@@ -930,9 +944,16 @@ fn report(st: &Stats, label: &str) {
     }
 }
 
-fn full_run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes, label: &str) {
+fn full_run(
+    count: usize,
+    seed: u64,
+    compiled_every: usize,
+    sizes: Sizes,
+    shard: (usize, usize),
+    label: &str,
+) {
     let t0 = std::time::Instant::now();
-    let (mut st, batches) = run(count, seed, compiled_every, sizes);
+    let (mut st, batches) = run(count, seed, compiled_every, sizes, shard);
     // Batches of at most 12 controllers per program.
     for lang in ["c", "rust"] {
         let tool = if lang == "c" {
@@ -957,6 +978,17 @@ fn full_run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes, label:
     report(&st, label);
     println!("  time {:.1} s", t0.elapsed().as_secs_f64());
     assert!(st.problems >= count * 9 / 10, "too many specs rejected");
+    // A shard that checked nothing would pass: each one checks its share of the points
+    // (every problem has LOOP_STEPS closed-loop points at least) and compiles some.
+    assert!(
+        st.points >= LOOP_STEPS * count / shard.1 * 8 / 10,
+        "only {} points checked",
+        st.points
+    );
+    assert!(
+        compiled_every == 0 || !batches.is_empty(),
+        "no problem was compiled"
+    );
     assert!(st.failures.is_empty(), "{} failures", st.failures.len());
     // Above cond(H) 1e8 a controller never reports "solved" (status 0): it reports
     // STATUS_ILL_CONDITIONED (1), so no wrong answer is ever reported as solved.
@@ -967,9 +999,31 @@ fn full_run(count: usize, seed: u64, compiled_every: usize, sizes: Sizes, label:
     );
 }
 
+/// The CI run's even-numbered problems (`differential_ci_odd` checks the others: the
+/// two together are the whole sequence of `CI_PROBLEMS`).
 #[test]
-fn differential_ci() {
-    full_run(CI_PROBLEMS, 0x5eed_0007, COMPILED_EVERY, CI, "CI run");
+fn differential_ci_even() {
+    full_run(
+        CI_PROBLEMS,
+        0x5eed_0007,
+        COMPILED_EVERY,
+        CI,
+        (0, 2),
+        "CI run, even-numbered problems",
+    );
+}
+
+/// The CI run's odd-numbered problems.
+#[test]
+fn differential_ci_odd() {
+    full_run(
+        CI_PROBLEMS,
+        0x5eed_0007,
+        COMPILED_EVERY,
+        CI,
+        (1, 2),
+        "CI run, odd-numbered problems",
+    );
 }
 
 #[test]
@@ -994,6 +1048,7 @@ fn differential_large() {
         seed,
         every,
         sizes,
+        (0, 1),
         &format!("large run, seed {seed:#x}"),
     );
 }

@@ -1,14 +1,19 @@
 //! `codegen.footprint: small` (REFERENCE §1): on examples, the small controller's C and
 //! Rust agree with the in-process small engine bit for bit (inputs, statuses,
-//! iterations) in f64 and f32, and all of them with the reference engine; a spec with
-//! `footprint: small` compiles to the small tables.
+//! iterations) in f64 and f32, and all of them with the reference engine's closed loop
+//! (read from `tests/golden/<name>.csv`, which `golden.rs` holds to the reference engine
+//! within 1e-7, so Clarabel does not run here again); a spec with `footprint: small`
+//! compiles to the small tables. The examples run in parallel (`reuse::par_map`).
+
+mod reuse;
+
+use reuse::{golden_diff, golden_xu, par_map};
 
 use mpc_codegen::bake::bake;
 use mpc_codegen::emit::{c, rust};
 use mpc_codegen::engine::baked::{BakedEngine, BakedEngineF32};
 use mpc_codegen::engine::compiled::{self, optional_tool};
 use mpc_codegen::engine::compiled_c;
-use mpc_codegen::engine::reference::ReferenceEngine;
 use mpc_codegen::pipeline;
 use mpc_codegen::problem::{Footprint, Scalar};
 use mpc_codegen::sim::{StepEngine, simulate};
@@ -25,6 +30,7 @@ const EXAMPLES: &[&str] = &[
     "tracking_jump.yaml",
 ];
 
+/// The largest relative difference of the inputs (relative to max(1, |b|)).
 fn diff(a: &Trace, b: &Trace) -> f64 {
     let mut worst: f64 = 0.0;
     for (ra, rb) in a.rows.iter().zip(&b.rows) {
@@ -56,14 +62,18 @@ fn small_controllers_agree_bit_for_bit_and_with_the_reference() {
         "gcc is not installed",
     );
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
-    let mut failures = Vec::new();
-    for name in EXAMPLES {
+    // One job per example and scalar: each builds and runs its own C (and Rust).
+    let jobs: Vec<(&str, Scalar)> = EXAMPLES
+        .iter()
+        .flat_map(|n| [(*n, Scalar::F64), (*n, Scalar::F32)])
+        .collect();
+    let results = par_map(&jobs, |&(name, scalar)| {
+        let mut failures = Vec::new();
         let compiled = pipeline::compile_file(&dir.join(name)).expect("example compiles");
         let steps = compiled.problem.simulation.steps;
-        let mut reference =
-            ReferenceEngine::controller(compiled.qp.clone(), &compiled.problem).expect("reference");
-        let tr = simulate(&compiled.problem, steps, &mut reference);
-        for scalar in [Scalar::F64, Scalar::F32] {
+        let p = &compiled.problem;
+        let golden = golden_xu(&p.name, p.nx(), p.nu());
+        {
             let mut problem = compiled.problem.clone();
             problem.codegen.scalar = scalar;
             problem.codegen.footprint = Footprint::Small;
@@ -78,9 +88,9 @@ fn small_controllers_agree_bit_for_bit_and_with_the_reference() {
                 Scalar::F64 => 1e-6,
                 Scalar::F32 => 2e-3,
             };
-            let d_ref = diff(&tb, &tr);
+            let d_ref = golden_diff(&tb, &golden, false);
             println!("{name} {scalar:?} small: vs reference {d_ref:.1e}");
-            if d_ref > tol {
+            if d_ref.is_nan() || d_ref > tol {
                 failures.push(format!("{name} {scalar:?}: small vs reference {d_ref:e}"));
             }
             if tb.rows.iter().any(|r| r.status < 0) {
@@ -117,7 +127,9 @@ fn small_controllers_agree_bit_for_bit_and_with_the_reference() {
                 }
             }
         }
-    }
+        failures
+    });
+    let failures: Vec<String> = results.into_iter().flatten().collect();
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
 

@@ -8,6 +8,8 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus, ZeroConeT,
 };
+mod reuse;
+
 use mpc_codegen::engine::baked::BakedEngine;
 use mpc_codegen::engine::reference::ReferenceEngine;
 use mpc_codegen::pipeline::{Compiled, compile_bytes};
@@ -409,7 +411,9 @@ fn afti16_optimal_steady_state_is_a_fixed_point() {
     let wc = centre_xu(&c);
     let (n, m) = (c.problem.nx(), c.problem.nu());
     let mut rng = Rng(0x5eed_af71);
-    let mut worst = 0.0f64;
+    // The 20 loops are independent: built here in order (same setpoints as a sequential
+    // run), run on the machine's cores.
+    let mut cases = Vec::new();
     for s in 0..20 {
         let r = DVector::from_iterator(
             fam.draw.len(),
@@ -426,20 +430,30 @@ fn afti16_optimal_steady_state_is_a_fixed_point() {
         pb.simulation.x0 = v.rows(0, n).into_owned();
         pb.simulation.u_prev = v.rows(n, m).into_owned();
         pb.simulation.steps = 300;
-        let mut baked = BakedEngine::from_qp(&c.qp, &pb).expect("bake");
-        let mut engines: Vec<(&str, Trace)> = vec![("baked", simulate(&pb, 300, &mut baked))];
         if s % 5 == 0 {
-            let mut eng = ReferenceEngine::controller(c.qp.clone(), &pb).expect("reference");
-            engines.push(("reference", simulate(&pb, 300, &mut eng)));
+            cases.push((s, r.clone(), ys.clone(), pb.clone(), "reference"));
         }
-        for (name, tr) in &engines {
+        cases.push((s, r, ys, pb, "baked"));
+    }
+    let traces = reuse::par_map(&cases, |(_, _, _, pb, name)| {
+        if *name == "baked" {
+            let mut baked = BakedEngine::from_qp(&c.qp, pb).expect("bake");
+            simulate(pb, 300, &mut baked)
+        } else {
+            let mut eng = ReferenceEngine::controller(c.qp.clone(), pb).expect("reference");
+            simulate(pb, 300, &mut eng)
+        }
+    });
+    let mut worst = 0.0f64;
+    for ((s, r, ys, _, name), tr) in cases.iter().zip(&traces) {
+        {
             for row in &tr.rows {
                 assert!(
                     row.status >= 0,
                     "{name}: setpoint {s}: status {}",
                     row.status
                 );
-                let err = (&row.y - &ys).amax() / ys.amax().max(1.0);
+                let err = (&row.y - ys).amax() / ys.amax().max(1.0);
                 worst = worst.max(err);
                 assert!(
                     err <= 1e-6,
@@ -474,6 +488,7 @@ impl Rng {
 /// One problem of the property test: its tracking spec, the box the setpoints are drawn
 /// from (wider than the admissible outputs where those are bounded, so that some
 /// setpoints are unreachable), and how long each setpoint is held.
+#[derive(Clone)]
 struct Family {
     name: &'static str,
     spec: String,
@@ -604,9 +619,9 @@ fn property(count: usize, reference_every: usize, seed: u64) {
         .and_then(|v| v.parse().ok())
         .unwrap_or(reference_every)
         .max(1);
-    let mut failures = Vec::new();
     // `MPC_TRACKING_FAMILIES=quadcopter,afti16` runs only those problems.
     let only = std::env::var("MPC_TRACKING_FAMILIES").ok();
+    let mut selected = Vec::new();
     for fam in families() {
         if let Some(only) = &only
             && !only.split(',').any(|f| f.trim() == fam.name)
@@ -614,6 +629,13 @@ fn property(count: usize, reference_every: usize, seed: u64) {
             eprintln!("{}: not selected by MPC_TRACKING_FAMILIES", fam.name);
             continue;
         }
+        selected.push(fam);
+    }
+    // The problems are independent (each has its own engines and random sequence): they
+    // run on the machine's cores, the reference loops (most of the time) side by side.
+    let results = reuse::par_map(&selected, |fam| {
+        let mut failures = Vec::new();
+        let fam = fam.clone();
         let c = compile(&fam.spec);
         // The classic form on the same sequences: `terminal: invariant`, same problem.
         let classic = compile(&invariant_twin(&fam.spec));
@@ -658,7 +680,7 @@ fn property(count: usize, reference_every: usize, seed: u64) {
             }
             baked = eng;
         }
-        eprintln!(
+        let line = format!(
             "{}: {count} sequences of {} setpoints held {} steps: worst {worst:?}; \
              with terminal: invariant {classic_steps} infeasible steps in \
              {classic_sequences} sequences",
@@ -672,6 +694,12 @@ fn property(count: usize, reference_every: usize, seed: u64) {
                 fam.name
             ));
         }
+        (line, failures)
+    });
+    let mut failures = Vec::new();
+    for (line, f) in results {
+        eprintln!("{line}");
+        failures.extend(f);
     }
     assert!(
         failures.is_empty(),
