@@ -1448,7 +1448,7 @@ mod tests {
                 scalar: Scalar::F64,
                 max_iter: 50,
                 footprint: Default::default(),
-            iteration_bound: Default::default(),
+                iteration_bound: Default::default(),
             },
             data_files: Vec::new(),
             labels: Default::default(),

@@ -707,7 +707,25 @@ fn rust_on_cortex_m4f_matches_the_c_bit_for_bit() {
         return;
     }
     let all = cases();
-    let subset: Vec<&Case> = all.iter().collect();
+    // The cross build of every controller dominates this test's time: by default the Rust
+    // side takes every example with `fast` and every third with `small` (the C side above
+    // runs both footprints of every example, and the small Rust kernel is the same text
+    // as the one checked on the host in tests/footprint.rs); MPC_CORTEX_M_ALL=1 takes all.
+    let every = std::env::var_os("MPC_CORTEX_M_ALL").is_some();
+    let subset: Vec<&Case> = all
+        .iter()
+        .enumerate()
+        .filter(|(i, c)| {
+            every || c.problem.codegen.footprint == Footprint::Fast || (i / 2) % 3 == 0
+        })
+        .map(|(_, c)| c)
+        .collect();
+    assert!(
+        subset
+            .iter()
+            .any(|c| c.problem.codegen.footprint == Footprint::Small),
+        "the Rust side checks no small controller"
+    );
     let names: Vec<String> = subset.iter().map(|c| c.module.clone()).collect();
     let start = Instant::now();
     // The C side builds and runs (on two workers) while cargo builds the Rust.

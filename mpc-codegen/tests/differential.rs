@@ -776,10 +776,13 @@ fn rust_batch_source(batches: &[Batch]) -> String {
 
 /// Builds and runs one batch program; returns (points compared, mismatches).
 fn run_batch(batches: &[Batch], lang: &str) -> Result<(usize, usize), String> {
+    // One folder per call: the shards run side by side in this process, so the pid
+    // alone does not separate them.
+    static NEXT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
     let dir = std::env::temp_dir().join(format!(
         "mpc-diff-{lang}-{}-{}",
         std::process::id(),
-        batches.len()
+        NEXT.fetch_add(1, std::sync::atomic::Ordering::SeqCst)
     ));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;

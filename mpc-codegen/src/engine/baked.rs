@@ -524,7 +524,9 @@ mod tests {
         let mut total = Stats::default();
         for (name, c) in examples() {
             let steps = c.problem.simulation.steps;
-            let st = compare_problem(&c.qp, &c.problem, steps, 200, 17);
+            // 80 random states per example beside the whole closed loop (tests/differential.rs
+            // is the long random comparison against Clarabel).
+            let st = compare_problem(&c.qp, &c.problem, steps, 80, 17);
             eprintln!(
                 "{name}: {} states, {} solved ({} unpolished reference), {} errors in both ({} of another kind), {} where the reference is feasible but worse, max rel du {:e}, max rel dz {:e}, max active rows {}, closed loops max rel du {:e}, mismatches {}",
                 st.states,
@@ -624,7 +626,7 @@ mod tests {
         let mut rng = Rng::new(2024);
         let mut total = Stats::default();
         let (mut problems, mut skipped, mut ill) = (0, 0, 0);
-        for case in 0..60u64 {
+        for case in 0..40u64 {
             let pb = random_constrained(&mut rng, case);
             let Ok(qp) = qp::build(&pb) else {
                 skipped += 1;
@@ -677,7 +679,10 @@ mod tests {
             total.mismatches.len()
         );
         assert!(total.mismatches.is_empty());
-        assert!(problems >= 40);
+        assert!(
+            problems >= 30,
+            "only {problems} of 40 random problems compared"
+        );
     }
 
     fn within(u: &DVector<f64>, qp: &ParametricQp) -> bool {
