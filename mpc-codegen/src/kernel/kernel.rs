@@ -1176,7 +1176,7 @@ fn sub_rows(data: &Data, work: &mut Work, dm: Dm, k: usize, delta: bool) {
 /// coefficients of `primal_v`), when it is stored and k·npr is below the nonzeros of P;
 /// false (and `sp` untouched) otherwise, when the scan forms the products by
 /// [`prim_times_v`] or, row by row where they are needed, by [`prim_row_v`].
-fn prim_times_v_gram(data: &Data, work: &mut Work, dm: Dm, k: usize) -> bool {
+fn prim_gram_v(data: &Data, work: &mut Work, dm: Dm, k: usize) -> bool {
     let npr = dm.npr;
     if !(dm.gram && k * npr < dm.prim_nnz) {
         return false;
@@ -1844,7 +1844,7 @@ fn iterate(
             // below P's nonzeros) or by the direct product; with long rows and no Gram
             // product (`lazy_rows`), each row's product only where the row can be
             // violated.
-            let gram_pv = prim_times_v_gram(data, work, dm, k);
+            let gram_pv = prim_gram_v(data, work, dm, k);
             lazy = !gram_pv && lazy_rows(dm);
             if !gram_pv && !lazy {
                 prim_times_v(data, work, dm);
