@@ -17,13 +17,13 @@
 //!   by their nonzero extent (`prim_len`, `col_cnt`), and the θ columns that enter d
 //!   and z0 (`cols`); the matrices are packed column-major on those. The maps are
 //!   stored on θ̃, with the reference window as r(0) and its stage-to-stage changes
-//!   ([`window_pairs`]), so that a window whose stages are equal costs the kernel only
+//!   (`window_pairs`), so that a window whose stages are equal costs the kernel only
 //!   its first stage's columns.
 //! * the fallback bounds `u_min`, `u_max`, `du_min`, `du_max` (possibly infinite);
 //! * the dimensions and the iteration cap (`codegen.max_iter`).
 //!
-//! [`Baked`] lists the arrays by the exact field names of [`kernel::f64k::Data`] and
-//! [`kernel::f64k::Work`], in declaration order (index fields first, then real
+//! [`Baked`] lists the arrays by the exact field names of [`crate::kernel::f64k::Data`] and
+//! [`crate::kernel::f64k::Work`], in declaration order (index fields first, then real
 //! fields), so an emitter writes one `static NAME: [Real; LEN]` per array and the
 //! struct literals without knowing the algorithm.
 

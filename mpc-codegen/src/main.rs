@@ -58,7 +58,7 @@ struct Cli {
 struct GenerateArgs {
     /// The spec file (YAML).
     spec: Option<PathBuf>,
-    /// Output folder for <name>.rs, <name>.h and <name>.c.
+    /// Output folder for NAME.rs, NAME.h and NAME.c (NAME: the spec's name).
     #[arg(short = 'o', long = "out")]
     out: Option<PathBuf>,
     /// Languages to emit, comma-separated: rust, c (any case).

@@ -6,7 +6,7 @@
 //!   the status convention of REFERENCE §4, plus [`impl_controller!`], which implements the
 //!   trait for a module emitted by `mpc-gen` or `mpc!` (the emitted code itself depends
 //!   on nothing, not even on this crate).
-//! * `std` feature: [`std_support`] — the closed-loop runner, the constraint checker
+//! * `std` feature: `std_support` — the closed-loop runner, the constraint checker
 //!   and the verifier that runs a generated controller beside the reference engine and
 //!   reports the largest difference. This part uses the generator (nalgebra, clarabel);
 //!   the core never does.

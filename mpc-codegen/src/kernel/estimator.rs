@@ -62,7 +62,7 @@ pub struct EstWork<'a> {
     pub innov: &'a mut [Real],
     /// v of the last step (nv).
     pub v_last: &'a mut [Real],
-    /// [0] is 1 once a step has been taken (then z⁻ is predicted from zhat).
+    /// `started[0]` is 1 once a step has been taken (then z⁻ is predicted from zhat).
     pub started: &'a mut [usize],
 }
 

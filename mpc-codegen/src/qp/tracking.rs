@@ -24,7 +24,7 @@
 //! **The terminal set.** The maximal admissible set of the extended closed loop
 //! `e+ = (A + BK) e`, `w+ = w` under every hard x, u, du (the LQR tail's moves) and y
 //! constraint, with w in the contracted set: exactly the construction of REFERENCE §5's
-//! moving targets ([`super::invariant`]), with the target map `M θ_s + m_0`. Finitely
+//! moving targets (`qp::invariant`), with the target map `M θ_s + m_0`. Finitely
 //! determined thanks to λ < 1; when it is not within the work limits the terminal
 //! constraint falls back to `x_N = xs` (the equality form of the same paper).
 
