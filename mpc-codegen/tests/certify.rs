@@ -249,6 +249,44 @@ fn a_region_limit_stops_with_a_lower_bound() {
 
 /// The emitted C, `<name>_init`, `u_prev` set, one `<name>_step` per point (read from
 /// stdin as x, u_prev, r): its `ws.iterations`, one a line.
+/// Builds `main` (a driver reading one θ per line) with the emitted `NAME.c` in `dir`,
+/// feeds it `points` and returns its output; removes `dir`.
+fn run_driver(dir: &Path, name: &str, main: &str, flags: &[&str], points: &[Vec<f64>]) -> String {
+    std::fs::write(dir.join("main.c"), main).unwrap();
+    let exe = dir.join("driver");
+    let st = Command::new("cc")
+        .args(flags)
+        .arg("-o")
+        .arg(&exe)
+        .arg(dir.join("main.c"))
+        .arg(dir.join(format!("{name}.c")))
+        .arg("-lm")
+        .status()
+        .expect("cc runs");
+    assert!(st.success());
+    let mut child = Command::new(&exe)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut input = String::new();
+    for th in points {
+        for v in th {
+            input.push_str(&format!("{v:e} "));
+        }
+        input.push('\n');
+    }
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(input.as_bytes())
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    let _ = std::fs::remove_dir_all(dir);
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
 fn c_iterations(c: &Compiled, points: &[Vec<f64>]) -> Option<Vec<usize>> {
     if !optional_tool(have_tool("cc"), "cc", "the C replay of the worst point") {
         return None;
@@ -279,39 +317,9 @@ int main(void) {{\n  double v;\n  for (;;) {{\n    {name}_workspace ws;\n    {na
     (void){upper}_NX;\n    {name}_step(&ws, x, r, u);\n    printf(\"%d\\n\", ws.iterations);\n  }}\n}}\n",
         w = p * (nh + 1),
     );
-    std::fs::write(dir.join("main.c"), main).unwrap();
-    let exe = dir.join("replay");
-    let st = Command::new("cc")
-        .args(["-std=c99", "-O2", "-o"])
-        .arg(&exe)
-        .arg(dir.join("main.c"))
-        .arg(dir.join(format!("{name}.c")))
-        .arg("-lm")
-        .status()
-        .expect("cc runs");
-    assert!(st.success());
-    let mut child = Command::new(&exe)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut input = String::new();
-    for th in points {
-        for v in th {
-            input.push_str(&format!("{v:e} "));
-        }
-        input.push('\n');
-    }
-    child
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(input.as_bytes())
-        .unwrap();
-    let out = child.wait_with_output().unwrap();
-    let _ = std::fs::remove_dir_all(&dir);
+    let stdout = run_driver(&dir, name, &main, &["-std=c99", "-O2"], points);
     Some(
-        String::from_utf8_lossy(&out.stdout)
+        stdout
             .lines()
             .map(|l| l.trim().parse().expect("a count"))
             .collect(),
@@ -583,39 +591,15 @@ int main(void) {{\n  double v;\n  {name}_workspace ws;\n  {name}_init(&ws);\n  f
     st = {name}_step(&ws, x, r, u);\n    printf(\"%d %d %.17g\\n\", st, ws.iterations, (double)u[0]);\n  }}\n}}\n",
         w = p * (nh + 1),
     );
-    std::fs::write(dir.join("main.c"), main).unwrap();
-    let exe = dir.join("warm");
-    let st = Command::new("cc")
-        .args(["-std=c99", "-O2", "-ffp-contract=off", "-o"])
-        .arg(&exe)
-        .arg(dir.join("main.c"))
-        .arg(dir.join(format!("{name}.c")))
-        .arg("-lm")
-        .status()
-        .expect("cc runs");
-    assert!(st.success());
-    let mut child = Command::new(&exe)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut input = String::new();
-    for th in points {
-        for v in th {
-            input.push_str(&format!("{v:e} "));
-        }
-        input.push('\n');
-    }
-    child
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(input.as_bytes())
-        .unwrap();
-    let out = child.wait_with_output().unwrap();
-    let _ = std::fs::remove_dir_all(&dir);
+    let stdout = run_driver(
+        &dir,
+        name,
+        &main,
+        &["-std=c99", "-O2", "-ffp-contract=off"],
+        points,
+    );
     Some(
-        String::from_utf8_lossy(&out.stdout)
+        stdout
             .lines()
             .map(|l| {
                 let f: Vec<&str> = l.split_whitespace().collect();
