@@ -84,9 +84,21 @@ pub enum PivotRule {
     FirstViolated,
 }
 
+/// How the exploration solves its LPs (the regions found are the same).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LpMethod {
+    /// The dual simplex from the parent region's optimal basis (the default).
+    DualSimplex,
+    /// The primal active-set method from the parent's centre, every LP from scratch
+    /// (the method before the dual simplex; for comparisons and tests).
+    Primal,
+}
+
 /// Options of [`certify`].
 #[derive(Debug, Clone)]
 pub struct Options {
+    /// How the LPs are solved.
+    pub lp: LpMethod,
     /// Stop after this many regions (the answer is then a lower bound).
     pub max_regions: usize,
     /// Stop after this many seconds (the answer is then a lower bound).
@@ -104,6 +116,7 @@ pub struct Options {
 impl Default for Options {
     fn default() -> Self {
         Options {
+            lp: LpMethod::DualSimplex,
             max_regions: DEFAULT_MAX_REGIONS,
             max_seconds: DEFAULT_MAX_SECONDS,
             rule: PivotRule::MostViolated,
@@ -156,6 +169,11 @@ pub struct Certificate {
     pub worst_updates_theta: Vec<f64>,
     /// Number of regions explored.
     pub regions: usize,
+    /// When a limit stopped the exploration: the regions it had found but not yet
+    /// followed to their end (disjoint, each holding a ball of [`MIN_RADIUS`], so
+    /// each has at least one region of its own): the partition has at least
+    /// `regions + open` regions. 0 when complete.
+    pub open: usize,
     /// Children smaller than [`MIN_RADIUS`] (slivers along boundaries) left out.
     pub slivers: usize,
     /// LPs solved.
@@ -386,9 +404,15 @@ fn size(f: &Aff) -> f64 {
 
 /// A region's half-spaces are compacted (its box tightened, the rows that hold on all
 /// of it dropped) once it has gained this many times nf + 1 rows since the last time
-/// (measured: 4 explores about 1.2 to 1.6 times the regions of 1 in the same time on
-/// the DC servo and AFTI-16, fewer LPs spent on boxes).
-const COMPACT_EVERY: usize = 4;
+/// (measured with the primal Chebyshev LPs: 4 explores about 1.2 to 1.6 times the
+/// regions of 1 in the same time on the DC servo and AFTI-16; with the dual simplex,
+/// whose Chebyshev LPs are cheaper, in 15 s, 4 / 8: DC servo 1336 / 2184 regions,
+/// AFTI-16 523 / 1880, the quadcopter without preview 1507 / 1239).
+const COMPACT_EVERY: usize = 8;
+
+/// A child whose region holds the parent's ball shrunk to this fraction (or more)
+/// keeps that ball instead of solving its Chebyshev LP.
+const KEEP_PART: f64 = 0.25;
 
 /// Half-spaces `a·φ <= b` (a of unit length).
 type Halves = Vec<(DVector<f64>, f64)>;
@@ -444,6 +468,9 @@ struct Node {
     hi: std::rc::Rc<Vec<f64>>,
     center: DVector<f64>,
     radius: f64,
+    /// An optimal basis of the region's Chebyshev LP ([`cheb_dual`]; rows numbered as
+    /// `halves` gathers them), when known.
+    basis: Option<std::rc::Rc<Vec<BRow>>>,
     act: Vec<usize>,
     /// Multipliers by position: k rows of nf + 1.
     lam: DMatrix<f64>,
@@ -471,7 +498,34 @@ struct Model {
     rule: PivotRule,
 }
 
+/// Counters and timers of an exploration, printed on stderr when the environment
+/// variable `MPC_CERTIFY_PROFILE` is set (for diagnosis; nothing else reads them).
+#[derive(Default)]
+struct Profile {
+    on: bool,
+    lp_s: f64,
+    lp_iters: usize,
+    compact_s: f64,
+    clarabel_s: f64,
+    /// Primal attempts that failed, by [`LpExit`].
+    fail: [usize; 4],
+    /// Use the primal method only ([`LpMethod::Primal`]).
+    primal_only: bool,
+    dual_s: f64,
+    /// [`COMPACT_EVERY`], or `MPC_CERTIFY_COMPACT` (for measurements).
+    compact_every: usize,
+    /// Children that kept part of the parent's ball (no LP).
+    kept_part: usize,
+    /// Chebyshev LPs (the rest of `lps` are the box LPs of compactions).
+    cheb: usize,
+    dual_pivots: usize,
+    /// Dual simplex runs that failed (then the primal method ran), by [`DualFail`].
+    dual_fail: [usize; 7],
+    shown: usize,
+}
+
 struct Explorer<'a> {
+    prof: Profile,
     model: &'a Model,
     /// Past it, `split` returns nothing and sets `stopped`.
     deadline: Instant,
@@ -549,40 +603,87 @@ fn eval(f: &Aff, phi: &DVector<f64>) -> f64 {
 }
 
 impl Explorer<'_> {
-    /// Chebyshev centre and radius of the region `halves` ∩ [-1, 1]^nf, from the
-    /// feasible start `(x0, r0)` (r0 may be negative): by [`cheb_active_set`], with
-    /// Clarabel when that does not converge. None when both fail.
-    fn chebyshev(&mut self, halves: &[f64], x0: &DVector<f64>) -> Option<(DVector<f64>, f64)> {
+    /// Chebyshev centre and radius of the region `halves` ∩ [-1, 1]^nf, and an optimal
+    /// basis of its LP: by the dual simplex [`cheb_dual`] from `basis` (the parent's
+    /// optimal basis, its rows renumbered for `halves`), else by the primal method
+    /// [`cheb_active_set_x`] from the feasible start `(x0, r0)` (r0 may be negative),
+    /// else by Clarabel. None when all fail.
+    fn chebyshev(
+        &mut self,
+        halves: &[f64],
+        x0: &DVector<f64>,
+        basis: Option<&[BRow]>,
+    ) -> Option<(DVector<f64>, f64, Option<Vec<BRow>>)> {
         self.lps += 1;
-        let (c, r, optimal) = cheb_active_set(halves, x0);
-        {
-            // Checked: the ball's largest excess over the region's half-spaces and the
-            // box (rounding at degenerate vertices can leave one slightly outside);
-            // the ball shrunk by it lies inside.
-            let st = self.model.nf + 1;
-            let excess = halves
-                .chunks(st)
-                .map(|row| {
-                    row[..st - 1]
-                        .iter()
-                        .zip(c.iter())
-                        .map(|(a, x)| a * x)
-                        .sum::<f64>()
-                        + r
-                        - row[st - 1]
-                })
-                .chain(c.iter().map(|v| v.abs() + r - 1.0))
-                .fold(0.0, f64::max);
-            let inner = r - excess;
-            // A ball in the region, the largest or not (the method stopped at its
-            // budget), shows the region is not a sliver: kept. An optimum whose ball
-            // is below the threshold with or without the excess is a sliver (or empty).
-            if inner >= MIN_RADIUS || (optimal && r < MIN_RADIUS && excess <= 1e-10) {
-                return Some((c, inner));
+        self.prof.cheb += 1;
+        let nf = self.model.nf;
+        if !self.prof.primal_only {
+            let t = Instant::now();
+            let start = basis.map_or_else(|| root_basis(nf), <[BRow]>::to_vec);
+            let got = cheb_dual(halves, nf, start);
+            self.prof.dual_s += t.elapsed().as_secs_f64();
+            match got {
+                Ok((c, r, bs, its)) => {
+                    self.prof.dual_pivots += its;
+                    let (excess, _) = self.excess(halves, &c, r);
+                    if r < 0.0 || excess <= DUAL_TOL * 10.0 {
+                        // (An upper bound below zero: empty; else an optimum, its
+                        // ball shrunk by the excess lies in the region.)
+                        return Some((c, r - excess, Some(bs)));
+                    }
+                    self.prof.dual_fail[DualFail::Excess as usize] += 1;
+                }
+                Err(e) => self.prof.dual_fail[e as usize] += 1,
             }
-            self.fallbacks += 1;
         }
-        self.chebyshev_clarabel(halves)
+        let t = Instant::now();
+        let (c, r, exit, its) = cheb_active_set_x(halves, x0);
+        self.prof.lp_s += t.elapsed().as_secs_f64();
+        self.prof.lp_iters += its;
+        let (excess, _) = self.excess(halves, &c, r);
+        if let Some((c, r)) = accept(c, r, excess, exit == LpExit::Optimal) {
+            return Some((c, r, None));
+        }
+        self.prof.fail[exit as usize] += 1;
+        if self.prof.on && self.prof.shown < 12 {
+            self.prof.shown += 1;
+            eprintln!(
+                "[certify profile] LP failed: {exit:?} after {its} iterations, r {r:e}, excess {excess:e}, {} half-spaces",
+                halves.len() / (nf + 1)
+            );
+        }
+        self.fallbacks += 1;
+        let t = Instant::now();
+        let out = self.chebyshev_clarabel(halves);
+        self.prof.clarabel_s += t.elapsed().as_secs_f64();
+        out.map(|(c, r)| (c, r, None))
+    }
+
+    /// The ball's (centre `c`, radius `r`) largest excess over the half-spaces and the
+    /// box (rounding at degenerate vertices can leave one slightly outside; the ball
+    /// shrunk by it lies inside), and the index of the worst half-space.
+    fn excess(&self, halves: &[f64], c: &DVector<f64>, r: f64) -> (f64, usize) {
+        let st = self.model.nf + 1;
+        let mut worst = (0.0, usize::MAX);
+        for (i, row) in halves.chunks(st).enumerate() {
+            let e = row[..st - 1]
+                .iter()
+                .zip(c.iter())
+                .map(|(a, x)| a * x)
+                .sum::<f64>()
+                + r
+                - row[st - 1];
+            if e > worst.0 {
+                worst = (e, i);
+            }
+        }
+        for v in c.iter() {
+            let e = v.abs() + r - 1.0;
+            if e > worst.0 {
+                worst = (e, usize::MAX);
+            }
+        }
+        worst
     }
 
     /// Tightens the child's box by LPs (the largest and smallest value of each
@@ -590,6 +691,7 @@ impl Explorer<'_> {
     /// keeps the old end), then stores its half-spaces `all` as one chunk without the
     /// ones that hold on all of the new box (redundant: the region is unchanged).
     fn compact(&mut self, child: &mut Node, all: &[f64]) {
+        let t = Instant::now();
         let nf = self.model.nf;
         let st = nf + 1;
         let mut lo = (*child.lo).clone();
@@ -597,34 +699,52 @@ impl Explorer<'_> {
         let x0 = child.center.clone().insert_row(nf, 0.0);
         for k in 0..nf {
             for s in [1.0, -1.0] {
+                self.lps += 1;
+                // (Only an optimum bounds the region. The dual simplex from a basis of
+                // the box, cold, took more time than this for looser boxes.)
                 let mut c = DVector::zeros(st);
                 c[k] = s;
-                self.lps += 1;
                 let (x, _, optimal) = lp_active_set(all, &x0, &c, 0.0);
-                // (Only an optimum bounds the region.)
-                if optimal {
-                    let v = x[k];
+                let bound = optimal.then(|| s * x[k]);
+                if let Some(v) = bound {
                     let pad = BOX_PAD * (1.0 + v.abs());
                     if s > 0.0 {
                         hi[k] = hi[k].min(v + pad);
                     } else {
-                        lo[k] = lo[k].max(v - pad);
+                        lo[k] = lo[k].max(-v - pad);
                     }
                 }
             }
         }
         let mut rows = Vec::with_capacity(all.len());
+        // Old row number → new (None: dropped), for the basis.
+        let mut renum = Vec::with_capacity(all.len() / st);
         for row in all.chunks(st) {
             let (_, mx) = dot_range(&row[..nf], &lo, &hi);
             if mx > row[nf] {
+                renum.push(Some(rows.len() / st));
                 rows.extend_from_slice(row);
+            } else {
+                renum.push(None);
             }
         }
+        child.basis = child.basis.as_ref().and_then(|b| {
+            b.iter()
+                .map(|r| match r {
+                    BRow::H(i) => renum.get(*i).copied().flatten().map(BRow::H),
+                    BRow::B(j) => Some(BRow::B(*j)),
+                })
+                .collect::<Option<Vec<_>>>()
+                .map(std::rc::Rc::new)
+        });
         child.nh = rows.len() / st;
         child.nh_compact = child.nh;
         child.halves = Some(std::rc::Rc::new(Chunk { parent: None, rows }));
         child.lo = std::rc::Rc::new(lo);
         child.hi = std::rc::Rc::new(hi);
+        let dt = t.elapsed().as_secs_f64();
+        self.prof.compact_s += dt;
+        self.prof.lp_s += dt;
     }
 
     fn chebyshev_clarabel(&mut self, halves: &[f64]) -> Option<(DVector<f64>, f64)> {
@@ -746,6 +866,10 @@ impl Explorer<'_> {
                 .iter()
                 .map(|(a, b)| b - a.dot(&node.center))
                 .fold(node.radius, f64::min);
+            // Most of the parent's ball in the child: the child keeps that ball
+            // (the largest or not, it shows the region is not a sliver) and the
+            // parent's basis as the start of its next LP.
+            let keep_part = !ball_in && r0 >= KEEP_PART * node.radius && r0 >= 1e3 * MIN_RADIUS;
             let mut flat = Vec::with_capacity(hs.len() * (self.model.nf + 1));
             for (a, b) in &hs {
                 flat.extend(a.iter());
@@ -756,7 +880,22 @@ impl Explorer<'_> {
                 rows: flat.clone(),
             }));
             child.nh = node.nh + hs.len();
-            if !ball_in {
+            // The parent's basis, its half-spaces now after the new ones.
+            let nn = hs.len();
+            child.basis = node.basis.as_ref().map(|b| {
+                std::rc::Rc::new(
+                    b.iter()
+                        .map(|r| match r {
+                            BRow::H(i) => BRow::H(i + nn),
+                            BRow::B(j) => BRow::B(*j),
+                        })
+                        .collect(),
+                )
+            });
+            if keep_part {
+                child.radius = r0;
+                self.prof.kept_part += 1;
+            } else if !ball_in {
                 let pr = parent_rows.get_or_insert_with(|| {
                     let mut v = Vec::new();
                     if let Some(h) = &node.halves {
@@ -768,15 +907,18 @@ impl Explorer<'_> {
                 all.extend_from_slice(pr);
                 let mut x0 = node.center.clone().insert_row(node.center.len(), 0.0);
                 x0[node.center.len()] = r0;
-                match self.chebyshev(&all, &x0) {
-                    Some((c, r)) if r >= MIN_RADIUS => {
+                match self.chebyshev(&all, &x0, child.basis.as_deref().map(|b| &b[..])) {
+                    Some((c, r, bs)) if r >= MIN_RADIUS => {
                         child.center = c;
                         child.radius = r;
-                        if child.nh - child.nh_compact > COMPACT_EVERY * (self.model.nf + 1) {
+                        child.basis = bs.map(std::rc::Rc::new);
+                        if child.nh - child.nh_compact
+                            > self.prof.compact_every * (self.model.nf + 1)
+                        {
                             self.compact(&mut child, &all);
                         }
                     }
-                    Some((_, r)) if r > 0.0 => {
+                    Some((_, r, _)) if r > 0.0 => {
                         self.slivers += 1;
                         continue;
                     }
@@ -1213,6 +1355,15 @@ pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate 
                 (th[i] - center[i]) / half[i]
             })
         }),
+        prof: Profile {
+            on: std::env::var_os("MPC_CERTIFY_PROFILE").is_some(),
+            primal_only: opts.lp == LpMethod::Primal,
+            compact_every: std::env::var("MPC_CERTIFY_COMPACT")
+                .ok()
+                .and_then(|v| v.parse().ok())
+                .unwrap_or(COMPACT_EVERY),
+            ..Profile::default()
+        },
         stopped: false,
         lps: 0,
         fallbacks: 0,
@@ -1232,6 +1383,7 @@ pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate 
         max_updates: 0,
         worst_updates_theta: center.clone(),
         regions: 0,
+        open: 0,
         slivers: 0,
         lps: 0,
         lp_fallbacks: 0,
@@ -1270,6 +1422,7 @@ pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate 
         hi: std::rc::Rc::new(vec![1.0; nf]),
         center: DVector::zeros(nf),
         radius: 1.0,
+        basis: Some(std::rc::Rc::new(root_basis(nf))),
         act,
         lam: DMatrix::zeros(k, nf + 1),
         partial: None,
@@ -1287,6 +1440,7 @@ pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate 
     while let Some(node) = stack.pop() {
         if cert.regions >= opts.max_regions || ex.stopped {
             cert.complete = false;
+            cert.open = stack.len() + 1;
             break;
         }
         if node.iter > lower.0 || (node.iter == lower.0 && node.radius > lower.1) {
@@ -1295,7 +1449,9 @@ pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate 
         let (leaf, end) = match advance(&mut ex, node) {
             Step::Children(c) => {
                 if ex.stopped {
+                    // (The node split was cut short: it is still open.)
                     cert.complete = false;
+                    cert.open = stack.len() + 1;
                     break;
                 }
                 stack.extend(c);
@@ -1333,6 +1489,26 @@ pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate 
     if !cert.complete && lower.0 > cert.max_iterations {
         cert.max_iterations = lower.0;
         cert.worst_theta = lower.2;
+    }
+    if ex.prof.on {
+        let p = &ex.prof;
+        eprintln!(
+            "[certify profile] {:.2} s: {} regions, {} LPs ({} Chebyshev, {} children kept part of the parent's ball); dual simplex {:.2} s ({} pivots, failed {:?} (basis, singular, residual, negative multiplier, no leave, budget, excess)); box LPs of compactions {:.2} s; primal {:.2} s ({} iterations), failed {:?} (optimal, budget, singular, no block); {} by Clarabel in {:.2} s",
+            t0.elapsed().as_secs_f64(),
+            cert.regions,
+            ex.lps,
+            p.cheb,
+            p.kept_part,
+            p.dual_s,
+            p.dual_pivots,
+            p.dual_fail,
+            p.compact_s,
+            p.lp_s - p.compact_s,
+            p.lp_iters,
+            p.fail,
+            ex.fallbacks,
+            p.clarabel_s
+        );
     }
     cert.lps = ex.lps;
     cert.lp_fallbacks = ex.fallbacks;
@@ -1485,6 +1661,8 @@ pub fn json(compiled: &Compiled, cert: &Certificate) -> serde_json::Value {
         "worst_point": split(&cert.worst_theta),
         "worst_point_factor_updates": split(&cert.worst_updates_theta),
         "regions": cert.regions,
+        "regions_open": cert.open,
+        "regions_lower_bound": cert.regions + cert.open,
         "seconds": cert.seconds,
         "lps": cert.lps,
         "lp_fallbacks": cert.lp_fallbacks,
@@ -1527,7 +1705,15 @@ pub fn text(compiled: &Compiled, cert: &Certificate) -> String {
         o,
         "  regions:        {}{} ({} LPs, {} of them by Clarabel, {} slivers below radius {:e} left out)",
         cert.regions,
-        if cert.complete { "" } else { " so far" },
+        if cert.complete {
+            String::new()
+        } else {
+            format!(
+                " so far, at least {} in all ({} found and not yet followed when the limit stopped it)",
+                cert.regions + cert.open,
+                cert.open
+            )
+        },
         cert.lps,
         cert.lp_fallbacks,
         cert.slivers,
@@ -1582,14 +1768,215 @@ pub fn text(compiled: &Compiled, cert: &Certificate) -> String {
 /// the lowest index on ratio ties. Dense, for the few parameters of a certification
 /// (nf + 1 unknowns). `hs` holds the half-spaces as rows `a_1..a_nf, b`. None when it
 /// does not converge in its budget.
-fn cheb_active_set(hs: &[f64], x0: &DVector<f64>) -> (DVector<f64>, f64, bool) {
+fn cheb_active_set_x(hs: &[f64], x0: &DVector<f64>) -> (DVector<f64>, f64, LpExit, usize) {
     let n = x0.len();
     let mut c = DVector::zeros(n);
     c[n - 1] = 1.0;
-    lp_active_set(hs, x0, &c, x0[n - 1].min(0.0) - 1.0)
+    lp_active_set_x(hs, x0, &c, x0[n - 1].min(0.0) - 1.0)
 }
 
-/// `max c·(φ, r)` over the constraints of [`cheb_active_set`] (with `r >= r_lo`), from
+/// See [`accept`].
+const ACCEPT_EXCESS_FACTOR: f64 = 100.0;
+
+/// A row of the Chebyshev LP in a basis of [`cheb_dual`]: half-space `H(i)` of the
+/// region's list, or box row `B(2k)` (`φ_k + r <= 1`) / `B(2k + 1)` (`-φ_k + r <= 1`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum BRow {
+    H(usize),
+    B(usize),
+}
+
+/// The Chebyshev LP of the whole box: φ = 0, r = 1, with the box rows of φ_0 both
+/// ways and of every other φ_k upwards (dual feasible: c = e_r is half of each of the
+/// first two rows).
+fn root_basis(nf: usize) -> Vec<BRow> {
+    let mut b = vec![BRow::B(0), BRow::B(1)];
+    b.extend((1..nf).map(|k| BRow::B(2 * k)));
+    b
+}
+
+/// Feasibility tolerance of [`cheb_dual`] (half-spaces of unit normal, values of
+/// order 1).
+const DUAL_TOL: f64 = 1e-11;
+
+/// The Chebyshev LP `max r  s.t.  a_i·φ + r <= b_i,  ±φ_k + r <= 1` (the rows of
+/// [`lp_active_set`] without the bound on r) by the dual simplex method from the
+/// dual-feasible `basis` (nf + 1 rows; the parent region's optimal basis: a child
+/// only adds half-spaces, so it stays dual feasible, and the few added rows that
+/// cut the parent's ball take a few pivots). Each iterate's r is an upper bound on
+/// the optimum, so the method stops as soon as it is negative (the region is empty).
+/// Returns (φ, r, basis, pivots).
+fn cheb_dual(
+    hs: &[f64],
+    nf: usize,
+    basis: Vec<BRow>,
+) -> Result<(DVector<f64>, f64, Vec<BRow>, usize), DualFail> {
+    dual_simplex(hs, nf, basis)
+}
+
+/// [`cheb_dual`]'s method. Every iterate's r is an upper bound on the optimum (its
+/// dual certificate is checked: `A_Bᵀ y = e_r`, `y >= 0` to rounding). The row
+/// entering is the most violated one (the first violated after many pivots, against
+/// cycling), the one leaving by Harris's ratio test.
+fn dual_simplex(
+    hs: &[f64],
+    nf: usize,
+    mut basis: Vec<BRow>,
+) -> Result<(DVector<f64>, f64, Vec<BRow>, usize), DualFail> {
+    let n = nf + 1;
+    if nf == 0 || basis.len() != n {
+        return Err(DualFail::Basis);
+    }
+    let st = n;
+    let h = hs.len() / st;
+    let full = DMatrix::from_row_slice(h, st, hs);
+    let amat = full.columns(0, nf);
+    let mut cvec = DVector::zeros(n);
+    cvec[nf] = 1.0;
+    let nbox = 2 * nf;
+    let row = |r: BRow| -> (DVector<f64>, f64) {
+        let mut v = DVector::zeros(n);
+        match r {
+            BRow::H(i) => {
+                v.rows_mut(0, nf).copy_from_slice(&hs[i * st..i * st + nf]);
+                v[nf] = 1.0;
+                (v, hs[i * st + nf])
+            }
+            BRow::B(j) => {
+                v[j / 2] = if j % 2 == 0 { 1.0 } else { -1.0 };
+                v[nf] = 1.0;
+                (v, 1.0)
+            }
+        }
+    };
+    let order = |r: BRow| match r {
+        BRow::H(i) => i,
+        BRow::B(j) => h + j,
+    };
+    let mut in_b = vec![false; h + nbox];
+    for r in &basis {
+        let i = order(*r);
+        if i >= in_b.len() || in_b[i] {
+            return Err(DualFail::Basis);
+        }
+        in_b[i] = true;
+    }
+    let budget = 20 * n + 4 * h + 100;
+    for it in 0..budget {
+        let mut bm = DMatrix::zeros(n, n);
+        let mut bb = DVector::zeros(n);
+        for (q, r) in basis.iter().enumerate() {
+            let (v, b) = row(*r);
+            bm.set_row(q, &v.transpose());
+            bb[q] = b;
+        }
+        let binv = bm.clone().try_inverse().ok_or(DualFail::Singular)?;
+        let x = &binv * &bb;
+        // The multipliers y = A_B⁻ᵀ c.
+        let y: DVector<f64> = binv.transpose() * &cvec;
+        // The dual certificate and the vertex must hold to rounding, else the bound
+        // is not trusted.
+        let res = (bm.transpose() * &y - &cvec)
+            .amax()
+            .max((&bm * &x - &bb).amax());
+        if res > 1e-9 {
+            return Err(DualFail::Residual);
+        }
+        if y.iter().any(|v| *v < -1e-9) {
+            return Err(DualFail::NegativeMultiplier);
+        }
+        let r = x[nf];
+        if r < -1e-8 {
+            return Ok((x.rows(0, nf).into_owned(), r, basis, it));
+        }
+        // The entering row: the most violated (or the first, against cycling).
+        let bland = it > 10 * n;
+        let xf = x.rows(0, nf);
+        let viol: DVector<f64> = &amat * xf - full.column(nf) + DVector::from_element(h, r);
+        let mut enter: Option<(BRow, f64)> = None;
+        let mut consider = |cand: BRow, v: f64, idx: usize| {
+            if v > DUAL_TOL && !in_b[idx] {
+                let better = match enter {
+                    None => true,
+                    Some((_, w)) => !bland && v > w,
+                };
+                if better {
+                    enter = Some((cand, v));
+                }
+            }
+        };
+        for (i, v) in viol.iter().enumerate() {
+            consider(BRow::H(i), *v, i);
+        }
+        for k in 0..nf {
+            consider(BRow::B(2 * k), xf[k] + r - 1.0, h + 2 * k);
+            consider(BRow::B(2 * k + 1), -xf[k] + r - 1.0, h + 2 * k + 1);
+        }
+        let Some((e, _)) = enter else {
+            return Ok((xf.into_owned(), r, basis, it));
+        };
+        // Harris's two passes: the largest step any row allows with its multiplier
+        // relaxed by DUAL_TOL, then of the rows within it the largest pivot (a tiny
+        // pivot would leave a nearly singular basis).
+        let (ae, _) = row(e);
+        let d = binv.transpose() * &ae;
+        let piv = 1e-9 * d.amax().max(1.0);
+        let mut tmax = f64::INFINITY;
+        for q in 0..n {
+            if d[q] > piv {
+                tmax = tmax.min((y[q].max(0.0) + DUAL_TOL) / d[q]);
+            }
+        }
+        let mut leave: Option<(usize, f64)> = None;
+        for q in 0..n {
+            if d[q] > piv && y[q].max(0.0) / d[q] <= tmax && leave.is_none_or(|(_, dq)| d[q] > dq) {
+                leave = Some((q, d[q]));
+            }
+        }
+        let (q, _) = leave.ok_or(DualFail::NoLeave)?;
+        in_b[order(basis[q])] = false;
+        in_b[order(e)] = true;
+        basis[q] = e;
+    }
+    Err(DualFail::Budget)
+}
+
+/// Why [`cheb_dual`] gave up.
+#[derive(Debug, Clone, Copy)]
+enum DualFail {
+    /// The start is not a basis.
+    Basis,
+    Singular,
+    /// The vertex or the dual certificate does not hold to rounding.
+    Residual,
+    NegativeMultiplier,
+    /// No row can leave (the LP would be infeasible: rounding).
+    NoLeave,
+    Budget,
+    /// It ended with a vertex outside the region by more than its tolerance.
+    Excess,
+}
+
+/// A ball `(c, r)` with `excess` over the region from a Chebyshev LP: kept when the
+/// ball shrunk by the excess has [`MIN_RADIUS`] (the largest or not: the method may
+/// have stopped at its budget, a ball in the region shows the region is not a
+/// sliver), or when the LP's optimum is below the threshold, with or without the
+/// excess (a sliver or empty): an optimum whose vertex rounding moved by `excess`
+/// has a value within about that of the true one, so an optimum below `MIN_RADIUS`
+/// by [`ACCEPT_EXCESS_FACTOR`] times the excess is one (measured: the optima of empty
+/// regions, r of -1e-3 to -0.2, came with an excess of 1e-10 to 7e-8, and a fixed
+/// tolerance of 1e-10 sent 12 % of the LPs to Clarabel for nothing). None: the LP's
+/// answer decides nothing.
+fn accept(c: DVector<f64>, r: f64, excess: f64, optimal: bool) -> Option<(DVector<f64>, f64)> {
+    let inner = r - excess;
+    if inner >= MIN_RADIUS || (optimal && r + ACCEPT_EXCESS_FACTOR * excess < MIN_RADIUS) {
+        Some((c, inner))
+    } else {
+        None
+    }
+}
+
+/// `max c·(φ, r)` over the constraints of [`cheb_active_set_x`] (with `r >= r_lo`), from
 /// the feasible point `x0`, by the same primal active-set method. With `c = (±e_k, 0)`
 /// and `r_lo = 0` its optimum is the region's extent along φ_k (r = 0 is feasible for
 /// every point of the region).
@@ -1599,6 +1986,29 @@ fn lp_active_set(
     c: &DVector<f64>,
     r_lo: f64,
 ) -> (DVector<f64>, f64, bool) {
+    let (x, r, exit, _) = lp_active_set_x(hs, x0, c, r_lo);
+    (x, r, exit == LpExit::Optimal)
+}
+
+/// How [`lp_active_set_x`] ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum LpExit {
+    Optimal,
+    /// Its iteration budget ran out.
+    Budget,
+    /// The working set's R had a zero pivot.
+    Singular,
+    /// No constraint blocked the step (cannot happen on a bounded LP but by rounding).
+    NoBlock,
+}
+
+/// [`lp_active_set`] with the way it ended and the iterations it took.
+fn lp_active_set_x(
+    hs: &[f64],
+    x0: &DVector<f64>,
+    c: &DVector<f64>,
+    r_lo: f64,
+) -> (DVector<f64>, f64, LpExit, usize) {
     let n = x0.len();
     let nf = n - 1;
     let st = nf + 1;
@@ -1651,8 +2061,9 @@ fn lp_active_set(
     let mut in_work = vec![false; m];
     // Every iterate is feasible: when the method stops early (budget, a singular
     // working set, no blocking row) it returns its iterate, not optimal.
-    let stop = |x: &DVector<f64>| (x.rows(0, nf).into_owned(), x[nf], false);
-    for _ in 0..(50 * n + 100) {
+    let stop = |x: &DVector<f64>, e: LpExit, it: usize| (x.rows(0, nf).into_owned(), x[nf], e, it);
+    let budget = 50 * n + 100;
+    for it in 0..budget {
         // Projection of c on the null space of the working rows, and the multipliers.
         let k = work.len();
         let (p, mu) = if k == 0 {
@@ -1669,7 +2080,7 @@ fn lp_active_set(
             let p = c - &qm * &qc;
             // R μ = Qᵀ c.
             let Some(mu) = rm.solve_upper_triangular(&qc) else {
-                return stop(&x);
+                return stop(&x, LpExit::Singular, it);
             };
             (p, mu)
         };
@@ -1701,7 +2112,7 @@ fn lp_active_set(
                 }
             }
             if hit == m {
-                return stop(&x);
+                return stop(&x, LpExit::NoBlock, it);
             }
             x += &p * t;
             slack -= ap * t;
@@ -1713,12 +2124,12 @@ fn lp_active_set(
         // Bland's rule against cycling at degenerate vertices: the negative multiplier
         // of the lowest constraint index leaves.
         match (0..k).filter(|q| mu[*q] < -1e-12).min_by_key(|q| work[*q]) {
-            None => return (x.rows(0, nf).into_owned(), x[nf], true),
+            None => return (x.rows(0, nf).into_owned(), x[nf], LpExit::Optimal, it),
             Some(q) => {
                 in_work[work[q]] = false;
                 work.remove(q);
             }
         }
     }
-    stop(&x)
+    stop(&x, LpExit::Budget, budget)
 }

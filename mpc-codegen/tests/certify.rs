@@ -129,6 +129,74 @@ fn the_worst_point_replays_and_no_sample_exceeds_the_certificate() {
     assert!(worst >= 2, "the samples reach the constrained regions");
 }
 
+/// The exploration's LPs (the dual simplex from the parent's basis, which stops as
+/// soon as its bound shows a region empty) lose no region: the primal method that
+/// solves every LP from scratch finds the same paths, and the path of every sampled
+/// point (the model followed at that point alone, no LP) is one of the regions' paths,
+/// so the number of distinct sampled paths is a lower bound the count must meet.
+#[test]
+fn the_lps_lose_no_region_against_the_primal_method_and_sampled_paths() {
+    use std::collections::BTreeSet;
+    let c = compile(DI);
+    let baked = bake(&c.qp, &c.problem).expect("bakes");
+    let dual = certify_all(&c, PivotRule::MostViolated);
+    let primal = certify::certify(
+        &c,
+        &Options {
+            lp: certify::LpMethod::Primal,
+            keep_regions: true,
+            ..Options::default()
+        },
+    )
+    .expect("certifies");
+    assert!(dual.complete && primal.complete);
+    assert_eq!(dual.lp_fallbacks, 0, "no LP left to Clarabel");
+    let paths = |cert: &certify::Certificate| -> BTreeSet<Vec<i64>> {
+        cert.region_list.iter().map(|r| r.steps.clone()).collect()
+    };
+    let (pd, pp) = (paths(&dual), paths(&primal));
+    assert_eq!(pd, pp, "the same paths by either LP method");
+    assert_eq!(
+        (dual.max_iterations, dual.max_updates),
+        (primal.max_iterations, primal.max_updates)
+    );
+    let mut sampled = BTreeSet::new();
+    for th in samples(&c, &dual.param_box, 400, 11) {
+        let one = certify::certify(
+            &c,
+            &Options {
+                point: Some(th.clone()),
+                keep_regions: true,
+                ..Options::default()
+            },
+        )
+        .expect("follows the point");
+        let r = &one.region_list[0];
+        assert_eq!(
+            certify::replay(&baked, &th).1 as usize,
+            r.iterations,
+            "{th:?}"
+        );
+        assert!(
+            pd.contains(&r.steps),
+            "{th:?}: path {:?} not explored",
+            r.steps
+        );
+        sampled.insert(r.steps.clone());
+    }
+    eprintln!(
+        "{} regions ({} paths; primal method {} regions), {} distinct paths among 400 samples; LPs {} vs {}",
+        dual.regions,
+        pd.len(),
+        primal.regions,
+        sampled.len(),
+        dual.lps,
+        primal.lps
+    );
+    assert!(sampled.len() >= 5, "the samples meet several paths");
+    assert!(dual.regions >= sampled.len());
+}
+
 #[test]
 fn a_planted_pivot_rule_disagrees_with_the_routine() {
     let c = compile(DI);
@@ -194,6 +262,17 @@ fn a_region_limit_stops_with_a_lower_bound() {
     assert!(!part.complete);
     assert_eq!(part.regions, 5);
     assert!(part.max_iterations <= full.max_iterations);
+    // The regions found and not yet followed are disjoint and each holds one region
+    // at least: explored + open is a lower bound on the partition's size.
+    assert!(part.open >= 1, "{part:?}");
+    assert!(
+        part.regions + part.open <= full.regions,
+        "{} + {} open > {}",
+        part.regions,
+        part.open,
+        full.regions
+    );
+    assert_eq!(full.open, 0);
     // The lower bound is attained where reported.
     let baked = bake(&c.qp, &c.problem).expect("bakes");
     assert_eq!(
@@ -219,6 +298,7 @@ fn a_region_limit_stops_with_a_lower_bound() {
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
     assert_eq!(v["complete"], false);
     assert_eq!(v["regions"], 5);
+    assert_eq!(v["regions_lower_bound"], 5 + part.open);
     // Without the limit: exit 0, the object of REFERENCE §7, and the regions file.
     let regions = dir.join("regions.json");
     let out = Command::new(env!("CARGO_BIN_EXE_mpc-gen"))
@@ -375,9 +455,17 @@ fn the_examples_certify_or_stop_cleanly_at_the_limit() {
         };
         let cert = certify::certify(&c, &opts).expect("certifies");
         eprintln!(
-            "{file}: {} iterations, {} updates, {} regions, {:.1} s, complete {}",
-            cert.max_iterations, cert.max_updates, cert.regions, cert.seconds, cert.complete
+            "{file}: {} iterations, {} updates, {} regions (+{} open), {} LPs ({} by Clarabel), {:.1} s, complete {}",
+            cert.max_iterations,
+            cert.max_updates,
+            cert.regions,
+            cert.open,
+            cert.lps,
+            cert.lp_fallbacks,
+            cert.seconds,
+            cert.complete
         );
+        assert_eq!(cert.complete, cert.open == 0, "{file}");
         assert!(cert.seconds < 20.0, "{file}: the limit holds");
         assert!(cert.max_iterations >= 2, "{file}");
         assert!(
