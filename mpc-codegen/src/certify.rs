@@ -623,9 +623,8 @@ impl Explorer<'_> {
             let got = cheb_dual(halves, nf, start);
             self.prof.dual_s += t.elapsed().as_secs_f64();
             match got {
-                Ok((c, r, bs, its)) => {
+                Ok((c, r, bs, its, excess)) => {
                     self.prof.dual_pivots += its;
-                    let (excess, _) = self.excess(halves, &c, r);
                     if r < 0.0 || excess <= DUAL_TOL * 10.0 {
                         // (An upper bound below zero: empty; else an optimum, its
                         // ball shrunk by the excess lies in the region.)
@@ -1805,14 +1804,19 @@ const DUAL_TOL: f64 = 1e-11;
 /// only adds half-spaces, so it stays dual feasible, and the few added rows that
 /// cut the parent's ball take a few pivots). Each iterate's r is an upper bound on
 /// the optimum, so the method stops as soon as it is negative (the region is empty).
-/// Returns (φ, r, basis, pivots).
+/// Returns (φ, r, basis, pivots, the vertex's excess over the rows: 0 when stopped
+/// at a negative bound).
 fn cheb_dual(
     hs: &[f64],
     nf: usize,
     basis: Vec<BRow>,
-) -> Result<(DVector<f64>, f64, Vec<BRow>, usize), DualFail> {
+) -> Result<(DVector<f64>, f64, Vec<BRow>, usize, f64), DualFail> {
     dual_simplex(hs, nf, basis)
 }
+
+/// Pivots of [`dual_simplex`] between two inversions of its basis (rank-one updates
+/// between, every residual checked).
+const REFRESH: usize = 16;
 
 /// [`cheb_dual`]'s method. Every iterate's r is an upper bound on the optimum (its
 /// dual certificate is checked: `A_Bᵀ y = e_r`, `y >= 0` to rounding). The row
@@ -1822,7 +1826,7 @@ fn dual_simplex(
     hs: &[f64],
     nf: usize,
     mut basis: Vec<BRow>,
-) -> Result<(DVector<f64>, f64, Vec<BRow>, usize), DualFail> {
+) -> Result<(DVector<f64>, f64, Vec<BRow>, usize, f64), DualFail> {
     let n = nf + 1;
     if nf == 0 || basis.len() != n {
         return Err(DualFail::Basis);
@@ -1862,32 +1866,41 @@ fn dual_simplex(
         in_b[i] = true;
     }
     let budget = 20 * n + 4 * h + 100;
+    let mut bm = DMatrix::zeros(n, n);
+    let mut bb = DVector::zeros(n);
+    for (q, r) in basis.iter().enumerate() {
+        let (v, b) = row(*r);
+        bm.set_row(q, &v.transpose());
+        bb[q] = b;
+    }
+    let mut binv = bm.clone().try_inverse().ok_or(DualFail::Singular)?;
+    // Pivots since `binv` was last inverted afresh (between, rank-one updates).
+    let mut since = 0;
     for it in 0..budget {
-        let mut bm = DMatrix::zeros(n, n);
-        let mut bb = DVector::zeros(n);
-        for (q, r) in basis.iter().enumerate() {
-            let (v, b) = row(*r);
-            bm.set_row(q, &v.transpose());
-            bb[q] = b;
-        }
-        let binv = bm.clone().try_inverse().ok_or(DualFail::Singular)?;
-        let x = &binv * &bb;
-        // The multipliers y = A_B⁻ᵀ c.
-        let y: DVector<f64> = binv.transpose() * &cvec;
-        // The dual certificate and the vertex must hold to rounding, else the bound
-        // is not trusted.
-        let res = (bm.transpose() * &y - &cvec)
-            .amax()
-            .max((&bm * &x - &bb).amax());
-        if res > 1e-9 {
-            return Err(DualFail::Residual);
-        }
+        let (x, y) = loop {
+            let x = &binv * &bb;
+            // The multipliers y = A_B⁻ᵀ c.
+            let y: DVector<f64> = binv.transpose() * &cvec;
+            // The dual certificate and the vertex must hold to rounding, else the
+            // bound is not trusted (after an update: inverted afresh first).
+            let res = (bm.transpose() * &y - &cvec)
+                .amax()
+                .max((&bm * &x - &bb).amax());
+            if res <= 1e-9 {
+                break (x, y);
+            }
+            if since == 0 {
+                return Err(DualFail::Residual);
+            }
+            binv = bm.clone().try_inverse().ok_or(DualFail::Singular)?;
+            since = 0;
+        };
         if y.iter().any(|v| *v < -1e-9) {
             return Err(DualFail::NegativeMultiplier);
         }
         let r = x[nf];
         if r < -1e-8 {
-            return Ok((x.rows(0, nf).into_owned(), r, basis, it));
+            return Ok((x.rows(0, nf).into_owned(), r, basis, it, 0.0));
         }
         // The entering row: the most violated (or the first, against cycling).
         let bland = it > 10 * n;
@@ -1913,7 +1926,12 @@ fn dual_simplex(
             consider(BRow::B(2 * k + 1), -xf[k] + r - 1.0, h + 2 * k + 1);
         }
         let Some((e, _)) = enter else {
-            return Ok((xf.into_owned(), r, basis, it));
+            // Optimal: the vertex's largest excess over the rows (at most DUAL_TOL).
+            let mut excess = viol.iter().fold(0.0, |m, v| f64::max(m, *v));
+            for k in 0..nf {
+                excess = excess.max(xf[k].abs() + r - 1.0);
+            }
+            return Ok((xf.into_owned(), r, basis, it, excess));
         };
         // Harris's two passes: the largest step any row allows with its multiplier
         // relaxed by DUAL_TOL, then of the rows within it the largest pivot (a tiny
@@ -1937,6 +1955,22 @@ fn dual_simplex(
         in_b[order(basis[q])] = false;
         in_b[order(e)] = true;
         basis[q] = e;
+        // Row q of A_B becomes a_e: A⁻¹ loses (A⁻¹ e_q)(d - e_q)ᵀ / d_q (a_qᵀ A⁻¹ =
+        // e_qᵀ, a_eᵀ A⁻¹ = dᵀ), inverted afresh every REFRESH pivots.
+        let (ae, be) = row(e);
+        bm.set_row(q, &ae.transpose());
+        bb[q] = be;
+        since += 1;
+        if since >= REFRESH {
+            binv = bm.clone().try_inverse().ok_or(DualFail::Singular)?;
+            since = 0;
+        } else {
+            let col = binv.column(q).into_owned();
+            let mut dm = d.clone();
+            dm[q] -= 1.0;
+            let dq = d[q];
+            binv -= col * (dm.transpose() / dq);
+        }
     }
     Err(DualFail::Budget)
 }
