@@ -1806,13 +1806,12 @@ const DUAL_TOL: f64 = 1e-11;
 /// the optimum, so the method stops as soon as it is negative (the region is empty).
 /// Returns (φ, r, basis, pivots, the vertex's excess over the rows: 0 when stopped
 /// at a negative bound).
-fn cheb_dual(
-    hs: &[f64],
-    nf: usize,
-    basis: Vec<BRow>,
-) -> Result<(DVector<f64>, f64, Vec<BRow>, usize, f64), DualFail> {
+fn cheb_dual(hs: &[f64], nf: usize, basis: Vec<BRow>) -> Result<DualOut, DualFail> {
     dual_simplex(hs, nf, basis)
 }
+
+/// What [`cheb_dual`] returns: (φ, r, basis, pivots, excess).
+type DualOut = (DVector<f64>, f64, Vec<BRow>, usize, f64);
 
 /// Pivots of [`dual_simplex`] between two inversions of its basis (rank-one updates
 /// between, every residual checked).
@@ -1822,11 +1821,7 @@ const REFRESH: usize = 16;
 /// dual certificate is checked: `A_Bᵀ y = e_r`, `y >= 0` to rounding). The row
 /// entering is the most violated one (the first violated after many pivots, against
 /// cycling), the one leaving by Harris's ratio test.
-fn dual_simplex(
-    hs: &[f64],
-    nf: usize,
-    mut basis: Vec<BRow>,
-) -> Result<(DVector<f64>, f64, Vec<BRow>, usize, f64), DualFail> {
+fn dual_simplex(hs: &[f64], nf: usize, mut basis: Vec<BRow>) -> Result<DualOut, DualFail> {
     let n = nf + 1;
     if nf == 0 || basis.len() != n {
         return Err(DualFail::Basis);
@@ -1905,7 +1900,7 @@ fn dual_simplex(
         // The entering row: the most violated (or the first, against cycling).
         let bland = it > 10 * n;
         let xf = x.rows(0, nf);
-        let viol: DVector<f64> = &amat * xf - full.column(nf) + DVector::from_element(h, r);
+        let viol: DVector<f64> = amat * xf - full.column(nf) + DVector::from_element(h, r);
         let mut enter: Option<(BRow, f64)> = None;
         let mut consider = |cand: BRow, v: f64, idx: usize| {
             if v > DUAL_TOL && !in_b[idx] {
