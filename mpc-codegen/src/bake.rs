@@ -724,26 +724,54 @@ fn refined_solve(
 ) -> DMatrix<f64> {
     let mut x = chol.solve(b);
     let (n, m) = b.shape();
+    // -H split once into high and low halves (Veltkamp), so that each product's rounding
+    // error comes from Dekker's exact two-product: the same value as `mul_add` gives,
+    // without a call to `fma` per term on targets without the instruction.
+    let (h_hi, h_lo) = split_matrix(&(-h));
+    // Column j of the residual, summed over k in increasing order for every row i, with
+    // k outermost so that H is read down its columns (nalgebra is column-major).
+    let (mut hi, mut lo) = (vec![0.0f64; n], vec![0.0f64; n]);
     for _ in 0..2 {
         let mut r = DMatrix::zeros(n, m);
         for j in 0..m {
-            for i in 0..n {
-                let (mut hi, mut lo) = (b[(i, j)], 0.0f64);
-                for k in 0..n {
-                    let p = -h[(i, k)] * x[(k, j)];
-                    let p_err = (-h[(i, k)]).mul_add(x[(k, j)], -p);
-                    let s = hi + p;
-                    let bb = s - hi;
-                    let s_err = (hi - (s - bb)) + (p - bb);
-                    hi = s;
-                    lo += s_err + p_err;
+            hi.copy_from_slice(b.column(j).as_slice());
+            lo.fill(0.0);
+            for k in 0..n {
+                let xk = x[(k, j)];
+                let (xh, xl) = veltkamp(xk);
+                let (ah, al) = (h_hi.column(k), h_lo.column(k));
+                let terms = ah.as_slice().iter().zip(al.as_slice());
+                for ((hi, lo), (&ah, &al)) in hi.iter_mut().zip(lo.iter_mut()).zip(terms) {
+                    let p = (ah + al) * xk;
+                    let p_err = ((ah * xh - p) + ah * xl + al * xh) + al * xl;
+                    let s = *hi + p;
+                    let bb = s - *hi;
+                    let s_err = (*hi - (s - bb)) + (p - bb);
+                    *hi = s;
+                    *lo += s_err + p_err;
                 }
-                r[(i, j)] = hi + lo;
+            }
+            for i in 0..n {
+                r[(i, j)] = hi[i] + lo[i];
             }
         }
         x += chol.solve(&r);
     }
     x
+}
+
+/// Veltkamp's split of `a` into `hi + lo` with at most 26 significant bits each, so that
+/// products of halves are exact (Dekker's two-product; exact unless a product under- or
+/// overflows).
+fn veltkamp(a: f64) -> (f64, f64) {
+    let c = 134_217_729.0 * a; // 2^27 + 1
+    let hi = c - (c - a);
+    (hi, a - hi)
+}
+
+/// [`veltkamp`] of every entry.
+fn split_matrix(a: &DMatrix<f64>) -> (DMatrix<f64>, DMatrix<f64>) {
+    (a.map(|v| veltkamp(v).0), a.map(|v| veltkamp(v).1))
 }
 
 /// The kernel's `shift_map` (see `Data::shift_map`): per row, `2 t + keep`, where t is

@@ -168,8 +168,13 @@ struct Extras {
 fn target_estimates(
     problem: &Problem,
     qp: &ParametricQp,
+    baked: Option<&crate::bake::Baked>,
 ) -> Option<(TargetEstimate, TargetEstimate)> {
     let of = |f: Footprint| {
+        // The footprint in use is baked already.
+        if f == problem.codegen.footprint {
+            return baked.map(|b| b.target_estimate(problem.codegen.scalar));
+        }
         let mut pb = problem.clone();
         pb.codegen.footprint = f;
         crate::bake::bake(qp, &pb)
@@ -256,7 +261,7 @@ fn extras(problem: &Problem, an: &Analysis, qp: &ParametricQp) -> Extras {
         verdict,
         ws_f64,
         ws_scalar,
-        target: target_estimates(problem, qp),
+        target: target_estimates(problem, qp, baked.as_ref()),
         warnings,
     }
 }
@@ -289,7 +294,23 @@ fn human_bytes(b: usize) -> String {
 
 /// The JSON object of `check --json`.
 pub fn json(problem: &Problem, an: &Analysis, qp: &ParametricQp) -> Value {
+    json_of(problem, an, qp, &extras(problem, an, qp))
+}
+
+/// [`json`] and [`text_verdict`] of one spec, baking and sampling its closed loop once
+/// for both (what `check` computes is the costly part for long horizons).
+pub fn json_and_text(
+    problem: &Problem,
+    an: &Analysis,
+    qp: &ParametricQp,
+    source: &str,
+) -> (Value, String, bool) {
     let ex = extras(problem, an, qp);
+    let (text, ok) = text_of(problem, an, qp, source, &ex);
+    (json_of(problem, an, qp, &ex), text, ok)
+}
+
+fn json_of(problem: &Problem, an: &Analysis, qp: &ParametricQp, ex: &Extras) -> Value {
     let mut o = Map::new();
     o.insert(
         "worst_iterations".into(),
@@ -558,6 +579,16 @@ pub fn text_verdict(
     qp: &ParametricQp,
     source: &str,
 ) -> (String, bool) {
+    text_of(problem, an, qp, source, &extras(problem, an, qp))
+}
+
+fn text_of(
+    problem: &Problem,
+    an: &Analysis,
+    qp: &ParametricQp,
+    source: &str,
+    ex: &Extras,
+) -> (String, bool) {
     let mut o = String::new();
     spec_text(&mut o, problem, source);
     structure_text(&mut o, problem, an);
@@ -565,7 +596,7 @@ pub fn text_verdict(
     targets_text(&mut o, an);
     qp_text(&mut o, qp);
     tracking_text(&mut o, qp, &problem.labels);
-    let ok = extras_text(&mut o, problem, an, qp);
+    let ok = extras_text(&mut o, problem, ex);
     (o, ok)
 }
 
@@ -854,8 +885,7 @@ fn qp_text(o: &mut String, qp: &ParametricQp) {
 
 /// `check`'s closing sections: the workspace, the worst sampled iteration count, the
 /// warnings, the closed loop's verdict; whether that loop ran without an error status.
-fn extras_text(o: &mut String, problem: &Problem, an: &Analysis, qp: &ParametricQp) -> bool {
-    let ex = extras(problem, an, qp);
+fn extras_text(o: &mut String, problem: &Problem, ex: &Extras) -> bool {
     if let (Some(f), Some(b)) = (ex.ws_f64, ex.ws_scalar) {
         let _ = writeln!(
             o,

@@ -13,8 +13,8 @@ use mpc_codegen::engine::compiled::{have_tool, optional_tool};
 use mpc_codegen::pipeline;
 use mpc_codegen::problem::Scalar;
 
-/// m = 1, N = 300: nz = 300, so the LDLᵀ factor alone is 301 · 300 · 8 bytes (~700 KB),
-/// several times the 256 KiB stack the driver's thread gets.
+/// m = 1, N = 200: nz = 200, so the LDLᵀ factor alone is 201 · 200 · 8 bytes (~320 KB),
+/// more than twice the 128 KiB stack the driver's thread gets.
 fn spec(horizon: usize) -> String {
     format!(
         "\
@@ -32,7 +32,7 @@ simulation: {{x0: [1.0, 0.0], steps: 5}}
     )
 }
 
-const THREAD_STACK: usize = 256 << 10;
+const THREAD_STACK: usize = 128 << 10;
 
 fn driver(mode: &str) -> String {
     let body = match mode {
@@ -86,7 +86,7 @@ fn large_controller_in_static_storage_runs_in_a_small_debug_thread() {
     if !optional_tool(have_tool("rustc"), "rustc", "the debug-build stack test") {
         return;
     }
-    let c = pipeline::compile_bytes(spec(300).as_bytes()).expect("compiles");
+    let c = pipeline::compile_bytes(spec(200).as_bytes()).expect("compiles");
     let baked = mpc_codegen::bake::bake(&c.qp, &c.problem).expect("bake");
     let bytes = baked.workspace_bytes(Scalar::F64);
     assert!(bytes > 2 * THREAD_STACK, "workspace {bytes}");
@@ -151,10 +151,19 @@ fn check_prints_the_workspace_and_warns_above_a_thread_stack() {
         let c = pipeline::compile_bytes(spec(horizon).as_bytes()).expect("compiles");
         let baked = mpc_codegen::bake::bake(&c.qp, &c.problem).expect("bake");
         let bytes = baked.workspace_bytes(Scalar::F64);
-        let v = mpc_codegen::report::json(&c.problem, &c.analysis, &c.qp);
+        // Both reports from one computation (one bake and one sampled loop at N = 520).
+        let (v, text, _) =
+            mpc_codegen::report::json_and_text(&c.problem, &c.analysis, &c.qp, "spec");
         assert_eq!(v["workspace_bytes"]["f64"], bytes, "N = {horizon}");
         assert_eq!(v["workspace_bytes"]["bytes"], bytes, "N = {horizon}");
-        let text = mpc_codegen::report::text(&c.problem, &c.analysis, &c.qp, "spec");
+        // The same as each report on its own.
+        if horizon == 40 {
+            assert_eq!(v, mpc_codegen::report::json(&c.problem, &c.analysis, &c.qp));
+            assert_eq!(
+                text,
+                mpc_codegen::report::text(&c.problem, &c.analysis, &c.qp, "spec")
+            );
+        }
         assert!(
             text.contains(&format!("workspace: {bytes} bytes")),
             "N = {horizon}: {text}"
