@@ -12,8 +12,9 @@
 //!   scalar ([`Matrix::Representative`]: every compiler, flag, standard and example, both
 //!   scalars per compiler); `emitted_c_builds_strictly_full_matrix` (`--ignored`) runs
 //!   every compiler on every example in both scalars;
-//! * closed loops: the C engine (`engine::compiled_c`, built with
-//!   `-fsanitize=address,undefined`) in `sim::simulate` against the in-process baked
+//! * closed loops: the C engine (`engine::compiled_c`; the f32 build with
+//!   `-fsanitize=address,undefined`, the f64 one plain, since the two-controller program
+//!   runs every f64 controller sanitized) in `sim::simulate` against the in-process baked
 //!   engine (1e-9, same statuses and iterations) and the reference engine's closed loop
 //!   (1e-6), read from `tests/golden/<name>.csv`, which `golden.rs` holds to the
 //!   reference engine within 1e-7 (so Clarabel does not run here again); the f32 build
@@ -71,6 +72,8 @@ const SANITIZE: &[&str] = &[
     "-fsanitize=address,undefined",
     "-fno-sanitize-recover=all",
 ];
+/// The closed loop's f64 build (see `c_closed_loops_match_the_baked_and_reference_engines`).
+const PLAIN: &[&str] = &["-std=c99", "-O1"];
 const ALLOC: &[&str] = &[
     "malloc",
     "calloc",
@@ -417,10 +420,12 @@ fn c_closed_loops_match_the_baked_and_reference_engines() {
         let problem = &compiled.problem;
         let steps = problem.simulation.steps;
 
-        // f64: C (sanitized) vs baked vs the reference engine's loop (golden CSV).
+        // f64: C vs baked vs the reference engine's loop (golden CSV). Built without the
+        // sanitizers: `two_controllers_link_into_one_program` runs every example's f64
+        // controller sanitized, and the f32 build below runs this driver sanitized.
         let g = generate(compiled, Scalar::F64);
-        let mut c_eng = compiled_c::start_c_with(&g.problem, &g.header, &g.source, "gcc", SANITIZE)
-            .expect("the sanitized C driver builds");
+        let mut c_eng = compiled_c::start_c_with(&g.problem, &g.header, &g.source, "gcc", PLAIN)
+            .expect("the C driver builds");
         let tc = simulate(&g.problem, steps, &mut c_eng.engine);
         if let Some(f) = c_eng.engine.failure() {
             failures.push(format!("{label}: the C driver stopped answering: {f}"));
