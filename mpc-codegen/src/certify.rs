@@ -25,7 +25,7 @@
 //! at some point of its run; at each decision (which rows leave in the warm-start
 //! pruning, which multiplier blocks, which row is the most violated, which row blocks
 //! a dependent add) the node splits into one child per outcome, and a child is kept
-//! when an LP (Clarabel) finds a ball of radius at least [`MIN_RADIUS`] in it (its
+//! when an LP (the interior-point method of `qp::ipm`) finds a ball of radius at least [`MIN_RADIUS`] in it (its
 //! Chebyshev centre is then the region's witness point). The decisions are the
 //! routine's: the most violated row, the lowest index on ties (a tie between two rows
 //! whose violations are the same affine function goes to the lower index; a tie on a
@@ -39,10 +39,6 @@
 
 use std::time::Instant;
 
-use clarabel::algebra::CscMatrix;
-use clarabel::solver::{
-    DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus,
-};
 use nalgebra::{DMatrix, DVector};
 
 use crate::bake::Baked;
@@ -160,7 +156,7 @@ pub struct Certificate {
     pub slivers: usize,
     /// LPs solved.
     pub lps: usize,
-    /// Of them, the ones the fast active-set LP got wrong (then solved by Clarabel).
+    /// Of them, the ones the fast active-set LP got wrong (then solved by the interior-point method).
     pub lp_fallbacks: usize,
     /// Seconds taken.
     pub seconds: f64,
@@ -479,7 +475,7 @@ struct Explorer<'a> {
     point: Option<DVector<f64>>,
     stopped: bool,
     lps: usize,
-    /// LPs the active-set method got wrong and Clarabel solved.
+    /// LPs the active-set method got wrong and the interior-point method solved.
     fallbacks: usize,
     slivers: usize,
     warnings: usize,
@@ -551,7 +547,7 @@ fn eval(f: &Aff, phi: &DVector<f64>) -> f64 {
 impl Explorer<'_> {
     /// Chebyshev centre and radius of the region `halves` ∩ [-1, 1]^nf, from the
     /// feasible start `(x0, r0)` (r0 may be negative): by [`cheb_active_set`], with
-    /// Clarabel when that does not converge. None when both fail.
+    /// the interior-point method when that does not converge. None when both fail.
     fn chebyshev(&mut self, halves: &[f64], x0: &DVector<f64>) -> Option<(DVector<f64>, f64)> {
         self.lps += 1;
         let (c, r, optimal) = cheb_active_set(halves, x0);
@@ -582,7 +578,7 @@ impl Explorer<'_> {
             }
             self.fallbacks += 1;
         }
-        self.chebyshev_clarabel(halves)
+        self.chebyshev_ipm(halves)
     }
 
     /// Tightens the child's box by LPs (the largest and smallest value of each
@@ -627,14 +623,13 @@ impl Explorer<'_> {
         child.hi = std::rc::Rc::new(hi);
     }
 
-    fn chebyshev_clarabel(&mut self, halves: &[f64]) -> Option<(DVector<f64>, f64)> {
+    fn chebyshev_ipm(&mut self, halves: &[f64]) -> Option<(DVector<f64>, f64)> {
         let nf = self.model.nf;
         let nv = nf + 1;
         let nh = halves.len() / nv;
         let rows = nh + 2 * nf + 1;
-        // Column-major dense, then CSC.
         let mut a = DMatrix::<f64>::zeros(rows, nv);
-        let mut b = vec![0.0; rows];
+        let mut b = DVector::<f64>::zeros(rows);
         for i in 0..nh {
             for k in 0..nf {
                 a[(i, k)] = halves[i * nv + k];
@@ -653,29 +648,21 @@ impl Explorer<'_> {
         }
         a[(rows - 1, nf)] = -1.0;
         b[rows - 1] = 1.0;
-        let acsc = crate::qp::lp::dense_to_csc(&a, false);
-        let mut q = vec![0.0; nv];
+        let mut q = DVector::zeros(nv);
         q[nf] = -1.0;
-        let p = CscMatrix::zeros((nv, nv));
-        let settings = DefaultSettingsBuilder::default()
-            .verbose(false)
-            .tol_gap_abs(1e-9)
-            .tol_gap_rel(1e-9)
-            .tol_feas(1e-9)
-            .max_iter(200)
-            .presolve_enable(false)
-            .build()
-            .ok()?;
-        let cones = [NonnegativeConeT(rows)];
-        let mut solver = DefaultSolver::new(&p, &q, &acsc, &b, &cones, settings).ok()?;
-        solver.solve();
-        match solver.solution.status {
-            SolverStatus::Solved | SolverStatus::AlmostSolved => {
-                let x = &solver.solution.x;
-                Some((DVector::from_fn(nf, |k, _| x[k]), x[nf]))
-            }
-            _ => None,
-        }
+        let x = crate::qp::ipm::solve(
+            None,
+            &q,
+            &a,
+            &b,
+            &DMatrix::zeros(0, nv),
+            &DVector::zeros(0),
+            1e-9,
+            200,
+        )
+        .ok()?
+        .x;
+        Some((DVector::from_fn(nf, |k, _| x[k]), x[nf]))
     }
 
     /// The children of `node` for the given outcomes (each a list of conditions):
@@ -1525,7 +1512,7 @@ pub fn text(compiled: &Compiled, cert: &Certificate) -> String {
     let _ = writeln!(o, "  factor updates: {}", cert.max_updates);
     let _ = writeln!(
         o,
-        "  regions:        {}{} ({} LPs, {} of them by Clarabel, {} slivers below radius {:e} left out)",
+        "  regions:        {}{} ({} LPs, {} of them by interior point, {} slivers below radius {:e} left out)",
         cert.regions,
         if cert.complete { "" } else { " so far" },
         cert.lps,

@@ -1212,10 +1212,6 @@ fn elastic_lp(
     theta: &DVector<f64>,
     hard: &dyn Fn(&crate::qp::RowKind) -> bool,
 ) -> Option<(bool, Vec<(usize, f64)>)> {
-    use clarabel::solver::{
-        DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus,
-        SupportedConeT, ZeroConeT,
-    };
     let b_all = qp.rhs(theta);
     let beq = qp.rhs_eq(theta);
     if b_all.iter().any(|v| v.is_nan()) || beq.iter().any(|v| !v.is_finite()) {
@@ -1266,33 +1262,22 @@ fn elastic_lp(
     for j in 0..ns + 2 * ne {
         a[(ne + ni + j, nz + j)] = -1.0;
     }
-    let mut q = vec![0.0; nvar];
-    q[nz..].iter_mut().for_each(|v| *v = 1.0);
-    let mut cones: Vec<SupportedConeT<f64>> = Vec::new();
-    if ne > 0 {
-        cones.push(ZeroConeT(ne));
-    }
-    cones.push(NonnegativeConeT(ni + ns + 2 * ne));
-    let settings = DefaultSettingsBuilder::default()
-        .verbose(false)
-        .tol_gap_abs(1e-10)
-        .tol_gap_rel(1e-10)
-        .tol_feas(1e-10)
-        .max_iter(400)
-        .build()
-        .ok()?;
-    let p = clarabel::algebra::CscMatrix::zeros((nvar, nvar));
-    let acsc = crate::qp::lp::dense_to_csc(&a, false);
-    let bv: Vec<f64> = b.iter().copied().collect();
-    let mut solver = DefaultSolver::new(&p, &q, &acsc, &bv, &cones, settings).ok()?;
-    solver.solve();
-    if !matches!(
-        solver.solution.status,
-        SolverStatus::Solved | SolverStatus::AlmostSolved
-    ) {
-        return None;
-    }
-    let (x, y) = (&solver.solution.x, &solver.solution.z);
+    let mut q = DVector::zeros(nvar);
+    q.rows_mut(nz, nvar - nz).fill(1.0);
+    // Equalities first, then the inequalities (the multipliers in that order, as y).
+    let sol = crate::qp::ipm::solve(
+        None,
+        &q,
+        &a.rows(ne, nrow - ne).into_owned(),
+        &b.rows(ne, nrow - ne).into_owned(),
+        &a.rows(0, ne).into_owned(),
+        &b.rows(0, ne).into_owned(),
+        1e-10,
+        400,
+    )
+    .ok()?;
+    let x = sol.x.as_slice();
+    let y: Vec<f64> = sol.y.iter().chain(sol.z.iter()).copied().collect();
     let bscale = b.iter().fold(1.0f64, |m, v| m.max(v.abs()));
     let total: f64 = x[nz..].iter().map(|v| v.max(0.0)).sum();
     if total <= CONFLICT_VIOLATION_RTOL * bscale {

@@ -1,7 +1,8 @@
 //! Engines that solve the per-step QP in-process.
 //!
-//! * [`reference::ReferenceEngine`]: Clarabel (interior point) with an exact
-//!   active-set polish; the yardstick the generated controllers are compared to.
+//! * `reference::ReferenceEngine` (feature `reference`, part of `cli`): Clarabel
+//!   (interior point) with an exact active-set polish; the yardstick the generated
+//!   controllers are compared to.
 //!
 //! Status convention (REFERENCE §4): 0 solved, > 0 usable but not optimal, < 0 error; see
 //! [`status`].
@@ -11,8 +12,10 @@ pub mod compiled;
 pub mod compiled_c;
 pub mod external;
 pub mod frontend;
+#[cfg(feature = "reference")]
 pub mod reference;
 
+#[cfg(feature = "reference")]
 pub use reference::{ReferenceEngine, Solution};
 
 /// Status codes returned by the engines.

@@ -12,7 +12,7 @@
 //!
 //! The set is `{ e : m_i' A_K^t e <= b_i - shift_i  for all i and t >= 0 }`, finitely
 //! determined when A_K is stable and the rhs is strictly positive. The construction
-//! works on the *shape* `m_i' A_K^t` and decides redundancy (by LPs with Clarabel) for
+//! works on the *shape* `m_i' A_K^t` and decides redundancy (by LPs, `qp::ipm`) for
 //! a finite list of **candidate targets**: r = 0 and every trajectory point, each kept
 //! only when its rhs is strictly positive (the target lies strictly inside all
 //! constraints). A row is kept when it is non-redundant for at least one candidate;

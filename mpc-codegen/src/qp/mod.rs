@@ -68,6 +68,7 @@ use nalgebra::{DMatrix, DVector};
 use crate::problem::{Bounds, Problem, Terminal};
 
 mod invariant;
+pub(crate) mod ipm;
 pub(crate) mod lp;
 pub mod prestab;
 #[cfg(test)]

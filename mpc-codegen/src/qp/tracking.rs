@@ -31,7 +31,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use super::invariant::{self, BaseRow, InvariantSet};
-use super::lp::{LP_TOL, dense_to_csc, lp_argmax, qp_ineq};
+use super::lp::{LP_TOL, lp_argmax, qp_ineq};
 use super::{ADMISSIBLE_MARGIN, QpError};
 use crate::analysis;
 use crate::problem::{Problem, Tracking, TrackingTerminal};
@@ -237,11 +237,11 @@ fn centre(rows: &[(DVector<f64>, f64)], nw: usize) -> Result<(DVector<f64>, f64)
 /// its QP has an interior.
 const CENTRE_SLACK_GIVE: f64 = 1e-6;
 
-/// `argmin ½‖w‖² s.t. A w <= b` by Clarabel; `None` unless solved.
+/// `argmin ½‖w‖² s.t. A w <= b`; `None` unless solved.
 fn least_norm(a: &DMatrix<f64>, b: &DVector<f64>) -> Option<DVector<f64>> {
     let nw = a.ncols();
-    let p = dense_to_csc(&DMatrix::identity(nw, nw), true);
-    qp_ineq(&p, &vec![0.0; nw], a, b, LP_TOL).ok()
+    let p = DMatrix::identity(nw, nw);
+    qp_ineq(Some(&p), &DVector::zeros(nw), a, b, LP_TOL).ok()
 }
 
 /// The admissible steady states only: M, m_0, the constraint rows on w and w_c. Used
@@ -342,7 +342,7 @@ fn output_range(
 
 /// The steady state the closed loop settles on for a constant r at d̂ = v = 0: the
 /// θ_s that minimises `(ys - r)' T (ys - r)` over the contracted rows (with a tiny
-/// ‖θ_s‖² tie-break), by Clarabel. For tests and `check`; `None` unless solved.
+/// ‖θ_s‖² tie-break). For tests and `check`; `None` unless solved.
 pub fn optimal_steady_state(
     problem: &Problem,
     data: &TrackingData,
@@ -360,15 +360,7 @@ pub fn optimal_steady_state(
     let nr = data.steady_rows.len();
     let a = DMatrix::from_fn(nr, ns, |i, j| data.steady_rows[i].0[j]);
     let b: Vec<f64> = data.steady_rows.iter().map(|(_, b)| *b).collect();
-    let qv: Vec<f64> = q.iter().copied().collect();
-    qp_ineq(
-        &dense_to_csc(&h, true),
-        &qv,
-        &a,
-        &DVector::from_vec(b),
-        1e-12,
-    )
-    .ok()
+    qp_ineq(Some(&h), &q, &a, &DVector::from_vec(b), 1e-12).ok()
 }
 
 /// The tracking targets as maps of (z, θ): `xs = lx z + mx θ`, `us = lu z + mu θ`,
