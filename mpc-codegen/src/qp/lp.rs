@@ -83,6 +83,7 @@ pub(crate) fn qp_ineq(
 /// In tests: every problem [`qp_ineq`] solves on this thread while recording is on,
 /// with its answer, so that tests can solve them again with Clarabel.
 #[cfg(test)]
+#[cfg_attr(not(feature = "reference"), allow(dead_code))]
 pub(crate) mod record {
     use nalgebra::{DMatrix, DVector};
     use std::cell::RefCell;
