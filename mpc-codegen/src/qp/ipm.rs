@@ -51,6 +51,7 @@ const REG: f64 = 1e-14;
 /// `None` for an LP) to primal and dual feasibility `tol` (relative to the data's size)
 /// and a duality gap of `tol · max(1, |objective|)`, in at most `max_iter` iterations.
 /// Rows with `b = +∞` are dropped; a NaN anywhere is an error.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn solve(
     p: Option<&DMatrix<f64>>,
     q: &DVector<f64>,
