@@ -817,6 +817,56 @@ mod tests {
         }
     }
 
+    /// The range check of θ (every |θ_i| <= THETA_MAX, else status -3 before any
+    /// iteration) tests the sum of squares first and entry by entry only when that sum
+    /// reaches THETA_MAX²/4: entries that pass the check one by one but not the sum
+    /// are still accepted, and one entry beyond THETA_MAX is still refused, in f64 and
+    /// in f32.
+    #[test]
+    fn the_range_check_of_theta_is_entry_by_entry_when_the_quick_sum_fails() {
+        let (_, c) = examples()
+            .into_iter()
+            .find(|(n, _)| n == "dc_servo.yaml")
+            .expect("dc_servo");
+        let (qp, pb) = (&c.qp, &c.problem);
+        let th0 = qp.theta(
+            &pb.simulation.x0,
+            &pb.simulation.u_prev,
+            &pb.reference_window(0),
+        );
+        let refused = |st: i32, it: u32| st == status::SOLVER_ERROR && it == 0;
+        for (label, tmax) in [
+            ("f64", f64k::THETA_MAX),
+            ("f32", f64::from(f32k::THETA_MAX)),
+        ] {
+            let run = |th: &DVector<f64>| -> (i32, u32) {
+                if label == "f64" {
+                    let s = BakedEngine::from_qp(qp, pb).expect("bakes").solve(th);
+                    (s.status, s.iterations)
+                } else {
+                    let s = BakedEngineF32::from_qp(qp, pb).expect("bakes").solve(th);
+                    (s.status, s.iterations)
+                }
+            };
+            let (st, it) = run(&th0);
+            assert!(!refused(st, it), "{label}: the nominal θ: {st} after {it}");
+            // Three entries at 0.9 THETA_MAX and one at THETA_MAX itself: the sum of
+            // squares is far beyond THETA_MAX²/4, every entry within the range.
+            let mut big = th0.clone();
+            for i in 0..3 {
+                big[i] = if i == 1 { -0.9 * tmax } else { 0.9 * tmax };
+            }
+            big[3] = tmax;
+            let (st, it) = run(&big);
+            assert!(!refused(st, it), "{label}: large entries within the range: {st} after {it}");
+            // One entry beyond THETA_MAX (the rest nominal, the sum of squares beyond the
+            // quick bound too): refused.
+            let mut over = th0.clone();
+            over[2] = tmax * 1.01;
+            assert_eq!(run(&over), (status::SOLVER_ERROR, 0), "{label}: beyond THETA_MAX");
+        }
+    }
+
     #[test]
     fn f32_engine_agrees_with_f64() {
         const TOL32: f64 = 2e-3;

@@ -6,7 +6,8 @@
 // `mpc_codegen::kernel`) and emitted verbatim into every generated Rust controller. It is
 // therefore self-contained: no `use`, no std, no allocation, no `unsafe`, no recursion,
 // no indexing that can panic, every loop bounded by a size or by the iteration cap, and
-// no float function beyond `+ - * /`, comparisons and `is_finite`. The includer defines,
+// no float function beyond `+ - * /`, comparisons, `is_finite` and `is_sign_negative`
+// (a sign-bit read). The includer defines,
 // before `include!`:
 //
 //   type Real            f64 or f32
@@ -620,21 +621,33 @@ fn col_pairs_ok(cols: &[usize], ntheta: usize) -> bool {
     })
 }
 
+/// [`copy_theta`]'s quick test: Σ θ_i² below this (a quarter of THETA_MAX²) proves every
+/// |θ_i| below THETA_MAX (each rounded θ_i² is at most the rounded sum, and a quarter
+/// leaves room for the rounding), with one product and one sum per entry instead of a
+/// comparison; a NaN, an infinity or a large sum fails it.
+const THETA_SQ_QUICK: Real = THETA_MAX * THETA_MAX * 0.25;
+
 /// θ = (x, u_prev, r) into `th`, then `th[nθ] = 0`; true when every |θ_i| is at most
-/// THETA_MAX (false for a NaN too).
+/// THETA_MAX (false for a NaN too). Tested by the sum of squares first (see
+/// [`THETA_SQ_QUICK`]), entry by entry only when that fails: the same answer.
 fn copy_theta(work: &mut Work, th: (&[Real], &[Real], &[Real])) -> bool {
     let (x, up, r) = th;
-    let mut in_range = true;
+    let mut ss: Real = 0.0;
     let mut from = 0usize;
     for part in [x, up, r] {
         for (o, t) in work.th.iter_mut().skip(from).zip(part.iter()) {
             *o = *t;
-            in_range &= absr(*t) <= THETA_MAX;
+            ss += *t * *t;
         }
         from += part.len();
     }
     put(work.th, from, 0.0);
-    in_range
+    if ss < THETA_SQ_QUICK {
+        return true;
+    }
+    [x, up, r]
+        .iter()
+        .all(|part| part.iter().all(|t| absr(*t) <= THETA_MAX))
 }
 
 /// The columns with θ̃_q = θ_a - θ_b != 0 (θ in `th`) into `tcol`, `tval`: along a
@@ -727,8 +740,9 @@ fn affine_d_small(data: &Data, work: &mut Work, dm: Dm, cnt: usize) {
 }
 
 // @small }
-/// `sp = d_m θ̃` per primary row over the `cnt` gathered columns, four per pass over
-/// `sp` (two, then one, for the rest); each entry still sums its columns in order.
+/// `sp = d_m θ̃` per primary row over the `cnt` gathered columns, eight per pass over
+/// `sp` (four, two, then one, for the rest: fewer loads and stores of `sp` per product);
+/// each entry still sums its columns in order.
 fn affine_d(data: &Data, work: &mut Work, dm: Dm, cnt: usize) {
     // @small {
     if is_small(data) {
@@ -740,7 +754,47 @@ fn affine_d(data: &Data, work: &mut Work, dm: Dm, cnt: usize) {
     fill(work.sp, 0.0);
     let col = |c: usize| seg(data.d_m, c * npr, npr);
     let mut g = 0usize;
-    while g + 4 <= cnt {
+    while g + 8 <= cnt {
+        let t: [Real; 8] = [
+            at(work.tval, g),
+            at(work.tval, g + 1),
+            at(work.tval, g + 2),
+            at(work.tval, g + 3),
+            at(work.tval, g + 4),
+            at(work.tval, g + 5),
+            at(work.tval, g + 6),
+            at(work.tval, g + 7),
+        ];
+        let m = [
+            col(ati(work.tcol, g)),
+            col(ati(work.tcol, g + 1)),
+            col(ati(work.tcol, g + 2)),
+            col(ati(work.tcol, g + 3)),
+            col(ati(work.tcol, g + 4)),
+            col(ati(work.tcol, g + 5)),
+            col(ati(work.tcol, g + 6)),
+            col(ati(work.tcol, g + 7)),
+        ];
+        let [t0, t1, t2, t3, t4, t5, t6, t7] = t;
+        let [m0, m1, m2, m3, m4, m5, m6, m7] = m;
+        for ((((((((o, a), b), c), e), f), h), i), l) in work
+            .sp
+            .iter_mut()
+            .zip(m0.iter())
+            .zip(m1.iter())
+            .zip(m2.iter())
+            .zip(m3.iter())
+            .zip(m4.iter())
+            .zip(m5.iter())
+            .zip(m6.iter())
+            .zip(m7.iter())
+        {
+            *o = (((((((*o + a * t0) + b * t1) + c * t2) + e * t3) + f * t4) + h * t5) + i * t6)
+                + l * t7;
+        }
+        g += 8;
+    }
+    if g + 4 <= cnt {
         let (t0, t1, t2, t3) = (
             at(work.tval, g),
             at(work.tval, g + 1),
@@ -799,11 +853,14 @@ fn expand_d(data: &Data, work: &mut Work) {
 /// `nact[0] = 0`, and when no row is violated z0 is the optimum whatever a warm start
 /// would say.
 fn empty_set_optimal(data: &Data, work: &mut Work) -> Option<Real> {
-    // (An OR of comparisons, not a running minimum: no chain of dependent selects.)
+    // (An OR of sign bits, not a running minimum or comparisons: no chain of dependent
+    // selects, no flag transfer per entry. The sign bit is set for every value below 0,
+    // and for -0 too, which only sends the step to the exact test below, whose answer
+    // is then that of the quick one: no row is negative.)
     let mut negative = false;
     for (s, lo) in work.sp.iter().zip(data.d_lo.chunks_exact(2)) {
         if let [plus, minus] = lo {
-            negative |= (*plus + *s < 0.0) | (*minus - *s < 0.0);
+            negative |= (*plus + *s).is_sign_negative() | (*minus - *s).is_sign_negative();
         }
     }
     let mut rho: Real = 0.0;
@@ -1850,32 +1907,49 @@ fn iterate(
                 prim_times_v(data, work, dm);
                 sp_is_pv = true;
             }
-            let mut last = dm.npr;
-            for j in neq..nrow {
-                if ati(work.flags, j) != 0 {
-                    continue;
-                }
-                let dj = at(work.d, j);
-                let rm = ati(data.row_map, j);
-                let pr = rm / 2;
-                if lazy {
+            // Two loops, the same test: the one with every product formed (the Gram
+            // problems' and short rows' scan) pays nothing for the lazy one's far-row test.
+            if lazy {
+                let mut last = dm.npr;
+                for j in neq..nrow {
+                    if ati(work.flags, j) != 0 {
+                        continue;
+                    }
+                    let dj = at(work.d, j);
                     // A row of unit length is violated by at most |v| - d_j: none when d_j
                     // exceeds |v| by a margin far above the rounding of either side.
                     if dj > 0.0 && dj * dj > FAR_ROW * vn2 {
                         continue;
                     }
+                    let rm = ati(data.row_map, j);
+                    let pr = rm / 2;
                     if pr != last {
                         put(work.sp, pr, prim_row_v(data, work, dm, pr));
                         last = pr;
                     }
+                    let s = at(work.sp, pr);
+                    let viol = if rm % 2 == 1 { -s - dj } else { s - dj };
+                    if viol > worst && viol > EPS_FEAS * (1.0 + absr(dj) + vmax) {
+                        add = j;
+                        worst = viol;
+                    }
                 }
-                let s = at(work.sp, pr);
-                let viol = if rm % 2 == 1 { -s - dj } else { s - dj };
-                // `worst` starts at 0 and every tolerance is positive, so this is "violated
-                // beyond the tolerance and the worst so far", with the cheap test first.
-                if viol > worst && viol > EPS_FEAS * (1.0 + absr(dj) + vmax) {
-                    add = j;
-                    worst = viol;
+            } else {
+                for j in neq..nrow {
+                    if ati(work.flags, j) != 0 {
+                        continue;
+                    }
+                    let dj = at(work.d, j);
+                    let rm = ati(data.row_map, j);
+                    let s = at(work.sp, rm / 2);
+                    let viol = if rm % 2 == 1 { -s - dj } else { s - dj };
+                    // `worst` starts at 0 and every tolerance is positive, so this is
+                    // "violated beyond the tolerance and the worst so far", with the cheap
+                    // test first.
+                    if viol > worst && viol > EPS_FEAS * (1.0 + absr(dj) + vmax) {
+                        add = j;
+                        worst = viol;
+                    }
                 }
             }
         }
