@@ -853,17 +853,24 @@ mod tests {
             // Three entries at 0.9 THETA_MAX and one at THETA_MAX itself: the sum of
             // squares is far beyond THETA_MAX²/4, every entry within the range.
             let mut big = th0.clone();
-            for i in 0..3 {
-                big[i] = if i == 1 { -0.9 * tmax } else { 0.9 * tmax };
-            }
+            big[0] = 0.9 * tmax;
+            big[1] = -0.9 * tmax;
+            big[2] = 0.9 * tmax;
             big[3] = tmax;
             let (st, it) = run(&big);
-            assert!(!refused(st, it), "{label}: large entries within the range: {st} after {it}");
+            assert!(
+                !refused(st, it),
+                "{label}: large entries within the range: {st} after {it}"
+            );
             // One entry beyond THETA_MAX (the rest nominal, the sum of squares beyond the
             // quick bound too): refused.
             let mut over = th0.clone();
             over[2] = tmax * 1.01;
-            assert_eq!(run(&over), (status::SOLVER_ERROR, 0), "{label}: beyond THETA_MAX");
+            assert_eq!(
+                run(&over),
+                (status::SOLVER_ERROR, 0),
+                "{label}: beyond THETA_MAX"
+            );
         }
     }
 
