@@ -168,8 +168,13 @@ struct Extras {
 fn target_estimates(
     problem: &Problem,
     qp: &ParametricQp,
+    baked: Option<&crate::bake::Baked>,
 ) -> Option<(TargetEstimate, TargetEstimate)> {
     let of = |f: Footprint| {
+        // The footprint in use is baked already.
+        if f == problem.codegen.footprint {
+            return baked.map(|b| b.target_estimate(problem.codegen.scalar));
+        }
         let mut pb = problem.clone();
         pb.codegen.footprint = f;
         crate::bake::bake(qp, &pb)
@@ -256,7 +261,7 @@ fn extras(problem: &Problem, an: &Analysis, qp: &ParametricQp) -> Extras {
         verdict,
         ws_f64,
         ws_scalar,
-        target: target_estimates(problem, qp),
+        target: target_estimates(problem, qp, baked.as_ref()),
         warnings,
     }
 }
@@ -289,7 +294,23 @@ fn human_bytes(b: usize) -> String {
 
 /// The JSON object of `check --json`.
 pub fn json(problem: &Problem, an: &Analysis, qp: &ParametricQp) -> Value {
+    json_of(problem, an, qp, &extras(problem, an, qp))
+}
+
+/// [`json`] and [`text_verdict`] of one spec, baking and sampling its closed loop once
+/// for both (what `check` computes is the costly part for long horizons).
+pub fn json_and_text(
+    problem: &Problem,
+    an: &Analysis,
+    qp: &ParametricQp,
+    source: &str,
+) -> (Value, String, bool) {
     let ex = extras(problem, an, qp);
+    let (text, ok) = text_of(problem, an, qp, source, &ex);
+    (json_of(problem, an, qp, &ex), text, ok)
+}
+
+fn json_of(problem: &Problem, an: &Analysis, qp: &ParametricQp, ex: &Extras) -> Value {
     let mut o = Map::new();
     o.insert(
         "worst_iterations".into(),
@@ -558,6 +579,16 @@ pub fn text_verdict(
     qp: &ParametricQp,
     source: &str,
 ) -> (String, bool) {
+    text_of(problem, an, qp, source, &extras(problem, an, qp))
+}
+
+fn text_of(
+    problem: &Problem,
+    an: &Analysis,
+    qp: &ParametricQp,
+    source: &str,
+    ex: &Extras,
+) -> (String, bool) {
     let mut o = String::new();
     spec_text(&mut o, problem, source);
     structure_text(&mut o, problem, an);
@@ -565,7 +596,7 @@ pub fn text_verdict(
     targets_text(&mut o, an);
     qp_text(&mut o, qp);
     tracking_text(&mut o, qp, &problem.labels);
-    let ok = extras_text(&mut o, problem, an, qp);
+    let ok = extras_text(&mut o, problem, ex);
     (o, ok)
 }
 
@@ -854,8 +885,7 @@ fn qp_text(o: &mut String, qp: &ParametricQp) {
 
 /// `check`'s closing sections: the workspace, the worst sampled iteration count, the
 /// warnings, the closed loop's verdict; whether that loop ran without an error status.
-fn extras_text(o: &mut String, problem: &Problem, an: &Analysis, qp: &ParametricQp) -> bool {
-    let ex = extras(problem, an, qp);
+fn extras_text(o: &mut String, problem: &Problem, ex: &Extras) -> bool {
     if let (Some(f), Some(b)) = (ex.ws_f64, ex.ws_scalar) {
         let _ = writeln!(
             o,
@@ -1212,10 +1242,6 @@ fn elastic_lp(
     theta: &DVector<f64>,
     hard: &dyn Fn(&crate::qp::RowKind) -> bool,
 ) -> Option<(bool, Vec<(usize, f64)>)> {
-    use clarabel::solver::{
-        DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus,
-        SupportedConeT, ZeroConeT,
-    };
     let b_all = qp.rhs(theta);
     let beq = qp.rhs_eq(theta);
     if b_all.iter().any(|v| v.is_nan()) || beq.iter().any(|v| !v.is_finite()) {
@@ -1266,33 +1292,22 @@ fn elastic_lp(
     for j in 0..ns + 2 * ne {
         a[(ne + ni + j, nz + j)] = -1.0;
     }
-    let mut q = vec![0.0; nvar];
-    q[nz..].iter_mut().for_each(|v| *v = 1.0);
-    let mut cones: Vec<SupportedConeT<f64>> = Vec::new();
-    if ne > 0 {
-        cones.push(ZeroConeT(ne));
-    }
-    cones.push(NonnegativeConeT(ni + ns + 2 * ne));
-    let settings = DefaultSettingsBuilder::default()
-        .verbose(false)
-        .tol_gap_abs(1e-10)
-        .tol_gap_rel(1e-10)
-        .tol_feas(1e-10)
-        .max_iter(400)
-        .build()
-        .ok()?;
-    let p = clarabel::algebra::CscMatrix::zeros((nvar, nvar));
-    let acsc = crate::qp::lp::dense_to_csc(&a, false);
-    let bv: Vec<f64> = b.iter().copied().collect();
-    let mut solver = DefaultSolver::new(&p, &q, &acsc, &bv, &cones, settings).ok()?;
-    solver.solve();
-    if !matches!(
-        solver.solution.status,
-        SolverStatus::Solved | SolverStatus::AlmostSolved
-    ) {
-        return None;
-    }
-    let (x, y) = (&solver.solution.x, &solver.solution.z);
+    let mut q = DVector::zeros(nvar);
+    q.rows_mut(nz, nvar - nz).fill(1.0);
+    // Equalities first, then the inequalities (the multipliers in that order, as y).
+    let sol = crate::qp::ipm::solve(
+        None,
+        &q,
+        &a.rows(ne, nrow - ne).into_owned(),
+        &b.rows(ne, nrow - ne).into_owned(),
+        &a.rows(0, ne).into_owned(),
+        &b.rows(0, ne).into_owned(),
+        1e-10,
+        400,
+    )
+    .ok()?;
+    let x = sol.x.as_slice();
+    let y: Vec<f64> = sol.y.iter().chain(sol.z.iter()).copied().collect();
     let bscale = b.iter().fold(1.0f64, |m, v| m.max(v.abs()));
     let total: f64 = x[nz..].iter().map(|v| v.max(0.0)).sum();
     if total <= CONFLICT_VIOLATION_RTOL * bscale {
