@@ -297,7 +297,7 @@ pub fn json(problem: &Problem, an: &Analysis, qp: &ParametricQp) -> Value {
     json_of(problem, an, qp, &extras(problem, an, qp))
 }
 
-/// [`json`] and [`text_verdict`] of one spec, baking and sampling its closed loop once
+/// [`json()`] and [`text_verdict`] of one spec, baking and sampling its closed loop once
 /// for both (what `check` computes is the costly part for long horizons).
 pub fn json_and_text(
     problem: &Problem,
