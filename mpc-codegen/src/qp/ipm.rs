@@ -151,6 +151,11 @@ struct Normal {
 /// (None past `1e-6` times m's largest diagonal entry: near the optimum `A'DA` spans
 /// many orders of magnitude and its rounding error grows with its largest entries).
 fn chol_reg(m: &DMatrix<f64>, base: f64) -> Option<nalgebra::Cholesky<f64, nalgebra::Dyn>> {
+    // Non-finite data (e.g. A'DA overflowing as slacks reach zero) never factors: without
+    // this guard an infinite cap would let δ grow for ever.
+    if !base.is_finite() || m.iter().any(|v| !v.is_finite()) {
+        return None;
+    }
     let cap = 1e-6 * m.diagonal().amax().max(base);
     let mut reg = REG * base;
     loop {
@@ -162,7 +167,7 @@ fn chol_reg(m: &DMatrix<f64>, base: f64) -> Option<nalgebra::Cholesky<f64, nalge
             return Some(c);
         }
         reg *= 100.0;
-        if reg > cap {
+        if !(reg <= cap) || !reg.is_finite() {
             return None;
         }
     }
@@ -406,5 +411,19 @@ mod tests {
             "{}",
             s.x
         );
+    }
+
+    /// Overflowing or NaN normal equations are refused, not retried for ever (the
+    /// differential test's random terminal sets hung here before the guard).
+    #[test]
+    fn non_finite_normal_equations_are_refused() {
+        for bad in [f64::INFINITY, f64::NAN] {
+            let mut m = DMatrix::<f64>::identity(3, 3);
+            m[(1, 1)] = bad;
+            assert!(super::chol_reg(&m, 1.0).is_none());
+        }
+        let m = DMatrix::<f64>::identity(3, 3);
+        assert!(super::chol_reg(&m, f64::INFINITY).is_none());
+        assert!(super::chol_reg(&m, 1.0).is_some());
     }
 }
