@@ -167,7 +167,9 @@ fn chol_reg(m: &DMatrix<f64>, base: f64) -> Option<nalgebra::Cholesky<f64, nalge
             return Some(c);
         }
         reg *= 100.0;
-        if !(reg <= cap) || !reg.is_finite() {
+        // False when `cap` is NaN, so non-finite data stops here too.
+        let within_cap = reg <= cap;
+        if !within_cap || !reg.is_finite() {
             return None;
         }
     }
