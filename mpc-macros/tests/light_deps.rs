@@ -1,7 +1,8 @@
 //! `mpc!` and the build-script API must stay light: neither `mpc-macros` nor a build
 //! script's `mpc-codegen` (default features off) may depend on Clarabel (the reference
-//! engine's solver, with its proc-macro dependencies), clap, tera or plotters. Checked on
-//! the resolved dependency trees (`cargo tree`, offline, from the lock file).
+//! engine's solver, with its proc-macro dependencies), clap, tera, plotters, or nalgebra's
+//! `std` extras (simba's SIMD types in `wide`, and `matrixmultiply`). Checked on the
+//! resolved dependency trees (`cargo tree`, offline, from the lock file).
 
 use std::process::Command;
 
@@ -37,7 +38,14 @@ fn tree(package: &str, edges: &str, extra: &[&str]) -> Vec<String> {
     names
 }
 
-const HEAVY: [&str; 4] = ["clarabel", "clap", "tera", "plotters"];
+const HEAVY: [&str; 6] = [
+    "clarabel",
+    "clap",
+    "tera",
+    "plotters",
+    "wide",
+    "matrixmultiply",
+];
 
 fn assert_light(what: &str, names: &[String]) {
     // The tree is real: the generator's own dependencies are in it.
@@ -71,4 +79,40 @@ fn the_command_line_keeps_the_reference_engine() {
     // The check above can fail: with its default features mpc-codegen has Clarabel.
     let names = tree("mpc-codegen", "normal", &[]);
     assert!(names.iter().any(|n| n == "clarabel"), "{names:?}");
+}
+
+#[test]
+fn no_package_turns_on_nalgebras_std() {
+    // With `std`, nalgebra multiplies large matrices with matrixmultiply, whose kernels are
+    // chosen at run time (FMA or not) and sum in another order: the baked numbers would then
+    // depend on which packages a build includes and on the machine. Cargo unifies features
+    // over a build, so one package asking for `std` would change `mpc-gen`'s bits but not
+    // `mpc!`'s. Every package of the workspace is checked.
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let out = Command::new(cargo)
+        .args([
+            "tree",
+            "--offline",
+            "--workspace",
+            "--all-targets",
+            "-e",
+            "all,features",
+            "-i",
+            "nalgebra",
+        ])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("cannot run cargo tree");
+    assert!(
+        out.status.success(),
+        "cargo tree -i nalgebra failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    // The tree is real: nalgebra's features are listed.
+    assert!(text.contains("nalgebra feature \"alloc\""), "{text}");
+    assert!(
+        !text.contains("nalgebra feature \"std\""),
+        "a package turns on nalgebra's std:\n{text}"
+    );
 }
