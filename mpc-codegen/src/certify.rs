@@ -58,6 +58,17 @@ pub const DEFAULT_MAX_REGIONS: usize = 200_000;
 /// Default limit on the time spent, in seconds (`--max-seconds`).
 pub const DEFAULT_MAX_SECONDS: f64 = 600.0;
 
+/// Default number of points of Θ replayed through the routine when a limit stops the
+/// exploration ([`Options::samples`]).
+pub const DEFAULT_SAMPLES: usize = 20_000;
+
+/// The share of `max_seconds` kept for those replays (at most [`SAMPLE_MAX_SECONDS`]):
+/// the exploration stops that much earlier.
+const SAMPLE_SHARE: f64 = 0.05;
+
+/// See [`SAMPLE_SHARE`].
+const SAMPLE_MAX_SECONDS: f64 = 5.0;
+
 /// A coefficient vector below this (relative to the size of the functions compared) is
 /// zero: the comparison is decided by its constant alone.
 const DEGENERATE: f64 = 1e-10;
@@ -107,6 +118,12 @@ pub struct Options {
     /// the certificate then has the one region the point lies in (for tests and
     /// diagnosis: the model's path at a point, to compare with the routine's).
     pub point: Option<Vec<f64>>,
+    /// When a limit stops the exploration: replay up to this many points of Θ through
+    /// the routine (a third uniform, a third corners of Θ, a third moves from the
+    /// worst point so far) in the time kept for it ([`SAMPLE_SHARE`]), and raise the
+    /// lower bound to the largest count found (attained at its point, by
+    /// construction). 0: none, and no time kept.
+    pub samples: usize,
 }
 
 impl Default for Options {
@@ -118,6 +135,7 @@ impl Default for Options {
             rule: PivotRule::MostViolated,
             keep_regions: false,
             point: None,
+            samples: DEFAULT_SAMPLES,
         }
     }
 }
@@ -193,6 +211,19 @@ pub struct Certificate {
     pub per_step_iterations: usize,
     /// The Cortex-M4F instruction estimate of that worst step ([`per_step_bound`]).
     pub per_step_m4f_instructions: f64,
+    /// Free parameters explored (entries of θ that enter the routine and whose box is
+    /// not a point).
+    pub dimension: usize,
+    /// The rank of the routine's data map on them (d_m restricted to the free entries,
+    /// scaled): the number of directions of Θ the routine can tell apart.
+    pub rank: usize,
+    /// Points replayed after a limit stopped the exploration ([`Options::samples`]).
+    pub sampled: usize,
+    /// The largest iteration count among them.
+    pub sampled_max: usize,
+    /// Whether `max_iterations` (a lower bound then) comes from those replays rather
+    /// than from the exploration.
+    pub bound_from_samples: bool,
 }
 
 /// Builds Θ from the spec (REFERENCE §7): x from `certify.x`, else the state bounds;
@@ -336,29 +367,42 @@ enum Cond {
 
 /// `f <= 0` (or `f < 0` when `strict`: differs only when f is constant).
 fn le0(f: &Aff, strict: bool, scale: f64) -> Cond {
+    le0_signed(f.as_slice(), 1.0, strict, scale)
+}
+
+/// [`le0`] of `sign · f` (sign ±1), without forming `sign · f`: the exploration makes
+/// millions of these conditions and most are decided on the box, so the normal is
+/// only allocated for a half-space kept.
+fn le0_signed(f: &[f64], sign: f64, strict: bool, scale: f64) -> Cond {
     let nf = f.len() - 1;
-    let a = f.rows(0, nf).into_owned();
-    let c = f[nf];
-    let nrm = a.norm();
+    let c = sign * f[nf];
+    let (mut n2, mut l1) = (0.0, 0.0);
+    for v in &f[..nf] {
+        n2 += v * v;
+        l1 += v.abs();
+    }
+    let nrm = n2.sqrt();
     let tiny = DEGENERATE * scale.max(1.0);
     if nrm <= tiny {
         let holds = if strict { c < -tiny } else { c <= tiny };
         return if holds { Cond::True } else { Cond::False };
     }
     // Over the box φ ∈ [-1, 1]^nf.
-    let l1: f64 = a.iter().map(|v| v.abs()).sum();
     if c + l1 <= 0.0 {
         return Cond::True;
     }
     if c - l1 > 0.0 {
         return Cond::False;
     }
-    Cond::Half(a / nrm, -c / nrm)
+    Cond::Half(
+        DVector::from_iterator(nf, f[..nf].iter().map(|v| sign * v / nrm)),
+        -c / nrm,
+    )
 }
 
 /// `f > 0` (strict) or `f >= 0`.
 fn gt0(f: &Aff, strict: bool, scale: f64) -> Cond {
-    le0(&(-f), strict, scale)
+    le0_signed(f.as_slice(), -1.0, strict, scale)
 }
 
 /// The largest value of the affine `f` over the box `[lo, hi]`.
@@ -441,14 +485,30 @@ struct Chunk {
 }
 
 impl Chunk {
-    /// Every row of the chain, flat.
+    /// Every row of the chain, flat, the oldest first: a child's rows are its parent's,
+    /// numbered as in the parent, then its own (so the parent's basis holds as it is,
+    /// and the children of one split share one buffer of the parent's rows).
     fn gather(&self, out: &mut Vec<f64>) {
+        let mut chain = Vec::new();
         let mut c = Some(self);
         while let Some(ch) = c {
-            out.extend_from_slice(&ch.rows);
+            chain.push(ch);
             c = ch.parent.as_deref();
         }
+        for ch in chain.iter().rev() {
+            out.extend_from_slice(&ch.rows);
+        }
     }
+}
+
+/// A start for [`dual_simplex`]: an optimal basis of the region's Chebyshev LP (rows
+/// numbered as [`Chunk::gather`] gives them) and, when known, the inverse of its
+/// matrix (a child starts from its parent's basis: the inverse holds as it is) with the
+/// number of rank-one updates since it was last inverted afresh.
+struct Warm {
+    rows: Vec<BRow>,
+    inv: Option<DMatrix<f64>>,
+    since: usize,
 }
 
 #[derive(Clone)]
@@ -464,9 +524,8 @@ struct Node {
     hi: std::rc::Rc<Vec<f64>>,
     center: DVector<f64>,
     radius: f64,
-    /// An optimal basis of the region's Chebyshev LP ([`cheb_dual`]; rows numbered as
-    /// `halves` gathers them), when known.
-    basis: Option<std::rc::Rc<Vec<BRow>>>,
+    /// An optimal basis of the region's Chebyshev LP ([`cheb_dual`]), when known.
+    basis: Option<std::rc::Rc<Warm>>,
     act: Vec<usize>,
     /// Multipliers by position: k rows of nf + 1.
     lam: DMatrix<f64>,
@@ -608,23 +667,30 @@ impl Explorer<'_> {
         &mut self,
         halves: &[f64],
         x0: &DVector<f64>,
-        basis: Option<&[BRow]>,
-    ) -> Option<(DVector<f64>, f64, Option<Vec<BRow>>)> {
+        basis: Option<&Warm>,
+    ) -> Option<(DVector<f64>, f64, Option<Warm>)> {
         self.lps += 1;
         self.prof.cheb += 1;
         let nf = self.model.nf;
         if !self.prof.primal_only {
             let t = Instant::now();
-            let start = basis.map_or_else(|| root_basis(nf), <[BRow]>::to_vec);
-            let got = cheb_dual(halves, nf, start);
+            let got = match basis {
+                Some(w) => cheb_dual(halves, nf, w.rows.clone(), w.inv.as_ref(), w.since),
+                None => cheb_dual(halves, nf, root_basis(nf), None, 0),
+            };
             self.prof.dual_s += t.elapsed().as_secs_f64();
             match got {
-                Ok((c, r, bs, its, excess)) => {
-                    self.prof.dual_pivots += its;
-                    if r < 0.0 || excess <= DUAL_TOL * 10.0 {
+                Ok(o) => {
+                    self.prof.dual_pivots += o.pivots;
+                    if o.r < 0.0 || o.excess <= DUAL_TOL * 10.0 {
                         // (An upper bound below zero: empty; else an optimum, its
                         // ball shrunk by the excess lies in the region.)
-                        return Some((c, r - excess, Some(bs)));
+                        let warm = Warm {
+                            rows: o.basis,
+                            inv: Some(o.inv),
+                            since: o.since,
+                        };
+                        return Some((o.x, o.r - o.excess, Some(warm)));
                     }
                     self.prof.dual_fail[DualFail::Excess as usize] += 1;
                 }
@@ -723,14 +789,22 @@ impl Explorer<'_> {
                 renum.push(None);
             }
         }
+        // (The basis's rows keep their order: its inverse holds.)
         child.basis = child.basis.as_ref().and_then(|b| {
-            b.iter()
+            b.rows
+                .iter()
                 .map(|r| match r {
                     BRow::H(i) => renum.get(*i).copied().flatten().map(BRow::H),
                     BRow::B(j) => Some(BRow::B(*j)),
                 })
                 .collect::<Option<Vec<_>>>()
-                .map(std::rc::Rc::new)
+                .map(|rows| {
+                    std::rc::Rc::new(Warm {
+                        rows,
+                        inv: b.inv.clone(),
+                        since: b.since,
+                    })
+                })
         });
         child.nh = rows.len() / st;
         child.nh_compact = child.nh;
@@ -834,7 +908,7 @@ impl Explorer<'_> {
             })
             .collect();
         let single = live.len() == 1;
-        let mut parent_rows: Option<Vec<f64>> = None;
+        let mut parent_rows: Option<(Vec<f64>, usize)> = None;
         for (hs, tag) in live {
             let mut child = node.clone();
             if single {
@@ -861,48 +935,41 @@ impl Explorer<'_> {
                 flat.extend(a.iter());
                 flat.push(*b);
             }
-            child.halves = Some(std::rc::Rc::new(Chunk {
-                parent: node.halves.clone(),
-                rows: flat.clone(),
-            }));
             child.nh = node.nh + hs.len();
-            // The parent's basis, its half-spaces now after the new ones.
-            let nn = hs.len();
-            child.basis = node.basis.as_ref().map(|b| {
-                std::rc::Rc::new(
-                    b.iter()
-                        .map(|r| match r {
-                            BRow::H(i) => BRow::H(i + nn),
-                            BRow::B(j) => BRow::B(*j),
-                        })
-                        .collect(),
-                )
-            });
+            // (The parent's basis holds as it is: its rows keep their numbers.)
             if keep_part {
                 child.radius = r0;
                 self.prof.kept_part += 1;
             } else if !ball_in {
-                let pr = parent_rows.get_or_insert_with(|| {
+                // The parent's rows once per split, each child's own after them.
+                let (all, np) = parent_rows.get_or_insert_with(|| {
                     let mut v = Vec::new();
                     if let Some(h) = &node.halves {
                         h.gather(&mut v);
                     }
-                    v
+                    let np = v.len();
+                    (v, np)
                 });
-                let mut all = flat;
-                all.extend_from_slice(pr);
+                all.truncate(*np);
+                all.extend_from_slice(&flat);
                 let mut x0 = node.center.clone().insert_row(node.center.len(), 0.0);
                 x0[node.center.len()] = r0;
-                match self.chebyshev(&all, &x0, child.basis.as_deref().map(|b| &b[..])) {
+                match self.chebyshev(all, &x0, node.basis.as_deref()) {
                     Some((c, r, bs)) if r >= MIN_RADIUS => {
                         child.center = c;
                         child.radius = r;
                         child.basis = bs.map(std::rc::Rc::new);
+                        child.halves = Some(std::rc::Rc::new(Chunk {
+                            parent: node.halves.clone(),
+                            rows: flat,
+                        }));
                         if child.nh - child.nh_compact
                             > self.prof.compact_every * (self.model.nf + 1)
                         {
-                            self.compact(&mut child, &all);
+                            self.compact(&mut child, all);
                         }
+                        out.push((child, tag));
+                        continue;
                     }
                     Some((_, r, _)) if r > 0.0 => {
                         self.slivers += 1;
@@ -911,6 +978,10 @@ impl Explorer<'_> {
                     _ => continue,
                 }
             }
+            child.halves = Some(std::rc::Rc::new(Chunk {
+                parent: node.halves.clone(),
+                rows: flat,
+            }));
             out.push((child, tag));
         }
         out
@@ -959,7 +1030,7 @@ fn advance(ex: &mut Explorer, mut node: Node) -> Step {
                 };
                 let f = row_of(&lam_star, p);
                 let sc = size(&f);
-                let neg = gt0(&(-&f), true, sc);
+                let neg = le0(&f, true, sc);
                 let nonneg = gt0(&f, false, sc);
                 let mut kids = Vec::new();
                 for (conds, leave) in [(vec![neg], true), (vec![nonneg], false)] {
@@ -1044,7 +1115,7 @@ fn advance(ex: &mut Explorer, mut node: Node) -> Step {
                         ));
                         for &p in &cand {
                             let fp = row_of(&ls, p);
-                            let mut conds = vec![gt0(&(-&fp), true, size(&fp))];
+                            let mut conds = vec![le0(&fp, true, size(&fp))];
                             let rp = ratio(p);
                             for &q in &cand {
                                 if q == p {
@@ -1331,7 +1402,14 @@ pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate 
         max_iter: baked.max_iter,
         rule: opts.rule,
     };
-    let deadline = t0 + std::time::Duration::from_secs_f64(opts.max_seconds.clamp(0.0, 1e7));
+    let max_s = opts.max_seconds.clamp(0.0, 1e7);
+    let sample_s = if opts.samples > 0 && opts.point.is_none() {
+        (SAMPLE_SHARE * max_s).min(SAMPLE_MAX_SECONDS)
+    } else {
+        0.0
+    };
+    let deadline = t0 + std::time::Duration::from_secs_f64(max_s - sample_s);
+    let end = t0 + std::time::Duration::from_secs_f64(max_s);
     let mut ex = Explorer {
         model: &model,
         deadline,
@@ -1381,6 +1459,11 @@ pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate 
         model_warnings: 0,
         per_step_iterations: 0,
         per_step_m4f_instructions: 0.0,
+        dimension: nf,
+        rank: crate::analysis::numerical_rank(&model.d.columns(0, nf).into_owned()),
+        sampled: 0,
+        sampled_max: 0,
+        bound_from_samples: false,
     };
     if nrow == 0 {
         cert.seconds = t0.elapsed().as_secs_f64();
@@ -1408,7 +1491,11 @@ pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate 
         hi: std::rc::Rc::new(vec![1.0; nf]),
         center: DVector::zeros(nf),
         radius: 1.0,
-        basis: Some(std::rc::Rc::new(root_basis(nf))),
+        basis: Some(std::rc::Rc::new(Warm {
+            rows: root_basis(nf),
+            inv: None,
+            since: 0,
+        })),
         act,
         lam: DMatrix::zeros(k, nf + 1),
         partial: None,
@@ -1476,6 +1563,64 @@ pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate 
         cert.max_iterations = lower.0;
         cert.worst_theta = lower.2;
     }
+    if !cert.complete && sample_s > 0.0 {
+        let to_phi = |th: &[f64]| -> Vec<f64> {
+            free.iter()
+                .map(|&i| ((th[i] - center[i]) / half[i]).clamp(-1.0, 1.0))
+                .collect()
+        };
+        let mut rng = SplitMix(0x5eed_ce27_1f1e_d00d);
+        let mut best_phi = to_phi(&cert.worst_theta);
+        let mut best_upd = 0;
+        for s in 0..opts.samples {
+            if Instant::now() > end {
+                break;
+            }
+            let phi: Vec<f64> = match s % 3 {
+                0 => (0..nf).map(|_| 2.0 * rng.unit() - 1.0).collect(),
+                1 => (0..nf)
+                    .map(|_| if rng.unit() < 0.5 { -1.0 } else { 1.0 })
+                    .collect(),
+                _ => best_phi
+                    .iter()
+                    .map(|v| {
+                        let u = rng.unit();
+                        if u < 0.1 {
+                            if rng.unit() < 0.5 { -1.0 } else { 1.0 }
+                        } else if u < 0.25 {
+                            2.0 * rng.unit() - 1.0
+                        } else if u < 0.5 {
+                            (v + 0.1 * (2.0 * rng.unit() - 1.0)).clamp(-1.0, 1.0)
+                        } else {
+                            *v
+                        }
+                    })
+                    .collect(),
+            };
+            let th = to_theta(&DVector::from_vec(phi.clone()));
+            let (_, it, upd) = replay(baked, &th);
+            let it = it as usize;
+            cert.sampled += 1;
+            if it > cert.sampled_max || (it == cert.sampled_max && s % 3 == 2) {
+                best_phi = phi;
+            }
+            if it > cert.sampled_max {
+                cert.sampled_max = it;
+                if it > cert.max_iterations {
+                    cert.max_iterations = it;
+                    cert.worst_theta = th.clone();
+                    cert.bound_from_samples = true;
+                }
+            }
+            if upd > best_upd {
+                best_upd = upd;
+                if upd > cert.max_updates {
+                    cert.max_updates = upd;
+                    cert.worst_updates_theta = th;
+                }
+            }
+        }
+    }
     if ex.prof.on {
         let p = &ex.prof;
         eprintln!(
@@ -1504,6 +1649,21 @@ pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate 
     cert
 }
 
+/// A small deterministic generator (SplitMix64) for the replays of [`certify_box`].
+struct SplitMix(u64);
+
+impl SplitMix {
+    /// Uniform in [0, 1).
+    fn unit(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^= z >> 31;
+        (z >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
 /// Seconds the certification of `codegen.iteration_bound: certified` may take at
 /// generation before it gives up (the spec is then rejected).
 pub const BAKE_MAX_SECONDS: f64 = 120.0;
@@ -1524,6 +1684,7 @@ pub fn certified_cold_count(
     })?;
     let opts = Options {
         max_seconds: BAKE_MAX_SECONDS,
+        samples: 0,
         ..Options::default()
     };
     let cert = certify_box(baked, &bx, &opts);
@@ -1649,6 +1810,11 @@ pub fn json(compiled: &Compiled, cert: &Certificate) -> serde_json::Value {
         "regions": cert.regions,
         "regions_open": cert.open,
         "regions_lower_bound": cert.regions + cert.open,
+        "parameter_dimension": cert.dimension,
+        "parameter_rank": cert.rank,
+        "sampled_points": cert.sampled,
+        "sampled_max_iterations": cert.sampled_max,
+        "lower_bound_from": if cert.complete { "complete" } else if cert.bound_from_samples { "samples" } else { "exploration" },
         "seconds": cert.seconds,
         "lps": cert.lps,
         "lp_fallbacks": cert.lp_fallbacks,
@@ -1705,6 +1871,24 @@ pub fn text(compiled: &Compiled, cert: &Certificate) -> String {
         cert.slivers,
         MIN_RADIUS
     );
+    let _ = writeln!(
+        o,
+        "  parameters:     {} free, the routine's data of rank {} in them",
+        cert.dimension, cert.rank
+    );
+    if cert.sampled > 0 {
+        let _ = writeln!(
+            o,
+            "  replayed:       {} points of Θ after the limit, at most {} iterations{}",
+            cert.sampled,
+            cert.sampled_max,
+            if cert.bound_from_samples {
+                " (the lower bound above is one of them)"
+            } else {
+                ""
+            }
+        );
+    }
     let _ = writeln!(o, "  time:           {:.2} s", cert.seconds);
     if !cert.complete {
         let _ = writeln!(
@@ -1791,14 +1975,30 @@ const DUAL_TOL: f64 = 1e-11;
 /// only adds half-spaces, so it stays dual feasible, and the few added rows that
 /// cut the parent's ball take a few pivots). Each iterate's r is an upper bound on
 /// the optimum, so the method stops as soon as it is negative (the region is empty).
-/// Returns (φ, r, basis, pivots, the vertex's excess over the rows: 0 when stopped
-/// at a negative bound).
-fn cheb_dual(hs: &[f64], nf: usize, basis: Vec<BRow>) -> Result<DualOut, DualFail> {
-    dual_simplex(hs, nf, basis)
+/// Returns the vertex, its basis and the basis's inverse, the pivots and the vertex's
+/// excess over the rows (0 when stopped at a negative bound). `inv` is the inverse of
+/// `basis`'s matrix when known (`since`: its rank-one updates since it was inverted
+/// afresh), else it is inverted here.
+fn cheb_dual(
+    hs: &[f64],
+    nf: usize,
+    basis: Vec<BRow>,
+    inv: Option<&DMatrix<f64>>,
+    since: usize,
+) -> Result<DualOut, DualFail> {
+    dual_simplex(hs, nf, basis, inv, since)
 }
 
-/// What [`cheb_dual`] returns: (φ, r, basis, pivots, excess).
-type DualOut = (DVector<f64>, f64, Vec<BRow>, usize, f64);
+/// What [`cheb_dual`] returns.
+struct DualOut {
+    x: DVector<f64>,
+    r: f64,
+    basis: Vec<BRow>,
+    inv: DMatrix<f64>,
+    since: usize,
+    pivots: usize,
+    excess: f64,
+}
 
 /// Pivots of [`dual_simplex`] between two inversions of its basis (rank-one updates
 /// between, every residual checked).
@@ -1808,15 +2008,19 @@ const REFRESH: usize = 16;
 /// dual certificate is checked: `A_Bᵀ y = e_r`, `y >= 0` to rounding). The row
 /// entering is the most violated one (the first violated after many pivots, against
 /// cycling), the one leaving by Harris's ratio test.
-fn dual_simplex(hs: &[f64], nf: usize, mut basis: Vec<BRow>) -> Result<DualOut, DualFail> {
+fn dual_simplex(
+    hs: &[f64],
+    nf: usize,
+    mut basis: Vec<BRow>,
+    inv: Option<&DMatrix<f64>>,
+    since0: usize,
+) -> Result<DualOut, DualFail> {
     let n = nf + 1;
     if nf == 0 || basis.len() != n {
         return Err(DualFail::Basis);
     }
     let st = n;
     let h = hs.len() / st;
-    let full = DMatrix::from_row_slice(h, st, hs);
-    let amat = full.columns(0, nf);
     let mut cvec = DVector::zeros(n);
     cvec[nf] = 1.0;
     let nbox = 2 * nf;
@@ -1855,19 +2059,21 @@ fn dual_simplex(hs: &[f64], nf: usize, mut basis: Vec<BRow>) -> Result<DualOut, 
         bm.set_row(q, &v.transpose());
         bb[q] = b;
     }
-    let mut binv = bm.clone().try_inverse().ok_or(DualFail::Singular)?;
-    // Pivots since `binv` was last inverted afresh (between, rank-one updates).
-    let mut since = 0;
+    // Pivots since `binv` was last inverted afresh (between, rank-one updates; a
+    // warm inverse counts as updated: a residual then inverts afresh, no failure).
+    let (mut binv, mut since) = match inv {
+        Some(m) if m.nrows() == n && m.ncols() == n => (m.clone(), since0.max(1)),
+        _ => (bm.clone().try_inverse().ok_or(DualFail::Singular)?, 0),
+    };
+    let mut viol = vec![0.0; h];
     for it in 0..budget {
         let (x, y) = loop {
             let x = &binv * &bb;
             // The multipliers y = A_B⁻ᵀ c.
-            let y: DVector<f64> = binv.transpose() * &cvec;
+            let y: DVector<f64> = binv.tr_mul(&cvec);
             // The dual certificate and the vertex must hold to rounding, else the
             // bound is not trusted (after an update: inverted afresh first).
-            let res = (bm.transpose() * &y - &cvec)
-                .amax()
-                .max((&bm * &x - &bb).amax());
+            let res = (bm.tr_mul(&y) - &cvec).amax().max((&bm * &x - &bb).amax());
             if res <= 1e-9 {
                 break (x, y);
             }
@@ -1882,12 +2088,26 @@ fn dual_simplex(hs: &[f64], nf: usize, mut basis: Vec<BRow>) -> Result<DualOut, 
         }
         let r = x[nf];
         if r < -1e-8 {
-            return Ok((x.rows(0, nf).into_owned(), r, basis, it, 0.0));
+            return Ok(DualOut {
+                x: x.rows(0, nf).into_owned(),
+                r,
+                basis,
+                inv: binv,
+                since,
+                pivots: it,
+                excess: 0.0,
+            });
         }
         // The entering row: the most violated (or the first, against cycling).
         let bland = it > 10 * n;
         let xf = x.rows(0, nf);
-        let viol: DVector<f64> = amat * xf - full.column(nf) + DVector::from_element(h, r);
+        for (i, rw) in hs.chunks_exact(st).enumerate() {
+            let mut acc = 0.0;
+            for k in 0..nf {
+                acc += rw[k] * xf[k];
+            }
+            viol[i] = acc - rw[nf] + r;
+        }
         let mut enter: Option<(BRow, f64)> = None;
         let mut consider = |cand: BRow, v: f64, idx: usize| {
             if v > DUAL_TOL && !in_b[idx] {
@@ -1913,13 +2133,21 @@ fn dual_simplex(hs: &[f64], nf: usize, mut basis: Vec<BRow>) -> Result<DualOut, 
             for k in 0..nf {
                 excess = excess.max(xf[k].abs() + r - 1.0);
             }
-            return Ok((xf.into_owned(), r, basis, it, excess));
+            return Ok(DualOut {
+                x: xf.into_owned(),
+                r,
+                basis,
+                inv: binv,
+                since,
+                pivots: it,
+                excess,
+            });
         };
         // Harris's two passes: the largest step any row allows with its multiplier
         // relaxed by DUAL_TOL, then of the rows within it the largest pivot (a tiny
         // pivot would leave a nearly singular basis).
-        let (ae, _) = row(e);
-        let d = binv.transpose() * &ae;
+        let (ae, be) = row(e);
+        let d = binv.tr_mul(&ae);
         let piv = 1e-9 * d.amax().max(1.0);
         let mut tmax = f64::INFINITY;
         for q in 0..n {
@@ -1939,7 +2167,6 @@ fn dual_simplex(hs: &[f64], nf: usize, mut basis: Vec<BRow>) -> Result<DualOut, 
         basis[q] = e;
         // Row q of A_B becomes a_e: A⁻¹ loses (A⁻¹ e_q)(d - e_q)ᵀ / d_q (a_qᵀ A⁻¹ =
         // e_qᵀ, a_eᵀ A⁻¹ = dᵀ), inverted afresh every REFRESH pivots.
-        let (ae, be) = row(e);
         bm.set_row(q, &ae.transpose());
         bb[q] = be;
         since += 1;
@@ -2148,4 +2375,169 @@ fn lp_active_set_x(
         }
     }
     stop(&x, LpExit::Budget, budget)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::rc::Rc;
+
+    /// The double integrator of `tests/certify.rs` (239 regions, 9 iterations).
+    const DI: &str = "\
+name: di_cert
+A: [[1.0, 1.0], [0.0, 1.0]]
+B: [[0.5], [1.0]]
+C: [[1.0, 0.0]]
+Q: 1.0
+R: 0.1
+S: 0.05
+N: 6
+constraints:
+  u: {min: [-1.0], max: [1.0]}
+  x: {min: [-8.0, -2.0], max: [8.0, 2.0]}
+";
+
+    fn di() -> (Compiled, Baked, ParamBox) {
+        let c = crate::pipeline::compile_bytes(DI.as_bytes()).expect("compiles");
+        let b = crate::bake::bake(&c.qp, &c.problem).expect("bakes");
+        let bx = param_box(&c, &b).expect("a box");
+        (c, b, bx)
+    }
+
+    #[test]
+    fn chunks_gather_the_parents_rows_first() {
+        let root = Rc::new(Chunk {
+            parent: None,
+            rows: vec![1.0, 2.0],
+        });
+        let mid = Rc::new(Chunk {
+            parent: Some(root),
+            rows: vec![3.0, 4.0],
+        });
+        let leaf = Chunk {
+            parent: Some(mid),
+            rows: vec![5.0, 6.0],
+        };
+        let mut v = Vec::new();
+        leaf.gather(&mut v);
+        assert_eq!(v, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
+    }
+
+    /// Random unit half-spaces `a·φ <= b` around the origin, flat.
+    fn halves(rng: &mut SplitMix, nf: usize, count: usize) -> Vec<f64> {
+        let mut out = Vec::new();
+        for _ in 0..count {
+            let a: Vec<f64> = (0..nf).map(|_| 2.0 * rng.unit() - 1.0).collect();
+            let n = a.iter().map(|v| v * v).sum::<f64>().sqrt();
+            out.extend(a.iter().map(|v| v / n));
+            out.push(0.05 + 0.6 * rng.unit());
+        }
+        out
+    }
+
+    /// A child's LP from its parent's basis and inverse (the warm start of
+    /// [`dual_simplex`]) finds the optimum of a cold start and of the primal method,
+    /// and a wrong inverse handed to it is caught by the residual check and inverted
+    /// afresh, not trusted.
+    #[test]
+    fn the_dual_simplex_from_the_parents_inverse_finds_the_cold_optimum() {
+        let mut rng = SplitMix(7);
+        for trial in 0..40 {
+            let nf = 2 + trial % 5;
+            let parent = halves(&mut rng, nf, 3 + trial % 7);
+            let p = dual_simplex(&parent, nf, root_basis(nf), None, 0).expect("parent");
+            assert!(p.r > 0.0 && p.excess <= 10.0 * DUAL_TOL, "{trial}");
+            let mut child = parent.clone();
+            child.extend(halves(&mut rng, nf, 1 + trial % 3));
+            let warm =
+                dual_simplex(&child, nf, p.basis.clone(), Some(&p.inv), p.since).expect("warm");
+            let cold = dual_simplex(&child, nf, root_basis(nf), None, 0).expect("cold");
+            let bad = &p.inv * 1.5;
+            let wrong =
+                dual_simplex(&child, nf, p.basis.clone(), Some(&bad), 0).expect("re-inverted");
+            let mut x0 = DVector::zeros(nf + 1);
+            x0[nf] = child.chunks(nf + 1).map(|r| r[nf]).fold(1.0, f64::min);
+            let (_, rp, exit, _) = cheb_active_set_x(&child, &x0);
+            assert_eq!(exit, LpExit::Optimal, "{trial}");
+            for (what, o) in [("warm", &warm), ("cold", &cold), ("wrong inverse", &wrong)] {
+                // (Every half-space holds the origin with room: the child is not empty.)
+                assert!((o.r - rp).abs() < 1e-8, "{trial} {what}: {} vs {rp}", o.r);
+                let n = nf + 1;
+                let bm = DMatrix::from_fn(n, n, |q, k| match o.basis[q] {
+                    _ if k == nf => 1.0,
+                    BRow::H(i) => child[i * n + k],
+                    BRow::B(j) if j / 2 == k => {
+                        if j % 2 == 0 {
+                            1.0
+                        } else {
+                            -1.0
+                        }
+                    }
+                    BRow::B(_) => 0.0,
+                });
+                assert!(
+                    (&bm * &o.inv - DMatrix::identity(n, n)).amax() < 1e-8,
+                    "{trial} {what}: the inverse returned is the basis's"
+                );
+            }
+        }
+    }
+
+    /// When a limit stops the exploration, replayed points of Θ raise the lower bound
+    /// to a count attained where reported, never above the complete certificate.
+    #[test]
+    fn a_stopped_exploration_raises_its_lower_bound_by_replays() {
+        let (_, b, bx) = di();
+        let full = certify_box(&b, &bx, &Options::default());
+        assert!(full.complete);
+        assert_eq!(full.sampled, 0, "a complete certificate replays nothing");
+        let stopped = Options {
+            max_regions: 2,
+            ..Options::default()
+        };
+        let none = certify_box(
+            &b,
+            &bx,
+            &Options {
+                samples: 0,
+                ..stopped.clone()
+            },
+        );
+        let part = certify_box(&b, &bx, &stopped);
+        assert!(!part.complete && !none.complete);
+        assert_eq!(none.sampled, 0);
+        assert!(part.sampled > 0 && part.sampled <= DEFAULT_SAMPLES);
+        assert!(part.sampled_max <= full.max_iterations, "{part:?}");
+        assert!(part.max_iterations <= full.max_iterations);
+        assert!(part.bound_from_samples, "{part:?}");
+        assert!(part.max_iterations > none.max_iterations);
+        assert_eq!(part.max_iterations, part.sampled_max);
+        assert_eq!(
+            replay(&b, &part.worst_theta).1 as usize,
+            part.max_iterations,
+            "attained where reported"
+        );
+    }
+
+    #[test]
+    fn the_dimension_and_rank_of_the_free_parameters_are_reported() {
+        let (_, b, bx) = di();
+        let cert = certify_box(
+            &b,
+            &bx,
+            &Options {
+                max_regions: 1,
+                samples: 0,
+                ..Options::default()
+            },
+        );
+        let free: Vec<usize> = (0..bx.lo.len())
+            .filter(|i| bx.relevant[*i] && bx.hi[*i] > bx.lo[*i])
+            .collect();
+        assert_eq!(cert.dimension, free.len());
+        let dm = b.d_m_matrix();
+        let sub = DMatrix::from_fn(dm.nrows(), free.len(), |j, k| dm[(j, free[k])]);
+        assert_eq!(cert.rank, crate::analysis::numerical_rank(&sub));
+        assert!(cert.rank >= 1 && cert.rank <= cert.dimension);
+    }
 }
