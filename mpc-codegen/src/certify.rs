@@ -577,6 +577,10 @@ struct Profile {
     /// Dual simplex runs that failed (then the primal method ran), by [`DualFail`].
     dual_fail: [usize; 7],
     shown: usize,
+    /// Compactions, and the rows they saw and kept.
+    compactions: usize,
+    compact_rows_in: usize,
+    compact_rows_kept: usize,
 }
 
 struct Explorer<'a> {
@@ -808,6 +812,9 @@ impl Explorer<'_> {
         });
         child.nh = rows.len() / st;
         child.nh_compact = child.nh;
+        self.prof.compactions += 1;
+        self.prof.compact_rows_in += all.len() / st;
+        self.prof.compact_rows_kept += child.nh;
         child.halves = Some(std::rc::Rc::new(Chunk { parent: None, rows }));
         child.lo = std::rc::Rc::new(lo);
         child.hi = std::rc::Rc::new(hi);
@@ -1624,7 +1631,7 @@ pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate 
     if ex.prof.on {
         let p = &ex.prof;
         eprintln!(
-            "[certify profile] {:.2} s: {} regions, {} LPs ({} Chebyshev, {} children kept part of the parent's ball); dual simplex {:.2} s ({} pivots, failed {:?} (basis, singular, residual, negative multiplier, no leave, budget, excess)); box LPs of compactions {:.2} s; primal {:.2} s ({} iterations), failed {:?} (optimal, budget, singular, no block); {} by interior point in {:.2} s",
+            "[certify profile] {:.2} s: {} regions, {} LPs ({} Chebyshev, {} children kept part of the parent's ball); dual simplex {:.2} s ({} pivots, failed {:?} (basis, singular, residual, negative multiplier, no leave, budget, excess)); box LPs of compactions {:.2} s ({} compactions kept {} of {} rows); primal {:.2} s ({} iterations), failed {:?} (optimal, budget, singular, no block); {} by interior point in {:.2} s",
             t0.elapsed().as_secs_f64(),
             cert.regions,
             ex.lps,
@@ -1634,6 +1641,9 @@ pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate 
             p.dual_pivots,
             p.dual_fail,
             p.compact_s,
+            p.compactions,
+            p.compact_rows_kept,
+            p.compact_rows_in,
             p.lp_s - p.compact_s,
             p.lp_iters,
             p.fail,
@@ -2245,6 +2255,74 @@ enum LpExit {
     NoBlock,
 }
 
+/// The QR factors of a set of columns (up to n of length n), kept by modified
+/// Gram–Schmidt with one re-orthogonalisation as columns are appended: orthonormal
+/// `q` and upper triangular `r` (columns 0..k) with `[a_1 .. a_k] = Q R`.
+struct Mgs {
+    q: Vec<DVector<f64>>,
+    r: DMatrix<f64>,
+}
+
+impl Mgs {
+    fn new(n: usize) -> Self {
+        Mgs {
+            q: Vec::with_capacity(n),
+            r: DMatrix::zeros(n, n),
+        }
+    }
+
+    /// Appends the column `a`; false when it lies in the span of the others (a zero
+    /// diagonal of R: the working set is singular) or is not finite.
+    fn push(&mut self, a: &DVector<f64>) -> bool {
+        let k = self.q.len();
+        if k >= self.r.nrows() {
+            return false;
+        }
+        let mut v = a.clone();
+        for i in 0..k {
+            self.r[(i, k)] = 0.0;
+        }
+        for _ in 0..2 {
+            for (i, qi) in self.q.iter().enumerate() {
+                let d = qi.dot(&v);
+                self.r[(i, k)] += d;
+                v.axpy(-d, qi, 1.0);
+            }
+        }
+        let rho = v.norm();
+        self.r[(k, k)] = rho;
+        if !(rho > 0.0 && rho.is_finite()) {
+            return false;
+        }
+        self.q.push(v / rho);
+        true
+    }
+
+    /// The projection of `c` on the null space of the columns' transposes, and the
+    /// multipliers μ with `R μ = Qᵀ c` (None when R has a zero diagonal).
+    fn project(&self, c: &DVector<f64>) -> Option<(DVector<f64>, DVector<f64>)> {
+        let k = self.q.len();
+        let qc = DVector::from_fn(k, |i, _| self.q[i].dot(c));
+        let mut p = c.clone();
+        for (i, qi) in self.q.iter().enumerate() {
+            p.axpy(-qc[i], qi, 1.0);
+        }
+        let mut mu = qc;
+        for i in (0..k).rev() {
+            let mut s = mu[i];
+            for j in i + 1..k {
+                s -= self.r[(i, j)] * mu[j];
+            }
+            let d = self.r[(i, i)];
+            if d == 0.0 {
+                return None;
+            }
+            mu[i] = s / d;
+        }
+        Some((p, mu))
+    }
+}
+
 /// [`lp_active_set`] with the way it ended and the iterations it took.
 fn lp_active_set_x(
     hs: &[f64],
@@ -2306,26 +2384,15 @@ fn lp_active_set_x(
     // working set, no blocking row) it returns its iterate, not optimal.
     let stop = |x: &DVector<f64>, e: LpExit, it: usize| (x.rows(0, nf).into_owned(), x[nf], e, it);
     let budget = 50 * n + 100;
+    // The working rows' QR factors, updated as rows join (measured: the Householder
+    // QR afresh every iteration took about a sixth of an exploration's time).
+    let mut fac = Mgs::new(n);
     for it in 0..budget {
         // Projection of c on the null space of the working rows, and the multipliers.
         let k = work.len();
-        let (p, mu) = if k == 0 {
-            (c.clone(), DVector::zeros(0))
-        } else {
-            let mut aw = DMatrix::zeros(n, k);
-            for (q, i) in work.iter().enumerate() {
-                aw.set_column(q, &col(*i));
-            }
-            let qr = aw.qr();
-            let qm = qr.q();
-            let rm = qr.r();
-            let qc = qm.transpose() * c;
-            let p = c - &qm * &qc;
-            // R μ = Qᵀ c.
-            let Some(mu) = rm.solve_upper_triangular(&qc) else {
-                return stop(&x, LpExit::Singular, it);
-            };
-            (p, mu)
+        // R μ = Qᵀ c.
+        let Some((p, mu)) = fac.project(c) else {
+            return stop(&x, LpExit::Singular, it);
         };
         if p.norm() > 1e-11 {
             // Step along p until a constraint outside the working set blocks.
@@ -2361,6 +2428,9 @@ fn lp_active_set_x(
             slack -= ap * t;
             work.push(hit);
             in_work[hit] = true;
+            if !fac.push(&col(hit)) {
+                return stop(&x, LpExit::Singular, it + 1);
+            }
             continue;
         }
         // c is in the span of the working rows: optimal unless a multiplier is negative.
@@ -2371,6 +2441,10 @@ fn lp_active_set_x(
             Some(q) => {
                 in_work[work[q]] = false;
                 work.remove(q);
+                fac = Mgs::new(n);
+                if !work.iter().all(|i| fac.push(&col(*i))) {
+                    return stop(&x, LpExit::Singular, it + 1);
+                }
             }
         }
     }
@@ -2402,6 +2476,35 @@ constraints:
         let b = crate::bake::bake(&c.qp, &c.problem).expect("bakes");
         let bx = param_box(&c, &b).expect("a box");
         (c, b, bx)
+    }
+
+    /// The factors updated column by column are a QR factorisation, the projection is
+    /// orthogonal to the columns and the multipliers reproduce c's component in their span.
+    #[test]
+    fn gram_schmidt_factors_project_and_solve() {
+        let mut rng = SplitMix(3);
+        for n in 2..9 {
+            let mut f = Mgs::new(n);
+            let cols: Vec<DVector<f64>> = (0..n - 1)
+                .map(|_| DVector::from_fn(n, |_, _| 2.0 * rng.unit() - 1.0))
+                .collect();
+            for a in &cols {
+                assert!(f.push(a));
+            }
+            let k = cols.len();
+            let am = DMatrix::from_columns(&cols);
+            let qm = DMatrix::from_columns(&f.q);
+            let rm = f.r.view((0, 0), (k, k)).into_owned();
+            assert!((&qm * &rm - &am).amax() < 1e-12, "{n}");
+            assert!((qm.transpose() * &qm - DMatrix::identity(k, k)).amax() < 1e-12);
+            let c = DVector::from_fn(n, |_, _| 2.0 * rng.unit() - 1.0);
+            let (p, mu) = f.project(&c).expect("independent");
+            assert!((am.transpose() * &p).amax() < 1e-12, "{n}");
+            assert!((&am * &mu + &p - &c).amax() < 1e-12, "{n}");
+            // n columns at most.
+            assert!(f.push(&DVector::from_fn(n, |_, _| 2.0 * rng.unit() - 1.0)));
+            assert!(!f.push(&c), "{n}: an n + 1st column");
+        }
     }
 
     #[test]
