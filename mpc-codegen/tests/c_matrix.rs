@@ -31,7 +31,7 @@
 //! The examples are independent, so each test spreads them over the cores
 //! (`reuse::par_map`; `MPC_TEST_THREADS=1` runs them one after the other).
 
-mod reuse;
+use crate::reuse;
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -406,7 +406,7 @@ fn emitted_c_builds_strictly_in_f64_and_f32() {
 }
 
 #[test]
-#[ignore = "the full matrix (every compiler on every example in both scalars): cargo test --release -p mpc-codegen --test c_matrix -- --ignored"]
+#[ignore = "the full matrix (every compiler on every example in both scalars): cargo test --release -p mpc-codegen --test it c_matrix:: -- --ignored"]
 fn emitted_c_builds_strictly_full_matrix() {
     strict_matrix(Matrix::Full);
 }
@@ -677,7 +677,7 @@ fn two_controllers_link_into_one_program() {
 }
 
 #[test]
-#[ignore = "every pair with every compiler: cargo test --release -p mpc-codegen --test c_matrix -- --ignored"]
+#[ignore = "every pair with every compiler: cargo test --release -p mpc-codegen --test it c_matrix:: -- --ignored"]
 fn two_controllers_with_every_compiler() {
     two_controllers(true);
 }

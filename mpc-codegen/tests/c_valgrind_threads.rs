@@ -11,8 +11,8 @@ use mpc_codegen::emit::{self, Langs};
 use mpc_codegen::engine::compiled::optional_tool;
 use mpc_codegen::pipeline::{self, Compiled};
 
-mod common;
-mod reuse;
+use crate::common;
+use crate::reuse;
 use common::examples;
 
 fn have(tool: &str) -> bool {

@@ -6,7 +6,7 @@ use nalgebra::DMatrix;
 use serde_json::Value;
 use std::process::Command;
 
-mod common;
+use crate::common;
 use common::examples;
 
 fn mat(v: &Value, key: &str) -> DMatrix<f64> {

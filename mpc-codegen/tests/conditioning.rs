@@ -8,7 +8,7 @@
 //! The same QP in both bases: the reference engine gives the same u_0 in both; the baked
 //! engine (what the emitted code computes) is accurate only in the pre-stabilised one.
 
-mod common;
+use crate::common;
 
 use common::kkt_residual;
 use mpc_codegen::bake::bake;

@@ -28,15 +28,15 @@
 //! θ, its estimate must follow the REFERENCE §5 filter replayed in the test to 1e-9, and the
 //! compiled C and Rust are given y and v and answer the estimate too (bit-identical).
 //!
-//! `cargo test --release --test differential` runs `CI_PROBLEMS` problems, drawn as one
+//! `cargo test --release --test it differential::` runs `CI_PROBLEMS` problems, drawn as one
 //! seeded sequence and checked in two tests that run side by side (the even-numbered
 //! problems and the odd-numbered ones: `run`'s `shard`); the large
-//! run is `MPC_DIFF_COUNT=20000 cargo test --release --test differential -- --ignored
+//! run is `MPC_DIFF_COUNT=20000 cargo test --release --test it differential:: -- --ignored
 //! --nocapture` (also `MPC_DIFF_SEED`, `MPC_DIFF_COMPILED_EVERY`, and `MPC_DIFF_DUMP=<dir>`
 //! to keep the specs of the problems that fail, `MPC_DIFF_S5_SHARE` for the share of
 //! REFERENCE §5 specs).
 
-mod common;
+use crate::common;
 
 use std::fmt::Write as _;
 use std::io::Write as _;
@@ -1030,7 +1030,7 @@ fn differential_ci_odd() {
 }
 
 #[test]
-#[ignore = "large run: MPC_DIFF_COUNT=20000 cargo test --release --test differential -- --ignored --nocapture"]
+#[ignore = "large run: MPC_DIFF_COUNT=20000 cargo test --release --test it differential:: -- --ignored --nocapture"]
 fn differential_large() {
     let env = |k: &str, d: u64| {
         std::env::var(k)

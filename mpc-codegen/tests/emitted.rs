@@ -6,8 +6,17 @@
 use mpc_codegen::emit::{self, Langs};
 use std::path::Path;
 
-mod common;
+use crate::common;
 use common::examples;
+
+/// The snapshots keep the names they had when this file was its own test binary
+/// (`snapshots/emitted__<name>.snap`): the module path is now `it::emitted`, which insta
+/// would otherwise put in front of every name.
+fn snapshot_names() -> insta::Settings {
+    let mut settings = insta::Settings::clone_current();
+    settings.set_prepend_module_to_snapshot(false);
+    settings
+}
 
 fn emit_rust(spec: &Path) -> (String, String) {
     let compiled = mpc_codegen::pipeline::compile_file(spec).expect("example compiles");
@@ -24,9 +33,10 @@ fn emit_rust(spec: &Path) -> (String, String) {
 
 #[test]
 fn emitted_rust_matches_the_reviewed_snapshots() {
+    let _names = snapshot_names().bind_to_scope();
     for spec in examples() {
         let (name, text) = emit_rust(&spec);
-        insta::assert_snapshot!(format!("{name}.rs"), text);
+        insta::assert_snapshot!(format!("emitted__{name}.rs"), text);
     }
 }
 
@@ -49,10 +59,11 @@ fn emit_c(spec: &Path) -> (String, String, String) {
 
 #[test]
 fn emitted_c_matches_the_reviewed_snapshots() {
+    let _names = snapshot_names().bind_to_scope();
     for spec in examples() {
         let (name, h, c) = emit_c(&spec);
-        insta::assert_snapshot!(format!("{name}.h"), h);
-        insta::assert_snapshot!(format!("{name}.c"), c);
+        insta::assert_snapshot!(format!("emitted__{name}.h"), h);
+        insta::assert_snapshot!(format!("emitted__{name}.c"), c);
     }
 }
 

@@ -7,7 +7,7 @@
 //! never leaves the spec's input box (the f32 bounds are rounded inward).
 //! `MPC_F32_PROBLEMS=n` sets the number of random specs (24 by default).
 
-mod common;
+use crate::common;
 
 use common::{CI, add_section5, random_spec};
 use mpc_codegen::bake::{ERROR_TOL_F32, bake};

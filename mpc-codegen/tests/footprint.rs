@@ -5,7 +5,7 @@
 //! within 1e-7, so Clarabel does not run here again); a spec with `footprint: small`
 //! compiles to the small tables. The examples run in parallel (`reuse::par_map`).
 
-mod reuse;
+use crate::reuse;
 
 use reuse::{golden_diff, golden_xu, par_map};
 

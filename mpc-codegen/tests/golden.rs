@@ -15,7 +15,7 @@ use std::path::Path;
 const GOLDEN_RTOL: f64 = 1e-7;
 const CONSTRAINT_TOL: f64 = 1e-7;
 
-mod common;
+use crate::common;
 use common::examples;
 
 fn parse(text: &str) -> (Vec<String>, Vec<Vec<f64>>) {

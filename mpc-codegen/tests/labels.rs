@@ -8,7 +8,7 @@ use std::process::Command;
 use mpc_codegen::emit::{self, Langs};
 use mpc_codegen::pipeline;
 
-mod common;
+use crate::common;
 
 const PLANT: &str = "name: labelled\ndt: 0.1\nA: [[1.0, 0.1], [0.0, 1.0]]\nB: [[0.0], [0.1]]\nC: [[1.0, 0.0]]\nQ: 1.0\nR: 1.0\nN: 5\nconstraints: {u: {min: [-1], max: [1]}}\n";
 

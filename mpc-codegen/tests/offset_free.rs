@@ -30,7 +30,7 @@
 //! The compiled engines need `cc` / `rustc`; without them a skip line is printed, or,
 //! with `CI=true`, the test fails.
 
-mod common;
+use crate::common;
 
 use std::fmt::Write as _;
 use std::path::Path;

@@ -4,11 +4,11 @@
 //! weight — checked against an independent small QP (Clarabel on the steady-state
 //! equations directly), with the reference engine and the baked routine.
 
+use crate::reuse;
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus, ZeroConeT,
 };
-mod reuse;
 
 use mpc_codegen::engine::baked::BakedEngine;
 use mpc_codegen::engine::reference::ReferenceEngine;
