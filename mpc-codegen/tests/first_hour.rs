@@ -849,7 +849,10 @@ fn skipped_tests_say_so_and_fail_under_ci() {
     let me = std::env::current_exe().expect("the test binary");
     let child = |ci: Option<&str>| {
         let mut cmd = Command::new(&me);
-        cmd.args(["--exact", "child_with_a_missing_tool", "--ignored"]);
+        // The child test's name in this binary: its module path without the crate's.
+        let path = concat!(module_path!(), "::child_with_a_missing_tool");
+        let name = path.split_once("::").map_or(path, |(_, name)| name);
+        cmd.args(["--exact", name, "--ignored"]);
         cmd.env_remove("CI");
         if let Some(v) = ci {
             cmd.env("CI", v);
