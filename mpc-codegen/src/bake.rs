@@ -972,12 +972,53 @@ fn error_coefficients(
     let nz = t_mat.nrows();
     let m = m.min(nz);
     let en = eps * (ncol as f64 + 2.0).sqrt();
+    // e_z: f32 controllers sum z0's inputs compensated from the baked remainders
+    // `z0_lo` (the kernel's `affine_z0_comp`): over n <= ncol + 1 terms the error is at
+    // most ε/2 |z0| (the final rounding) + ((n + 1)² + 1) ε² S_z (the errors' own sum,
+    // the remainders' products and rounding), and |z0| <= S_z.
+    let ez = match scalar {
+        crate::problem::Scalar::F32 => eps + ((ncol as f64 + 2.0).powi(2) + 1.0) * eps * eps,
+        crate::problem::Scalar::F64 => en,
+    };
     let t1 = (0..m)
         .map(|i| t_mat.row(i).iter().map(|v| v.abs()).sum::<f64>())
         .fold(0.0f64, f64::max);
     let t2 = (0..m).map(|i| t_mat.row(i).norm()).fold(0.0f64, f64::max);
-    let out = vec![en, eps * (nz as f64 + 1.0).sqrt() * t1, t2, en, tol];
+    let out = vec![ez, eps * (nz as f64 + 1.0).sqrt() * t1, t2, en, tol];
     debug_assert_eq!(out.len(), f64k::ERR_LEN);
+    out
+}
+
+/// The remainder of `v` after its rounding to f32, itself rounded to f32: `v` is then
+/// `f32(v) + r` to about 2⁻⁴⁸ |v|.
+fn f32_remainder(v: f64) -> f64 {
+    f64::from((v - f64::from(v as f32)) as f32)
+}
+
+/// `Data::z0_lo`: for f32 controllers the remainders of z0's m input rows, of the
+/// constant `c` (its first m entries) and then of each column of `cm` (column-major,
+/// `stride` rows per column), with which the kernel sums z0's inputs compensated; those
+/// input rows of `c` and `cm` are then rounded to f32 (what the controller stores), so
+/// that value + remainder is z0 in any engine. For f64 a single 0, nothing rounded.
+fn z0_remainders(
+    c: &mut [f64],
+    cm: &mut [f64],
+    stride: usize,
+    m: usize,
+    f32_scalar: bool,
+) -> Vec<f64> {
+    if !f32_scalar || m == 0 || stride == 0 {
+        return vec![0.0];
+    }
+    let mut split = |v: &mut f64| {
+        let r = f32_remainder(*v);
+        *v = f64::from(*v as f32);
+        r
+    };
+    let mut out: Vec<f64> = c.iter_mut().take(m).map(&mut split).collect();
+    for col in cm.chunks_mut(stride) {
+        out.extend(col.iter_mut().take(m).map(&mut split));
+    }
     out
 }
 
@@ -1147,18 +1188,25 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
     for &q in &st.cols {
         z0_m_cm.extend(z0_m.column(q).iter().copied());
     }
+    let mut z0_c_v: Vec<f64> = z0_c.iter().copied().collect();
+    let z0_lo = z0_remainders(&mut z0_c_v, &mut z0_m_cm, nz, qp.m, f32_scalar);
 
     let arr = |name, doc, values: Vec<f64>| BakedArray { name, doc, values };
     let reals = vec![
         arr(
             "z0_c",
             "constant part of the unconstrained minimiser z0 = -H^-1 (f0 + F theta) (nz)",
-            z0_c.iter().copied().collect(),
+            z0_c_v,
         ),
         arr(
             "z0_m",
             "parametric part of z0 on the columns cols (ncol x nz, column-major)",
             z0_m_cm,
+        ),
+        arr(
+            "z0_lo",
+            "f32: the rounding remainders of z0's input rows, z0_c's (m) then z0_m's per column (ncol x m), for the compensated sum; f64: one 0",
+            z0_lo,
         ),
         arr(
             "d_c",
@@ -1430,6 +1478,13 @@ fn to_small(
     // √nz: the kernel bounds |s|_2 by min(Σ s_c, √nz max s_c) (see `accuracy_small`).
     err_c.push((nz as f64).sqrt());
     let d_lo = smallest_rhs(&st.row_map, sp.w_hat, npr);
+    let z0_lo = z0_remainders(
+        &mut z0_c,
+        &mut z0_m,
+        m + nz,
+        m,
+        scalar == crate::problem::Scalar::F32,
+    );
     let docs = [
         (
             "z0_c",
@@ -1440,6 +1495,11 @@ fn to_small(
             "z0_m",
             "small footprint: per stored column (ncol, column-major), z0's input rows (m) then y_m (nz)",
             z0_m,
+        ),
+        (
+            "z0_lo",
+            "f32: the rounding remainders of z0's input rows, z0_c's (m) then z0_m's per column (ncol x m), for the compensated sum; f64: one 0",
+            z0_lo,
         ),
         (
             "d_c",

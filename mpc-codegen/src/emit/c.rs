@@ -560,6 +560,13 @@ pub fn emit(problem: &Problem, baked: &Baked) -> Result<(String, String), EmitEr
     ctx.insert("eps_feas", &eps_feas);
     ctx.insert("theta_max", &theta_max);
     ctx.insert("mach_eps", &mach_eps);
+    ctx.insert(
+        "split",
+        match scalar {
+            Scalar::F64 => "134217729.0",
+            Scalar::F32 => "4097.0f",
+        },
+    );
     ctx.insert("gram", &dim(kernel::f64k::DIM_GRAM));
     ctx.insert("prim_nnz", &dim(kernel::f64k::DIM_PRIM_NNZ));
     ctx.insert("nseed", &dim(kernel::f64k::DIM_NSEED));

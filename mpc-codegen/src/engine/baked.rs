@@ -32,7 +32,7 @@ macro_rules! baked_engine {
         #[derive(Debug, Clone)]
         pub struct $name {
             idx: [Vec<usize>; 6],
-            reals: [Vec<$real>; 13],
+            reals: [Vec<$real>; 14],
             w_idx: [Vec<usize>; 4],
             w_reals: [Vec<$real>; 12],
             cold: bool,
@@ -127,7 +127,7 @@ macro_rules! baked_engine {
             }
 
             fn run<T>(&mut self, f: impl FnOnce(&$k::Data, &mut $k::Work) -> T) -> T {
-                let [z0_c, z0_m, d_c, d_lo, d_m, d_prim, gram, t_mat, u_min, u_max, du_min, du_max, err_c] =
+                let [z0_c, z0_m, z0_lo, d_c, d_lo, d_m, d_prim, gram, t_mat, u_min, u_max, du_min, du_max, err_c] =
                     &self.reals;
                 let [dims, row_map, col_cnt, prim_len, cols, shift_map] = &self.idx;
                 let data = $k::Data {
@@ -139,6 +139,7 @@ macro_rules! baked_engine {
                     shift_map,
                     z0_c,
                     z0_m,
+                    z0_lo,
                     d_c,
                     d_lo,
                     d_m,
@@ -908,5 +909,71 @@ mod tests {
             );
             assert!(maxd <= TOL32, "{name}: {maxd:e}");
         }
+    }
+
+    /// Diagnostic (run by hand): where the f32 kernel's error on an example's replayed
+    /// closed loop comes from, stage by stage, against the f64 kernel on the same baked
+    /// data (and on that data rounded to f32, to split data rounding from arithmetic).
+    #[test]
+    #[ignore]
+    fn profile_f32_stages() {
+        let want = std::env::var("PROFILE_EXAMPLE").unwrap_or_else(|_| "dc_servo.yaml".into());
+        let (_, c) = examples().into_iter().find(|(n, _)| *n == want).expect("example");
+        let problem = c.problem.clone();
+        let steps = problem.simulation.steps;
+        let mut reference = ReferenceEngine::controller(c.qp.clone(), &problem).expect("ref");
+        let trace = simulate(&problem, steps, &mut reference);
+        let mut p32 = problem.clone();
+        p32.codegen.scalar = crate::problem::Scalar::F32;
+        let baked = bake(&c.qp, &p32).expect("bake");
+        let mut rounded = baked.clone();
+        for a in rounded.reals.iter_mut() {
+            for v in a.values.iter_mut() {
+                *v = *v as f32 as f64;
+            }
+        }
+        let mut e32 = BakedEngineF32::new(&baked);
+        let baked64 = bake(&c.qp, &problem).expect("bake f64");
+        let mut e64 = BakedEngine::new(&baked64);
+        let mut e64r = BakedEngine::new(&rounded);
+        let m = baked.dims.nu;
+        let r32 = |v: &DVector<f64>| v.map(|a| a as f32 as f64);
+        let mut up = r32(&problem.simulation.u_prev);
+        let names = ["z", "z0", "d", "v", "sp"];
+        let idx = |n: &str| f64k::WORK_REAL_FIELDS.iter().position(|f| *f == n).unwrap();
+        let mut worst = [0.0f64; 8];
+        for k in 0..steps {
+            let x = r32(&trace.rows[k].x);
+            let w = r32(&problem.reference_window(k as u64));
+            let (u32_, s32, i32_) = e32.step(&x, &up, &w);
+            let (u64_, _, _) = e64.step(&x, &up, &w);
+            let (u64r, _, _) = e64r.step(&x, &up, &w);
+            let g32 = |n: &str| e32.w_reals[idx(n)].iter().map(|v| f64::from(*v)).collect::<Vec<_>>();
+            let g64 = |n: &str| e64.w_reals[idx(n)].clone();
+            let g64r = |n: &str| e64r.w_reals[idx(n)].clone();
+            let scale = 1.0f64.max(u64_.amax());
+            let du = (&u32_ - &u64_).amax() / scale;
+            let dur = (&u64r - &u64_).amax() / scale;
+            let z0d = (0..m).map(|i| (g32("z0")[i] - g64("z0")[i]).abs()).fold(0.0, f64::max) / scale;
+            let z0r = (0..m).map(|i| (g64r("z0")[i] - g64("z0")[i]).abs()).fold(0.0, f64::max) / scale;
+            let vv = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+            let dv = vv(&g32("v"), &g64("v"));
+            let dsp = vv(&g32("sp"), &g64("sp"));
+            let dspr = vv(&g64r("sp"), &g64("sp"));
+            let same_ws = e32.w_idx[1] == e64.w_idx[1];
+            let _ = names;
+            for (wv, e) in worst.iter_mut().zip([du, dur, z0d, z0r, dv, dsp, dspr]) {
+                *wv = wv.max(e);
+            }
+            println!(
+                "k {k:3} s {s32} it {i32_} ws {} same {same_ws} |u| {:.3e} du {du:.2e} (data {dur:.2e}) z0u {z0d:.2e} (data {z0r:.2e}) v {dv:.2e} |v| {:.2e} sp {dsp:.2e} (data {dspr:.2e}) |sp| {:.2e}",
+                e32.active_rows(),
+                u64_.amax(),
+                g64("v").iter().fold(0.0f64, |a, b| a.max(b.abs())),
+                g64("sp").iter().fold(0.0f64, |a, b| a.max(b.abs())),
+            );
+            up = u32_.clone();
+        }
+        println!("worst du {:.2e} data {:.2e} z0u {:.2e} data {:.2e} v {:.2e} sp {:.2e} data {:.2e}", worst[0], worst[1], worst[2], worst[3], worst[4], worst[5], worst[6]);
     }
 }

@@ -197,9 +197,9 @@ pub const REFRESH_UPDATES: usize = 64;
 pub const DATA_INDEX_FIELDS: [&str; 6] =
     ["dims", "row_map", "col_cnt", "prim_len", "cols", "shift_map"];
 /// Names of the real fields of [`Data`], in declaration order (after the index fields).
-pub const DATA_REAL_FIELDS: [&str; 13] = [
-    "z0_c", "z0_m", "d_c", "d_lo", "d_m", "d_prim", "gram", "t_mat", "u_min", "u_max",
-    "du_min", "du_max", "err_c",
+pub const DATA_REAL_FIELDS: [&str; 14] = [
+    "z0_c", "z0_m", "z0_lo", "d_c", "d_lo", "d_m", "d_prim", "gram", "t_mat", "u_min",
+    "u_max", "du_min", "du_max", "err_c",
 ];
 /// Names of the index fields of [`Work`], in declaration order (they come first).
 pub const WORK_INDEX_FIELDS: [&str; 4] = ["active", "flags", "nact", "tcol"];
@@ -239,6 +239,12 @@ pub struct Data<'a> {
     pub z0_c: &'a [Real],
     /// Parametric part of z0 on the columns `cols`, column-major (ncol × nz).
     pub z0_m: &'a [Real],
+    /// The rounding remainders of z0's input rows, (ncol + 1) × m: at `0..m` those of
+    /// `z0_c`'s first m entries, at `(q + 1) m..` those of column q of `z0_m` (each the
+    /// baked value minus its rounding to `Real`, rounded): with them the inputs of z0(θ)
+    /// are summed compensated (`affine_z0_comp`). A single 0 when the baker left them out
+    /// (f64 controllers: z0's inputs are then the plain sum).
+    pub z0_lo: &'a [Real],
     /// Constant part of the least-distance rhs d(θ) (nrow), rows scaled like D.
     pub d_c: &'a [Real],
     /// Per primary row p (2 npr): at `2p` the smallest `d_c_j` over the rows j = +P_p,
@@ -326,6 +332,8 @@ struct Dm {
     seed_from: usize,
     /// Solved steps are checked against the error bound (`dims[DIM_ERR_BOUND]` & 1).
     err_bound: bool,
+    /// z0's inputs are summed compensated from [`Data::z0_lo`] (its length is not 1).
+    z0_lo: bool,
     /// `codegen.iteration_bound: certified`: the certified cold iteration count C
     /// (`dims[DIM_ERR_BOUND] >> 1`, 0 without the key). A warm [`step`] is capped at C
     /// and, when it reaches C unsolved, restarts cold (at most C + C iterations).
@@ -441,6 +449,7 @@ fn validate(data: &Data, work: &mut Work) -> Option<Dm> {
         && data.shift_map.len() == nrow
         && data.z0_c.len() == nz
         && len_is(data.z0_m.len(), ncol, nz)
+        && (data.z0_lo.len() == 1 || len_is(data.z0_lo.len(), ncol.checked_add(1)?, m))
         && data.d_c.len() == nrow
         && len_is(data.d_lo.len(), npr, 2)
         && len_is(data.d_m.len(), ncol, npr)
@@ -505,6 +514,7 @@ fn validate(data: &Data, work: &mut Work) -> Option<Dm> {
         prim_nnz,
         seed_from: nrow.saturating_sub(nseed),
         err_bound: (err_bound & 1) == 1,
+        z0_lo: data.z0_lo.len() != 1,
         warm_cap: err_bound >> 1,
     })
 }
@@ -543,6 +553,7 @@ fn validate_small(data: &Data, work: &mut Work) -> Option<Dm> {
         && data.shift_map.len() == nrow
         && data.z0_c.len() == mz
         && len_is(data.z0_m.len(), ncol, mz)
+        && (data.z0_lo.len() == 1 || len_is(data.z0_lo.len(), ncol.checked_add(1)?, m))
         && data.d_c.len() == nrow
         && len_is(data.d_lo.len(), npr, 2)
         && len_is(data.d_m.len(), ncol_e, npr)
@@ -608,6 +619,7 @@ fn validate_small(data: &Data, work: &mut Work) -> Option<Dm> {
         prim_nnz,
         seed_from: nrow.saturating_sub(nseed),
         err_bound: (err_bound & 1) == 1,
+        z0_lo: data.z0_lo.len() != 1,
         warm_cap: err_bound >> 1,
     })
 }
@@ -683,12 +695,68 @@ fn affine_z0(data: &Data, work: &mut Work, dm: Dm, cnt: usize, nout: usize) {
     for (o, c) in work.z0.iter_mut().zip(data.z0_c.iter()).take(nout) {
         *o = *c;
     }
+    let from = if dm.z0_lo { nout.min(dm.m) } else { 0 };
     for g in 0..cnt {
         let t = at(work.tval, g);
         let mc = seg(data.z0_m, ati(work.tcol, g) * nz, nout);
-        for (o, a) in work.z0.iter_mut().zip(mc.iter()) {
+        for (o, a) in work.z0.iter_mut().zip(mc.iter()).take(nout).skip(from) {
             *o += a * t;
         }
+    }
+    affine_z0_comp(data, work, dm, (cnt, from, nz));
+}
+
+/// Veltkamp's splitting constant 2^⌈p/2⌉ + 1 (p = 24 significant bits in f32, 53 in f64):
+/// `c = SPLIT x, hi = c - (c - x), lo = x - hi` splits x into two halves of at most
+/// ⌈p/2⌉ bits each, so that the product of two halves is exact.
+const SPLIT: Real = ((1u64 << Real::MANTISSA_DIGITS.div_ceil(2)) + 1) as Real;
+
+/// z0's first `n` inputs (already holding z0_c), compensated when the baker stored the
+/// remainders [`Data::z0_lo`]: each product a t (a = z0_m's entry, t = θ̃_q) is split
+/// into its rounded value p and its exact error (Dekker's product, halves by [`SPLIT`]),
+/// each sum into its rounded value and its exact error (Knuth's two-sum); the errors, the
+/// remainders' products `lo t` and `z0_lo`'s constant add up in `work.z` (free until `z`
+/// is formed) and join z0 at the end. The inputs of z0 are then accurate to about ε |z0|
+/// + (cnt ε)² S_z instead of cnt ε S_z (`S_z` the size of the terms before they cancel:
+/// a stiff plant's gains on large states), at about ten times the flops of the m·cnt
+/// products. No fused multiply-add: the C kernel is compiled `-ffp-contract=off`.
+/// `stride` is the rows of z0_m per column.
+fn affine_z0_comp(data: &Data, work: &mut Work, dm: Dm, (cnt, n, stride): (usize, usize, usize)) {
+    if n == 0 {
+        return;
+    }
+    let m = dm.m;
+    for (e, l) in work.z.iter_mut().zip(data.z0_lo.iter()).take(n) {
+        *e = *l;
+    }
+    for g in 0..cnt {
+        let t = at(work.tval, g);
+        let q = ati(work.tcol, g);
+        let ct = SPLIT * t;
+        let th = ct - (ct - t);
+        let tl = t - th;
+        let mc = seg(data.z0_m, q * stride, n);
+        let lc = seg(data.z0_lo, (q + 1) * m, n);
+        for ((s, e), (a, lo)) in work
+            .z0
+            .iter_mut()
+            .zip(work.z.iter_mut())
+            .zip(mc.iter().zip(lc.iter()))
+        {
+            let p = *a * t;
+            let ca = SPLIT * *a;
+            let ah = ca - (ca - *a);
+            let al = *a - ah;
+            let pe = (((ah * th - p) + ah * tl) + al * th) + al * tl;
+            let x = *s + p;
+            let bb = x - *s;
+            let se = (*s - (x - bb)) + (p - bb);
+            *s = x;
+            *e += (se + pe) + *lo * t;
+        }
+    }
+    for (s, e) in work.z0.iter_mut().zip(work.z.iter()).take(n) {
+        *s += *e;
     }
 }
 
@@ -700,13 +768,15 @@ fn affine_z0_small(data: &Data, work: &mut Work, dm: Dm, cnt: usize) {
     for (o, c) in work.z0.iter_mut().zip(data.z0_c.iter()) {
         *o = *c;
     }
+    let from = if dm.z0_lo { dm.m } else { 0 };
     for g in 0..cnt {
         let t = at(work.tval, g);
         let mc = seg(data.z0_m, ati(work.tcol, g) * mz, mz);
-        for (o, a) in work.z0.iter_mut().zip(mc.iter()) {
+        for (o, a) in work.z0.iter_mut().zip(mc.iter()).skip(from) {
             *o += a * t;
         }
     }
+    affine_z0_comp(data, work, dm, (cnt, from, mz));
 }
 
 /// [`affine_d`] of a small-footprint controller: `sp = Ê θ̃ - P y` per primary row, the
