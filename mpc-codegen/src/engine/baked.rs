@@ -911,69 +911,75 @@ mod tests {
         }
     }
 
-    /// Diagnostic (run by hand): where the f32 kernel's error on an example's replayed
-    /// closed loop comes from, stage by stage, against the f64 kernel on the same baked
-    /// data (and on that data rounded to f32, to split data rounding from arithmetic).
+    /// The f32 kernel's inputs against the f64 kernel's at the same θ along the DC servo's
+    /// closed loop (x(k) and the window rounded to f32, the f32 engine's own u(k-1)): the
+    /// stiff shaft makes z0's input rows a sum of terms ~10² times |u| that cancel, and
+    /// without the compensated sum (`Data::z0_lo`) the inputs were off by 3.7e-5
+    /// relative (DAQP single precision: 1.2e-5). `PROFILE_EXAMPLE=<file> ... --nocapture`
+    /// prints the error per stage (z0's inputs, the rhs sp, v) for another example.
     #[test]
-    #[ignore]
-    fn profile_f32_stages() {
+    fn f32_inputs_of_the_dc_servo_are_accurate() {
         let want = std::env::var("PROFILE_EXAMPLE").unwrap_or_else(|_| "dc_servo.yaml".into());
-        let (_, c) = examples().into_iter().find(|(n, _)| *n == want).expect("example");
+        let (_, c) = examples()
+            .into_iter()
+            .find(|(n, _)| *n == want)
+            .expect("example");
         let problem = c.problem.clone();
         let steps = problem.simulation.steps;
-        let mut reference = ReferenceEngine::controller(c.qp.clone(), &problem).expect("ref");
-        let trace = simulate(&problem, steps, &mut reference);
+        let mut loop64 = BakedEngine::from_qp(&c.qp, &problem).expect("bake f64");
+        let trace = simulate(&problem, steps, &mut loop64);
         let mut p32 = problem.clone();
         p32.codegen.scalar = crate::problem::Scalar::F32;
-        let baked = bake(&c.qp, &p32).expect("bake");
-        let mut rounded = baked.clone();
-        for a in rounded.reals.iter_mut() {
-            for v in a.values.iter_mut() {
-                *v = *v as f32 as f64;
-            }
-        }
-        let mut e32 = BakedEngineF32::new(&baked);
-        let baked64 = bake(&c.qp, &problem).expect("bake f64");
-        let mut e64 = BakedEngine::new(&baked64);
-        let mut e64r = BakedEngine::new(&rounded);
-        let m = baked.dims.nu;
-        let r32 = |v: &DVector<f64>| v.map(|a| a as f32 as f64);
+        let mut e32 = BakedEngineF32::new(&bake(&c.qp, &p32).expect("bake f32"));
+        let mut e64 = BakedEngine::from_qp(&c.qp, &problem).expect("bake f64");
+        let m = c.qp.m;
+        let r32 = |v: &DVector<f64>| v.map(|a| f64::from(a as f32));
         let mut up = r32(&problem.simulation.u_prev);
-        let names = ["z", "z0", "d", "v", "sp"];
-        let idx = |n: &str| f64k::WORK_REAL_FIELDS.iter().position(|f| *f == n).unwrap();
-        let mut worst = [0.0f64; 8];
+        let idx = |n: &str| {
+            f64k::WORK_REAL_FIELDS
+                .iter()
+                .position(|f| *f == n)
+                .expect("field")
+        };
+        let amax = |a: &[f64], b: &[f64]| {
+            a.iter()
+                .zip(b)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0.0, f64::max)
+        };
+        let (mut worst_u, mut worst_z0) = (0.0f64, 0.0f64);
         for k in 0..steps {
             let x = r32(&trace.rows[k].x);
             let w = r32(&problem.reference_window(k as u64));
-            let (u32_, s32, i32_) = e32.step(&x, &up, &w);
-            let (u64_, _, _) = e64.step(&x, &up, &w);
-            let (u64r, _, _) = e64r.step(&x, &up, &w);
-            let g32 = |n: &str| e32.w_reals[idx(n)].iter().map(|v| f64::from(*v)).collect::<Vec<_>>();
+            let (u32_, s32, it) = e32.step(&x, &up, &w);
+            let (u64_, s64, _) = e64.step(&x, &up, &w);
+            assert!(s64 == status::SOLVED && s32 >= 0, "k {k}: {s32} / {s64}");
+            let g32 = |n: &str| {
+                e32.w_reals[idx(n)]
+                    .iter()
+                    .map(|v| f64::from(*v))
+                    .collect::<Vec<_>>()
+            };
             let g64 = |n: &str| e64.w_reals[idx(n)].clone();
-            let g64r = |n: &str| e64r.w_reals[idx(n)].clone();
             let scale = 1.0f64.max(u64_.amax());
             let du = (&u32_ - &u64_).amax() / scale;
-            let dur = (&u64r - &u64_).amax() / scale;
-            let z0d = (0..m).map(|i| (g32("z0")[i] - g64("z0")[i]).abs()).fold(0.0, f64::max) / scale;
-            let z0r = (0..m).map(|i| (g64r("z0")[i] - g64("z0")[i]).abs()).fold(0.0, f64::max) / scale;
-            let vv = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
-            let dv = vv(&g32("v"), &g64("v"));
-            let dsp = vv(&g32("sp"), &g64("sp"));
-            let dspr = vv(&g64r("sp"), &g64("sp"));
-            let same_ws = e32.w_idx[1] == e64.w_idx[1];
-            let _ = names;
-            for (wv, e) in worst.iter_mut().zip([du, dur, z0d, z0r, dv, dsp, dspr]) {
-                *wv = wv.max(e);
-            }
+            let dz0 = amax(&g32("z0")[..m], &g64("z0")[..m]) / scale;
+            worst_u = worst_u.max(du);
+            worst_z0 = worst_z0.max(dz0);
             println!(
-                "k {k:3} s {s32} it {i32_} ws {} same {same_ws} |u| {:.3e} du {du:.2e} (data {dur:.2e}) z0u {z0d:.2e} (data {z0r:.2e}) v {dv:.2e} |v| {:.2e} sp {dsp:.2e} (data {dspr:.2e}) |sp| {:.2e}",
+                "k {k:3} status {s32} iter {it} rows {} du {du:.2e} z0 {dz0:.2e} v {:.2e} sp {:.2e}",
                 e32.active_rows(),
-                u64_.amax(),
-                g64("v").iter().fold(0.0f64, |a, b| a.max(b.abs())),
-                g64("sp").iter().fold(0.0f64, |a, b| a.max(b.abs())),
+                amax(&g32("v"), &g64("v")),
+                amax(&g32("sp"), &g64("sp")),
             );
-            up = u32_.clone();
+            up = u32_;
         }
-        println!("worst du {:.2e} data {:.2e} z0u {:.2e} data {:.2e} v {:.2e} sp {:.2e} data {:.2e}", worst[0], worst[1], worst[2], worst[3], worst[4], worst[5], worst[6]);
+        println!("{want}: max relative input error {worst_u:.2e}, of z0's inputs {worst_z0:.2e}");
+        if want == "dc_servo.yaml" {
+            assert!(
+                worst_z0 <= 1e-6 && worst_u <= 5e-6,
+                "{worst_z0:e} {worst_u:e}"
+            );
+        }
     }
 }
