@@ -716,10 +716,11 @@ const SPLIT: Real = ((1u64 << Real::MANTISSA_DIGITS.div_ceil(2)) + 1) as Real;
 /// into its rounded value p and its exact error (Dekker's product, halves by [`SPLIT`]),
 /// each sum into its rounded value and its exact error (Knuth's two-sum); the errors, the
 /// remainders' products `lo t` and `z0_lo`'s constant add up in `work.z` (free until `z`
-/// is formed) and join z0 at the end. The inputs of z0 are then accurate to about ε |z0|
-/// + (cnt ε)² S_z instead of cnt ε S_z (`S_z` the size of the terms before they cancel:
-/// a stiff plant's gains on large states), at about ten times the flops of the m·cnt
-/// products. No fused multiply-add: the C kernel is compiled `-ffp-contract=off`.
+/// is formed) and join z0 at the end. The inputs of z0 are then accurate to about
+/// ε |z0| plus (cnt ε)² S_z instead of cnt ε S_z (`S_z` the size of the terms before
+/// they cancel: a stiff plant's gains on large states), at about ten times the flops of
+/// the m·cnt products. No fused multiply-add: the C kernel is compiled
+/// `-ffp-contract=off`.
 /// `stride` is the rows of z0_m per column.
 fn affine_z0_comp(data: &Data, work: &mut Work, dm: Dm, (cnt, n, stride): (usize, usize, usize)) {
     if n == 0 {
