@@ -32,7 +32,7 @@ macro_rules! baked_engine {
         #[derive(Debug, Clone)]
         pub struct $name {
             idx: [Vec<usize>; 6],
-            reals: [Vec<$real>; 13],
+            reals: [Vec<$real>; 14],
             w_idx: [Vec<usize>; 4],
             w_reals: [Vec<$real>; 12],
             cold: bool,
@@ -127,7 +127,7 @@ macro_rules! baked_engine {
             }
 
             fn run<T>(&mut self, f: impl FnOnce(&$k::Data, &mut $k::Work) -> T) -> T {
-                let [z0_c, z0_m, d_c, d_lo, d_m, d_prim, gram, t_mat, u_min, u_max, du_min, du_max, err_c] =
+                let [z0_c, z0_m, z0_lo, d_c, d_lo, d_m, d_prim, gram, t_mat, u_min, u_max, du_min, du_max, err_c] =
                     &self.reals;
                 let [dims, row_map, col_cnt, prim_len, cols, shift_map] = &self.idx;
                 let data = $k::Data {
@@ -139,6 +139,7 @@ macro_rules! baked_engine {
                     shift_map,
                     z0_c,
                     z0_m,
+                    z0_lo,
                     d_c,
                     d_lo,
                     d_m,
@@ -907,6 +908,78 @@ mod tests {
                 "{name}: f32 vs f64 over {n} states: max |du| / max(1, |u bounds|) = {maxd:e} (scale {scale})"
             );
             assert!(maxd <= TOL32, "{name}: {maxd:e}");
+        }
+    }
+
+    /// The f32 kernel's inputs against the f64 kernel's at the same θ along the DC servo's
+    /// closed loop (x(k) and the window rounded to f32, the f32 engine's own u(k-1)): the
+    /// stiff shaft makes z0's input rows a sum of terms ~10² times |u| that cancel, and
+    /// without the compensated sum (`Data::z0_lo`) the inputs were off by 3.7e-5
+    /// relative (DAQP single precision: 1.2e-5). `PROFILE_EXAMPLE=<file> ... --nocapture`
+    /// prints the error per stage (z0's inputs, the rhs sp, v) for another example.
+    #[test]
+    fn f32_inputs_of_the_dc_servo_are_accurate() {
+        let want = std::env::var("PROFILE_EXAMPLE").unwrap_or_else(|_| "dc_servo.yaml".into());
+        let (_, c) = examples()
+            .into_iter()
+            .find(|(n, _)| *n == want)
+            .expect("example");
+        let problem = c.problem.clone();
+        let steps = problem.simulation.steps;
+        let mut loop64 = BakedEngine::from_qp(&c.qp, &problem).expect("bake f64");
+        let trace = simulate(&problem, steps, &mut loop64);
+        let mut p32 = problem.clone();
+        p32.codegen.scalar = crate::problem::Scalar::F32;
+        let mut e32 = BakedEngineF32::new(&bake(&c.qp, &p32).expect("bake f32"));
+        let mut e64 = BakedEngine::from_qp(&c.qp, &problem).expect("bake f64");
+        let m = c.qp.m;
+        let r32 = |v: &DVector<f64>| v.map(|a| f64::from(a as f32));
+        let mut up = r32(&problem.simulation.u_prev);
+        let idx = |n: &str| {
+            f64k::WORK_REAL_FIELDS
+                .iter()
+                .position(|f| *f == n)
+                .expect("field")
+        };
+        let amax = |a: &[f64], b: &[f64]| {
+            a.iter()
+                .zip(b)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0.0, f64::max)
+        };
+        let (mut worst_u, mut worst_z0) = (0.0f64, 0.0f64);
+        for k in 0..steps {
+            let x = r32(&trace.rows[k].x);
+            let w = r32(&problem.reference_window(k as u64));
+            let (u32_, s32, it) = e32.step(&x, &up, &w);
+            let (u64_, s64, _) = e64.step(&x, &up, &w);
+            assert!(s64 == status::SOLVED && s32 >= 0, "k {k}: {s32} / {s64}");
+            let g32 = |n: &str| {
+                e32.w_reals[idx(n)]
+                    .iter()
+                    .map(|v| f64::from(*v))
+                    .collect::<Vec<_>>()
+            };
+            let g64 = |n: &str| e64.w_reals[idx(n)].clone();
+            let scale = 1.0f64.max(u64_.amax());
+            let du = (&u32_ - &u64_).amax() / scale;
+            let dz0 = amax(&g32("z0")[..m], &g64("z0")[..m]) / scale;
+            worst_u = worst_u.max(du);
+            worst_z0 = worst_z0.max(dz0);
+            println!(
+                "k {k:3} status {s32} iter {it} rows {} du {du:.2e} z0 {dz0:.2e} v {:.2e} sp {:.2e}",
+                e32.active_rows(),
+                amax(&g32("v"), &g64("v")),
+                amax(&g32("sp"), &g64("sp")),
+            );
+            up = u32_;
+        }
+        println!("{want}: max relative input error {worst_u:.2e}, of z0's inputs {worst_z0:.2e}");
+        if want == "dc_servo.yaml" {
+            assert!(
+                worst_z0 <= 1e-6 && worst_u <= 5e-6,
+                "{worst_z0:e} {worst_u:e}"
+            );
         }
     }
 }
