@@ -120,9 +120,9 @@ pub struct Options {
     pub point: Option<Vec<f64>>,
     /// When a limit stops the exploration: replay up to this many points of Θ through
     /// the routine (a third uniform, a third corners of Θ, a third moves from the
-    /// worst point so far) in the time kept for it ([`SAMPLE_SHARE`]), and raise the
-    /// lower bound to the largest count found (attained at its point, by
-    /// construction). 0: none, and no time kept.
+    /// worst point so far) in the time kept for it (the last 5 % of `max_seconds`, at
+    /// most 5 s), and raise the lower bound to the largest count found (attained at its
+    /// point, by construction). 0: none, and no time kept.
     pub samples: usize,
 }
 
