@@ -46,6 +46,7 @@ use crate::engine::baked::BakedEngine;
 use crate::kernel::f64k;
 use crate::pipeline::Compiled;
 use crate::spec::SpecError;
+use crate::verify::Rng;
 
 /// A region is kept when it holds a ball of this radius in the normalised parameters
 /// (each free parameter scaled to [-1, 1]): below it the LP's own accuracy (1e-9) and
@@ -1576,7 +1577,7 @@ pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate 
                 .map(|&i| ((th[i] - center[i]) / half[i]).clamp(-1.0, 1.0))
                 .collect()
         };
-        let mut rng = SplitMix(0x5eed_ce27_1f1e_d00d);
+        let mut rng = Rng::new(0x5eed_ce27_1f1e_d00d);
         let mut best_phi = to_phi(&cert.worst_theta);
         let mut best_upd = 0;
         for s in 0..opts.samples {
@@ -1657,21 +1658,6 @@ pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate 
     cert.model_warnings = ex.warnings;
     cert.seconds = t0.elapsed().as_secs_f64();
     cert
-}
-
-/// A small deterministic generator (SplitMix64) for the replays of [`certify_box`].
-struct SplitMix(u64);
-
-impl SplitMix {
-    /// Uniform in [0, 1).
-    fn unit(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^= z >> 31;
-        (z >> 11) as f64 / (1u64 << 53) as f64
-    }
 }
 
 /// Seconds the certification of `codegen.iteration_bound: certified` may take at
@@ -2457,19 +2443,7 @@ mod tests {
     use std::rc::Rc;
 
     /// The double integrator of `tests/certify.rs` (239 regions, 9 iterations).
-    const DI: &str = "\
-name: di_cert
-A: [[1.0, 1.0], [0.0, 1.0]]
-B: [[0.5], [1.0]]
-C: [[1.0, 0.0]]
-Q: 1.0
-R: 0.1
-S: 0.05
-N: 6
-constraints:
-  u: {min: [-1.0], max: [1.0]}
-  x: {min: [-8.0, -2.0], max: [8.0, 2.0]}
-";
+    const DI: &str = include_str!("../tests/certify_di.yaml");
 
     fn di() -> (Compiled, Baked, ParamBox) {
         let c = crate::pipeline::compile_bytes(DI.as_bytes()).expect("compiles");
@@ -2482,7 +2456,7 @@ constraints:
     /// orthogonal to the columns and the multipliers reproduce c's component in their span.
     #[test]
     fn gram_schmidt_factors_project_and_solve() {
-        let mut rng = SplitMix(3);
+        let mut rng = Rng::new(3);
         for n in 2..9 {
             let mut f = Mgs::new(n);
             let cols: Vec<DVector<f64>> = (0..n - 1)
@@ -2527,7 +2501,7 @@ constraints:
     }
 
     /// Random unit half-spaces `a·φ <= b` around the origin, flat.
-    fn halves(rng: &mut SplitMix, nf: usize, count: usize) -> Vec<f64> {
+    fn halves(rng: &mut Rng, nf: usize, count: usize) -> Vec<f64> {
         let mut out = Vec::new();
         for _ in 0..count {
             let a: Vec<f64> = (0..nf).map(|_| 2.0 * rng.unit() - 1.0).collect();
@@ -2544,7 +2518,7 @@ constraints:
     /// afresh, not trusted.
     #[test]
     fn the_dual_simplex_from_the_parents_inverse_finds_the_cold_optimum() {
-        let mut rng = SplitMix(7);
+        let mut rng = Rng::new(7);
         for trial in 0..40 {
             let nf = 2 + trial % 5;
             let parent = halves(&mut rng, nf, 3 + trial % 7);

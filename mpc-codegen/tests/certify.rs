@@ -17,19 +17,7 @@ use mpc_codegen::sim::simulate;
 
 /// A double integrator with state and input bounds: small enough to certify in a
 /// second, with infeasible corners, dependent adds and long paths.
-const DI: &str = "\
-name: di_cert
-A: [[1.0, 1.0], [0.0, 1.0]]
-B: [[0.5], [1.0]]
-C: [[1.0, 0.0]]
-Q: 1.0
-R: 0.1
-S: 0.05
-N: 6
-constraints:
-  u: {min: [-1.0], max: [1.0]}
-  x: {min: [-8.0, -2.0], max: [8.0, 2.0]}
-";
+const DI: &str = include_str!("certify_di.yaml");
 
 fn compile(text: &str) -> Compiled {
     pipeline::compile_bytes(text.as_bytes()).expect("compiles")

@@ -6,30 +6,28 @@
 
 use std::process::Command;
 
-/// The crate names in `cargo tree -p <package> -e <edges>`.
-fn tree(package: &str, edges: &str, extra: &[&str]) -> Vec<String> {
+/// What `cargo tree --offline <args>` prints, run from this crate's folder.
+fn cargo_tree(args: &[&str]) -> String {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let out = Command::new(cargo)
-        .args([
-            "tree",
-            "--offline",
-            "--prefix",
-            "none",
-            "-p",
-            package,
-            "-e",
-            edges,
-        ])
-        .args(extra)
+        .arg("tree")
+        .arg("--offline")
+        .args(args)
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .output()
         .expect("cannot run cargo tree");
     assert!(
         out.status.success(),
-        "cargo tree -p {package} failed: {}",
+        "cargo tree {args:?} failed: {}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let mut names: Vec<String> = String::from_utf8_lossy(&out.stdout)
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// The crate names in `cargo tree -p <package> -e <edges>`.
+fn tree(package: &str, edges: &str) -> Vec<String> {
+    let text = cargo_tree(&["--prefix", "none", "-p", package, "-e", edges]);
+    let mut names: Vec<String> = text
         .lines()
         .filter_map(|l| l.split_whitespace().next().map(str::to_owned))
         .collect();
@@ -63,21 +61,21 @@ fn assert_light(what: &str, names: &[String]) {
 
 #[test]
 fn the_macro_does_not_build_clarabel() {
-    assert_light("mpc-macros", &tree("mpc-macros", "normal", &[]));
+    assert_light("mpc-macros", &tree("mpc-macros", "normal"));
 }
 
 #[test]
 fn a_build_script_does_not_build_clarabel() {
     assert_light(
         "build-demo's build script",
-        &tree("build-demo", "build,normal", &[]),
+        &tree("build-demo", "build,normal"),
     );
 }
 
 #[test]
 fn the_command_line_keeps_the_reference_engine() {
     // The check above can fail: with its default features mpc-codegen has Clarabel.
-    let names = tree("mpc-codegen", "normal", &[]);
+    let names = tree("mpc-codegen", "normal");
     assert!(names.iter().any(|n| n == "clarabel"), "{names:?}");
 }
 
@@ -88,27 +86,14 @@ fn no_package_turns_on_nalgebras_std() {
     // depend on which packages a build includes and on the machine. Cargo unifies features
     // over a build, so one package asking for `std` would change `mpc-gen`'s bits but not
     // `mpc!`'s. Every package of the workspace is checked.
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let out = Command::new(cargo)
-        .args([
-            "tree",
-            "--offline",
-            "--workspace",
-            "--all-targets",
-            "-e",
-            "all,features",
-            "-i",
-            "nalgebra",
-        ])
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .expect("cannot run cargo tree");
-    assert!(
-        out.status.success(),
-        "cargo tree -i nalgebra failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let text = String::from_utf8_lossy(&out.stdout);
+    let text = cargo_tree(&[
+        "--workspace",
+        "--all-targets",
+        "-e",
+        "all,features",
+        "-i",
+        "nalgebra",
+    ]);
     // The tree is real: nalgebra's features are listed.
     assert!(text.contains("nalgebra feature \"alloc\""), "{text}");
     assert!(
