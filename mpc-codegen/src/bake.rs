@@ -1393,10 +1393,28 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
         to_small(&mut baked, &parts, problem.codegen.scalar)?;
     }
     if problem.codegen.iteration_bound == crate::problem::IterationBound::Certified {
-        let cap = crate::certify::certified_cold_count(&baked, problem)?;
+        let cap = certified_warm_cap(&baked, problem)?;
         baked.set_warm_cap(cap);
     }
     Ok(baked)
+}
+
+/// The warm cap of `codegen.iteration_bound: certified`: the certified cold count
+/// ([`crate::certify::certified_cold_count`]).
+#[cfg(feature = "certify")]
+fn certified_warm_cap(baked: &Baked, problem: &Problem) -> Result<usize, BakeError> {
+    crate::certify::certified_cold_count(baked, problem)
+}
+
+/// Without the `certify` feature (`mpc!` and build scripts leave it out unless asked,
+/// since the certifier is the largest part of the generator), the spec is rejected with
+/// the feature to turn on.
+#[cfg(not(feature = "certify"))]
+fn certified_warm_cap(_baked: &Baked, _problem: &Problem) -> Result<usize, BakeError> {
+    Err(BakeError::Certify(
+        "iteration_bound: certified needs the certifier, and this build of mpc-codegen leaves it out (its `certify` feature is off)".into(),
+        "turn the feature on: `features = [\"certify\"]` on the `mpc-macros` dependency for mpc!, or on `mpc-codegen` for a build script (the `mpc-gen` binary always has it); or remove codegen.iteration_bound".into(),
+    ))
 }
 
 /// What [`to_small`] reads besides the fast tables.

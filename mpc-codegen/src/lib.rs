@@ -23,14 +23,18 @@
 //! * [`trace`] is the closed-loop record that every engine produces.
 //!
 //! Cargo features (all on by default): `cli` (the `mpc-gen` binary; implies the
-//! others), `c` (the C emitter, [`emit::c`]), `plot` (the figures, `plot`) and
-//! `pretty` (emitted Rust laid out by prettyplease). `mpc!` and build scripts use
-//! `default-features = false`: parsing, validation, the QP, baking, the in-process
-//! engines and the Rust emitter, without clap, tera, plotters, syn or prettyplease.
+//! others), `c` (the C emitter, [`emit::c`]), `certify` (the certifier, `certify`, and
+//! `codegen.iteration_bound: certified`), `plot` (the figures, `plot`), `pretty`
+//! (emitted Rust laid out by prettyplease) and `reference` (the Clarabel engine).
+//! `mpc!` and build scripts use `default-features = false`: parsing, validation, the
+//! QP, baking, the in-process engines and the Rust emitter, without clap, tera,
+//! plotters, syn, prettyplease or the certifier. The QP routine itself is the crate
+//! `mpc-kernel`, re-exported as [`kernel`].
 
 pub mod analysis;
 pub mod bake;
 pub mod build;
+#[cfg(feature = "certify")]
 pub mod certify;
 pub mod emit;
 pub mod engine;

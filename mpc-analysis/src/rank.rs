@@ -67,7 +67,7 @@ fn normalised(m: &DMatrix<f64>) -> DMatrix<f64> {
 /// stops growing, with `Â = A / ‖A‖_F`. In exact arithmetic this is the rank of
 /// [`controllability_matrix`]; numerically it avoids the growth or decay of the
 /// powers `A^k` that make the raw Krylov matrix badly scaled. Each `orth` uses the
-/// SPEC rank threshold `max(rows, cols) · ε · σ_max`. Returns 0 on non-finite input.
+/// REFERENCE §2 rank threshold `max(rows, cols) · ε · σ_max`. Returns 0 on non-finite input.
 fn reachable_dim(a: &DMatrix<f64>, b: &DMatrix<f64>) -> usize {
     let n = a.nrows();
     if !all_finite(a) || !all_finite(b) {
@@ -98,7 +98,7 @@ fn reachable_dim(a: &DMatrix<f64>, b: &DMatrix<f64>) -> usize {
 }
 
 /// Controllability of (A, B): the dimension of the reachable subspace (see the
-/// module notes: orthonormalised Krylov iteration, SPEC rank threshold).
+/// module notes: orthonormalised Krylov iteration, REFERENCE §2 rank threshold).
 pub fn controllability(a: &DMatrix<f64>, b: &DMatrix<f64>) -> RankReport {
     RankReport {
         rank: reachable_dim(a, b),

@@ -360,7 +360,7 @@ pub fn dare(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::analysis::detectable;
+    use crate::detectable;
     use proptest::prelude::*;
 
     fn m(rows: usize, cols: usize, v: &[f64]) -> DMatrix<f64> {

@@ -76,7 +76,7 @@ pub fn horizon_gain(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::analysis::dare;
+    use crate::dare;
 
     fn m(rows: usize, cols: usize, v: &[f64]) -> DMatrix<f64> {
         DMatrix::from_row_slice(rows, cols, v)
