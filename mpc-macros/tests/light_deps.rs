@@ -1,7 +1,8 @@
 //! `mpc!` and the build-script API must stay light: neither `mpc-macros` nor a build
 //! script's `mpc-codegen` (default features off) may depend on Clarabel (the reference
 //! engine's solver, with its proc-macro dependencies), clap, tera, plotters, or nalgebra's
-//! `std` extras (simba's SIMD types in `wide`, and `matrixmultiply`). Checked on the
+//! `std` extras (simba's SIMD types in `wide`, and `matrixmultiply`), and `mpc!` leaves out
+//! the certifier unless its `certify` feature is on. Checked on the
 //! resolved dependency trees (`cargo tree`, offline, from the lock file).
 
 use std::process::Command;
@@ -99,5 +100,37 @@ fn no_package_turns_on_nalgebras_std() {
     assert!(
         !text.contains("nalgebra feature \"std\""),
         "a package turns on nalgebra's std:\n{text}"
+    );
+}
+
+/// Whether mpc-macros, built with `extra` arguments, turns on mpc-codegen's `certify`
+/// (`cargo tree -e features`, inverted on mpc-codegen: the features asked of it).
+fn macro_certifies(extra: &[&str]) -> bool {
+    let mut args = vec![
+        "-p",
+        "mpc-macros",
+        "-e",
+        "normal,features",
+        "-i",
+        "mpc-codegen",
+    ];
+    args.extend_from_slice(extra);
+    let text = cargo_tree(&args);
+    // The tree is real: mpc-codegen is in it.
+    assert!(text.contains("mpc-codegen v"), "{text}");
+    text.contains("mpc-codegen feature \"certify\"")
+}
+
+#[test]
+fn the_macro_leaves_out_the_certifier_unless_asked() {
+    // The certifier is the largest module of the generator: `mpc!` compiles it only
+    // with its `certify` feature (for `codegen.iteration_bound: certified`).
+    assert!(
+        !macro_certifies(&[]),
+        "mpc! builds the certifier by default"
+    );
+    assert!(
+        macro_certifies(&["--features", "certify"]),
+        "mpc-macros' `certify` feature does not turn on mpc-codegen's"
     );
 }
