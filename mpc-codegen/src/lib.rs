@@ -24,12 +24,14 @@
 //!
 //! Cargo features (all on by default): `cli` (the `mpc-gen` binary; implies the
 //! others), `c` (the C emitter, [`emit::c`]), `certify` (the certifier, `certify`, and
-//! `codegen.iteration_bound: certified`), `plot` (the figures, `plot`), `pretty`
-//! (emitted Rust laid out by prettyplease) and `reference` (the Clarabel engine).
+//! `codegen.iteration_bound: certified`; implies `json`), `json` (the JSON objects of
+//! [`report`], serde_json), `plot` (the figures, `plot`), `pretty` (emitted Rust laid
+//! out by prettyplease) and `reference` (the Clarabel engine).
 //! `mpc!` and build scripts use `default-features = false`: parsing, validation, the
 //! QP, baking, the in-process engines and the Rust emitter, without clap, tera,
-//! plotters, syn, prettyplease or the certifier. The QP routine itself is the crate
-//! `mpc-kernel`, re-exported as [`kernel`].
+//! plotters, syn, prettyplease, serde_json or the certifier. The QP routine itself is
+//! the crate `mpc-kernel`, re-exported as [`kernel`], and the control theory the crate
+//! `mpc-analysis`, re-exported as [`analysis`].
 
 pub mod analysis;
 pub mod bake;

@@ -1,10 +1,9 @@
 //! `mpc!` and the build-script API must stay light: neither `mpc-macros` nor a build
 //! script's `mpc-codegen` (default features off) may depend on Clarabel (the reference
-//! engine's solver, with its proc-macro dependencies), clap, tera, plotters, or nalgebra's
-//! `std` extras (simba's SIMD types in `wide`, and `matrixmultiply`), and `mpc!` leaves out
-//! the certifier unless its `certify` feature is on. Checked on the
+//! engine's solver, with its proc-macro dependencies), clap, tera, plotters, serde_json,
+//! or nalgebra's `std` extras (simba's SIMD types in `wide`, and `matrixmultiply`), and
+//! `mpc!` leaves out the certifier unless its `certify` feature is on. Checked on the
 //! resolved dependency trees (`cargo tree`, offline, from the lock file).
-
 use std::process::Command;
 
 /// What `cargo tree --offline <args>` prints, run from this crate's folder.
@@ -37,13 +36,15 @@ fn tree(package: &str, edges: &str) -> Vec<String> {
     names
 }
 
-const HEAVY: [&str; 6] = [
+const HEAVY: [&str; 7] = [
     "clarabel",
     "clap",
     "tera",
     "plotters",
     "wide",
     "matrixmultiply",
+    // The JSON objects are the command line's (feature `json`).
+    "serde_json",
 ];
 
 fn assert_light(what: &str, names: &[String]) {
