@@ -17,12 +17,12 @@
 use nalgebra::{Complex, DMatrix};
 use thiserror::Error;
 
-use super::linalg::{all_finite, fro, psd_sqrt, solve_lu, solve_spd, spectral_radius, symmetrize};
 use super::rank::{stabilizable, unobservable_on_unit_circle};
-use super::tol::{
+use mpc_linalg::tol::{
     CL_RADIUS_TOL, DARE_ACCEPT_RTOL, DARE_TARGET_RTOL, NEWTON_MAX_ITER, QREG_RTOL, SDA_MAX_ITER,
     SDA_STEP_RTOL, STEIN_MAX_ITER, STEIN_RTOL,
 };
+use mpc_linalg::{all_finite, fro, psd_sqrt, solve_lu, solve_spd, spectral_radius, symmetrize};
 
 /// A verified stabilising solution of the DARE.
 #[derive(Debug, Clone, PartialEq)]
@@ -74,7 +74,7 @@ pub fn lqr_gain(
     let g = &bp * a;
     match solve_spd(&h, &g) {
         Some(x) => -x,
-        None => match super::linalg::lstsq(&h, &g, f64::EPSILON) {
+        None => match mpc_linalg::lstsq(&h, &g, f64::EPSILON) {
             Some(x) if all_finite(&x) => -x,
             _ => DMatrix::from_element(b.ncols(), a.ncols(), f64::NAN),
         },

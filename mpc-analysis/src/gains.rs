@@ -2,7 +2,7 @@
 
 use nalgebra::DMatrix;
 
-use super::linalg::{solve_spd, symmetrize};
+use mpc_linalg::{solve_spd, symmetrize};
 
 /// Unconstrained receding-horizon gain for r = 0 with every constraint dropped
 /// (terminal equality included) and input-move weight S.

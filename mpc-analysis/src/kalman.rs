@@ -22,9 +22,9 @@ use nalgebra::{Complex, DMatrix};
 use thiserror::Error;
 
 use super::dare::{DareError, dare};
-use super::linalg::{all_finite, eigenvalues, psd_sqrt, solve_spd, symmetrize};
 use super::rank::{detectable, unobservable_on_unit_circle};
-use super::tol::CL_RADIUS_TOL;
+use mpc_linalg::tol::CL_RADIUS_TOL;
+use mpc_linalg::{all_finite, eigenvalues, psd_sqrt, solve_spd, symmetrize};
 
 /// A verified steady-state Kalman filter.
 #[derive(Debug, Clone, PartialEq)]

@@ -9,18 +9,18 @@
 //! input (nor on non-finite input, which gives conservative answers or errors).
 //! Every tolerance is a named constant in [`tol`], re-exported here.
 //!
-//! `mpc-codegen` re-exports this crate as `mpc_codegen::analysis` (with its own
-//! sanity checks of a spec beside it). It is a crate of its own so that the generator
-//! compiles in two pipelined parts: the first build of a crate that uses `mpc!`
-//! compiles this crate's code while it type-checks the rest.
+//! The linear algebra and the tolerances are the crate `mpc-linalg`, re-exported here. `mpc-codegen`
+//! re-exports this crate as `mpc_codegen::analysis` (with its own sanity checks of a
+//! spec beside it). It is a crate of its own so that the generator compiles in
+//! pipelined layers: the first build of a crate that uses `mpc!` generates this
+//! crate's code while it type-checks the rest (see the repository's ARCHITECTURE.md,
+//! "Crates").
 
 mod dare;
 mod gains;
 mod kalman;
-mod linalg;
 mod rank;
 mod ssto;
-pub mod tol;
 mod zoh;
 
 pub use nalgebra::{Complex, DMatrix, DVector};
@@ -28,7 +28,9 @@ pub use nalgebra::{Complex, DMatrix, DVector};
 pub use dare::{DareError, DareSolution, dare, lqr_gain};
 pub use gains::horizon_gain;
 pub use kalman::{KalmanError, KalmanFilter, kalman};
-pub use linalg::{
+pub use mpc_linalg::tol;
+pub use mpc_linalg::tol::*;
+pub use mpc_linalg::{
     Definiteness, Svd, check_pd, check_psd, eigenvalues, lstsq, numerical_rank, psd_sqrt,
     rank_threshold, singular_values, spectral_radius, svd,
 };
@@ -37,7 +39,6 @@ pub use rank::{
     observability_matrix, stabilizable,
 };
 pub use ssto::{Ssto, ssto};
-pub use tol::*;
 pub use zoh::{expm, zoh, zoh_blocks};
 
 #[cfg(test)]

@@ -2,8 +2,8 @@
 
 use nalgebra::{Complex, DMatrix};
 
-use super::linalg::{all_finite, complex_singular_values, eigenvalues, fro, orth};
-use super::tol::{PBH_RTOL, UNIT_CIRCLE_TOL};
+use mpc_linalg::tol::{PBH_RTOL, UNIT_CIRCLE_TOL};
+use mpc_linalg::{all_finite, complex_singular_values, eigenvalues, fro, orth};
 
 /// Rank of a controllability or observability test.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

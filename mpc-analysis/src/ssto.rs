@@ -2,7 +2,7 @@
 
 use nalgebra::DMatrix;
 
-use super::linalg::{all_finite, count_above, rank_threshold, solve_lu, svd};
+use mpc_linalg::{all_finite, count_above, rank_threshold, solve_lu, svd};
 
 /// The steady-state target map of REFERENCE §2.
 #[derive(Debug, Clone, PartialEq)]

@@ -2,7 +2,7 @@
 
 use nalgebra::DMatrix;
 
-use super::linalg::{all_finite, solve_lu};
+use mpc_linalg::{all_finite, solve_lu};
 
 /// Numerator coefficients `b_0 .. b_13` of the [13/13] Padé approximant of `e^x`
 /// (Higham 2005, "The scaling and squaring method for the matrix exponential

@@ -7,7 +7,7 @@
 /// Machine epsilon used in the rank threshold `max(rows, cols) · ε · σ_max`.
 ///
 /// REFERENCE §2 fixes this rule (with ε the f64 machine epsilon) for the steady-state
-/// target matrix; [`super::numerical_rank`] and the Krylov rank tests use the same
+/// target matrix; [`crate::numerical_rank`] and the Krylov rank tests use the same
 /// rule so that every "rank" in the analysis means the same thing. It is the
 /// classic LAPACK/NumPy `matrix_rank` default: singular values below it are at
 /// the level of the rounding error of the SVD itself.
@@ -29,7 +29,7 @@ pub const DECOMP_EPS: f64 = f64::EPSILON;
 pub const DECOMP_MAX_ITER_PER_DIM: usize = 1000;
 
 /// Eigenvalues with `|λ| >= 1 - UNIT_CIRCLE_TOL` are treated as "not stable" and
-/// therefore PBH-tested by [`super::stabilizable`] / [`super::detectable`].
+/// therefore PBH-tested by `mpc_analysis::stabilizable` / `detectable`.
 ///
 /// REFERENCE §2 counts `|λ| >= 1` as not stable, so marginal modes must be tested. A
 /// computed eigenvalue of a mode that is exactly on the unit circle can land
@@ -52,7 +52,7 @@ pub const UNIT_CIRCLE_TOL: f64 = 1e-6;
 /// Riccati solution would be numerically meaningless anyway (conservative).
 pub const PBH_RTOL: f64 = 1e-10;
 
-/// Relative symmetry tolerance of [`super::check_psd`] / [`super::check_pd`]:
+/// Relative symmetry tolerance of [`crate::check_psd`] / [`crate::check_pd`]:
 /// a matrix is symmetric when `max |m_ij - m_ji| <= SYM_RTOL · max |m_ij|`.
 ///
 /// Weights are written by hand or printed from another tool; both give exactly
@@ -111,7 +111,7 @@ pub const DARE_TARGET_RTOL: f64 = 1e-13;
 pub const NEWTON_MAX_ITER: usize = 50;
 
 /// A DARE solution is accepted only when its relative residual (see
-/// [`super::DareSolution::residual`]) is at most this.
+/// `mpc_analysis::DareSolution::residual`) is at most this.
 ///
 /// 1e-8 is loose on purpose: a badly conditioned but genuine stabilising
 /// solution may not reach rounding level, and the downstream QP is built with

@@ -6,7 +6,7 @@
 
 use nalgebra::{Complex, DMatrix, DVector};
 
-use super::tol::{DECOMP_EPS, DECOMP_MAX_ITER_PER_DIM, PD_RTOL, PSD_RTOL, RANK_EPS, SYM_RTOL};
+use crate::tol::{DECOMP_EPS, DECOMP_MAX_ITER_PER_DIM, PD_RTOL, PSD_RTOL, RANK_EPS, SYM_RTOL};
 
 /// True when every entry of `m` is finite.
 pub fn all_finite(m: &DMatrix<f64>) -> bool {
