@@ -6,7 +6,7 @@
 //! the user wrote. Resource limits (aliases, nodes, depth) are enforced by the
 //! parser's budget before any node is built.
 
-use serde::de::{self, Deserialize, Deserializer, MapAccess, SeqAccess, Visitor};
+use serde_core::de::{self, Deserialize, Deserializer, MapAccess, SeqAccess, Visitor};
 use serde_saphyr::budget::BudgetBreach;
 use serde_saphyr::{DuplicateKeyPolicy, NonFiniteFloatPolicy, Spanned, Tagged};
 use std::fmt;
