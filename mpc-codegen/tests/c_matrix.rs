@@ -295,10 +295,10 @@ fn strict_builds(g: &Generated, dir: &Path, compilers: &[&str], gxx: bool) -> Ve
                         failures.push(format!("{name}.c references {sym}"));
                     }
                     let exported = kind != "U" && kind.chars().all(|c| c.is_ascii_uppercase());
-                    // Functions carry `<name>_`; the model's constant arrays, like the
-                    // header's macros, `<NAME>_` (e.g. `<NAME>_MODEL_A`): both prefixed.
-                    let prefixed = sym.starts_with(&format!("{name}_"))
-                        || (kind == "R" && sym.starts_with(&format!("{}_", name.to_uppercase())));
+                    // Every exported symbol carries `<name>_`: the functions and the
+                    // model's constant arrays (`<name>_model_a`, which the header's
+                    // macro `<NAME>_MODEL_A` names).
+                    let prefixed = sym.starts_with(&format!("{name}_"));
                     if exported && !prefixed {
                         failures.push(format!("{name}.c exports {sym} without the prefix"));
                     }

@@ -196,9 +196,18 @@ fn run(spec: &Path, scalar: Scalar) {
     }
     let up = p.name.to_uppercase();
     for (f, _) in &want {
+        // Declared under the lower-case prefix (`<name>_model_a`, `<name>_model_est_l`),
+        // named by the documented macro `<NAME>_MODEL_A`.
+        let lower = f.to_ascii_lowercase();
+        let sym = if lower.starts_with("model_") {
+            format!("{}_{lower}", p.name)
+        } else {
+            format!("{}_model_{lower}", p.name)
+        };
         assert!(
-            h.contains(&format!("extern const {}_real {up}_{f}[", p.name)),
-            "{}: the header does not declare {up}_{f}",
+            h.contains(&format!("extern const {}_real {sym}[", p.name))
+                && h.contains(&format!("#define {up}_{f} {sym}\n")),
+            "{}: the header does not declare {sym} and name it {up}_{f}",
             p.name
         );
     }

@@ -9,8 +9,9 @@
 //! the placeholder prefixes `mpck_` / `MPCK_` that become `<name>_` / `<NAME>_`.
 //!
 //! Everything that is not API is `static`, so several controllers link into one
-//! program (the API, the functions and the model arrays `<NAME>_MODEL_A` ...,
-//! carries the controller's prefix); all mutable state lives in `<name>_workspace`. With `scalar: f32` the code
+//! program (the API, the functions and the model arrays `<name>_model_a` ..., which the
+//! header's macros `<NAME>_MODEL_A` ... name, carries the controller's prefix); all
+//! mutable state lives in `<name>_workspace`. With `scalar: f32` the code
 //! is float throughout, with `f`-suffixed literals (clean under `-Wdouble-promotion
 //! -Wconversion`). A problem without constraint rows compiles to its affine gain law.
 //! The output depends only on the problem and the baked data (same input, same bytes).
@@ -66,14 +67,30 @@ struct CArray {
 }
 
 /// One array of the model (API: declared `extern const` in the header, defined in the
-/// `.c`), `<NAME>_<field>[<size>]`.
+/// `.c`), `<name>_<symbol>[<size>]`, with the macro `<NAME>_<field>` naming it: the linker
+/// sees only the lowercase prefix of the API's functions, the user writes the documented
+/// upper-case name.
 #[derive(Serialize)]
 struct CModel {
     field: &'static str,
+    /// The exported symbol's suffix ([`model_symbol`]).
+    symbol: String,
     /// The length as an expression of the header's dimension macros.
     size: String,
     doc: String,
     body: String,
+}
+
+/// The exported name of a model array after `<name>_`: `field` in lower case under
+/// `model_` (`MODEL_A` → `model_a`, `EST_L` → `model_est_l`), a namespace none of the
+/// `.c`'s static tables uses (the estimator's own copy of L is `<name>_est_l`).
+fn model_symbol(field: &str) -> String {
+    let lower = field.to_ascii_lowercase();
+    if lower.starts_with("model_") {
+        lower
+    } else {
+        format!("model_{lower}")
+    }
 }
 
 /// One array of the workspace.
@@ -249,6 +266,7 @@ fn model_arrays(problem: &Problem) -> Result<Vec<CModel>, EmitError> {
         let a = real_array(&problem.name, field, &doc, &row_major(m), problem, false)?;
         out.push(CModel {
             field,
+            symbol: model_symbol(field),
             size: format!("{rows} * {cols}"),
             doc: format!("{doc} ({rows} x {cols}, row-major)"),
             body: a.body,
