@@ -63,6 +63,10 @@ pub const DEFAULT_MAX_SECONDS: f64 = 600.0;
 /// exploration ([`Options::samples`]).
 pub const DEFAULT_SAMPLES: usize = 20_000;
 
+/// Default number of uniform points of Θ whose regions [`estimate_regions`] tells apart
+/// when a limit stops the exploration ([`Options::estimate_samples`]).
+pub const DEFAULT_ESTIMATE_SAMPLES: usize = 200_000;
+
 /// The share of `max_seconds` kept for those replays (at most [`SAMPLE_MAX_SECONDS`]):
 /// the exploration stops that much earlier.
 const SAMPLE_SHARE: f64 = 0.05;
@@ -125,6 +129,11 @@ pub struct Options {
     /// most 5 s), and raise the lower bound to the largest count found (attained at its
     /// point, by construction). 0: none, and no time kept.
     pub samples: usize,
+    /// When a limit stops the exploration: estimate the number of regions from up to
+    /// this many uniform points of Θ ([`estimate_regions`], [`PathKey::Routine`]) in
+    /// the time kept for it (another 5 % of `max_seconds`, at most 5 s, before the
+    /// replays). 0: none, and no time kept.
+    pub estimate_samples: usize,
 }
 
 impl Default for Options {
@@ -137,6 +146,7 @@ impl Default for Options {
             keep_regions: false,
             point: None,
             samples: DEFAULT_SAMPLES,
+            estimate_samples: DEFAULT_ESTIMATE_SAMPLES,
         }
     }
 }
@@ -225,6 +235,9 @@ pub struct Certificate {
     /// Whether `max_iterations` (a lower bound then) comes from those replays rather
     /// than from the exploration.
     pub bound_from_samples: bool,
+    /// When a limit stopped the exploration: the number of regions estimated from
+    /// uniform points ([`Options::estimate_samples`]).
+    pub estimate: Option<RegionEstimate>,
 }
 
 /// Builds Θ from the spec (REFERENCE §7): x from `certify.x`, else the state bounds;
@@ -660,6 +673,26 @@ fn remove_row(m: &DMatrix<f64>, i: usize) -> DMatrix<f64> {
 fn eval(f: &Aff, phi: &DVector<f64>) -> f64 {
     let nf = phi.len();
     f.rows(0, nf).dot(phi) + f[nf]
+}
+
+impl<'a> Explorer<'a> {
+    /// An explorer of `model` that stops splitting at `deadline`.
+    fn new(model: &'a Model, deadline: Instant) -> Explorer<'a> {
+        Explorer {
+            model,
+            deadline,
+            point: None,
+            prof: Profile {
+                compact_every: COMPACT_EVERY,
+                ..Profile::default()
+            },
+            stopped: false,
+            lps: 0,
+            fallbacks: 0,
+            slivers: 0,
+            warnings: 0,
+        }
+    }
 }
 
 impl Explorer<'_> {
@@ -1371,16 +1404,42 @@ fn initial_set(md: &Model) -> Vec<usize> {
     act
 }
 
-/// Certifies the baked routine of `compiled` over `bx`.
-pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate {
-    let t0 = Instant::now();
+/// Θ in the normalised parameters φ ∈ [-1, 1]^nf: the free entries of θ (those that
+/// enter the routine and whose box is not a point), the box's centre and half-widths.
+#[derive(Clone)]
+struct Frame {
+    free: Vec<usize>,
+    center: Vec<f64>,
+    half: Vec<f64>,
+}
+
+impl Frame {
+    fn new(bx: &ParamBox) -> Frame {
+        let nt = bx.lo.len();
+        Frame {
+            free: (0..nt)
+                .filter(|i| bx.relevant[*i] && bx.hi[*i] > bx.lo[*i])
+                .collect(),
+            center: (0..nt).map(|i| 0.5 * (bx.lo[i] + bx.hi[i])).collect(),
+            half: (0..nt).map(|i| 0.5 * (bx.hi[i] - bx.lo[i])).collect(),
+        }
+    }
+
+    /// θ at φ (the entries that are not free at the box's centre).
+    fn theta(&self, phi: &[f64]) -> Vec<f64> {
+        let mut th = self.center.clone();
+        for (k, &i) in self.free.iter().enumerate() {
+            th[i] = self.center[i] + self.half[i] * phi[k];
+        }
+        th
+    }
+}
+
+/// The routine's least-distance data as affine functions of φ.
+fn model_of(baked: &Baked, frame: &Frame, rule: PivotRule) -> Model {
+    let Frame { free, center, half } = frame;
     let nt = baked.dims.ntheta;
-    let free: Vec<usize> = (0..nt)
-        .filter(|i| bx.relevant[*i] && bx.hi[*i] > bx.lo[*i])
-        .collect();
     let nf = free.len();
-    let center: Vec<f64> = (0..nt).map(|i| 0.5 * (bx.lo[i] + bx.hi[i])).collect();
-    let half: Vec<f64> = (0..nt).map(|i| 0.5 * (bx.hi[i] - bx.lo[i])).collect();
     let dmat = baked.d_matrix();
     let dm = baked.d_m_matrix();
     let dc = baked.real("d_c").unwrap_or(&[]);
@@ -1398,7 +1457,7 @@ pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate 
     }
     let dims = baked.index("dims").unwrap_or(&[]);
     let nseed = dims.get(f64k::DIM_NSEED).copied().unwrap_or(0);
-    let model = Model {
+    Model {
         nf,
         d,
         gram: &dmat * dmat.transpose(),
@@ -1408,47 +1467,266 @@ pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate 
         nz: baked.dims.nz,
         seed_from: nrow.saturating_sub(nseed),
         max_iter: baked.max_iter,
-        rule: opts.rule,
-    };
-    let max_s = opts.max_seconds.clamp(0.0, 1e7);
-    let sample_s = if opts.samples > 0 && opts.point.is_none() {
-        (SAMPLE_SHARE * max_s).min(SAMPLE_MAX_SECONDS)
-    } else {
-        0.0
-    };
-    let deadline = t0 + std::time::Duration::from_secs_f64(max_s - sample_s);
-    let end = t0 + std::time::Duration::from_secs_f64(max_s);
-    let mut ex = Explorer {
-        model: &model,
-        deadline,
-        point: opts.point.as_ref().map(|th| {
-            DVector::from_fn(nf, |k, _| {
-                let i = free[k];
-                (th[i] - center[i]) / half[i]
-            })
-        }),
-        prof: Profile {
-            on: std::env::var_os("MPC_CERTIFY_PROFILE").is_some(),
-            primal_only: opts.lp == LpMethod::Primal,
-            compact_every: std::env::var("MPC_CERTIFY_COMPACT")
-                .ok()
-                .and_then(|v| v.parse().ok())
-                .unwrap_or(COMPACT_EVERY),
-            ..Profile::default()
-        },
-        stopped: false,
-        lps: 0,
-        fallbacks: 0,
-        slivers: 0,
-        warnings: 0,
-    };
-    let to_theta = |phi: &DVector<f64>| -> Vec<f64> {
-        let mut th = center.clone();
-        for (k, &i) in free.iter().enumerate() {
-            th[i] = center[i] + half[i] * phi[k];
+        rule,
+    }
+}
+
+/// How [`estimate_regions`] tells the regions of two points apart.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PathKey {
+    /// The generated routine replayed cold ([`replay`]): its status, iteration count,
+    /// factor updates and the working set it ends on, in order (of an infeasible end
+    /// its status and iterations alone). Points of one region take the same steps, so
+    /// they get the same key: distinct keys are distinct regions, and the number of
+    /// keys is at most the number of regions (two regions can end alike). Cheap: one
+    /// replay.
+    Routine,
+    /// The certifier's model followed through the point (as [`Options::point`], no
+    /// LP): every working-set change in order and the end (with the row whose add
+    /// found an infeasible end), which name the explorer's region (one key per region).
+    /// Tens of times the cost of a replay.
+    Model,
+}
+
+impl PathKey {
+    /// The name of `--json`'s `estimated_regions.key`.
+    pub fn name(self) -> &'static str {
+        match self {
+            PathKey::Routine => "routine end (status, iterations, updates, final working set)",
+            PathKey::Model => "model path (every working-set change)",
         }
-        th
+    }
+}
+
+/// The number of regions estimated from the keys ([`PathKey`]) of uniform points of Θ,
+/// by the species-richness estimators of ecology: the regions are the species, a
+/// region is drawn with probability its share of Θ's volume.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RegionEstimate {
+    /// What tells regions apart.
+    pub key: PathKey,
+    /// Points drawn (uniform in Θ).
+    pub samples: usize,
+    /// Distinct keys among them: a lower bound on the regions (each is one, at least).
+    pub distinct: usize,
+    /// Keys seen once (f1) and twice (f2).
+    pub singletons: usize,
+    /// See [`RegionEstimate::singletons`].
+    pub doubletons: usize,
+    /// The bias-corrected Chao1 estimate `S + (n-1)/n · f1 (f1-1) / (2 (f2+1))`: a
+    /// lower-bound estimator of the number of keys (exact in expectation when the
+    /// rare regions have equal volumes; below the truth when their volumes differ,
+    /// and far below it when the sample has seen little of the partition).
+    pub chao1: f64,
+    /// The Good–Turing coverage `1 - f1/n`: the estimated share of Θ's volume in the
+    /// regions seen. 1 - coverage estimates the volume of the regions not seen.
+    pub coverage: f64,
+    /// Seconds taken.
+    pub seconds: f64,
+}
+
+/// (distinct, f1, f2, Chao1, coverage) of a sample of `n` draws whose distinct
+/// values were drawn `counts` times each ([`RegionEstimate`]).
+fn species(counts: impl Iterator<Item = usize>, n: usize) -> (usize, usize, usize, f64, f64) {
+    let (mut s, mut f1, mut f2) = (0usize, 0usize, 0usize);
+    for c in counts {
+        s += 1;
+        match c {
+            1 => f1 += 1,
+            2 => f2 += 1,
+            _ => {}
+        }
+    }
+    if n == 0 {
+        return (0, 0, 0, 0.0, 0.0);
+    }
+    let nf = n as f64;
+    let (a, b) = (f1 as f64, f2 as f64);
+    let chao1 = s as f64 + (nf - 1.0) / nf * a * (a - 1.0) / (2.0 * (b + 1.0));
+    (s, f1, f2, chao1, 1.0 - a / nf)
+}
+
+/// Follows the model from `root` through the point φ (no LP): the key of its region,
+/// the end's code, then the steps, then for an infeasible end the row whose add found
+/// it (two regions can share their steps and differ by that row alone). None on a tie
+/// of measure zero, where no outcome holds.
+fn follow(ex: &mut Explorer, root: &Node, phi: DVector<f64>) -> Option<Vec<i64>> {
+    ex.point = Some(phi);
+    let mut node = root.clone();
+    loop {
+        match advance(ex, node) {
+            Step::Leaf(n, end) => {
+                let code = ["solved", "cap", "infeasible", "error"]
+                    .iter()
+                    .position(|e| *e == end)
+                    .unwrap_or(4) as i64;
+                let mut key = vec![code];
+                key.extend_from_slice(&n.steps);
+                if let Stage::Add { row, .. } = n.stage {
+                    key.push(row as i64);
+                }
+                return Some(key);
+            }
+            Step::Children(mut c) => node = c.pop()?,
+        }
+    }
+}
+
+/// [`PathKey::Routine`] at θ: the engine reset (a cold start, as [`replay`]) and one
+/// solve; (status, iterations, factor updates, the final working set in order), of an
+/// infeasible end (status, iterations) alone: its last removals, hence its updates and
+/// working set, can turn on the rounding of an exactly-zero entry (REFERENCE §7), so
+/// they could tell apart points of one region.
+fn routine_key(engine: &mut BakedEngine, theta: &[f64]) -> Vec<i64> {
+    engine.reset();
+    let sol = engine.solve(&DVector::from_column_slice(theta));
+    let mut k = vec![i64::from(sol.status), i64::from(sol.iterations)];
+    if sol.status != crate::bake::status::INFEASIBLE {
+        k.push(engine.factor_updates() as i64);
+        k.extend(engine.working_set().iter().map(|r| *r as i64));
+    }
+    k
+}
+
+/// Estimates the number of regions of Θ ([`RegionEstimate`]) from up to `samples`
+/// uniform points (fewer when `max_seconds` runs out), their regions told apart by
+/// `key`. Deterministic for a given number of points drawn.
+pub fn estimate_regions(
+    baked: &Baked,
+    bx: &ParamBox,
+    key: PathKey,
+    samples: usize,
+    max_seconds: f64,
+) -> RegionEstimate {
+    let frame = Frame::new(bx);
+    let model = model_of(baked, &frame, PivotRule::MostViolated);
+    estimate_in(baked, &frame, &model, key, samples, max_seconds)
+}
+
+/// [`estimate_regions`] on the model of [`certify_box`].
+fn estimate_in(
+    baked: &Baked,
+    frame: &Frame,
+    model: &Model,
+    key: PathKey,
+    samples: usize,
+    max_seconds: f64,
+) -> RegionEstimate {
+    let t0 = Instant::now();
+    let end = t0 + std::time::Duration::from_secs_f64(max_seconds.clamp(0.0, 1e7));
+    let nf = frame.free.len();
+    let mut rng = Rng::new(0xc4a0_1e57_0000_0001);
+    let mut seen: std::collections::HashMap<Vec<i64>, usize> = std::collections::HashMap::new();
+    let root = root_node(model);
+    let mut ex = Explorer::new(model, end + std::time::Duration::from_secs(3600));
+    let mut engine = BakedEngine::new(baked).theta_level();
+    let mut n = 0;
+    while n < samples && Instant::now() <= end {
+        let phi: Vec<f64> = (0..nf).map(|_| 2.0 * rng.unit() - 1.0).collect();
+        let k = match key {
+            PathKey::Routine => Some(routine_key(&mut engine, &frame.theta(&phi))),
+            PathKey::Model => follow(&mut ex, &root, DVector::from_vec(phi)),
+        };
+        n += 1;
+        if let Some(k) = k {
+            *seen.entry(k).or_insert(0) += 1;
+        }
+    }
+    let (distinct, singletons, doubletons, chao1, coverage) = species(seen.values().copied(), n);
+    RegionEstimate {
+        key,
+        samples: n,
+        distinct,
+        singletons,
+        doubletons,
+        chao1,
+        coverage,
+        seconds: t0.elapsed().as_secs_f64(),
+    }
+}
+
+/// The exploration's root: all of Θ, the routine at its cold start ([`initial_set`],
+/// then the pruning pass when that set holds inequality rows).
+fn root_node(md: &Model) -> Node {
+    let nf = md.nf;
+    let act = initial_set(md);
+    let k = act.len();
+    let stage = if act.iter().any(|r| *r >= md.neq) {
+        match md.lam_star(&act) {
+            Some(ls) => Stage::Prune {
+                lam_star: ls,
+                pending: prune_positions(md, &act),
+                drop: Vec::new(),
+            },
+            None => Stage::Iter,
+        }
+    } else {
+        Stage::Iter
     };
+    Node {
+        halves: None,
+        nh: 0,
+        nh_compact: 0,
+        lo: std::rc::Rc::new(vec![-1.0; nf]),
+        hi: std::rc::Rc::new(vec![1.0; nf]),
+        center: DVector::zeros(nf),
+        radius: 1.0,
+        basis: Some(std::rc::Rc::new(Warm {
+            rows: root_basis(nf),
+            inv: None,
+            since: 0,
+        })),
+        act,
+        lam: DMatrix::zeros(k, nf + 1),
+        partial: None,
+        iter: 0,
+        updates: 0,
+        stage,
+        steps: Vec::new(),
+    }
+}
+
+/// Certifies the baked routine of `compiled` over `bx`.
+pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate {
+    let t0 = Instant::now();
+    let frame = Frame::new(bx);
+    let Frame {
+        free,
+        center,
+        half,
+    } = frame.clone();
+    let nf = free.len();
+    let nrow = baked.dims.nrow;
+    let model = model_of(baked, &frame, opts.rule);
+    let max_s = opts.max_seconds.clamp(0.0, 1e7);
+    let kept = |on: bool| {
+        if on && opts.point.is_none() {
+            (SAMPLE_SHARE * max_s).min(SAMPLE_MAX_SECONDS)
+        } else {
+            0.0
+        }
+    };
+    let sample_s = kept(opts.samples > 0);
+    let estimate_s = kept(opts.estimate_samples > 0);
+    let deadline = t0 + std::time::Duration::from_secs_f64(max_s - sample_s - estimate_s);
+    let end = t0 + std::time::Duration::from_secs_f64(max_s);
+    let mut ex = Explorer::new(&model, deadline);
+    ex.point = opts.point.as_ref().map(|th| {
+        DVector::from_fn(nf, |k, _| {
+            let i = free[k];
+            (th[i] - center[i]) / half[i]
+        })
+    });
+    ex.prof = Profile {
+        on: std::env::var_os("MPC_CERTIFY_PROFILE").is_some(),
+        primal_only: opts.lp == LpMethod::Primal,
+        compact_every: std::env::var("MPC_CERTIFY_COMPACT")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(COMPACT_EVERY),
+        ..Profile::default()
+    };
+    let to_theta = |phi: &DVector<f64>| frame.theta(phi.as_slice());
     let mut cert = Certificate {
         max_iterations: 0,
         worst_theta: center.clone(),
@@ -1472,46 +1750,13 @@ pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate 
         sampled: 0,
         sampled_max: 0,
         bound_from_samples: false,
+        estimate: None,
     };
     if nrow == 0 {
         cert.seconds = t0.elapsed().as_secs_f64();
         return cert;
     }
-    let act = initial_set(&model);
-    let k = act.len();
-    let stage = if act.iter().any(|r| *r >= model.neq) {
-        match model.lam_star(&act) {
-            Some(ls) => Stage::Prune {
-                lam_star: ls,
-                pending: prune_positions(&model, &act),
-                drop: Vec::new(),
-            },
-            None => Stage::Iter,
-        }
-    } else {
-        Stage::Iter
-    };
-    let root = Node {
-        halves: None,
-        nh: 0,
-        nh_compact: 0,
-        lo: std::rc::Rc::new(vec![-1.0; nf]),
-        hi: std::rc::Rc::new(vec![1.0; nf]),
-        center: DVector::zeros(nf),
-        radius: 1.0,
-        basis: Some(std::rc::Rc::new(Warm {
-            rows: root_basis(nf),
-            inv: None,
-            since: 0,
-        })),
-        act,
-        lam: DMatrix::zeros(k, nf + 1),
-        partial: None,
-        iter: 0,
-        updates: 0,
-        stage,
-        steps: Vec::new(),
-    };
+    let root = root_node(&model);
     let mut best_radius = 0.0;
     let mut best_upd_radius = 0.0;
     let mut stack = vec![root];
@@ -1570,6 +1815,16 @@ pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate 
     if !cert.complete && lower.0 > cert.max_iterations {
         cert.max_iterations = lower.0;
         cert.worst_theta = lower.2;
+    }
+    if !cert.complete && estimate_s > 0.0 {
+        cert.estimate = Some(estimate_in(
+            baked,
+            &frame,
+            &model,
+            PathKey::Routine,
+            opts.estimate_samples,
+            estimate_s,
+        ));
     }
     if !cert.complete && sample_s > 0.0 {
         let to_phi = |th: &[f64]| -> Vec<f64> {
@@ -1681,6 +1936,7 @@ pub fn certified_cold_count(
     let opts = Options {
         max_seconds: BAKE_MAX_SECONDS,
         samples: 0,
+        estimate_samples: 0,
         ..Options::default()
     };
     let cert = certify_box(baked, &bx, &opts);
@@ -1811,6 +2067,7 @@ pub fn json(compiled: &Compiled, cert: &Certificate) -> serde_json::Value {
         "sampled_points": cert.sampled,
         "sampled_max_iterations": cert.sampled_max,
         "lower_bound_from": if cert.complete { "complete" } else if cert.bound_from_samples { "samples" } else { "exploration" },
+        "estimated_regions": cert.estimate.as_ref().map(estimate_json),
         "seconds": cert.seconds,
         "lps": cert.lps,
         "lp_fallbacks": cert.lp_fallbacks,
@@ -1825,6 +2082,21 @@ pub fn json(compiled: &Compiled, cert: &Certificate) -> serde_json::Value {
             "max": split(&bx.hi),
             "relevant": bx.relevant,
         },
+    })
+}
+
+/// `--json`'s `estimated_regions`.
+fn estimate_json(e: &RegionEstimate) -> serde_json::Value {
+    serde_json::json!({
+        "method": "Chao1 (bias-corrected) and Good-Turing coverage on uniform points of the box",
+        "key": e.key.name(),
+        "samples": e.samples,
+        "distinct": e.distinct,
+        "singletons": e.singletons,
+        "doubletons": e.doubletons,
+        "chao1": e.chao1.round(),
+        "coverage": e.coverage,
+        "seconds": e.seconds,
     })
 }
 
@@ -1883,6 +2155,18 @@ pub fn text(compiled: &Compiled, cert: &Certificate) -> String {
             } else {
                 ""
             }
+        );
+    }
+    if let Some(e) = &cert.estimate {
+        let _ = writeln!(
+            o,
+            "  estimate:       {} distinct regions in {} uniform points of Θ ({} seen once, {} twice): about {:.0} regions by Chao1 (an estimate, low when the sample saw little), the regions seen cover {:.1} % of Θ (Good-Turing)",
+            e.distinct,
+            e.samples,
+            e.singletons,
+            e.doubletons,
+            e.chao1,
+            100.0 * e.coverage
         );
     }
     let _ = writeln!(o, "  time:           {:.2} s", cert.seconds);
@@ -2616,5 +2900,106 @@ mod tests {
         let sub = DMatrix::from_fn(dm.nrows(), free.len(), |j, k| dm[(j, free[k])]);
         assert_eq!(cert.rank, crate::analysis::numerical_rank(&sub));
         assert!(cert.rank >= 1 && cert.rank <= cert.dimension);
+    }
+
+    /// Chao1 and the coverage of a small sample, by their formulas.
+    #[test]
+    fn species_counts_singletons_and_doubletons() {
+        // 12 draws: three values once, two twice, one five times.
+        let (s, f1, f2, chao1, cov) = species([1, 1, 1, 2, 2, 5].into_iter(), 12);
+        assert_eq!((s, f1, f2), (6, 3, 2));
+        assert!((chao1 - (6.0 + 11.0 / 12.0 * 3.0 * 2.0 / 6.0)).abs() < 1e-12);
+        assert!((cov - 0.75).abs() < 1e-12);
+        // Every value seen at least twice: nothing unseen is estimated.
+        let (s, _, _, chao1, cov) = species([2, 3].into_iter(), 5);
+        assert_eq!((s, chao1, cov), (2, 2.0, 1.0));
+    }
+
+    /// On the double integrator, whose partition the exploration counts exactly: the
+    /// model's keys name the explorer's regions one to one, the sampled keys are among
+    /// them, the routine's keys (a coarser view) are no more, and the estimates from
+    /// uniform points come near the exact count from below.
+    #[test]
+    fn the_region_estimate_comes_near_the_exact_count() {
+        let (_, b, bx) = di();
+        let full = certify_box(
+            &b,
+            &bx,
+            &Options {
+                keep_regions: true,
+                ..Options::default()
+            },
+        );
+        assert!(full.complete && full.estimate.is_none());
+        let frame = Frame::new(&bx);
+        let model = model_of(&b, &frame, PivotRule::MostViolated);
+        let root = root_node(&model);
+        let mut ex = Explorer::new(&model, Instant::now() + std::time::Duration::from_secs(600));
+        let to_phi = |th: &[f64]| -> Vec<f64> {
+            frame
+                .free
+                .iter()
+                .map(|&i| (th[i] - frame.center[i]) / frame.half[i])
+                .collect()
+        };
+        // Each region's centre followed: its own steps, and a key no other region has.
+        let mut leaf_keys = std::collections::HashSet::new();
+        let mut engine = BakedEngine::new(&b).theta_level();
+        let mut routine_keys = std::collections::HashSet::new();
+        for r in &full.region_list {
+            let key = follow(&mut ex, &root, DVector::from_vec(to_phi(&r.theta))).expect("a leaf");
+            assert_eq!(key[1..1 + r.steps.len()], r.steps[..], "{r:?}");
+            leaf_keys.insert(key);
+            routine_keys.insert(routine_key(&mut engine, &r.theta));
+        }
+        assert_eq!(leaf_keys.len(), full.regions, "one key per region");
+        assert!(routine_keys.len() <= full.regions);
+        let mut rng = Rng::new(11);
+        for _ in 0..300 {
+            let phi: Vec<f64> = (0..frame.free.len()).map(|_| 2.0 * rng.unit() - 1.0).collect();
+            let key = follow(&mut ex, &root, DVector::from_vec(phi.clone())).expect("a leaf");
+            assert!(leaf_keys.contains(&key), "{key:?}");
+            let th = frame.theta(&phi);
+            let rk = routine_key(&mut engine, &th);
+            let (status, iters, upd) = replay(&b, &th);
+            assert_eq!(rk[..2], [i64::from(status), i64::from(iters)]);
+            if status != crate::bake::status::INFEASIBLE {
+                assert_eq!(rk[2], upd as i64);
+            }
+        }
+        // Chao1 from below: it gains on the regions seen as the sample grows, and stays
+        // under the exact count (tiny regions, radii from 1e-5 to 0.1, are rarely hit:
+        // at 1e5 points it is still about 17 % low).
+        let exact = full.regions as f64;
+        for (key, n) in [(PathKey::Model, 20_000), (PathKey::Routine, 100_000)] {
+            let few = estimate_regions(&b, &bx, key, 300, 600.0);
+            let e = estimate_regions(&b, &bx, key, n, 600.0);
+            assert_eq!((few.samples, e.samples), (300, n));
+            for e in [&few, &e] {
+                assert!(e.distinct <= full.regions, "{e:?}");
+                assert!(e.chao1 >= e.distinct as f64 && e.chao1 <= exact, "{key:?} {e:?}");
+            }
+            assert!(few.distinct < full.regions / 2 && few.chao1 > few.distinct as f64 + 5.0);
+            assert!(e.chao1 > few.chao1 && e.chao1 >= 0.6 * exact, "{key:?} {e:?}");
+            assert!(e.coverage > 0.99 && e.coverage > few.coverage, "{e:?}");
+        }
+    }
+
+    /// A stopped exploration reports its estimate, a complete one none.
+    #[test]
+    fn a_stopped_exploration_estimates_its_regions() {
+        let (_, b, bx) = di();
+        let part = certify_box(
+            &b,
+            &bx,
+            &Options {
+                max_regions: 2,
+                estimate_samples: 5_000,
+                ..Options::default()
+            },
+        );
+        let e = part.estimate.expect("an estimate");
+        assert_eq!((e.key, e.samples), (PathKey::Routine, 5_000));
+        assert!(e.distinct > part.regions && e.chao1 >= e.distinct as f64, "{e:?}");
     }
 }

@@ -17,7 +17,7 @@ mpc-gen SPEC -o DIR [--lang rust,c] [--force]
        mpc-gen check SPEC [--json]
        mpc-gen simulate SPEC [--steps K] [--engine reference|rust|c] [-o FILE.csv] [--plot FILE.svg|FILE.png] [--force]
        mpc-gen verify SPEC [--samples S] [--seed X] [--engines rust,c] [--json]
-       mpc-gen certify SPEC [--json] [--regions FILE.json] [--max-regions R] [--max-seconds T]";
+       mpc-gen certify SPEC [--json] [--regions FILE.json] [--max-regions R] [--max-seconds T] [--estimate-samples E]";
 
 /// The exit codes (docs/REFERENCE.md §3), shown at the end of `--help`.
 const EXIT_CODES: &str = "\
@@ -137,6 +137,10 @@ enum Command {
         /// Stop after this many seconds (the answer is then a lower bound; exit 1).
         #[arg(long, default_value_t = mpc_codegen::certify::DEFAULT_MAX_SECONDS)]
         max_seconds: f64,
+        /// When a limit stops it: estimate the number of regions from up to this many
+        /// uniform points of the box (in another 5 % of --max-seconds, at most 5 s; 0: none).
+        #[arg(long, default_value_t = mpc_codegen::certify::DEFAULT_ESTIMATE_SAMPLES)]
+        estimate_samples: usize,
     },
 }
 
@@ -222,7 +226,13 @@ fn main() -> ExitCode {
             regions,
             max_regions,
             max_seconds,
-        }) => certify(&spec, json, regions.as_deref(), max_regions, max_seconds),
+            estimate_samples,
+        }) => certify(
+            &spec,
+            json,
+            regions.as_deref(),
+            (max_regions, max_seconds, estimate_samples),
+        ),
         None => generate(cli.generate),
     }
 }
@@ -231,8 +241,7 @@ fn certify(
     path: &std::path::Path,
     as_json: bool,
     regions: Option<&std::path::Path>,
-    max_regions: usize,
-    max_seconds: f64,
+    (max_regions, max_seconds, estimate_samples): (usize, f64, usize),
 ) -> ExitCode {
     use mpc_codegen::certify as c;
     let compiled = match mpc_codegen::pipeline::compile_file(path) {
@@ -242,6 +251,7 @@ fn certify(
     let opts = c::Options {
         max_regions,
         max_seconds,
+        estimate_samples,
         keep_regions: regions.is_some(),
         ..c::Options::default()
     };

@@ -121,6 +121,13 @@ macro_rules! baked_engine {
                 self.w_idx[2].get(1).copied().unwrap_or(0)
             }
 
+            /// The rows of the working set the last solve ended on, by position
+            /// (`active[..nact[0]]`).
+            pub fn working_set(&self) -> &[usize] {
+                let k = self.w_idx[2].first().copied().unwrap_or(0);
+                &self.w_idx[0][..k.min(self.w_idx[0].len())]
+            }
+
             /// The number of rows in the current working set.
             pub fn active_rows(&self) -> usize {
                 self.w_idx[1].iter().filter(|v| **v != 0).count()
