@@ -24,7 +24,12 @@ fn main() {
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         match a.as_str() {
-            "--samples" => samples = args.next().and_then(|v| v.parse().ok()).expect("--samples N"),
+            "--samples" => {
+                samples = args
+                    .next()
+                    .and_then(|v| v.parse().ok())
+                    .expect("--samples N")
+            }
             "--key" => {
                 keys = match args.next().as_deref() {
                     Some("routine") => vec![PathKey::Routine],
@@ -36,7 +41,9 @@ fn main() {
             _ => specs.push(a),
         }
     }
-    println!("| spec | key | points | distinct | seen once | seen twice | Chao1 | coverage | seconds |");
+    println!(
+        "| spec | key | points | distinct | seen once | seen twice | Chao1 | coverage | seconds |"
+    );
     println!("|---|---|---|---|---|---|---|---|---|");
     for spec in &specs {
         let (file, nopreview) = match spec.strip_suffix("+nopreview") {

@@ -1616,7 +1616,9 @@ fn estimate_in(
     let end = t0 + std::time::Duration::from_secs_f64(max_seconds.clamp(0.0, 1e7));
     let nf = frame.free.len();
     let mut rng = Rng::new(0xc4a0_1e57_0000_0001);
-    let mut seen: std::collections::HashMap<Vec<i64>, usize> = std::collections::HashMap::new();
+    // Keys by their 64-bit hash (SipHash with fixed keys: deterministic; two of 1e7
+    // distinct keys collide with probability about 3e-6), to count millions of them.
+    let mut seen: std::collections::HashMap<u64, usize> = std::collections::HashMap::new();
     let root = root_node(model);
     let mut ex = Explorer::new(model, end + std::time::Duration::from_secs(3600));
     let mut engine = BakedEngine::new(baked).theta_level();
@@ -1629,7 +1631,10 @@ fn estimate_in(
         };
         n += 1;
         if let Some(k) = k {
-            *seen.entry(k).or_insert(0) += 1;
+            use std::hash::{Hash, Hasher};
+            let mut h = std::hash::DefaultHasher::new();
+            k.hash(&mut h);
+            *seen.entry(h.finish()).or_insert(0) += 1;
         }
     }
     let (distinct, singletons, doubletons, chao1, coverage) = species(seen.values().copied(), n);
@@ -1690,11 +1695,7 @@ fn root_node(md: &Model) -> Node {
 pub fn certify_box(baked: &Baked, bx: &ParamBox, opts: &Options) -> Certificate {
     let t0 = Instant::now();
     let frame = Frame::new(bx);
-    let Frame {
-        free,
-        center,
-        half,
-    } = frame.clone();
+    let Frame { free, center, half } = frame.clone();
     let nf = free.len();
     let nrow = baked.dims.nrow;
     let model = model_of(baked, &frame, opts.rule);
@@ -2160,7 +2161,7 @@ pub fn text(compiled: &Compiled, cert: &Certificate) -> String {
     if let Some(e) = &cert.estimate {
         let _ = writeln!(
             o,
-            "  estimate:       {} distinct regions in {} uniform points of Θ ({} seen once, {} twice): about {:.0} regions by Chao1 (an estimate, low when the sample saw little), the regions seen cover {:.1} % of Θ (Good-Turing)",
+            "  estimate:       at least {} regions: the distinct ends of {} uniform points of Θ ({} seen once, {} twice); Chao1 {:.0} (an estimate from below: regions too small to be hit are missed); the regions seen cover {:.2} % of Θ (Good-Turing)",
             e.distinct,
             e.samples,
             e.singletons,
@@ -2956,7 +2957,9 @@ mod tests {
         assert!(routine_keys.len() <= full.regions);
         let mut rng = Rng::new(11);
         for _ in 0..300 {
-            let phi: Vec<f64> = (0..frame.free.len()).map(|_| 2.0 * rng.unit() - 1.0).collect();
+            let phi: Vec<f64> = (0..frame.free.len())
+                .map(|_| 2.0 * rng.unit() - 1.0)
+                .collect();
             let key = follow(&mut ex, &root, DVector::from_vec(phi.clone())).expect("a leaf");
             assert!(leaf_keys.contains(&key), "{key:?}");
             let th = frame.theta(&phi);
@@ -2969,18 +2972,25 @@ mod tests {
         }
         // Chao1 from below: it gains on the regions seen as the sample grows, and stays
         // under the exact count (tiny regions, radii from 1e-5 to 0.1, are rarely hit:
-        // at 1e5 points it is still about 17 % low).
+        // at 1e5 points it is still more than a quarter low with the routine's key).
         let exact = full.regions as f64;
-        for (key, n) in [(PathKey::Model, 20_000), (PathKey::Routine, 100_000)] {
-            let few = estimate_regions(&b, &bx, key, 300, 600.0);
-            let e = estimate_regions(&b, &bx, key, n, 600.0);
+        for (key, n) in [(PathKey::Model, 10_000), (PathKey::Routine, 100_000)] {
+            // (No time limit: the counts are of exactly these points.)
+            let few = estimate_regions(&b, &bx, key, 300, 1e6);
+            let e = estimate_regions(&b, &bx, key, n, 1e6);
             assert_eq!((few.samples, e.samples), (300, n));
             for e in [&few, &e] {
                 assert!(e.distinct <= full.regions, "{e:?}");
-                assert!(e.chao1 >= e.distinct as f64 && e.chao1 <= exact, "{key:?} {e:?}");
+                assert!(
+                    e.chao1 >= e.distinct as f64 && e.chao1 <= exact,
+                    "{key:?} {e:?}"
+                );
             }
             assert!(few.distinct < full.regions / 2 && few.chao1 > few.distinct as f64 + 5.0);
-            assert!(e.chao1 > few.chao1 && e.chao1 >= 0.6 * exact, "{key:?} {e:?}");
+            assert!(
+                e.chao1 > few.chao1 && e.chao1 >= 0.6 * exact,
+                "{key:?} {e:?}"
+            );
             assert!(e.coverage > 0.99 && e.coverage > few.coverage, "{e:?}");
         }
     }
@@ -3000,6 +3010,9 @@ mod tests {
         );
         let e = part.estimate.expect("an estimate");
         assert_eq!((e.key, e.samples), (PathKey::Routine, 5_000));
-        assert!(e.distinct > part.regions && e.chao1 >= e.distinct as f64, "{e:?}");
+        assert!(
+            e.distinct > part.regions && e.chao1 >= e.distinct as f64,
+            "{e:?}"
+        );
     }
 }
