@@ -972,12 +972,17 @@ fn error_coefficients(
     let nz = t_mat.nrows();
     let m = m.min(nz);
     let en = eps * (ncol as f64 + 2.0).sqrt();
-    // e_z: f32 controllers sum z0's inputs compensated from the baked remainders
-    // `z0_lo` (the kernel's `affine_z0_comp`): over n <= ncol + 1 terms the error is at
-    // most ε/2 |z0| (the final rounding) + ((n + 1)² + 1) ε² S_z (the errors' own sum,
-    // the remainders' products and rounding), and |z0| <= S_z.
+    // e_z: f32 controllers sum z0's inputs compensated from the baked heads (12 bits)
+    // and tails `z0_lo` (the kernel's `affine_z0_comp`): over n <= ncol + 1 terms the
+    // error is at most ε/2 |z0| (the final rounding) + ((n + 1)² + 1) ε² S_z (the
+    // errors' own sum and rounding) + (n + 3) 2⁻¹¹ ε S_z (the tails |lo| <= 2⁻¹² |v|:
+    // their products' rounding, their sum's, the heads' S_z below the true one), and
+    // |z0| <= S_z.
     let ez = match scalar {
-        crate::problem::Scalar::F32 => eps + ((ncol as f64 + 2.0).powi(2) + 1.0) * eps * eps,
+        crate::problem::Scalar::F32 => {
+            eps * (1.0 + (ncol as f64 + 4.0) * HEAD_TAIL)
+                + ((ncol as f64 + 2.0).powi(2) + 1.0) * eps * eps
+        }
         crate::problem::Scalar::F64 => en,
     };
     let t1 = (0..m)
@@ -989,6 +994,10 @@ fn error_coefficients(
     out
 }
 
+/// 2⁻¹¹: a baked head's tail is at most 2⁻¹² of the entry ([`f32_head`]), twice that
+/// for the rounding of the sums it enters.
+const HEAD_TAIL: f64 = 1.0 / 2048.0;
+
 /// The remainder of `v` after its rounding to f32, itself rounded to f32: `v` is then
 /// `f32(v) + r` to about 2⁻⁴⁸ |v|.
 fn f32_remainder(v: f64) -> f64 {
@@ -996,10 +1005,12 @@ fn f32_remainder(v: f64) -> f64 {
 }
 
 /// `Data::z0_lo`: for f32 controllers the remainders of z0's m input rows, of the
-/// constant `c` (its first m entries) and then of each column of `cm` (column-major,
-/// `stride` rows per column), with which the kernel sums z0's inputs compensated; those
-/// input rows of `c` and `cm` are then rounded to f32 (what the controller stores), so
-/// that value + remainder is z0 in any engine. For f64 a single 0, nothing rounded.
+/// constant `c` (its first m entries: the rest after its rounding to f32) and then of
+/// each column of `cm` (column-major, `stride` rows per column: the tail below its
+/// 12-bit head, [`f32_head`]), with which the kernel sums z0's inputs compensated;
+/// those input rows of `c` are then rounded to f32 and those of `cm` replaced by their
+/// heads (what the controller stores), so that value + remainder is z0 in any engine.
+/// For f64 a single 0, nothing rounded.
 fn z0_remainders(
     c: &mut [f64],
     cm: &mut [f64],
@@ -1010,16 +1021,37 @@ fn z0_remainders(
     if !f32_scalar || m == 0 || stride == 0 {
         return vec![0.0];
     }
-    let mut split = |v: &mut f64| {
+    let split = |v: &mut f64| {
         let r = f32_remainder(*v);
         *v = f64::from(*v as f32);
         r
     };
-    let mut out: Vec<f64> = c.iter_mut().take(m).map(&mut split).collect();
+    let mut out: Vec<f64> = c.iter_mut().take(m).map(split).collect();
     for col in cm.chunks_mut(stride) {
-        out.extend(col.iter_mut().take(m).map(&mut split));
+        out.extend(col.iter_mut().take(m).map(|v| {
+            let (head, tail) = f32_head(*v);
+            *v = head;
+            tail
+        }));
     }
     out
+}
+
+/// `v` as a head of at most 12 significant bits (half of f32's 24: its product with a
+/// half-split f32 is exact, so the kernel's `affine_z0_comp` splits only θ̃ online)
+/// and the rest rounded to f32: `v = head + tail` to about 2⁻³⁶ |v|, both f32 values.
+/// The head by Veltkamp's split in f64 (2⁴¹ + 1: 53 − 41 = 12 bits), so that v − head
+/// is exact.
+fn f32_head(v: f64) -> (f64, f64) {
+    const C: f64 = (1u64 << 41) as f64 + 1.0;
+    let c = C * v;
+    let head = c - (c - v);
+    if !head.is_finite() || head as f32 as f64 != head {
+        // Beyond f32's range (not a map the controller can use anyway): the plain split.
+        let h = f64::from(v as f32);
+        return (h, f32_remainder(v));
+    }
+    (head, f64::from((v - head) as f32))
 }
 
 /// Bakes the QP of `problem` (see the module documentation).
@@ -1205,7 +1237,7 @@ pub fn bake(qp: &ParametricQp, problem: &Problem) -> Result<Baked, BakeError> {
         ),
         arr(
             "z0_lo",
-            "f32: the rounding remainders of z0's input rows, z0_c's (m) then z0_m's per column (ncol x m), for the compensated sum; f64: one 0",
+            "f32: the remainders of z0's input rows, z0_c's rounding (m) then per column the tails below z0_m's 12-bit heads (ncol x m), for the compensated sum; f64: one 0",
             z0_lo,
         ),
         arr(
@@ -1498,7 +1530,7 @@ fn to_small(
         ),
         (
             "z0_lo",
-            "f32: the rounding remainders of z0's input rows, z0_c's (m) then z0_m's per column (ncol x m), for the compensated sum; f64: one 0",
+            "f32: the remainders of z0's input rows, z0_c's rounding (m) then per column the tails below z0_m's 12-bit heads (ncol x m), for the compensated sum; f64: one 0",
             z0_lo,
         ),
         (

@@ -239,11 +239,13 @@ pub struct Data<'a> {
     pub z0_c: &'a [Real],
     /// Parametric part of z0 on the columns `cols`, column-major (ncol × nz).
     pub z0_m: &'a [Real],
-    /// The rounding remainders of z0's input rows, (ncol + 1) × m: at `0..m` those of
-    /// `z0_c`'s first m entries, at `(q + 1) m..` those of column q of `z0_m` (each the
-    /// baked value minus its rounding to `Real`, rounded): with them the inputs of z0(θ)
-    /// are summed compensated (`affine_z0_comp`). A single 0 when the baker left them out
-    /// (f64 controllers: z0's inputs are then the plain sum).
+    /// The remainders of z0's input rows, (ncol + 1) × m: at `0..m` those of `z0_c`'s
+    /// first m entries (the baked value minus its rounding to `Real`, rounded), at
+    /// `(q + 1) m..` those of column q of `z0_m`, whose input rows then hold heads of at
+    /// most ⌈p/2⌉ significant bits (the baked value minus its head, rounded): with them
+    /// the inputs of z0(θ) are summed compensated (`affine_z0_comp`). A single 0 when the
+    /// baker left them out (f64 controllers: z0's inputs are then the plain sum, and
+    /// `z0_m` holds the rounded values).
     pub z0_lo: &'a [Real],
     /// Constant part of the least-distance rhs d(θ) (nrow), rows scaled like D.
     pub d_c: &'a [Real],
@@ -712,15 +714,17 @@ fn affine_z0(data: &Data, work: &mut Work, dm: Dm, cnt: usize, nout: usize) {
 const SPLIT: Real = ((1u64 << Real::MANTISSA_DIGITS.div_ceil(2)) + 1) as Real;
 
 /// z0's first `n` inputs (already holding z0_c), compensated when the baker stored the
-/// remainders [`Data::z0_lo`]: each product a t (a = z0_m's entry, t = θ̃_q) is split
-/// into its rounded value p and its exact error (Dekker's product, halves by [`SPLIT`]),
-/// each sum into its rounded value and its exact error (Knuth's two-sum); the errors, the
-/// remainders' products `lo t` and `z0_lo`'s constant add up in `work.z` (free until `z`
-/// is formed) and join z0 at the end. The inputs of z0 are then accurate to about
-/// ε |z0| plus (cnt ε)² S_z instead of cnt ε S_z (`S_z` the size of the terms before
-/// they cancel: a stiff plant's gains on large states), at about ten times the flops of
-/// the m·cnt products. No fused multiply-add: the C kernel is compiled
-/// `-ffp-contract=off`.
+/// remainders [`Data::z0_lo`]: the baked input rows of `z0_m` are heads a of at most
+/// ⌈p/2⌉ significant bits (the baker's split), so with θ̃_q = t split online into halves
+/// by [`SPLIT`] each product a t is its rounded value p plus an exact error
+/// `(a t_hi - p) + a t_lo` (Dekker's product with the head's own split baked), each sum
+/// its rounded value plus an exact error (Knuth's two-sum); the errors, the tails' products
+/// `lo t` (`z0_lo`: the rest of each entry, rounded) and `z0_lo`'s constant add up in
+/// `work.z` (free until `z` is formed) and join z0 at the end. The inputs of z0 are then
+/// accurate to about ε |z0| plus (n 2^-⌈p/2⌉ + (cnt ε)) ε S_z instead of cnt ε S_z
+/// (`S_z` the size of the terms before they cancel: a stiff plant's gains on large
+/// states), at about six times the flops of the m·cnt products. No fused
+/// multiply-add: the C kernel is compiled `-ffp-contract=off`.
 /// `stride` is the rows of z0_m per column.
 fn affine_z0_comp(data: &Data, work: &mut Work, dm: Dm, (cnt, n, stride): (usize, usize, usize)) {
     if n == 0 {
@@ -745,10 +749,7 @@ fn affine_z0_comp(data: &Data, work: &mut Work, dm: Dm, (cnt, n, stride): (usize
             .zip(mc.iter().zip(lc.iter()))
         {
             let p = *a * t;
-            let ca = SPLIT * *a;
-            let ah = ca - (ca - *a);
-            let al = *a - ah;
-            let pe = (((ah * th - p) + ah * tl) + al * th) + al * tl;
+            let pe = (*a * th - p) + *a * tl;
             let x = *s + p;
             let bb = x - *s;
             let se = (*s - (x - bb)) + (p - bb);
