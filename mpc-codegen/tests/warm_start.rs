@@ -119,3 +119,44 @@ fn a_moved_warm_start_updates_the_kept_factor() {
     }
     assert!(updated >= 2, "only {updated} warm steps kept a moved set");
 }
+
+#[test]
+fn a_reference_change_seeds_an_empty_working_set_with_the_violated_rows() {
+    // When the setpoint changes (AFTI-16 k = 80, the DC servo k = 60), the kept working
+    // set is empty and v = 0 violates many rows. The warm start builds its working set
+    // from all of them at once (`seed_violated`) instead of adding one per iteration: it
+    // needs fewer iterations than the same step from the empty set (a fresh controller,
+    // the start `certify` counts), and gives the same input.
+    for example in ["afti16", "dc_servo"] {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../examples")
+            .join(format!("{example}.yaml"));
+        let c = pipeline::compile_file(&path).expect("compiles");
+        let b = bake(&c.qp, &c.problem).expect("bakes");
+        let mut warm = BakedEngine::new(&b);
+        let sim = &c.problem.simulation;
+        let (mut x, mut u_prev) = (sim.x0.clone(), sim.u_prev.clone());
+        let mut seeded = 0;
+        for k in 0..sim.steps {
+            let window = c.problem.reference_window(k as u64);
+            let empty_before = warm.active_rows() == 0;
+            let (u, status, it) = warm.step(&x, &u_prev, &window);
+            let mut fresh = BakedEngine::new(&b);
+            let (uf, status_f, it_f) = fresh.step(&x, &u_prev, &window);
+            assert_eq!((status, status_f), (0, 0), "{example} step {k}");
+            let err = (&u - &uf).amax();
+            assert!(
+                err < 1e-8 * (1.0 + uf.amax()),
+                "{example} step {k}: seeded and fresh differ by {err}"
+            );
+            if k > 0 && empty_before && it_f > 2 {
+                println!("{example} step {k}: {it} iterations seeded, {it_f} from the empty set");
+                assert!(it < it_f, "{example} step {k}: {it} >= {it_f} iterations");
+                seeded += 1;
+            }
+            x = &sim.plant_a * &x + &sim.plant_b * &u;
+            u_prev = u;
+        }
+        assert!(seeded >= 1, "{example}: no reference change from an empty set");
+    }
+}
