@@ -480,11 +480,20 @@ impl Baked {
             .map(|a| a.values.as_slice())
     }
 
-    /// z0_m unpacked onto θ: nz × nθ.
+    /// z0_m unpacked onto θ: nz × nθ. The input rows of an f32 controller are stored as
+    /// heads with their tails in `z0_lo` ([`f32_head`]): here head + tail, the map itself.
     pub fn z0_m_matrix(&self) -> DMatrix<f64> {
-        let nz = self.dims.nz;
+        let (nz, m) = (self.dims.nz, self.dims.nu);
         let vals = self.real("z0_m").unwrap_or(&[]);
-        self.unpack(nz, |q, i| vals.get(q * nz + i).copied().unwrap_or(0.0))
+        let lo = self.real("z0_lo").unwrap_or(&[]);
+        let tail = |q: usize, i: usize| {
+            if lo.len() > 1 && i < m {
+                lo.get((q + 1) * m + i).copied().unwrap_or(0.0)
+            } else {
+                0.0
+            }
+        };
+        self.unpack(nz, |q, i| vals.get(q * nz + i).copied().unwrap_or(0.0) + tail(q, i))
     }
 
     /// A map stored on the column pairs `cols` (`Data::cols`) as a `rows` × nθ matrix
