@@ -493,7 +493,9 @@ impl Baked {
                 0.0
             }
         };
-        self.unpack(nz, |q, i| vals.get(q * nz + i).copied().unwrap_or(0.0) + tail(q, i))
+        self.unpack(nz, |q, i| {
+            vals.get(q * nz + i).copied().unwrap_or(0.0) + tail(q, i)
+        })
     }
 
     /// A map stored on the column pairs `cols` (`Data::cols`) as a `rows` × nθ matrix

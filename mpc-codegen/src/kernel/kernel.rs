@@ -956,28 +956,6 @@ fn empty_set_optimal(data: &Data, work: &mut Work) -> Option<Real> {
     Some(rho)
 }
 
-/// The warm start of an empty kept set that v = 0 does not solve ([`empty_set_optimal`]
-/// found a row violated and formed d), when the controller is not fresh (`nact[1] > 0`:
-/// its factor has changed since `init` or its last fresh factor): every row violated at
-/// v = 0 (beyond `iterate`'s tolerance) is flagged, so that the working set is built
-/// from them at once (`build_working_set`, independent rows in index order) and
-/// `iterate`'s pruning drops those whose multiplier is negative, instead of adding one
-/// row per iteration from the empty set. After a reference change most of them belong
-/// to the optimal set. A fresh controller's first step (`nact = [0, 0]`) starts from the
-/// empty set, the start `mpc-gen certify` counts; under `codegen.iteration_bound:
-/// certified` a seeded solve is capped by the warm cap like any warm solve.
-fn seed_violated(work: &mut Work, dm: Dm) {
-    if ati(work.nact, 1) == 0 {
-        return;
-    }
-    for j in dm.neq..dm.nrow {
-        let dj = at(work.d, j);
-        if -dj > EPS_FEAS * (1.0 + absr(dj)) {
-            puti(work.flags, j, 1);
-        }
-    }
-}
-
 /// `D_a · D_b` for rows a and b: the primary rows' dot product over their common
 /// nonzero columns, with the rows' signs.
 fn row_dot(data: &Data, dm: Dm, a: usize, b: usize) -> Real {
@@ -1661,7 +1639,6 @@ fn solve_parts(
             }
             return (STATUS_SOLVER_ERROR, 1);
         }
-        seed_violated(work, dm);
     } else {
         expand_d(data, work);
     }
