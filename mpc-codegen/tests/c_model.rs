@@ -196,14 +196,13 @@ fn run(spec: &Path, scalar: Scalar) {
     }
     let up = p.name.to_uppercase();
     for (f, _) in &want {
-        // Declared under the lower-case prefix (`<name>_model_a`, `<name>_model_est_l`),
-        // named by the documented macro `<NAME>_MODEL_A`.
-        let lower = f.to_ascii_lowercase();
-        let sym = if lower.starts_with("model_") {
-            format!("{}_{lower}", p.name)
-        } else {
-            format!("{}_model_{lower}", p.name)
-        };
+        // Declared under the lower-case prefix (`<name>_model_a`, `<name>_model_l` for
+        // EST_L), named by the documented macro `<NAME>_MODEL_A`, `<NAME>_EST_L`.
+        let word = f
+            .rsplit_once('_')
+            .map_or(*f, |(_, w)| w)
+            .to_ascii_lowercase();
+        let sym = format!("{}_model_{word}", p.name);
         assert!(
             h.contains(&format!("extern const {}_real {sym}[", p.name))
                 && h.contains(&format!("#define {up}_{f} {sym}\n")),

@@ -81,16 +81,14 @@ struct CModel {
     body: String,
 }
 
-/// The exported name of a model array after `<name>_`: `field` in lower case under
-/// `model_` (`MODEL_A` → `model_a`, `EST_L` → `model_est_l`), a namespace none of the
-/// `.c`'s static tables uses (the estimator's own copy of L is `<name>_est_l`).
+/// The exported name of a model array after `<name>_`: `model_` and the field's last
+/// word in lower case (`MODEL_A` → `model_a`, `EST_L` → `model_l`). None of the `.c`'s
+/// other identifiers is `<name>_` followed by one of these words, nor ends in one of
+/// them after `_` (the estimator's own copy of L is `<name>_est_l`, and `model_est_l`
+/// would end like it: the test `generated_c_names_are_injective`).
 fn model_symbol(field: &str) -> String {
-    let lower = field.to_ascii_lowercase();
-    if lower.starts_with("model_") {
-        lower
-    } else {
-        format!("model_{lower}")
-    }
+    let word = field.rsplit_once('_').map_or(field, |(_, w)| w);
+    format!("model_{}", word.to_ascii_lowercase())
 }
 
 /// One array of the workspace.
