@@ -481,7 +481,7 @@ impl Baked {
     }
 
     /// z0_m unpacked onto θ: nz × nθ. The input rows of an f32 controller are stored as
-    /// heads with their tails in `z0_lo` ([`f32_head`]): here head + tail, the map itself.
+    /// heads with their tails in `z0_lo` (`f32_head`): here head + tail, the map itself.
     pub fn z0_m_matrix(&self) -> DMatrix<f64> {
         let (nz, m) = (self.dims.nz, self.dims.nu);
         let vals = self.real("z0_m").unwrap_or(&[]);
